@@ -1,0 +1,127 @@
+"""Service configuration as data: TOML tables loaded into frozen dataclasses, validated once.
+
+A service declares ``@dataclass(frozen=True) class PlannerConfig`` with typed, unit-suffixed
+fields and defaults. `load_config(PlannerConfig, table, "planner")` checks every key (unknown
+keys and wrong types are errors naming ``planner.key``), builds nested dataclasses from
+sub-tables, then runs the class's ``__post_init__``, where range checks raise `ConfigError`
+(use `require`). A bad value is an error at start-up, never a strange run.
+
+``--config FILE`` on any service names a TOML file; the service reads the table named after
+itself (``[planner]``), so one stack profile carries every service's settings.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+import typing
+from pathlib import Path
+from typing import Any, TypeVar
+
+C = TypeVar("C")
+
+
+class ConfigError(ValueError):
+    """A configuration value that is missing, unknown, of the wrong type or out of range."""
+
+
+def require(condition: bool, key: str, message: str) -> None:
+    """Raise ConfigError(f"{key}: {message}") unless condition holds (for __post_init__)."""
+    if not condition:
+        raise ConfigError(f"{key}: {message}")
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"config file {path}: not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file {path}: {exc}") from None
+
+
+def _coerce(key: str, hint: Any, value: Any) -> Any:
+    origin = typing.get_origin(hint)
+    if origin in (typing.Union, getattr(__import__("types"), "UnionType")):
+        args = typing.get_args(hint)
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for arg in args:
+            if arg is type(None):
+                continue
+            try:
+                return _coerce(key, arg, value)
+            except ConfigError as exc:
+                errors.append(str(exc))
+        raise ConfigError(errors[0] if errors else f"{key}: invalid value {value!r}")
+    if dataclasses.is_dataclass(hint):
+        if not isinstance(value, dict):
+            raise ConfigError(f"{key}: expected a table, got {type(value).__name__}")
+        return load_config(hint, value, key)
+    if hint is float:
+        if type(value) in (int, float):
+            return float(value)
+        raise ConfigError(f"{key}: expected a number, got {type(value).__name__} {value!r}")
+    if hint is bool:
+        if type(value) is bool:
+            return value
+        raise ConfigError(f"{key}: expected true or false, got {value!r}")
+    if hint is int:
+        if type(value) is int:
+            return value
+        raise ConfigError(f"{key}: expected an integer, got {value!r}")
+    if hint is str:
+        if type(value) is str:
+            return value
+        raise ConfigError(f"{key}: expected a string, got {value!r}")
+    if origin in (tuple, list):
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{key}: expected an array, got {value!r}")
+        args = typing.get_args(hint)
+        if origin is tuple and len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(f"{key}[{i}]", args[0], v) for i, v in enumerate(value))
+        if origin is tuple:
+            if len(args) != len(value):
+                raise ConfigError(f"{key}: expected {len(args)} values, got {len(value)}")
+            return tuple(_coerce(f"{key}[{i}]", a, v) for i, (a, v) in enumerate(zip(args, value)))
+        return [_coerce(f"{key}[{i}]", args[0], v) for i, v in enumerate(value)] if args else list(value)
+    if origin is dict or hint is dict or hint is Any:
+        return value
+    return value
+
+
+def load_config(cls: type[C], table: dict[str, Any] | None, where: str) -> C:
+    """Build dataclass `cls` from a TOML table; errors name ``where.key``."""
+    table = dict(table or {})
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(table) - names)
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)}; "
+                          f"known: {', '.join(sorted(names))}")
+    kwargs = {name: _coerce(f"{where}.{name}", hints[name], value)
+              for name, value in table.items()}
+    try:
+        return cls(**kwargs)
+    except ConfigError:
+        raise
+    except TypeError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
+def load_service_config(cls: type[C], service: str, path: str | Path | None,
+                        overrides: dict[str, Any] | None = None) -> C:
+    """The `[service]` table of TOML file `path` (empty when absent), with overrides on top."""
+    table: dict[str, Any] = {}
+    if path:
+        data = read_toml(path)
+        section = data.get(service, {})
+        if not isinstance(section, dict):
+            raise ConfigError(f"{path}: [{service}] must be a table")
+        table.update(section)
+    for key, value in (overrides or {}).items():
+        if value is not None:
+            table[key] = value
+    return load_config(cls, table, service)

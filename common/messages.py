@@ -1,0 +1,454 @@
+"""Every message of the navstack contract, typed, with its MessagePack codec.
+
+Messages are frozen-shape dataclasses. `encode(msg)` packs one as a MessagePack map with string
+keys; `decode(cls, payload)` unpacks and validates it in one generic place, driven by the
+dataclass's type hints:
+
+* ``float`` fields accept a MessagePack float or int and must be finite (NaN and +-inf are never
+  valid in a scalar);
+* ``int`` / ``str`` fields must have exactly that type (a bool is not an int);
+* ``X | None`` fields may be absent or nil;
+* array fields (annotated ``Annotated[np.ndarray, ArraySpec(...)]``) travel as
+  ``{"dtype": "<f4", "shape": [n, ...], "data": <bin>}``, little-endian; dtype, shape and byte
+  count are checked, and every element must be finite unless the spec allows +inf
+  (`LaserScan.ranges` only);
+* nested messages (``list[LandmarkObservation]``) are validated recursively;
+* fields with a fixed vocabulary (`Goal.planner`, `NavStatus.state`, ...) are checked against it.
+
+Every problem raises `MessageError`, whose text names the message and field, for example
+``LaserScan.ranges: expected array of float32, got str``. Decoded arrays are read-only views on
+the payload; copy before mutating.
+
+User-facing messages (`Goal`, `Cancel`, `Pose2D` for ``initialpose``) also decode from a UTF-8
+JSON object, so any Zenoh client can send one: ``{"x": 1.5, "y": -0.5, "theta": 0.0}``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import typing
+from dataclasses import dataclass, field
+from typing import Annotated, Any, ClassVar, TypeVar
+
+import msgpack
+import numpy as np
+
+MAX_ARRAY_ELEMENTS = 1 << 24
+"""Largest array a message may carry (16 Mi elements): a 4096 x 4096 grid fits, garbage does not."""
+
+
+class MessageError(ValueError):
+    """A payload that does not decode into the expected message; the text names the field."""
+
+
+@dataclass(frozen=True)
+class ArraySpec:
+    """How an array field travels: its dtype, its shape (None: any length on that axis)."""
+
+    dtype: str
+    shape: tuple[int | None, ...]
+    allow_posinf: bool = False
+
+    @property
+    def np_dtype(self) -> np.dtype:
+        return np.dtype(self.dtype)
+
+
+def _choices(*values: str) -> dict[str, Any]:
+    return {"choices": frozenset(values)}
+
+
+# --------------------------------------------------------------------------------------------
+# The messages (ARCHITECTURE.md, "Messages")
+# --------------------------------------------------------------------------------------------
+
+F4Vector = Annotated[np.ndarray, ArraySpec("<f4", (None,))]
+F4Ranges = Annotated[np.ndarray, ArraySpec("<f4", (None,), allow_posinf=True)]
+F8Cov3 = Annotated[np.ndarray, ArraySpec("<f8", (3, 3))]
+F8Points = Annotated[np.ndarray, ArraySpec("<f8", (None, 2))]
+I1Grid = Annotated[np.ndarray, ArraySpec("|i1", (None, None))]
+
+PLANNERS = ("astar", "dijkstra")
+HEURISTICS = ("manhattan", "diagonal", "euclidean")
+NAV_STATES = ("accepted", "rejected", "planned", "no_path", "following", "succeeded", "failed",
+              "canceled")
+TERMINAL_STATES = frozenset({"rejected", "no_path", "failed", "succeeded", "canceled"})
+
+
+@dataclass
+class Clock:
+    stamp: float
+
+
+@dataclass
+class Pose2D:
+    stamp: float
+    x: float
+    y: float
+    theta: float
+
+
+@dataclass
+class Odometry:
+    stamp: float
+    x: float
+    y: float
+    theta: float
+    v: float
+    w: float
+
+
+@dataclass
+class PoseWithCovariance:
+    stamp: float
+    x: float
+    y: float
+    theta: float
+    cov: F8Cov3
+
+
+@dataclass
+class Twist:
+    stamp: float
+    v: float
+    w: float
+
+
+@dataclass
+class LaserScan:
+    stamp: float
+    angle_min: float
+    angle_increment: float
+    range_min: float
+    range_max: float
+    ranges: F4Ranges
+
+
+@dataclass
+class LandmarkObservation:
+    id: int
+    range: float
+    bearing: float
+
+
+@dataclass
+class LandmarkObservations:
+    stamp: float
+    observations: list[LandmarkObservation]
+
+
+@dataclass
+class Landmark:
+    id: int
+    x: float
+    y: float
+
+
+@dataclass
+class LandmarkMap:
+    stamp: float
+    landmarks: list[Landmark]
+
+
+@dataclass
+class Collision:
+    stamp: float
+    x: float
+    y: float
+
+
+@dataclass
+class OccupancyGrid:
+    """A 2D occupancy grid: data[row, col], row 0 at origin_y, -1 unknown, 0 free .. 100 occupied.
+
+    Cell (row, col) covers world x in [origin_x + col*res, origin_x + (col+1)*res) and likewise y.
+    Geometry helpers live in `common.grid`.
+    """
+
+    stamp: float
+    resolution: float
+    origin_x: float
+    origin_y: float
+    width: int
+    height: int
+    data: I1Grid
+
+    def __post_init__(self) -> None:
+        # Keep the declared size honest; decode() reports this as a MessageError.
+        if tuple(self.data.shape) != (self.height, self.width):
+            raise MessageError(f"OccupancyGrid.data: shape {list(self.data.shape)} does not match "
+                               f"height x width {self.height} x {self.width}")
+        if not self.resolution > 0.0:
+            raise MessageError(f"OccupancyGrid.resolution: must be > 0, got {self.resolution}")
+
+
+@dataclass
+class Goal:
+    x: float
+    y: float
+    theta: float | None = None
+    id: str | None = None
+    planner: str | None = field(default=None, metadata=_choices(*PLANNERS))
+    heuristic: str | None = field(default=None, metadata=_choices(*HEURISTICS))
+
+    ACCEPTS_JSON: ClassVar[bool] = True
+
+
+@dataclass
+class Cancel:
+    id: str | None = None
+
+    ACCEPTS_JSON: ClassVar[bool] = True
+
+
+@dataclass
+class Path:
+    stamp: float
+    goal_id: str
+    poses: F8Points
+    planner: str = field(metadata=_choices(*PLANNERS))
+    heuristic: str
+    expanded: int
+    plan_ms: float
+    length: float
+    cost: float
+
+
+@dataclass
+class NavStatus:
+    stamp: float
+    goal_id: str
+    state: str = field(metadata=_choices(*NAV_STATES))
+    reason: str = ""
+    distance_remaining: float = 0.0
+
+
+MESSAGE_TYPES: tuple[type, ...] = (
+    Clock, Pose2D, Odometry, PoseWithCovariance, Twist, LaserScan, LandmarkObservations,
+    LandmarkMap, Collision, OccupancyGrid, Goal, Cancel, Path, NavStatus,
+)
+JSON_MESSAGES = frozenset({Goal, Cancel, Pose2D})
+
+# --------------------------------------------------------------------------------------------
+# The generic codec
+# --------------------------------------------------------------------------------------------
+
+_K_FLOAT, _K_INT, _K_STR, _K_ARRAY, _K_LIST = range(5)
+
+
+@dataclass(frozen=True)
+class _Field:
+    name: str
+    kind: int
+    optional: bool
+    required: bool
+    default: Any
+    spec: ArraySpec | None = None
+    item: type | None = None
+    choices: frozenset[str] | None = None
+
+
+_SPECS: dict[type, tuple[_Field, ...]] = {}
+
+
+def _fields_of(cls: type) -> tuple[_Field, ...]:
+    spec = _SPECS.get(cls)
+    if spec is not None:
+        return spec
+    hints = typing.get_type_hints(cls, include_extras=True)
+    out = []
+    for f in dataclasses.fields(cls):
+        hint = hints[f.name]
+        optional = False
+        if typing.get_origin(hint) in (typing.Union, getattr(__import__("types"), "UnionType")):
+            args = [a for a in typing.get_args(hint) if a is not type(None)]
+            optional = len(args) < len(typing.get_args(hint))
+            hint = args[0]
+        has_default = f.default is not dataclasses.MISSING
+        common = dict(name=f.name, optional=optional, required=not (optional or has_default),
+                      default=f.default if has_default else None,
+                      choices=f.metadata.get("choices"))
+        if typing.get_origin(hint) is Annotated:
+            arr_spec = next(a for a in typing.get_args(hint)[1:] if isinstance(a, ArraySpec))
+            out.append(_Field(kind=_K_ARRAY, spec=arr_spec, **common))
+        elif typing.get_origin(hint) is list:
+            out.append(_Field(kind=_K_LIST, item=typing.get_args(hint)[0], **common))
+        elif hint is float:
+            out.append(_Field(kind=_K_FLOAT, **common))
+        elif hint is int:
+            out.append(_Field(kind=_K_INT, **common))
+        elif hint is str:
+            out.append(_Field(kind=_K_STR, **common))
+        else:  # pragma: no cover - a programming error in this module
+            raise TypeError(f"{cls.__name__}.{f.name}: unsupported field type {hint!r}")
+    _SPECS[cls] = spec = tuple(out)
+    return spec
+
+
+def _type_name(value: Any) -> str:
+    if value is None:
+        return "nil"
+    if isinstance(value, (bytes, bytearray, memoryview)):
+        return "bytes"
+    if isinstance(value, dict):
+        return "map"
+    if isinstance(value, (list, tuple)):
+        return "array"
+    return type(value).__name__
+
+
+def _to_plain(msg: Any) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for f in _fields_of(type(msg)):
+        value = getattr(msg, f.name)
+        if value is None:
+            if f.optional:
+                continue
+            raise MessageError(f"{type(msg).__name__}.{f.name}: missing")
+        if f.kind == _K_ARRAY:
+            arr = np.ascontiguousarray(value, dtype=f.spec.np_dtype)
+            value = {"dtype": f.spec.dtype, "shape": list(arr.shape), "data": arr.tobytes()}
+        elif f.kind == _K_LIST:
+            value = [_to_plain(item) for item in value]
+        elif f.kind == _K_FLOAT:
+            value = float(value)
+        out[f.name] = value
+    return out
+
+
+def encode(msg: Any) -> bytes:
+    """Pack a message as MessagePack (string keys, arrays as dtype/shape/data maps)."""
+    return msgpack.packb(_to_plain(msg), use_bin_type=True)
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, list):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    return value
+
+
+def to_dict(msg: Any) -> dict[str, Any]:
+    """A JSON-friendly view of a message (arrays as nested lists, inf as the string "inf")."""
+    out: dict[str, Any] = {}
+    for f in _fields_of(type(msg)):
+        value = getattr(msg, f.name)
+        if f.kind == _K_ARRAY and value is not None:
+            value = _jsonable(np.asarray(value).tolist())
+        elif f.kind == _K_LIST:
+            value = [to_dict(item) for item in value]
+        out[f.name] = value
+    return out
+
+
+def _check_array(where: str, spec: ArraySpec, value: Any) -> np.ndarray:
+    if not isinstance(value, dict):
+        raise MessageError(f"{where}: expected array of {spec.np_dtype.name}, got {_type_name(value)}")
+    try:
+        dtype_s, shape, data = value["dtype"], value["shape"], value["data"]
+    except KeyError as exc:
+        raise MessageError(f"{where}: array map misses {exc.args[0]!r}") from None
+    try:
+        ok_dtype = isinstance(dtype_s, str) and np.dtype(dtype_s) == spec.np_dtype
+    except TypeError:
+        ok_dtype = False
+    if not ok_dtype:
+        raise MessageError(f"{where}: expected dtype {spec.dtype}, got {dtype_s!r}")
+    if (not isinstance(shape, list) or len(shape) != len(spec.shape)
+            or not all(type(n) is int and n >= 0 for n in shape)):
+        raise MessageError(f"{where}: expected a shape of {len(spec.shape)} non-negative ints, "
+                           f"got {shape!r}")
+    for n, want in zip(shape, spec.shape):
+        if want is not None and n != want:
+            raise MessageError(f"{where}: expected shape {list(spec.shape)}, got {shape}")
+    count = math.prod(shape)
+    if count > MAX_ARRAY_ELEMENTS:
+        raise MessageError(f"{where}: array of {count} elements exceeds the limit of "
+                           f"{MAX_ARRAY_ELEMENTS}")
+    if not isinstance(data, bytes):
+        raise MessageError(f"{where}: expected bin data, got {_type_name(data)}")
+    if len(data) != count * spec.np_dtype.itemsize:
+        raise MessageError(f"{where}: {len(data)} bytes of data do not fill shape {shape} "
+                           f"of {spec.dtype}")
+    arr = np.frombuffer(data, dtype=spec.np_dtype).reshape(shape)
+    if arr.dtype.kind == "f":
+        if spec.allow_posinf:
+            bad = np.isnan(arr).any() or np.isneginf(arr).any()
+        else:
+            bad = not np.isfinite(arr).all()
+        if bad:
+            allowed = "NaN and -inf are" if spec.allow_posinf else "NaN and inf are"
+            raise MessageError(f"{where}: {allowed} not valid")
+    return arr
+
+
+def _from_plain(cls: type, obj: Any, where: str) -> Any:
+    if not isinstance(obj, dict):
+        raise MessageError(f"{where}: expected a map, got {_type_name(obj)}")
+    kwargs: dict[str, Any] = {}
+    for f in _fields_of(cls):
+        fw = f"{where}.{f.name}"
+        value = obj.get(f.name)
+        if value is None:
+            if f.required:
+                raise MessageError(f"{fw}: missing")
+            kwargs[f.name] = f.default
+            continue
+        kind = f.kind
+        if kind == _K_FLOAT:
+            if type(value) is float:
+                if not math.isfinite(value):
+                    raise MessageError(f"{fw}: {value} is not valid (must be finite)")
+            elif type(value) is int:
+                value = float(value)
+            else:
+                raise MessageError(f"{fw}: expected float, got {_type_name(value)}")
+        elif kind == _K_INT:
+            if type(value) is not int:
+                raise MessageError(f"{fw}: expected int, got {_type_name(value)}")
+        elif kind == _K_STR:
+            if type(value) is not str:
+                raise MessageError(f"{fw}: expected str, got {_type_name(value)}")
+            if f.choices is not None and value not in f.choices:
+                raise MessageError(f"{fw}: expected one of {sorted(f.choices)}, got {value!r}")
+        elif kind == _K_ARRAY:
+            value = _check_array(fw, f.spec, value)
+        else:
+            if not isinstance(value, list):
+                raise MessageError(f"{fw}: expected array of {f.item.__name__}, "
+                                   f"got {_type_name(value)}")
+            value = [_from_plain(f.item, item, f"{fw}[{i}]") for i, item in enumerate(value)]
+        kwargs[f.name] = value
+    return cls(**kwargs)
+
+
+M = TypeVar("M")
+
+
+def decode(cls: type[M], payload: bytes | bytearray | memoryview) -> M:
+    """Decode and validate a payload into message type `cls`, or raise MessageError.
+
+    For the user-facing messages (Goal, Cancel, Pose2D) a UTF-8 JSON object is accepted too.
+    """
+    name = cls.__name__
+    raw = bytes(payload)
+    if cls in JSON_MESSAGES and raw.lstrip()[:1] == b"{":
+        try:
+            obj = json.loads(raw.decode("utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise MessageError(f"{name}: payload is not valid JSON ({exc})") from None
+    else:
+        try:
+            obj = msgpack.unpackb(raw, raw=False, strict_map_key=True)
+        except Exception as exc:  # msgpack raises several unrelated types
+            raise MessageError(f"{name}: payload is not MessagePack ({type(exc).__name__}: "
+                               f"{exc})") from None
+    try:
+        return _from_plain(cls, obj, name)
+    except MessageError:
+        raise
+    except (TypeError, ValueError) as exc:  # e.g. a __post_init__ consistency check
+        raise MessageError(f"{name}: {exc}") from None

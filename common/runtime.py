@@ -1,0 +1,396 @@
+"""The service runtime: the one way a navstack service starts, runs and stops.
+
+A service is a pure core plus a thin node. The node is a class built as ``Node(svc)`` where
+``svc`` is the `Service` below; in its constructor it declares what it listens to and what it
+publishes through ``svc``, and optionally defines ``run()`` (blocks until ``svc.stopping`` is set;
+the sim's stepping loop) and ``close()`` (called once on stop). `run_service` does the rest:
+
+* common CLI arguments: ``--ns``, ``--connect``, ``--mode``, ``--zenoh-config``, ``--log-level``,
+  ``--config FILE`` (the TOML file whose ``[<service>]`` table configures it), plus any the
+  service adds;
+* the config dataclass loaded and validated once (``svc.config``); a bad value exits 2 with a
+  message naming the key;
+* the Zenoh session and the liveliness token ``<ns>/alive/<service>``;
+* subscriptions whose callbacks decode and validate; a bad payload is dropped with one log line
+  naming the key and the problem (rate-limited per key), and an exception in the node's callback is
+  logged, never fatal;
+* callbacks serialised under ``svc.lock`` (one executor, as in a ROS single-threaded node), so a
+  node's state needs no locking of its own between callbacks; long work goes to ``svc.spawn``;
+* work driven by the sim clock: ``svc.every(period_s, fn)`` calls ``fn(stamp)`` on sim time;
+* one log line at start (what it listens to and publishes) and one at stop; SIGINT/SIGTERM stop it
+  cleanly with exit code 0 within 2 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Generic, TypeVar
+
+import zenoh
+
+from common import messages as m
+from common.config import ConfigError, load_service_config
+from common.keys import DEFAULT_NS, Keys
+from common.session import DEFAULT_ENDPOINT, MODES, open_session
+
+LOG_FORMAT = "%(asctime)s.%(msecs)03d %(levelname)-5s %(name)s: %(message)s"
+STOP_DEADLINE_S = 2.0
+BAD_INPUT_LOG_PER_S = 5
+"""At most this many 'dropped' lines per key and wall second; the rest are counted."""
+
+C = TypeVar("C")
+
+
+def add_common_arguments(parser: argparse.ArgumentParser) -> None:
+    """The arguments every navstack process understands (services, launcher, CLI)."""
+    g = parser.add_argument_group("zenoh")
+    g.add_argument("--ns", default=os.environ.get("NAVSTACK_NS", DEFAULT_NS),
+                   help="robot namespace: the first chunk of every key (default: %(default)s)")
+    g.add_argument("--connect", action="append", metavar="ENDPOINT",
+                   help=f"Zenoh endpoint to connect to, repeatable (default: {DEFAULT_ENDPOINT})")
+    g.add_argument("--mode", choices=("client", "peer"), default=None,
+                   help="Zenoh session mode (default: client)")
+    g.add_argument("--zenoh-config", metavar="FILE", default=None,
+                   help="Zenoh JSON5 config file, passed through untouched (or ZENOH_CONFIG)")
+    parser.add_argument("--log-level", default=os.environ.get("NAVSTACK_LOG_LEVEL", "info"),
+                        choices=("debug", "info", "warning", "error"),
+                        help="log level (default: %(default)s)")
+
+
+def setup_logging(level: str) -> None:
+    logging.basicConfig(level=getattr(logging, level.upper()), format=LOG_FORMAT,
+                        datefmt="%H:%M:%S", stream=sys.stderr, force=True)
+
+
+class Publisher:
+    """Encodes messages and puts them on one key."""
+
+    def __init__(self, pub: zenoh.Publisher, key: str) -> None:
+        self._pub = pub
+        self.key = key
+
+    def put(self, msg: Any) -> None:
+        self._pub.put(m.encode(msg))
+
+    def put_raw(self, payload: bytes) -> None:
+        self._pub.put(payload)
+
+
+class _DropLog:
+    """Rate-limited 'dropped bad message' logging, per key."""
+
+    def __init__(self, log: logging.Logger) -> None:
+        self._log = log
+        self._window: dict[str, tuple[float, int, int]] = {}
+        self._lock = threading.Lock()
+
+    def dropped(self, key: str, problem: str) -> None:
+        now = time.monotonic()
+        with self._lock:
+            start, logged, suppressed = self._window.get(key, (now, 0, 0))
+            if now - start >= 1.0:
+                if suppressed:
+                    self._log.warning("%s: dropped %d more bad messages", key, suppressed)
+                start, logged, suppressed = now, 0, 0
+            if logged < BAD_INPUT_LOG_PER_S:
+                self._log.warning("%s: dropped message: %s", key, problem)
+                logged += 1
+            else:
+                suppressed += 1
+            self._window[key] = (start, logged, suppressed)
+
+
+@dataclass
+class _Timer:
+    period_s: float
+    fn: Callable[[float], None]
+    next_due: float | None = None
+
+
+class Service(Generic[C]):
+    """What a node sees of the runtime: session, keys, config, logging and declarations."""
+
+    def __init__(self, name: str, session: zenoh.Session, keys: Keys, config: C,
+                 args: argparse.Namespace) -> None:
+        self.name = name
+        self.session = session
+        self.keys = keys
+        self.ns = keys.ns
+        self.config = config
+        self.args = args
+        self.log = logging.getLogger(name)
+        self.lock = threading.RLock()
+        self.stopping = threading.Event()
+        self.sim_time: float | None = None
+        self.listens: list[str] = []
+        self.publishes: list[str] = []
+        self._declared: list[Any] = []
+        self._threads: list[threading.Thread] = []
+        self._timers: list[_Timer] = []
+        self._clock_callbacks: list[Callable[[float], None]] = []
+        self._clock_subscribed = False
+        self._drops = _DropLog(self.log)
+
+    # -- inputs --------------------------------------------------------------------------------
+
+    def _guarded(self, key: str, fn: Callable[[], None]) -> None:
+        if self.stopping.is_set():
+            return
+        try:
+            with self.lock:
+                fn()
+        except m.MessageError as exc:
+            self._drops.dropped(key, str(exc))
+        except Exception:  # a bug in a callback must not stop the service
+            self.log.exception("%s: callback failed", key)
+
+    def subscribe(self, key: str, msg_type: type, callback: Callable[[Any], None]) -> None:
+        """Call ``callback(msg)`` for each valid `msg_type` message on `key`; drop bad ones."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            if sample.kind != zenoh.SampleKind.PUT:
+                return
+            payload = sample.payload.to_bytes()
+            self._guarded(str(sample.key_expr), lambda: callback(m.decode(msg_type, payload)))
+
+        self._declared.append(self.session.declare_subscriber(key, on_sample))
+        self.listens.append(key)
+
+    def subscribe_raw(self, key: str, callback: Callable[[str, bytes], None]) -> None:
+        """Call ``callback(key, payload)`` for every sample on a key expression (viz, echo)."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            if sample.kind != zenoh.SampleKind.PUT:
+                return
+            k, payload = str(sample.key_expr), sample.payload.to_bytes()
+            self._guarded(k, lambda: callback(k, payload))
+
+        self._declared.append(self.session.declare_subscriber(key, on_sample))
+        self.listens.append(key)
+
+    def get(self, key: str, msg_type: type, timeout_s: float = 2.0) -> Any | None:
+        """One `get` on `key` (a latched queryable); the first valid reply, or None."""
+        try:
+            replies = self.session.get(key, timeout=timeout_s)
+            for reply in replies:
+                if reply.ok is None:
+                    continue
+                try:
+                    return m.decode(msg_type, reply.ok.payload.to_bytes())
+                except m.MessageError as exc:
+                    self._drops.dropped(key, f"reply: {exc}")
+        except zenoh.ZError as exc:
+            self.log.warning("%s: get failed: %s", key, exc)
+        return None
+
+    # -- outputs -------------------------------------------------------------------------------
+
+    def publisher(self, key: str) -> Publisher:
+        pub = self.session.declare_publisher(key)
+        self._declared.append(pub)
+        self.publishes.append(key)
+        return Publisher(pub, key)
+
+    def queryable(self, key: str, latest: Callable[[], Any | None]) -> None:
+        """Answer `get`s on `key` with the encoded result of ``latest()`` (skip when None)."""
+
+        def on_query(query: zenoh.Query) -> None:
+            try:
+                with self.lock:
+                    msg = latest()
+                if msg is not None:
+                    query.reply(key, m.encode(msg))
+            except Exception:
+                self.log.exception("%s: queryable failed", key)
+
+        self._declared.append(self.session.declare_queryable(key, on_query))
+
+    # -- time ----------------------------------------------------------------------------------
+
+    def _ensure_clock(self) -> None:
+        if not self._clock_subscribed:
+            self._clock_subscribed = True
+            self.subscribe(self.keys.clock, m.Clock, self._on_clock)
+
+    def _on_clock(self, msg: m.Clock) -> None:
+        stamp = msg.stamp
+        if self.sim_time is not None and stamp + 1.0 < self.sim_time:
+            self.log.warning("clock went back from %.3f to %.3f s: the sim restarted; "
+                             "re-arming timers", self.sim_time, stamp)
+            for t in self._timers:
+                t.next_due = None
+        self.sim_time = stamp
+        for cb in self._clock_callbacks:
+            cb(stamp)
+        for t in self._timers:
+            if t.next_due is None:
+                t.next_due = stamp
+            if stamp + 1e-9 >= t.next_due:
+                t.fn(stamp)
+                t.next_due += t.period_s
+                if t.next_due <= stamp:  # fell behind by more than a period: do not burst
+                    t.next_due = stamp + t.period_s
+
+    def on_clock(self, fn: Callable[[float], None]) -> None:
+        """Call ``fn(stamp)`` on every `<ns>/clock` message."""
+        self._ensure_clock()
+        self._clock_callbacks.append(fn)
+
+    def every(self, period_s: float, fn: Callable[[float], None]) -> None:
+        """Call ``fn(stamp)`` every `period_s` seconds of sim time (driven by `<ns>/clock`)."""
+        if not period_s > 0:
+            raise ValueError(f"timer period must be > 0 s, got {period_s}")
+        self._ensure_clock()
+        self._timers.append(_Timer(period_s, fn))
+
+    # -- threads -------------------------------------------------------------------------------
+
+    def spawn(self, target: Callable[[], None], name: str | None = None) -> threading.Thread:
+        """Run `target` on a daemon thread (it should return once ``svc.stopping`` is set)."""
+
+        def guarded() -> None:
+            try:
+                target()
+            except Exception:
+                self.log.exception("worker %s failed", name or target.__name__)
+
+        t = threading.Thread(target=guarded, name=name or f"{self.name}-worker", daemon=True)
+        self._threads.append(t)
+        t.start()
+        return t
+
+    def _undeclare_all(self) -> None:
+        for d in reversed(self._declared):
+            try:
+                d.undeclare()
+            except Exception:
+                pass
+        self._declared.clear()
+
+
+@dataclass(frozen=True)
+class ServiceSpec(Generic[C]):
+    """How to build one service: its name, config class, node class, extra CLI arguments.
+
+    `overrides(args)` maps extra CLI arguments onto config keys (e.g. ``--rtf`` onto ``rtf``).
+    """
+
+    name: str
+    config_cls: type[C]
+    node_cls: Callable[[Service[C]], Any]
+    add_arguments: Callable[[argparse.ArgumentParser], None] | None = None
+    overrides: Callable[[argparse.Namespace], dict[str, Any]] | None = None
+    description: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def build_parser(spec: ServiceSpec[Any]) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog=f"python -m services.{spec.name}",
+                                     description=spec.description or None)
+    add_common_arguments(parser)
+    parser.add_argument("--config", metavar="FILE", default=None,
+                        help=f"TOML file whose [{spec.name}] table configures this service")
+    if spec.add_arguments:
+        spec.add_arguments(parser)
+    return parser
+
+
+def run_service(spec: ServiceSpec[Any], argv: list[str] | None = None) -> int:
+    """Parse arguments, start the service, block until SIGINT/SIGTERM, stop it; the exit code."""
+    args = build_parser(spec).parse_args(argv)
+    setup_logging(args.log_level)
+    log = logging.getLogger(spec.name)
+    try:
+        config = load_service_config(spec.config_cls, spec.name, args.config,
+                                     spec.overrides(args) if spec.overrides else None)
+        keys = Keys(args.ns)
+    except (ConfigError, ValueError) as exc:
+        log.error("bad configuration: %s", exc)
+        return 2
+
+    stop = threading.Event()
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+
+    try:
+        session = open_session(args.mode, args.connect, None, args.zenoh_config)
+    except Exception as exc:
+        log.error("cannot open the Zenoh session: %s", exc)
+        return 1
+    svc: Service[Any] = Service(spec.name, session, keys, config, args)
+    svc.stopping = stop
+    try:
+        node = spec.node_cls(svc)
+    except Exception:
+        log.exception("failed to start")
+        svc._undeclare_all()
+        session.close()
+        return 1
+    token = session.liveliness().declare_token(keys.alive(spec.name))
+    log.info("started: ns=%s, listens to [%s], publishes [%s]", keys.ns,
+             ", ".join(svc.listens) or "-", ", ".join(svc.publishes) or "-")
+
+    run = getattr(node, "run", None)
+    if run is not None:
+        runner = svc.spawn(run, name=f"{spec.name}-run")
+    while not stop.wait(0.2):
+        if run is not None and not runner.is_alive():
+            log.error("main loop ended unexpectedly; stopping")
+            stop.set()
+            _hard_exit_after(STOP_DEADLINE_S, 1)
+            _shutdown(svc, node, token, log)
+            return 1
+
+    _hard_exit_after(STOP_DEADLINE_S, 0)
+    _shutdown(svc, node, token, log)
+    return 0
+
+
+def _shutdown(svc: Service[Any], node: Any, token: Any, log: logging.Logger) -> None:
+    close = getattr(node, "close", None)
+    if close is not None:
+        try:
+            close()
+        except Exception:
+            log.exception("close failed")
+    for t in svc._threads:
+        t.join(timeout=0.5)
+    try:
+        token.undeclare()
+    except Exception:
+        pass
+    svc._undeclare_all()
+    try:
+        svc.session.close()
+    except Exception:
+        pass
+    log.info("stopped")
+
+
+def _hard_exit_after(seconds: float, code: int) -> None:
+    """Guarantee the stop deadline even if a library call hangs while shutting down."""
+
+    def kill() -> None:
+        time.sleep(seconds)
+        logging.getLogger("runtime").warning("shutdown exceeded %.1f s; exiting", seconds)
+        logging.shutdown()
+        os._exit(code)
+
+    threading.Thread(target=kill, daemon=True).start()
+
+
+def main_for(spec: ServiceSpec[Any]) -> None:
+    """Entry point for ``services/<name>/__main__.py``."""
+    sys.exit(run_service(spec))

@@ -1,0 +1,214 @@
+"""Test support: real Zenoh routers, real service processes, message recorders.
+
+No mock of Zenoh anywhere: tests start a router (a Python session in router mode) on a free
+loopback port, multicast scouting off, start services as real child processes connected to it,
+and observe them from a client session. Everything started is stopped at teardown, even when the
+test fails (the fixtures in tests/conftest.py guarantee it).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from common import messages as m
+from common.session import open_router, open_session
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED_DATA = REPO.parent / "shared" / "data"
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def endpoint_for(port: int) -> str:
+    return f"tcp/127.0.0.1:{port}"
+
+
+class Router:
+    """An in-process Zenoh router on a free loopback port."""
+
+    def __init__(self, port: int | None = None) -> None:
+        self.port = port or free_port()
+        self.endpoint = endpoint_for(self.port)
+        self.session = open_router([self.endpoint])
+
+    def close(self) -> None:
+        self.session.close()
+
+
+def client(endpoint: str) -> zenoh.Session:
+    """A client session connected to `endpoint` (multicast scouting off)."""
+    return open_session("client", [endpoint])
+
+
+class ServiceProcess:
+    """A real `python -m <module>` child process connected to a router.
+
+    Output (stdout+stderr) is captured into `self.output` lines by a reader thread; `stop()`
+    sends SIGTERM, then SIGKILL after `grace_s`, and is safe to call twice.
+    """
+
+    def __init__(self, module: str, endpoint: str | None, args: Sequence[str] = (),
+                 ns: str | None = None, env: dict[str, str] | None = None,
+                 echo: bool = False) -> None:
+        cmd = [sys.executable, "-u", "-m", module]
+        if endpoint is not None:
+            cmd += ["--connect", endpoint]
+        if ns is not None:
+            cmd += ["--ns", ns]
+        cmd += list(args)
+        self.cmd = cmd
+        self.output: list[str] = []
+        self._echo = echo
+        full_env = dict(os.environ, PYTHONUNBUFFERED="1")
+        full_env.update(env or {})
+        self.proc = subprocess.Popen(cmd, cwd=REPO, env=full_env, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, text=True, bufsize=1,
+                                     start_new_session=True)
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            line = line.rstrip("\n")
+            self.output.append(line)
+            if self._echo:
+                print(f"[{self.cmd[3]}] {line}", file=sys.stderr)
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def text(self) -> str:
+        return "\n".join(self.output)
+
+    def wait_for_output(self, needle: str, timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if any(needle in line for line in list(self.output)):
+                return True
+            if not self.alive():
+                return any(needle in line for line in list(self.output))
+            time.sleep(0.05)
+        return False
+
+    def stop(self, grace_s: float = 5.0) -> int | None:
+        """SIGTERM the process group, then SIGKILL; returns the exit code."""
+        if self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+            try:
+                self.proc.wait(timeout=grace_s)
+            except subprocess.TimeoutExpired:
+                try:
+                    os.killpg(self.proc.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+                self.proc.wait(timeout=5)
+        self._reader.join(timeout=2)
+        return self.proc.returncode
+
+
+class Recorder:
+    """Collects decoded messages (with receive wall time) from one key, from a test session."""
+
+    def __init__(self, session: zenoh.Session, key: str, msg_type: type | None = None) -> None:
+        self.key = key
+        self.msg_type = msg_type
+        self.items: list[tuple[float, Any]] = []
+        self.errors: list[str] = []
+        self._lock = threading.Lock()
+        self._sub = session.declare_subscriber(key, self._on)
+
+    def _on(self, sample: zenoh.Sample) -> None:
+        payload = sample.payload.to_bytes()
+        try:
+            msg = m.decode(self.msg_type, payload) if self.msg_type else (str(sample.key_expr),
+                                                                          payload)
+        except m.MessageError as exc:
+            with self._lock:
+                self.errors.append(str(exc))
+            return
+        with self._lock:
+            self.items.append((time.monotonic(), msg))
+
+    @property
+    def messages(self) -> list[Any]:
+        with self._lock:
+            return [msg for _, msg in self.items]
+
+    def latest(self) -> Any | None:
+        with self._lock:
+            return self.items[-1][1] if self.items else None
+
+    def clear(self) -> None:
+        with self._lock:
+            self.items.clear()
+
+    def wait_for(self, predicate: Callable[[Any], bool] = lambda _m: True,
+                 timeout_s: float = 10.0) -> Any | None:
+        """The first message (already received or arriving) satisfying `predicate`, or None."""
+        deadline = time.monotonic() + timeout_s
+        seen = 0
+        while True:
+            with self._lock:
+                batch = [msg for _, msg in self.items[seen:]]
+                seen += len(batch)
+            for msg in batch:
+                if predicate(msg):
+                    return msg
+            if time.monotonic() >= deadline:
+                return None
+            time.sleep(0.02)
+
+    def close(self) -> None:
+        self._sub.undeclare()
+
+
+def alive_services(session: zenoh.Session, ns: str, timeout_s: float = 1.0) -> set[str]:
+    """Names of the services whose liveliness token `<ns>/alive/<name>` is up."""
+    names = set()
+    for reply in session.liveliness().get(f"{ns}/alive/*", timeout=timeout_s):
+        if reply.ok is not None:
+            names.add(str(reply.ok.key_expr).rsplit("/", 1)[-1])
+    return names
+
+
+def wait_alive(session: zenoh.Session, ns: str, services: Sequence[str],
+               timeout_s: float = 20.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if set(services) <= alive_services(session, ns, timeout_s=0.5):
+            return True
+        time.sleep(0.1)
+    return False
+
+
+def wait_until(predicate: Callable[[], bool], timeout_s: float, poll_s: float = 0.05) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(poll_s)
+    return predicate()
