@@ -214,6 +214,8 @@ class Path:
     plan_ms: float
     length: float
     cost: float
+    goal_theta: float | None = None
+    """navstack extension (docs/messages.md): the goal's heading, so the controller can align."""
 
 
 @dataclass
