@@ -1,0 +1,318 @@
+"""The `navstack` command: start a stack, look at it, send it goals.
+
+    navstack up [--profile NAME] [--world NAME | --map FILE.yaml] [--rtf F] ...
+    navstack status                  which services are alive (from liveliness)
+    navstack echo KEY                decoded messages on KEY as JSON lines
+    navstack goal X Y [--theta T] [--wait] [--timeout S]
+    navstack cancel [--id ID]
+    navstack demo                    the whole stack, one goal, a summary
+
+KEY may be relative to the namespace (``pose``) or a full key expression (``tb3/pose``,
+``tb3/**``). Every subcommand takes ``--connect``, ``--ns`` and ``--zenoh-config``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import uuid
+from typing import Any
+
+import zenoh
+
+from common import messages as m
+from common.config import ConfigError
+from common.keys import Keys
+from common.runtime import add_common_arguments, setup_logging
+from common.session import DEFAULT_ENDPOINT, open_session
+
+
+def _triple(text: str) -> tuple[float, float, float]:
+    try:
+        parts = [float(p) for p in text.split(",")]
+    except ValueError:
+        parts = []
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError(f"expected X,Y,THETA (three numbers), got {text!r}")
+    return parts[0], parts[1], parts[2]
+
+
+def _session(args: argparse.Namespace) -> zenoh.Session:
+    return open_session(args.mode, args.connect, None, args.zenoh_config)
+
+
+def _full_key(keys: Keys, key: str) -> str:
+    return key if key.startswith(keys.ns + "/") or key == keys.ns else f"{keys.ns}/{key}"
+
+
+# -- up --------------------------------------------------------------------------------------
+
+
+def cmd_up(args: argparse.Namespace) -> int:
+    from launch.launcher import LaunchOptions, Launcher
+    from launch.profile import load_profile
+
+    try:
+        profile = load_profile(args.profile)
+    except ConfigError as exc:
+        print(f"navstack up: {exc}", file=sys.stderr)
+        return 2
+    sim_args: list[str] = []
+    for flag, value in (("--world", args.world), ("--map", args.map), ("--rtf", args.rtf),
+                        ("--seed", args.seed)):
+        if value is not None:
+            sim_args += [flag, str(value)]
+    if args.spawn is not None:
+        sim_args += ["--spawn", ",".join(str(v) for v in args.spawn)]
+    initial_pose = args.spawn
+    if initial_pose is None:
+        initial_pose = _spawn_of(profile, args)
+    endpoint = args.listen if not args.no_router else (args.connect or [DEFAULT_ENDPOINT])[0]
+    opts = LaunchOptions(endpoint=endpoint, start_router=not args.no_router,
+                         zenoh_config=args.zenoh_config, ns=args.ns_override,
+                         service_args={"sim": sim_args}, initial_pose=initial_pose,
+                         ready_timeout_s=args.ready_timeout, max_restarts=args.max_restarts,
+                         log_level=args.log_level, only=args.only)
+    return Launcher(profile, opts).run()
+
+
+def _spawn_of(profile: Any, args: argparse.Namespace) -> tuple[float, float, float] | None:
+    """Where the sim will spawn the robot, so localization starts there too."""
+    if profile.service("sim") is None:
+        return None
+    try:
+        from common.config import read_toml
+        from services.sim.worlds import resolve_spawn
+    except ImportError:
+        return None
+    table = read_toml(profile.path).get("sim", {})
+    world = args.world or (None if args.map else table.get("world"))
+    map_yaml = args.map or (None if args.world else table.get("map"))
+    spawn = table.get("spawn")
+    try:
+        return resolve_spawn(world, map_yaml, tuple(spawn) if spawn else None)
+    except Exception as exc:  # the sim will report the same problem with more context
+        print(f"navstack up: cannot resolve the spawn pose: {exc}", file=sys.stderr)
+        return None
+
+
+# -- status / echo ---------------------------------------------------------------------------
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    keys = Keys(args.ns)
+    with _session(args) as s:
+        names = sorted(str(r.ok.key_expr).rsplit("/", 1)[-1]
+                       for r in s.liveliness().get(keys.alive_all, timeout=args.timeout)
+                       if r.ok is not None)
+    if not names:
+        print(f"no navstack service alive in namespace {keys.ns}")
+        return 1
+    for n in names:
+        print(f"{n}: alive")
+    return 0
+
+
+def _summarise(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {k: _summarise(v) for k, v in obj.items()}
+    if isinstance(obj, list) and obj and isinstance(obj[0], (list, float, int)) and len(obj) > 8:
+        return f"<array of {len(obj)}>"
+    return obj
+
+
+def cmd_echo(args: argparse.Namespace) -> int:
+    keys = Keys(args.ns)
+    key = _full_key(keys, args.key)
+    types = keys.message_types()
+    count = [0]
+    done = [False]
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        if done[0]:
+            return
+        k = str(sample.key_expr)
+        cls = types.get(k)
+        payload = sample.payload.to_bytes()
+        record: dict[str, Any] = {"key": k}
+        if cls is None:
+            record["bytes"] = len(payload)
+        else:
+            try:
+                msg = m.to_dict(m.decode(cls, payload))
+                record["type"] = cls.__name__
+                record["msg"] = msg if args.arrays else _summarise(msg)
+            except m.MessageError as exc:
+                record["error"] = str(exc)
+        print(json.dumps(record), flush=True)
+        count[0] += 1
+        if args.count and count[0] >= args.count:
+            done[0] = True
+
+    with _session(args) as s:
+        sub = s.declare_subscriber(key, on_sample)
+        deadline = time.monotonic() + args.timeout if args.timeout else None
+        try:
+            while not done[0] and (deadline is None or time.monotonic() < deadline):
+                time.sleep(0.05)
+        except KeyboardInterrupt:
+            pass
+        sub.undeclare()
+    return 0 if count[0] or not args.count else 1
+
+
+# -- goal / cancel ---------------------------------------------------------------------------
+
+
+def _status_line(st: m.NavStatus) -> str:
+    line = f"[{st.stamp:8.2f}] {st.goal_id}: {st.state}"
+    if st.state == "following":
+        line += f" ({st.distance_remaining:.2f} m to go)"
+    if st.reason:
+        line += f": {st.reason}"
+    return line
+
+
+def send_goal(session: zenoh.Session, keys: Keys, goal: m.Goal, wait: bool, timeout_s: float,
+              out: Any = sys.stdout) -> tuple[int, list[m.NavStatus]]:
+    """Put `goal`; with `wait`, follow its NavStatus to an end state. (exit code, statuses)."""
+    statuses: list[m.NavStatus] = []
+    last_state = [None]
+
+    def on_status(sample: zenoh.Sample) -> None:
+        try:
+            st = m.decode(m.NavStatus, sample.payload.to_bytes())
+        except m.MessageError:
+            return
+        if st.goal_id != goal.id:
+            return
+        statuses.append(st)
+        if st.state != last_state[0] or st.state == "following":
+            print(_status_line(st), file=out, flush=True)
+        last_state[0] = st.state
+
+    sub = session.declare_subscriber(keys.nav_status, on_status) if wait else None
+    if sub is not None:
+        time.sleep(0.2)  # let the subscription reach the router before the goal goes out
+    session.put(keys.goal, m.encode(goal))
+    print(f"goal {goal.id} sent: x={goal.x} y={goal.y}"
+          + (f" theta={goal.theta}" if goal.theta is not None else ""), file=out, flush=True)
+    if sub is None:
+        return 0, statuses
+    deadline = time.monotonic() + timeout_s
+    try:
+        while time.monotonic() < deadline:
+            if statuses and statuses[-1].state in m.TERMINAL_STATES:
+                break
+            time.sleep(0.02)
+    finally:
+        sub.undeclare()
+    if not statuses or statuses[-1].state not in m.TERMINAL_STATES:
+        print(f"goal {goal.id}: no end state within {timeout_s:.0f} s", file=out, flush=True)
+        return 3, statuses
+    return (0 if statuses[-1].state == "succeeded" else 1), statuses
+
+
+def cmd_goal(args: argparse.Namespace) -> int:
+    keys = Keys(args.ns)
+    goal = m.Goal(x=args.x, y=args.y, theta=args.theta, id=args.id or f"cli-{uuid.uuid4().hex[:8]}",
+                  planner=args.planner, heuristic=args.heuristic)
+    with _session(args) as s:
+        code, _ = send_goal(s, keys, goal, args.wait, args.timeout)
+    return code
+
+
+def cmd_cancel(args: argparse.Namespace) -> int:
+    keys = Keys(args.ns)
+    with _session(args) as s:
+        s.put(keys.goal_cancel, m.encode(m.Cancel(id=args.id)))
+    print(f"cancel sent{' for ' + args.id if args.id else ' for the active goal'}")
+    return 0
+
+
+# -- parser ----------------------------------------------------------------------------------
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="navstack", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def add(name: str, help_: str) -> argparse.ArgumentParser:
+        p = sub.add_parser(name, help=help_, description=help_)
+        add_common_arguments(p)
+        return p
+
+    up = add("up", "start a Zenoh router and every service of a stack profile")
+    up.add_argument("--profile", default="default",
+                    help="profile name (launch/profiles/NAME.toml) or TOML path (default: default)")
+    up.add_argument("--listen", default=DEFAULT_ENDPOINT,
+                    help="endpoint the router listens on (default: %(default)s)")
+    up.add_argument("--no-router", action="store_true",
+                    help="do not start a router; connect the services to --connect instead")
+    up.add_argument("--world", help="world name (launch/worlds/NAME.toml) or TOML path")
+    up.add_argument("--map", help="a ROS map_server YAML to simulate instead of a world")
+    up.add_argument("--spawn", type=_triple, help="spawn pose X,Y,THETA (m, m, rad)")
+    up.add_argument("--rtf", type=float, help="sim real-time factor (default 1.0)")
+    up.add_argument("--seed", type=int, help="sim noise seed")
+    up.add_argument("--only", nargs="+", metavar="SERVICE", help="start only these services")
+    up.add_argument("--ready-timeout", type=float, default=20.0,
+                    help="seconds to wait for every service to come up (default: %(default)s)")
+    up.add_argument("--max-restarts", type=int, default=5,
+                    help="restarts per service before giving up (default: %(default)s)")
+    up.set_defaults(func=cmd_up)
+
+    st = add("status", "list the services alive in the namespace (from liveliness tokens)")
+    st.add_argument("--timeout", type=float, default=1.0, help="seconds to wait for replies")
+    st.set_defaults(func=cmd_status)
+
+    ec = add("echo", "print the messages on a key as JSON lines")
+    ec.add_argument("key", help="key relative to the namespace (pose) or full (tb3/**)")
+    ec.add_argument("--count", type=int, default=0, help="exit after N messages")
+    ec.add_argument("--timeout", type=float, default=0.0, help="exit after S seconds")
+    ec.add_argument("--arrays", action="store_true", help="print arrays in full")
+    ec.set_defaults(func=cmd_echo)
+
+    go = add("goal", "send a navigation goal")
+    go.add_argument("x", type=float, help="goal x in the map frame (m)")
+    go.add_argument("y", type=float, help="goal y in the map frame (m)")
+    go.add_argument("--theta", type=float, default=None, help="goal heading (rad); default any")
+    go.add_argument("--id", default=None, help="goal id (default: a fresh one)")
+    go.add_argument("--planner", choices=m.PLANNERS, default=None)
+    go.add_argument("--heuristic", choices=m.HEURISTICS, default=None)
+    go.add_argument("--wait", action="store_true", help="follow the goal's status to its end")
+    go.add_argument("--timeout", type=float, default=300.0,
+                    help="with --wait: give up after S seconds (default: %(default)s)")
+    go.set_defaults(func=cmd_goal)
+
+    ca = add("cancel", "cancel the active goal (or the goal --id)")
+    ca.add_argument("--id", default=None)
+    ca.set_defaults(func=cmd_cancel)
+
+    try:
+        from launch import demo
+    except ImportError:
+        pass
+    else:
+        dm = add("demo", "run the whole stack, send a goal, print a summary")
+        demo.add_arguments(dm)
+        dm.set_defaults(func=demo.cmd_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command == "up":
+        # `--ns` on `up` overrides the profile's namespace only when given explicitly.
+        given = argv if argv is not None else sys.argv[1:]
+        explicit = any(a == "--ns" or a.startswith("--ns=") for a in given)
+        args.ns_override = args.ns if explicit else None
+    setup_logging(args.log_level)
+    sys.exit(args.func(args))
+
+
+if __name__ == "__main__":
+    main()
