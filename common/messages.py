@@ -322,7 +322,12 @@ def _to_plain(msg: Any) -> dict[str, Any]:
 
 def encode(msg: Any) -> bytes:
     """Pack a message as MessagePack (string keys, arrays as dtype/shape/data maps)."""
-    return msgpack.packb(_to_plain(msg), use_bin_type=True)
+    cls = type(msg)
+    fast = _FAST_ENCODERS.get(cls) or _compile_fast(cls)[1]
+    plain = fast(msg)
+    if plain is None:  # something unusual (a None, a list of messages): the generic path
+        plain = _to_plain(msg)
+    return _packb(plain, use_bin_type=True)
 
 
 def _jsonable(value: Any) -> Any:
@@ -427,6 +432,125 @@ def _from_plain(cls: type, obj: Any, where: str) -> Any:
     return cls(**kwargs)
 
 
+
+# --------------------------------------------------------------------------------------------
+# Fast paths. For each message class a straight-line decoder and encoder are generated from the
+# same field specs. The decoder only accepts the common, fully valid shape of a message (floats
+# as floats, exact dtypes) and returns _SLOW on anything else, so that the generic `_from_plain`
+# above decides, and words, every error: the fast path can never accept what it would reject.
+# --------------------------------------------------------------------------------------------
+
+_SLOW = object()
+_packb = msgpack.packb
+_min_reduce = np.minimum.reduce
+_FAST_DECODERS: dict[type, Any] = {}
+_FAST_ENCODERS: dict[type, Any] = {}
+
+
+def _f4_ok_posinf(arr: np.ndarray) -> bool:
+    # np.minimum propagates NaN, and a -inf is the minimum when present: one cheap pass.
+    if arr.size == 0:
+        return True
+    low = float(_min_reduce(arr, axis=None))
+    return low == low and low != -math.inf
+
+
+def _f4_ok_finite(arr: np.ndarray) -> bool:
+    return math.isfinite(float(np.add.reduce(arr, axis=None, dtype=np.float64)))
+
+
+def _f8_ok_finite(arr: np.ndarray) -> bool:
+    return bool(np.isfinite(arr).all())
+
+
+def _compile_fast(cls: type) -> tuple[Any, Any]:
+    fields = _fields_of(cls)
+    env: dict[str, Any] = {"_SLOW": _SLOW, "cls": cls, "frombuffer": np.frombuffer,
+                           "MAX": MAX_ARRAY_ELEMENTS, "ndarray": np.ndarray,
+                           "f4_posinf": _f4_ok_posinf, "f4_finite": _f4_ok_finite,
+                           "f8_finite": _f8_ok_finite}
+    dec = ["def fast_decode(obj):", "    g = obj.get"]
+    enc = ["def fast_encode(msg):", "    out = {}"]
+    for i, f in enumerate(fields):
+        v = f"v{i}"
+        dec.append(f"    {v} = g({f.name!r})")
+        enc.append(f"    x = msg.{f.name}")
+        if f.optional or not f.required:
+            dec.append(f"    if {v} is None:")
+            dec.append(f"        {v} = {f.default!r}")
+            dec.append("    else:")
+            ind = "        "
+            enc.append("    if x is not None:")
+            eind = "        "
+        else:
+            ind = "    "
+            eind = "    "
+            enc.append("    if x is None: return None")
+        if f.kind == _K_FLOAT:
+            dec.append(f"{ind}if type({v}) is not float or {v} - {v} != 0.0: return _SLOW")
+            enc.append(f"{eind}out[{f.name!r}] = float(x)")
+        elif f.kind in (_K_INT, _K_STR):
+            t = "int" if f.kind == _K_INT else "str"
+            dec.append(f"{ind}if type({v}) is not {t}: return _SLOW")
+            if f.choices is not None:
+                env[f"C{i}"] = f.choices
+                dec.append(f"{ind}if {v} not in C{i}: return _SLOW")
+            enc.append(f"{eind}out[{f.name!r}] = x")
+        elif f.kind == _K_LIST:
+            return _compile_generic(cls)
+        else:
+            spec = f.spec
+            env[f"DT{i}"] = spec.np_dtype
+            size = spec.np_dtype.itemsize
+            nd = len(spec.shape)
+            dec += [f"{ind}if type({v}) is not dict: return _SLOW",
+                    f"{ind}sh = {v}.get('shape'); d = {v}.get('data')",
+                    f"{ind}if {v}.get('dtype') != {spec.dtype!r} or type(d) is not bytes "
+                    f"or type(sh) is not list or len(sh) != {nd}: return _SLOW"]
+            count = "1"
+            for k, want in enumerate(spec.shape):
+                dec.append(f"{ind}n{k} = sh[{k}]")
+                if want is None:
+                    dec.append(f"{ind}if type(n{k}) is not int or n{k} < 0: return _SLOW")
+                else:
+                    dec.append(f"{ind}if type(n{k}) is not int or n{k} != {want}: return _SLOW")
+                count += f" * n{k}"
+            dec += [f"{ind}cnt = {count}",
+                    f"{ind}if cnt > MAX or len(d) != cnt * {size}: return _SLOW",
+                    f"{ind}{v} = frombuffer(d, dtype=DT{i})"]
+            if nd != 1:
+                dec.append(f"{ind}{v} = {v}.reshape(sh)")
+            if spec.np_dtype.kind == "f":
+                check = ("f4_posinf" if spec.allow_posinf else "f4_finite") if size == 4 \
+                    else "f8_finite"
+                if spec.allow_posinf and size != 4:  # pragma: no cover - no such field yet
+                    return _compile_generic(cls)
+                dec.append(f"{ind}if not {check}({v}): return _SLOW")
+            enc += [f"{eind}if type(x) is not ndarray or x.dtype != DT{i} "
+                    f"or not x.flags.c_contiguous: return None",
+                    f"{eind}out[{f.name!r}] = {{'dtype': {spec.dtype!r}, 'shape': list(x.shape), "
+                    f"'data': x.tobytes()}}"]
+    dec.append("    return cls(" + ", ".join(f"v{i}" for i in range(len(fields))) + ")")
+    enc.append("    return out")
+    exec("\n".join(dec), env)  # noqa: S102 - code generated from our own dataclass specs
+    exec("\n".join(enc), env)  # noqa: S102
+    _FAST_DECODERS[cls] = env["fast_decode"]
+    _FAST_ENCODERS[cls] = env["fast_encode"]
+    return env["fast_decode"], env["fast_encode"]
+
+
+def _compile_generic(cls: type) -> tuple[Any, Any]:
+    def fast_decode(obj: dict[str, Any]) -> Any:
+        return _SLOW
+
+    def fast_encode(msg: Any) -> None:
+        return None
+
+    _FAST_DECODERS[cls] = fast_decode
+    _FAST_ENCODERS[cls] = fast_encode
+    return fast_decode, fast_encode
+
+
 M = TypeVar("M")
 
 
@@ -449,6 +573,11 @@ def decode(cls: type[M], payload: bytes | bytearray | memoryview) -> M:
             raise MessageError(f"{name}: payload is not MessagePack ({type(exc).__name__}: "
                                f"{exc})") from None
     try:
+        if type(obj) is dict:
+            fast = _FAST_DECODERS.get(cls) or _compile_fast(cls)[0]
+            msg = fast(obj)
+            if msg is not _SLOW:
+                return msg
         return _from_plain(cls, obj, name)
     except MessageError:
         raise

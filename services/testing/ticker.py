@@ -1,5 +1,5 @@
 """`ticker`: publishes a Pose2D on `<ns>/test/ticker` every `period_s` of wall time, and echoes
-every Twist it gets on `<ns>/test/echo_in` to `<ns>/test/echo_out`. It exercises the runtime:
+every Pose2D it gets on `<ns>/test/echo_in` to `<ns>/test/echo_out`. It exercises the runtime:
 a run loop, a subscription that drops bad input, a publisher, the liveliness token."""
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ class TickerNode:
         self.svc = svc
         self.out = svc.publisher(f"{svc.ns}/test/ticker")
         self.echo = svc.publisher(f"{svc.ns}/test/echo_out")
-        svc.subscribe(f"{svc.ns}/test/echo_in", m.Twist, self.echo.put)
+        svc.subscribe(f"{svc.ns}/test/echo_in", m.Pose2D, self.echo.put)
         self.count = 0
 
     def run(self) -> None:

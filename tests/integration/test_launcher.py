@@ -87,15 +87,15 @@ def test_kill_9_restarts_the_service_and_its_token_returns(stack):
 @pytest.mark.timeout(60)
 def test_garbage_on_an_input_key_leaves_the_service_running(stack):
     launcher, session, _ = stack
-    echoed = Recorder(session, f"{NS}/test/echo_out", m.Twist)
-    garbage = [b"", b"\xc1", b"not msgpack at all", m.encode(m.Pose2D(0.0, 1.0, 2.0, 3.0)),
+    echoed = Recorder(session, f"{NS}/test/echo_out", m.Pose2D)
+    garbage = [b"", b"\xc1", b"not msgpack at all", m.encode(m.Twist(0.0, 1.0, 2.0)),
                b"\x81\xa5stamp\xa3bad", b'{"stamp": NaN}', b"\xcb\x7f\xf8\x00\x00\x00\x00\x00\x00"]
     for payload in garbage:
         session.put(f"{NS}/test/echo_in", payload)
     time.sleep(0.3)
-    session.put(f"{NS}/test/echo_in", m.encode(m.Twist(stamp=1.0, v=0.1, w=0.2)))
+    session.put(f"{NS}/test/echo_in", m.encode(m.Pose2D(stamp=1.0, x=0.1, y=0.2, theta=0.3)))
     got = echoed.wait_for(timeout_s=5)
-    assert got is not None and got.v == pytest.approx(0.1)
+    assert got is not None and got.x == pytest.approx(0.1)
     assert "ticker" in alive_services(session, NS)
     assert any("lt/test/echo_in: dropped message" in line for line in launcher.output)
     assert not any("restarting" in line for line in launcher.output)
