@@ -72,7 +72,9 @@ def cmd_up(args: argparse.Namespace) -> int:
     endpoint = args.listen if not args.no_router else (args.connect or [DEFAULT_ENDPOINT])[0]
     opts = LaunchOptions(endpoint=endpoint, start_router=not args.no_router,
                          zenoh_config=args.zenoh_config, ns=args.ns_override,
-                         service_args={"sim": sim_args}, initial_pose=initial_pose,
+                         service_args={"sim": sim_args,
+                                       "viz": ["--save", args.record] if args.record else []},
+                         initial_pose=initial_pose,
                          ready_timeout_s=args.ready_timeout, max_restarts=args.max_restarts,
                          log_level=args.log_level, only=args.only)
     return Launcher(profile, opts).run()
@@ -257,6 +259,8 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--spawn", type=_triple, help="spawn pose X,Y,THETA (m, m, rad)")
     up.add_argument("--rtf", type=float, help="sim real-time factor (default 1.0)")
     up.add_argument("--seed", type=int, help="sim noise seed")
+    up.add_argument("--record", metavar="FILE.rrd",
+                    help="have the viz service save its rerun recording to FILE.rrd")
     up.add_argument("--only", nargs="+", metavar="SERVICE", help="start only these services")
     up.add_argument("--ready-timeout", type=float, default=20.0,
                     help="seconds to wait for every service to come up (default: %(default)s)")
