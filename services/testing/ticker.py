@@ -1,6 +1,8 @@
 """`ticker`: publishes a Pose2D on `<ns>/test/ticker` every `period_s` of wall time, and echoes
-every Pose2D it gets on `<ns>/test/echo_in` to `<ns>/test/echo_out`. It exercises the runtime:
-a run loop, a subscription that drops bad input, a publisher, the liveliness token."""
+every Pose2D it gets on `<ns>/test/echo_in` to `<ns>/test/echo_out`, and publishes a Clock on
+`<ns>/test/sim_tick` every `sim_period_s` of sim time (driven by `<ns>/clock`). It exercises the
+runtime: a run loop, a sim-clock timer, a subscription that drops bad input, a publisher, the
+liveliness token."""
 
 from __future__ import annotations
 
@@ -14,9 +16,12 @@ from common.runtime import Service, ServiceSpec, main_for
 @dataclass(frozen=True)
 class TickerConfig:
     period_s: float = 0.05
+    sim_period_s: float = 0.5
 
     def __post_init__(self) -> None:
         require(self.period_s > 0, "ticker.period_s", f"must be > 0, got {self.period_s}")
+        require(self.sim_period_s > 0, "ticker.sim_period_s",
+                f"must be > 0, got {self.sim_period_s}")
 
 
 class TickerNode:
@@ -26,6 +31,8 @@ class TickerNode:
         self.echo = svc.publisher(f"{svc.ns}/test/echo_out")
         svc.subscribe(f"{svc.ns}/test/echo_in", m.Pose2D, self.echo.put)
         self.count = 0
+        self.sim_tick = svc.publisher(f"{svc.ns}/test/sim_tick")
+        svc.every(svc.config.sim_period_s, lambda stamp: self.sim_tick.put(m.Clock(stamp=stamp)))
 
     def run(self) -> None:
         while not self.svc.stopping.wait(self.svc.config.period_s):
