@@ -1,0 +1,67 @@
+"""The `[localization]` table: initial pose, noise model, gate, timing. Validated once."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from common.config import require
+
+_W = "localization"
+
+
+@dataclass(frozen=True)
+class LocalizationConfig:
+    # Initial belief (map frame); `--initial-pose X,Y,THETA` overrides the three means.
+    initial_x_m: float = 0.0
+    initial_y_m: float = 0.0
+    initial_theta_rad: float = 0.0
+    initial_sigma_xy_m: float = 0.05
+    initial_sigma_theta_rad: float = 0.05
+
+    # Process noise (models.process_noise): each wheel's measured travel over a step has variance
+    # wheel_noise_m2_per_m * |travel| + wheel_noise_floor_m2_per_s * dt. The default matches the
+    # sim's encoders (sim.odom.wheel_noise_m2_per_m); the floor only matters at rest.
+    wheel_separation_m: float = 0.160
+    wheel_noise_m2_per_m: float = 2e-5
+    wheel_noise_floor_m2_per_s: float = 1e-8
+
+    # Landmark sensor noise, matching the sim's defaults (sim.landmarks.range_sigma_m,
+    # sim.landmarks.bearing_sigma_rad in services/sim/config.py).
+    range_sigma_m: float = 0.05
+    bearing_sigma_rad: float = 0.02
+
+    # Mahalanobis gate: chi-square quantile (2 dof) at this probability.
+    gate_probability: float = 0.99
+
+    # Timing: a gap between odometry stamps longer than this is clamped (and logged).
+    max_dt_s: float = 1.0
+    # An observation stamped this much before the filter's time is still used as if current;
+    # older ones are dropped as stale.
+    max_observation_age_s: float = 0.1
+    # Odometry stamps that go back by more than this mean the sim restarted: re-anchor time.
+    restart_backjump_s: float = 1.0
+    # How long the start-up `get` of the landmark map waits (wall time, I/O only).
+    landmark_map_timeout_s: float = 2.0
+
+    def __post_init__(self) -> None:
+        for name in ("initial_x_m", "initial_y_m", "initial_theta_rad"):
+            value = getattr(self, name)
+            require(math.isfinite(value), f"{_W}.{name}", f"must be finite, got {value}")
+        for name in ("initial_sigma_xy_m", "initial_sigma_theta_rad", "wheel_separation_m",
+                     "range_sigma_m", "bearing_sigma_rad", "max_dt_s", "restart_backjump_s",
+                     "landmark_map_timeout_s"):
+            value = getattr(self, name)
+            require(math.isfinite(value) and value > 0, f"{_W}.{name}",
+                    f"must be > 0, got {value}")
+        for name in ("wheel_noise_m2_per_m", "wheel_noise_floor_m2_per_s",
+                     "max_observation_age_s"):
+            value = getattr(self, name)
+            require(math.isfinite(value) and value >= 0, f"{_W}.{name}",
+                    f"must be >= 0, got {value}")
+        require(self.wheel_noise_m2_per_m > 0 or self.wheel_noise_floor_m2_per_s > 0,
+                f"{_W}.wheel_noise_m2_per_m",
+                "and wheel_noise_floor_m2_per_s cannot both be 0 (the filter would trust odometry "
+                "blindly)")
+        require(0.0 < self.gate_probability < 1.0, f"{_W}.gate_probability",
+                f"must be in (0, 1), got {self.gate_probability}")

@@ -1,0 +1,358 @@
+"""EKF localization core: filterpy's ExtendedKalmanFilter with the models of `models`.
+
+Two layers, both pure (numpy and filterpy only; no Zenoh, no threads, no clock):
+
+* `PoseFilter`: the filter algebra on the state [x, y, gamma]. ``predict(v, w, dt)`` sets
+  filterpy's ``F`` (= A) and ``Q`` for the step and runs ``ExtendedKalmanFilter.predict``, whose
+  ``predict_x`` we override with the nonlinear motion model f(x, u) (filterpy's default is the
+  linear ``F x + B u``). ``update(landmark, range, bearing)`` gates one observation by its
+  Mahalanobis distance ``d2 = y^T S^-1 y`` (chi-square, 2 dof) and passes it to
+  ``ExtendedKalmanFilter.update`` with ``residual=`` wrapping the bearing residual to (-pi, pi]
+  (filterpy's default residual is a plain subtraction). filterpy's update uses the Joseph form
+  ``P = (I - KH) P (I - KH)^T + K R K^T``. Sequential per-landmark updates (independent
+  measurement noise makes them equal to one stacked update, and they gate one by one).
+* `Localizer`: what the node feeds it, with time as an argument. Predict on each odometry
+  message over the dt between stamps (skip dt <= 0 and out-of-order stamps, clamp gaps longer
+  than ``max_dt_s``, re-anchor when stamps jump back as after a sim restart); match
+  observations to the landmark map by id; an observation stamped after the filter's time waits
+  for the odometry that reaches its stamp, so the filter predicts exactly to the observation
+  time, updates, then predicts on to the odometry stamp.
+
+The maths of the models and their Jacobians is in `services.localization.models`.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+
+from common.geometry import wrap_angle
+from services.localization import models
+from services.localization.config import LocalizationConfig
+
+MIN_RANGE_M = 1e-3
+"""A landmark predicted closer than this gives no usable bearing (H is singular): skip it."""
+MAX_PENDING_SCANS = 8
+"""Observation batches waiting for odometry to reach their stamp; older ones are dropped."""
+
+
+class UnicycleEKF(ExtendedKalmanFilter):
+    """filterpy's EKF whose state prediction is the nonlinear unicycle step f(x, u).
+
+    ``predict(u)`` with ``u = (v_mps, w_radps, dt_s)``: filterpy then propagates
+    ``P = F P F^T + Q`` with the ``F`` and ``Q`` the caller set for this step.
+    """
+
+    def predict_x(self, u: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
+        v, w, dt = u
+        x = self.x
+        x[0, 0], x[1, 0], x[2, 0] = models.motion(x[0, 0], x[1, 0], x[2, 0], v, w, dt)
+
+
+def _given(_x: np.ndarray, value: np.ndarray) -> np.ndarray:
+    """HJacobian / Hx for filterpy: return the H or h(x) already computed at this x for gating."""
+    return value
+
+
+def _wrapped_residual(z: np.ndarray, hx: np.ndarray) -> np.ndarray:
+    """z - h(x) with the bearing residual wrapped to (-pi, pi]."""
+    y = z - hx
+    y[1, 0] = wrap_angle(y[1, 0])
+    return y
+
+
+class Verdict(enum.Enum):
+    ACCEPTED = "accepted"
+    REJECTED = "rejected"          # failed the Mahalanobis gate: an outlier
+    DEGENERATE = "degenerate"      # landmark on top of the robot, or S not positive definite
+
+
+class PoseFilter:
+    """The EKF on [x, y, gamma]: predict with measured (v, w), update with range-bearing."""
+
+    def __init__(self, config: LocalizationConfig, x: float | None = None,
+                 y: float | None = None, theta: float | None = None) -> None:
+        self.config = config
+        self.gate_d2 = models.gate_threshold(config.gate_probability)
+        self.ekf = UnicycleEKF(dim_x=3, dim_z=2)
+        self.ekf.R = np.diag([config.range_sigma_m ** 2, config.bearing_sigma_rad ** 2])
+        self._P0 = np.diag([config.initial_sigma_xy_m ** 2, config.initial_sigma_xy_m ** 2,
+                            config.initial_sigma_theta_rad ** 2])
+        self._H = np.empty((2, 3))
+        self._hx = np.empty((2, 1))
+        self._z = np.empty((2, 1))
+        self.last_d2 = math.nan
+        self.reset(config.initial_x_m if x is None else x,
+                   config.initial_y_m if y is None else y,
+                   config.initial_theta_rad if theta is None else theta)
+
+    def reset(self, x: float, y: float, theta: float, cov: np.ndarray | None = None) -> None:
+        """Re-initialise the belief at (x, y, theta) with `cov` (default: the configured P0)."""
+        self.ekf.x = np.array([[x], [y], [wrap_angle(theta)]], dtype=float)
+        self.ekf.P = np.array(self._P0 if cov is None else cov, dtype=float)
+
+    # -- the two steps --------------------------------------------------------------------------
+
+    def predict(self, v_mps: float, w_radps: float, dt_s: float) -> bool:
+        """Propagate the belief by (v, w) over dt; False (belief untouched) if it went non-finite."""
+        ekf, cfg = self.ekf, self.config
+        gamma = ekf.x[2, 0]
+        x_before, p_before = ekf.x.copy(), ekf.P
+        models.motion_jacobian(gamma, v_mps, dt_s, out=ekf.F)
+        var_r, var_l = models.wheel_travel_variances(
+            v_mps, w_radps, dt_s, cfg.wheel_separation_m, cfg.wheel_noise_m2_per_m,
+            cfg.wheel_noise_floor_m2_per_s)
+        models.process_noise(gamma, var_r, var_l, cfg.wheel_separation_m, out=ekf.Q)
+        ekf.predict(u=(v_mps, w_radps, dt_s))
+        if not (np.isfinite(ekf.x).all() and np.isfinite(ekf.P).all()):
+            ekf.x, ekf.P = x_before, p_before
+            return False
+        return True
+
+    def update(self, x_l: float, y_l: float, range_m: float, bearing_rad: float) -> Verdict:
+        """Fuse one range-bearing observation of the landmark at (x_l, y_l), if it passes the gate.
+
+        The gate: ``d2 = y^T S^-1 y <= chi2_2(p)`` with ``y = [r - r_hat, wrap(b - b_hat)]`` and
+        ``S = H P H^T + R``; `last_d2` keeps the value for the caller.
+        """
+        ekf = self.ekf
+        x, y, gamma = ekf.x[0, 0], ekf.x[1, 0], ekf.x[2, 0]
+        r_hat, b_hat = models.observe(x, y, gamma, x_l, y_l)
+        if r_hat < MIN_RANGE_M:
+            return Verdict.DEGENERATE
+        H = models.observation_jacobian(x, y, x_l, y_l, out=self._H)
+        S = H @ ekf.P @ H.T + ekf.R
+        e0, e1 = range_m - r_hat, wrap_angle(bearing_rad - b_hat)
+        det = S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0]
+        if not (det > 0.0 and S[0, 0] > 0.0):
+            return Verdict.DEGENERATE
+        # y^T S^-1 y for a 2x2 S, in closed form.
+        d2 = (S[1, 1] * e0 * e0 - (S[0, 1] + S[1, 0]) * e0 * e1 + S[0, 0] * e1 * e1) / det
+        self.last_d2 = d2
+        if not d2 <= self.gate_d2:
+            return Verdict.REJECTED
+        self._z[0, 0], self._z[1, 0] = range_m, bearing_rad
+        self._hx[0, 0], self._hx[1, 0] = r_hat, b_hat
+        x_before, p_before = ekf.x, ekf.P
+        ekf.update(self._z, _given, _given, args=(H,), hx_args=(self._hx,),
+                   residual=_wrapped_residual)
+        ekf.x[2, 0] = wrap_angle(ekf.x[2, 0])
+        ekf.P = 0.5 * (ekf.P + ekf.P.T)
+        if not (np.isfinite(ekf.x).all() and np.isfinite(ekf.P).all()):
+            ekf.x, ekf.P = x_before, p_before
+            return Verdict.DEGENERATE
+        return Verdict.ACCEPTED
+
+    # -- the belief ------------------------------------------------------------------------------
+
+    @property
+    def pose(self) -> tuple[float, float, float]:
+        x = self.ekf.x
+        return float(x[0, 0]), float(x[1, 0]), float(x[2, 0])
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """A copy of P (3x3 over x, y, theta)."""
+        return self.ekf.P.copy()
+
+
+class OdomOutcome(enum.Enum):
+    FIRST = "first"                # the first stamp: time anchored, nothing to integrate yet
+    PREDICTED = "predicted"
+    CLAMPED = "clamped"            # a gap longer than max_dt_s: predicted over max_dt_s only
+    RESTARTED = "restarted"        # stamps jumped back (sim restart): time re-anchored
+    DUPLICATE = "duplicate"        # dt == 0: skipped
+    OUT_OF_ORDER = "out_of_order"  # dt < 0: skipped
+    NON_FINITE = "non_finite"      # the step would have produced NaN/inf: skipped
+
+    @property
+    def publishes(self) -> bool:
+        """Whether the node publishes a pose after this outcome."""
+        return self in (OdomOutcome.FIRST, OdomOutcome.PREDICTED, OdomOutcome.CLAMPED,
+                        OdomOutcome.RESTARTED)
+
+
+@dataclass
+class Observation:
+    """One range-bearing observation of landmark `id` (robot frame)."""
+
+    id: int
+    range_m: float
+    bearing_rad: float
+
+
+@dataclass
+class ObservationReport:
+    """What became of one batch of observations (counts), as the node logs it."""
+
+    accepted: int = 0
+    rejected: int = 0
+    degenerate: int = 0
+    invalid: int = 0               # range <= 0
+    stale: int = 0                 # stamped too long before the filter's time
+    pending: int = 0               # waiting for odometry to reach their stamp
+    unknown_ids: list[int] = field(default_factory=list)
+
+    def add(self, other: ObservationReport) -> None:
+        self.accepted += other.accepted
+        self.rejected += other.rejected
+        self.degenerate += other.degenerate
+        self.invalid += other.invalid
+        self.stale += other.stale
+        self.pending += other.pending
+        self.unknown_ids.extend(other.unknown_ids)
+
+
+@dataclass
+class Counters:
+    """Running totals since start (the node logs them periodically)."""
+
+    predicts: int = 0
+    skipped_odom: int = 0
+    clamped: int = 0
+    observations: ObservationReport = field(default_factory=ObservationReport)
+
+
+class Localizer:
+    """The localization service's logic: odometry stamps, landmark map, pending observations."""
+
+    def __init__(self, config: LocalizationConfig) -> None:
+        self.config = config
+        self.filter = PoseFilter(config)
+        self.landmarks: dict[int, tuple[float, float]] | None = None
+        self.stamp: float | None = None
+        """The time of the current belief (the last odometry stamp integrated)."""
+        self._pending: list[tuple[float, list[Observation]]] = []
+        self.counters = Counters()
+
+    def set_landmark_map(self, landmarks: Mapping[int, tuple[float, float]]) -> None:
+        self.landmarks = {int(i): (float(x), float(y)) for i, (x, y) in landmarks.items()}
+
+    def reset(self, x: float, y: float, theta: float) -> None:
+        """Re-initialise at (x, y, theta) with the configured covariance; time is kept."""
+        self.filter.reset(x, y, theta)
+        self._pending.clear()
+
+    # -- odometry ------------------------------------------------------------------------------
+
+    def on_odom(self, stamp: float, v_mps: float, w_radps: float) -> OdomOutcome:
+        """Predict from the last odometry stamp to `stamp` with the measured (v, w).
+
+        (v, w) are what the encoders measured over the interval ending at `stamp`, so they drive
+        the whole interval; pending observations inside it are fused at their own stamps.
+        """
+        cfg = self.config
+        if self.stamp is None:
+            self.stamp = stamp
+            self._fuse_pending_until(stamp, v_mps, w_radps, split=False)
+            return OdomOutcome.FIRST
+        dt = stamp - self.stamp
+        if dt < -cfg.restart_backjump_s:
+            self.stamp = stamp
+            self._pending.clear()
+            return OdomOutcome.RESTARTED
+        if dt < 0.0:
+            self.counters.skipped_odom += 1
+            return OdomOutcome.OUT_OF_ORDER
+        if dt == 0.0:
+            self.counters.skipped_odom += 1
+            return OdomOutcome.DUPLICATE
+        if dt > cfg.max_dt_s:
+            if not self.filter.predict(v_mps, w_radps, cfg.max_dt_s):
+                self.counters.skipped_odom += 1
+                return OdomOutcome.NON_FINITE
+            self.stamp = stamp
+            self.counters.predicts += 1
+            self.counters.clamped += 1
+            self._fuse_pending_until(stamp, v_mps, w_radps, split=False)
+            return OdomOutcome.CLAMPED
+        ok = self._fuse_pending_until(stamp, v_mps, w_radps, split=True)
+        if ok and stamp > self.stamp:
+            ok = self.filter.predict(v_mps, w_radps, stamp - self.stamp)
+        if not ok:
+            self.counters.skipped_odom += 1
+            return OdomOutcome.NON_FINITE
+        self.stamp = stamp
+        self.counters.predicts += 1
+        return OdomOutcome.PREDICTED
+
+    def _fuse_pending_until(self, stamp: float, v_mps: float, w_radps: float,
+                            split: bool) -> bool:
+        """Fuse the pending batches stamped at or before `stamp`.
+
+        With `split`, predict to each batch's stamp first (exact timing); without (first stamp,
+        clamped gap), a batch is fused at the current time if young enough, else it is stale.
+        """
+        if not self._pending:
+            return True
+        due = [p for p in self._pending if p[0] <= stamp]
+        if not due:
+            return True
+        self._pending = [p for p in self._pending if p[0] > stamp]
+        for obs_stamp, batch in sorted(due, key=lambda p: p[0]):
+            report = ObservationReport()
+            if split and self.stamp is not None and obs_stamp > self.stamp:
+                if not self.filter.predict(v_mps, w_radps, obs_stamp - self.stamp):
+                    return False
+                self.stamp = obs_stamp
+            if split or stamp - obs_stamp <= self.config.max_observation_age_s:
+                self._fuse(batch, report)
+            else:
+                report.stale += len(batch)
+            self.counters.observations.add(report)
+        return True
+
+    # -- observations --------------------------------------------------------------------------
+
+    def on_landmarks(self, stamp: float, observations: Iterable[Observation]
+                     ) -> ObservationReport:
+        """Fuse a batch of observations stamped `stamp` now, or hold it until odometry reaches it."""
+        batch = list(observations)
+        report = ObservationReport()
+        if self.stamp is None or stamp > self.stamp:
+            self._pending.append((stamp, batch))
+            report.pending = len(batch)
+            if len(self._pending) > MAX_PENDING_SCANS:
+                _, dropped = self._pending.pop(0)
+                report.stale += len(dropped)
+        elif self.stamp - stamp <= self.config.max_observation_age_s:
+            self._fuse(batch, report)
+        else:
+            report.stale = len(batch)
+        self.counters.observations.add(ObservationReport(
+            accepted=report.accepted, rejected=report.rejected, degenerate=report.degenerate,
+            invalid=report.invalid, stale=report.stale, unknown_ids=list(report.unknown_ids)))
+        return report
+
+    def _fuse(self, batch: list[Observation], report: ObservationReport) -> None:
+        for ob in batch:
+            if not (ob.range_m > 0.0 and math.isfinite(ob.range_m)
+                    and math.isfinite(ob.bearing_rad)):
+                report.invalid += 1
+                continue
+            where = None if self.landmarks is None else self.landmarks.get(ob.id)
+            if where is None:
+                report.unknown_ids.append(ob.id)
+                continue
+            verdict = self.filter.update(where[0], where[1], ob.range_m, ob.bearing_rad)
+            if verdict is Verdict.ACCEPTED:
+                report.accepted += 1
+            elif verdict is Verdict.REJECTED:
+                report.rejected += 1
+            else:
+                report.degenerate += 1
+
+    # -- the belief ------------------------------------------------------------------------------
+
+    @property
+    def pose(self) -> tuple[float, float, float]:
+        return self.filter.pose
+
+    @property
+    def covariance(self) -> np.ndarray:
+        return self.filter.covariance
