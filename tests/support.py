@@ -212,3 +212,69 @@ def wait_until(predicate: Callable[[], bool], timeout_s: float, poll_s: float = 
             return True
         time.sleep(poll_s)
     return predicate()
+
+
+class Stack:
+    """A whole navstack started through the launcher (`python -m launch up`) on a free port,
+    observed from a client session; `goal()` sends one and returns its measured Summary."""
+
+    def __init__(self, world: str | None = None, rtf: float = 4.0, profile: str = "headless",
+                 extra: Sequence[str] = (), ready_timeout_s: float = 90.0) -> None:
+        from common.keys import Keys
+        from launch.demo import Run
+
+        self.endpoint = endpoint_for(free_port())
+        args = ["up", "--profile", profile, "--listen", self.endpoint, "--rtf", str(rtf)]
+        if world:
+            args += ["--world", world]
+        self.launcher = ServiceProcess("launch", None, [*args, *extra])
+        self.session: zenoh.Session | None = None
+        self.subs: list[Any] = []
+        try:
+            if not self.launcher.wait_for_output("ready:", ready_timeout_s):
+                raise RuntimeError("the stack did not come up:\n" + self.launcher.text()[-4000:])
+            self.session = client(self.endpoint)
+            self.keys = Keys("tb3")
+            self.run = Run()
+            self.subs = self.run.subscribe(self.session, self.keys)
+            wait_until(lambda: bool(self.run.poses) and self.run.clock > 0, 20)
+        except BaseException:
+            self.close()
+            raise
+
+    def put_goal(self, goal: m.Goal) -> float:
+        """Put a goal (MessagePack); the sim time it was sent at."""
+        assert self.session is not None
+        start = self.run.clock
+        self.session.put(self.keys.goal, m.encode(goal))
+        return start
+
+    def wait_end(self, goal_id: str, timeout_s: float) -> m.NavStatus | None:
+        wait_until(lambda: self.run.final_state(goal_id) is not None, timeout_s, 0.05)
+        return self.run.final_state(goal_id)
+
+    def goal(self, x: float, y: float, theta: float | None = None, goal_id: str | None = None,
+             timeout_s: float = 120.0):
+        from launch.demo import summarise
+
+        goal = m.Goal(x=x, y=y, theta=theta, id=goal_id or f"t-{time.monotonic_ns()}")
+        start = self.put_goal(goal)
+        self.wait_end(goal.id, timeout_s)
+        time.sleep(0.2)
+        return summarise(self.run, goal, start)
+
+    def truth(self) -> m.Pose2D | None:
+        with self.run.lock:
+            return self.run.truth[-1] if self.run.truth else None
+
+    def close(self) -> None:
+        for s in self.subs:
+            try:
+                s.undeclare()
+            except Exception:
+                pass
+        self.subs = []
+        if self.session is not None:
+            self.session.close()
+            self.session = None
+        self.launcher.stop(grace_s=15)
