@@ -1,0 +1,150 @@
+"""Controller configuration: one frozen dataclass, read from the `[controller]` profile table.
+
+Defaults suit a TurtleBot3 Burger (ARCHITECTURE.md, "The robot"): 0.22 m/s, 2.84 rad/s,
+footprint radius 0.105 m. Every value is validated once, at start-up, with the key's name.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+from common.config import require
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    rate_hz: float = 20.0
+    """Control rate in sim time: one Twist on `<ns>/cmd_vel` per period while a path is active."""
+    status_rate_hz: float = 2.0
+    """NavStatus `following` rate while a goal is active (sim time)."""
+
+    # -- lookahead ---------------------------------------------------------------------------
+    lookahead_m: float = 0.3
+    """Fixed lookahead distance, used when `lookahead_time_s` is 0."""
+    lookahead_time_s: float = 1.4
+    """Velocity-scaled lookahead L = |v| * lookahead_time_s (0.31 m at 0.22 m/s), clamped to
+    [min_lookahead_m, max_lookahead_m]; 0 disables scaling."""
+    min_lookahead_m: float = 0.15
+    max_lookahead_m: float = 0.35
+
+    # -- limits --------------------------------------------------------------------------------
+    max_speed_mps: float = 0.22
+    max_angular_rps: float = 2.84
+    max_accel_mps2: float = 2.5
+    max_angular_accel_rps2: float = 3.2
+
+    # -- regulation ----------------------------------------------------------------------------
+    rotate_to_heading_threshold_rad: float = math.pi / 4.0
+    """Rotate in place when the carrot is more than this off the heading (45 deg)."""
+    rotate_to_heading_exit_rad: float = 0.15
+    """... and keep rotating until it is within this (hysteresis: drive off nearly aligned)."""
+    rotate_gain_per_s: float = 6.0
+    """Proportional gain of in-place rotation near the target heading (w = gain * error)."""
+    min_turning_radius_m: float = 0.4
+    """Curvature regulation: below this radius of curvature, v scales with radius/this."""
+    min_regulated_speed_mps: float = 0.05
+    """Floor of the curvature and obstacle regulation (never crawl slower than this)."""
+    approach_distance_m: float = 0.4
+    """Slow down linearly over the last approach_distance_m of the path ..."""
+    min_approach_speed_mps: float = 0.05
+    """... but not below this."""
+    corner_angle_rad: float = 0.35
+    """A path vertex turning more than this (20 deg, measured over corner_window_m either side)
+    is a corner: the carrot stops at it instead of cutting across (planner paths are a few
+    straight segments whose vertices graze inflated obstacles)."""
+    corner_window_m: float = 0.15
+    corner_release_m: float = 0.02
+    """The carrot moves past a corner once the robot is within this of it (along the path)."""
+    corner_slowdown_distance_m: float = 0.25
+    """Slow down linearly over the last corner_slowdown_distance_m before a corner ..."""
+    min_corner_speed_mps: float = 0.08
+    """... but not below this."""
+    obstacle_slowdown_distance_m: float = 0.4
+    """Slow down when a scan return in the corridor ahead is closer than this to the footprint."""
+    min_obstacle_speed_mps: float = 0.06
+
+    # -- goal ----------------------------------------------------------------------------------
+    goal_tolerance_m: float = 0.10
+    """Success: position within this of the goal (judged on `<ns>/pose`)."""
+    yaw_tolerance_rad: float = 0.10
+    """Success: heading within this of the goal heading, when the goal has one."""
+    goal_stop_distance_m: float = 0.03
+    """Stop translating when this close to the goal (or when the goal is passed within
+    goal_tolerance_m): aims tighter than the tolerance so ground truth also ends within it."""
+    yaw_stop_tolerance_rad: float = 0.04
+    """Final alignment aims at this, tighter than yaw_tolerance_rad, for the same reason."""
+
+    # -- safety --------------------------------------------------------------------------------
+    footprint_radius_m: float = 0.105
+    stop_margin_m: float = 0.05
+    """Stop when a scan return ahead is inside the footprint plus this margin."""
+    blocked_timeout_s: float = 5.0
+    """`failed` when the way ahead stays blocked this long (sim time)."""
+    pose_timeout_s: float = 0.25
+    """Zero Twist while the pose is older than this (sim time)."""
+    pose_outage_timeout_s: float = 30.0
+    """`failed` when no fresh pose arrives for this long (longer than the progress limit, so a
+    restarted localization can resume the goal)."""
+    scan_timeout_s: float = 1.0
+    """A scan older than this is not used for slow-down or stopping."""
+    progress_distance_m: float = 0.2
+    progress_timeout_s: float = 10.0
+    """`failed` unless the robot moves progress_distance_m within progress_timeout_s."""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            require(math.isfinite(value), f"controller.{f.name}", f"must be finite, got {value}")
+        positive = ("rate_hz", "status_rate_hz", "lookahead_m", "min_lookahead_m",
+                    "max_lookahead_m", "max_speed_mps", "max_angular_rps", "max_accel_mps2",
+                    "max_angular_accel_rps2", "rotate_gain_per_s", "min_turning_radius_m",
+                    "corner_angle_rad", "corner_window_m", "goal_tolerance_m",
+                    "yaw_tolerance_rad", "goal_stop_distance_m",
+                    "yaw_stop_tolerance_rad", "footprint_radius_m", "pose_timeout_s",
+                    "pose_outage_timeout_s", "scan_timeout_s", "progress_distance_m",
+                    "progress_timeout_s", "blocked_timeout_s")
+        for name in positive:
+            value = getattr(self, name)
+            require(value > 0.0, f"controller.{name}", f"must be > 0, got {value}")
+        non_negative = ("lookahead_time_s", "min_regulated_speed_mps", "approach_distance_m",
+                        "min_approach_speed_mps", "corner_release_m",
+                        "corner_slowdown_distance_m", "min_corner_speed_mps",
+                        "obstacle_slowdown_distance_m",
+                        "min_obstacle_speed_mps", "stop_margin_m")
+        for name in non_negative:
+            value = getattr(self, name)
+            require(value >= 0.0, f"controller.{name}", f"must be >= 0, got {value}")
+        require(self.min_lookahead_m <= self.max_lookahead_m, "controller.min_lookahead_m",
+                f"must be <= max_lookahead_m ({self.max_lookahead_m}), got {self.min_lookahead_m}")
+        require(self.min_lookahead_m <= self.lookahead_m <= self.max_lookahead_m,
+                "controller.lookahead_m",
+                f"must lie in [min_lookahead_m, max_lookahead_m] = [{self.min_lookahead_m}, "
+                f"{self.max_lookahead_m}], got {self.lookahead_m}")
+        require(0.0 < self.rotate_to_heading_threshold_rad < math.pi,
+                "controller.rotate_to_heading_threshold_rad",
+                f"must lie in (0, pi), got {self.rotate_to_heading_threshold_rad}")
+        require(0.0 < self.rotate_to_heading_exit_rad <= self.rotate_to_heading_threshold_rad,
+                "controller.rotate_to_heading_exit_rad",
+                "must lie in (0, rotate_to_heading_threshold_rad], got "
+                f"{self.rotate_to_heading_exit_rad}")
+        for name in ("min_regulated_speed_mps", "min_approach_speed_mps",
+                     "min_corner_speed_mps", "min_obstacle_speed_mps"):
+            value = getattr(self, name)
+            require(value <= self.max_speed_mps, f"controller.{name}",
+                    f"must be <= max_speed_mps ({self.max_speed_mps}), got {value}")
+        require(self.goal_stop_distance_m <= self.goal_tolerance_m,
+                "controller.goal_stop_distance_m",
+                f"must be <= goal_tolerance_m ({self.goal_tolerance_m}), got "
+                f"{self.goal_stop_distance_m}")
+        require(self.yaw_stop_tolerance_rad <= self.yaw_tolerance_rad,
+                "controller.yaw_stop_tolerance_rad",
+                f"must be <= yaw_tolerance_rad ({self.yaw_tolerance_rad}), got "
+                f"{self.yaw_stop_tolerance_rad}")
+        require(self.pose_timeout_s < self.pose_outage_timeout_s, "controller.pose_timeout_s",
+                f"must be < pose_outage_timeout_s ({self.pose_outage_timeout_s}), got "
+                f"{self.pose_timeout_s}")
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.rate_hz

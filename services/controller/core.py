@@ -1,0 +1,537 @@
+"""Regulated pure pursuit: the path follower of the controller, as plain numpy.
+
+The algorithm follows Nav2's Regulated Pure Pursuit controller (Macenski, Singh, Martin, Gines,
+"Regulated Pure Pursuit for Robot Path Tracking", Autonomous Robots 47, 2023), on top of the
+classic pure pursuit of Coulter ("Implementation of the Pure Pursuit Path Tracking Algorithm",
+CMU-RI-TR-92-01, 1992).
+
+Pure pursuit. The robot at pose (x, y, theta) chases a *carrot*: the point where the circle of
+radius L (the lookahead) around the robot leaves the path, ahead of the robot's projection on the
+path. With the carrot at (x_c, y_c) in the robot frame, the circular arc through the robot
+tangent to its heading and through the carrot has curvature
+
+    kappa = 2 * y_c / (x_c^2 + y_c^2)                                           (1)
+
+and a unicycle follows it with w = v * kappa.
+
+Regulation (what makes it "regulated"):
+
+* velocity-scaled lookahead: L = clamp(|v| * t_L, L_min, L_max), short (tight tracking) when
+  slow, longer (smooth) when fast;
+* curvature heuristic: on tight arcs, radius r = 1/|kappa| below r_min, v <- v * r / r_min, so
+  the robot slows into corners instead of cutting them;
+* approach scaling: over the last d_a of the path, v <- v * d_remaining / d_a (floored), so it
+  arrives slowly and stops precisely;
+* proximity scaling: a scan return in the corridor ahead at clearance c from the footprint edge
+  gives v <- v_max * (c - margin) / (d_o - margin) (floored), so it slows near obstacles;
+* rotate to heading: when the carrot is more than 45 deg off the heading, turn in place
+  (w only) until it is nearly ahead, then drive; at the goal, turn in place to the goal heading;
+* limits: |v| <= v_max, |w| <= w_max (v reduced to keep the curvature), and acceleration limits
+  |dv| <= a_max * dt, |dw| <= alpha_max * dt from the previous command (dt between stamps).
+
+Safety, judged on sim-time stamps only: a stale pose stops the robot; a return inside the
+footprint plus a margin in the direction of motion stops it, and `failed` if it stays so for
+`blocked_timeout_s`; no progress (0.2 m in 10 s) is `failed`. Safety stops are immediate (a zero
+command, not acceleration-limited).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from common.geometry import wrap_angle
+from services.controller.config import ControllerConfig
+
+FOLLOWING = "following"
+SUCCEEDED = "succeeded"
+FAILED = "failed"
+IDLE = "idle"
+
+# Failure names (Command.failure); the reason text says the numbers.
+BLOCKED = "blocked"
+NO_PROGRESS = "no_progress"
+NO_POSE = "no_pose"
+
+_EPS = 1e-9
+
+
+@dataclass(frozen=True)
+class Command:
+    """One control output: the Twist to send and the state of the goal.
+
+    `mode` says what the follower is doing (track, rotate, align, blocked, no_pose, stopped,
+    idle); `failure` names the failure when `state` is failed.
+    """
+
+    v: float
+    w: float
+    state: str
+    reason: str = ""
+    distance_remaining: float = 0.0
+    mode: str = "idle"
+    failure: str = ""
+
+
+# --------------------------------------------------------------------------------------------
+# The path
+# --------------------------------------------------------------------------------------------
+
+
+class PolylinePath:
+    """A path as a polyline with arc-length bookkeeping.
+
+    Consecutive duplicate points are dropped. Segment i runs from `points[i]` to
+    `points[i + 1]`; `cum[i]` is the arc length at `points[i]`.
+    """
+
+    def __init__(self, poses: np.ndarray) -> None:
+        pts = np.asarray(poses, dtype=float).reshape(-1, 2)
+        if len(pts) == 0:
+            raise ValueError("a path needs at least one pose")
+        keep = np.ones(len(pts), dtype=bool)
+        keep[1:] = np.hypot(*(np.diff(pts, axis=0).T)) > 1e-6
+        self.points = pts[keep]
+        self.seg = np.diff(self.points, axis=0)
+        self.seg_len = np.hypot(self.seg[:, 0], self.seg[:, 1]) if len(self.seg) else np.zeros(0)
+        self.cum = np.concatenate(([0.0], np.cumsum(self.seg_len)))
+        self.length = float(self.cum[-1])
+
+    def turn_angles(self, window_m: float) -> np.ndarray:
+        """Turn angle at each interior vertex, between the path's directions over `window_m`
+        before and after it (so a dense staircase of grid steps reads as nearly straight)."""
+        out = np.zeros(max(len(self.points) - 2, 0))
+        for i in range(1, len(self.points) - 1):
+            a, _ = self.point_at(self.cum[i] - window_m)
+            c, _ = self.point_at(self.cum[i] + window_m)
+            d_in, d_out = self.points[i] - a, c - self.points[i]
+            out[i - 1] = abs(math.atan2(d_in[0] * d_out[1] - d_in[1] * d_out[0],
+                                        float(d_in @ d_out)))
+        return out
+
+    def corners(self, angle_rad: float, window_m: float) -> np.ndarray:
+        """Arc lengths of the vertices turning more than `angle_rad` (the corners), ascending.
+
+        Of consecutive corner vertices closer than `window_m` (one bend drawn as several grid
+        steps) only the first is kept.
+        """
+        cand = self.cum[1:-1][self.turn_angles(window_m) > angle_rad]
+        kept: list[float] = []
+        for c in cand:
+            if not kept or c - kept[-1] > window_m:
+                kept.append(float(c))
+        return np.array(kept)
+
+    @property
+    def goal(self) -> np.ndarray:
+        return self.points[-1]
+
+    @property
+    def n_segments(self) -> int:
+        return len(self.seg)
+
+    def final_direction(self) -> np.ndarray | None:
+        """Unit direction of the last segment (None for a single-point path)."""
+        if self.n_segments == 0:
+            return None
+        return self.seg[-1] / self.seg_len[-1]
+
+    def point_at(self, s: float) -> tuple[np.ndarray, int]:
+        """The point at arc length s (clamped) and its segment index."""
+        if self.n_segments == 0:
+            return self.points[0].copy(), 0
+        s = min(max(s, 0.0), self.length)
+        i = int(np.clip(np.searchsorted(self.cum, s, side="right") - 1, 0, self.n_segments - 1))
+        t = (s - self.cum[i]) / self.seg_len[i]
+        return self.points[i] + t * self.seg[i], i
+
+    def project(self, p: np.ndarray, s_from: float, window_m: float) -> tuple[float, np.ndarray]:
+        """Closest point of the path to p with arc length in [s_from, s_from + window_m].
+
+        Searching forward only (from the progress already made) keeps a path that passes near
+        itself from pulling the robot back to an earlier part. Returns (s, point).
+        """
+        if self.n_segments == 0:
+            return 0.0, self.points[0].copy()
+        _, i0 = self.point_at(s_from)
+        i1 = int(np.searchsorted(self.cum, s_from + window_m, side="right"))
+        i1 = min(max(i1, i0 + 1), self.n_segments)
+        a, d, ln = self.points[i0:i1], self.seg[i0:i1], self.seg_len[i0:i1]
+        t = np.einsum("ij,ij->i", p - a, d) / (ln * ln)
+        t_min = np.zeros_like(t)
+        t_min[0] = (s_from - self.cum[i0]) / ln[0]  # not behind s_from on its own segment
+        t = np.clip(t, np.clip(t_min, 0.0, 1.0), 1.0)
+        q = a + t[:, None] * d
+        k = int(np.argmin(np.hypot(q[:, 0] - p[0], q[:, 1] - p[1])))
+        return float(self.cum[i0 + k] + t[k] * ln[k]), q[k]
+
+
+def lookahead_point(path: PolylinePath, p: np.ndarray, lookahead_m: float, s: float,
+                    s_end: float | None = None) -> np.ndarray:
+    """The carrot: where the circle |x - p| = L leaves the path between arc lengths s and s_end.
+
+    On segment a -> b with a inside the circle and b outside, the crossing is a + t (b - a) with
+    t the larger root of |a - p + t (b - a)|^2 = L^2. When the robot is farther than L from the
+    path the carrot is its projection (it heads back to the path); when the path up to `s_end`
+    (default: its end) lies inside the circle the carrot is the point at `s_end` (the next
+    corner, or the goal).
+    """
+    end = path.length if s_end is None else min(max(s_end, s), path.length)
+    q, i = path.point_at(s)
+    if float(np.hypot(*(q - p))) >= lookahead_m:
+        return q
+    end_point, i_end = path.point_at(end)
+    a = q
+    for j in range(i, i_end + 1 if path.n_segments else 0):
+        b = end_point if j == i_end else path.points[j + 1]
+        if float(np.hypot(*(b - p))) >= lookahead_m:
+            d = b - a
+            f = a - p
+            qa = float(d @ d)
+            qb = 2.0 * float(f @ d)
+            qc = float(f @ f) - lookahead_m * lookahead_m
+            disc = max(qb * qb - 4.0 * qa * qc, 0.0)
+            t = (-qb + math.sqrt(disc)) / (2.0 * qa) if qa > _EPS else 1.0
+            return a + min(max(t, 0.0), 1.0) * d
+        a = b
+    return end_point
+
+
+# --------------------------------------------------------------------------------------------
+# The regulation maths (free functions, testable alone)
+# --------------------------------------------------------------------------------------------
+
+
+def lookahead_distance(speed_mps: float, cfg: ControllerConfig) -> float:
+    """L = clamp(|v| * lookahead_time_s, min_lookahead_m, max_lookahead_m); fixed when t = 0."""
+    if cfg.lookahead_time_s <= 0.0:
+        return cfg.lookahead_m
+    return min(max(abs(speed_mps) * cfg.lookahead_time_s, cfg.min_lookahead_m),
+               cfg.max_lookahead_m)
+
+
+def to_robot_frame(pose_xytheta: tuple[float, float, float], point: np.ndarray) -> np.ndarray:
+    """A world point in the frame of pose (x, y, theta): R(-theta) (point - (x, y))."""
+    x, y, th = pose_xytheta
+    c, s = math.cos(th), math.sin(th)
+    dx, dy = float(point[0]) - x, float(point[1]) - y
+    return np.array([c * dx + s * dy, -s * dx + c * dy])
+
+
+def curvature(carrot_robot: np.ndarray) -> float:
+    """Curvature of the arc tangent to the heading through the carrot: 2 y / (x^2 + y^2), eq (1)."""
+    x, y = float(carrot_robot[0]), float(carrot_robot[1])
+    d2 = x * x + y * y
+    return 0.0 if d2 < _EPS else 2.0 * y / d2
+
+
+def curvature_scale(kappa: float, cfg: ControllerConfig) -> float:
+    """Curvature heuristic: r / r_min when the turning radius r = 1/|kappa| is below r_min."""
+    r = 1.0 / abs(kappa) if abs(kappa) > _EPS else math.inf
+    return min(1.0, r / cfg.min_turning_radius_m)
+
+
+def approach_speed(distance_remaining_m: float, v_mps: float, cfg: ControllerConfig) -> float:
+    """Approach scaling: v * d / d_a over the last d_a metres, floored at min_approach_speed."""
+    if cfg.approach_distance_m <= 0.0 or distance_remaining_m >= cfg.approach_distance_m:
+        return v_mps
+    scaled = v_mps * distance_remaining_m / cfg.approach_distance_m
+    return min(v_mps, max(scaled, cfg.min_approach_speed_mps))
+
+
+def obstacle_speed(clearance_m: float, cfg: ControllerConfig) -> float:
+    """Proximity scaling: speed allowed with a return `clearance_m` beyond the footprint edge.
+
+    v_max * (c - margin) / (d_o - margin) between the stop margin and the slow-down distance,
+    floored at min_obstacle_speed (the stop itself is `collision_imminent`'s job).
+    """
+    d_o, margin = cfg.obstacle_slowdown_distance_m, cfg.stop_margin_m
+    if not math.isfinite(clearance_m) or clearance_m >= d_o or d_o <= margin:
+        return cfg.max_speed_mps
+    ratio = (clearance_m - margin) / (d_o - margin)
+    return max(cfg.max_speed_mps * ratio, cfg.min_obstacle_speed_mps)
+
+
+def corner_speed(distance_to_corner_m: float, cfg: ControllerConfig) -> float:
+    """Speed allowed `distance_to_corner_m` before a corner: v_max * d / d_c, floored."""
+    d_c = cfg.corner_slowdown_distance_m
+    if not math.isfinite(distance_to_corner_m) or distance_to_corner_m >= d_c:
+        return cfg.max_speed_mps
+    return max(cfg.max_speed_mps * max(distance_to_corner_m, 0.0) / d_c, cfg.min_corner_speed_mps)
+
+
+def regulated_linear_velocity(kappa: float, distance_remaining_m: float, clearance_m: float,
+                              cfg: ControllerConfig, distance_to_corner_m: float = math.inf
+                              ) -> float:
+    """The regulated forward speed: v_max under the curvature, proximity, corner and approach
+    rules (each a cap; the tightest wins)."""
+    v = cfg.max_speed_mps
+    v_curv = v * curvature_scale(kappa, cfg)
+    v = min(v, max(v_curv, cfg.min_regulated_speed_mps))
+    v = min(v, obstacle_speed(clearance_m, cfg), corner_speed(distance_to_corner_m, cfg))
+    return approach_speed(distance_remaining_m, v, cfg)
+
+
+def rotate_to_heading(angle_error_rad: float, cfg: ControllerConfig) -> float:
+    """Angular speed to turn in place by `angle_error_rad` without overshoot.
+
+    |w| = min(w_max, sqrt(2 * 0.8 alpha_max |e|), k |e|): the square root is the speed from which
+    the angular acceleration limit (with a 20 % reserve for the discrete control) still stops the
+    turn at e = 0; the proportional term settles the last few degrees.
+    """
+    e = abs(angle_error_rad)
+    w = min(cfg.max_angular_rps, math.sqrt(2.0 * 0.8 * cfg.max_angular_accel_rps2 * e),
+            cfg.rotate_gain_per_s * e)
+    return math.copysign(w, angle_error_rad)
+
+
+def limit_acceleration(v: float, w: float, v_prev: float, w_prev: float, dt_s: float,
+                       cfg: ControllerConfig) -> tuple[float, float]:
+    """Clamp (v, w) to within a_max * dt and alpha_max * dt of the previous command."""
+    dv = cfg.max_accel_mps2 * dt_s
+    dw = cfg.max_angular_accel_rps2 * dt_s
+    return (min(max(v, v_prev - dv), v_prev + dv), min(max(w, w_prev - dw), w_prev + dw))
+
+
+def _corridor(points: np.ndarray | None, direction: float, cfg: ControllerConfig
+              ) -> np.ndarray:
+    """Returns in the corridor swept by the footprint plus margin, ahead in `direction` (+-1)."""
+    if points is None or len(points) == 0:
+        return np.zeros((0, 2))
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    half_width = cfg.footprint_radius_m + cfg.stop_margin_m
+    ahead = (pts[:, 0] * direction > 0.0) & (np.abs(pts[:, 1]) < half_width)
+    return pts[ahead]
+
+
+def forward_clearance(points: np.ndarray | None, direction: float, cfg: ControllerConfig
+                      ) -> float:
+    """Distance from the footprint edge to the nearest return in the corridor ahead (inf if none).
+
+    Points are lidar returns (x, y) in the robot frame; the corridor is |y| < r + margin on the
+    side of motion (x > 0 forward, x < 0 backward).
+    """
+    ahead = _corridor(points, direction, cfg)
+    if len(ahead) == 0:
+        return math.inf
+    return float(np.min(np.hypot(ahead[:, 0], ahead[:, 1]))) - cfg.footprint_radius_m
+
+
+def collision_imminent(points: np.ndarray | None, direction: float, cfg: ControllerConfig
+                       ) -> tuple[bool, float]:
+    """(True, clearance) when a return ahead lies inside the footprint plus the stop margin."""
+    clearance = forward_clearance(points, direction, cfg)
+    return clearance < cfg.stop_margin_m, clearance
+
+
+# --------------------------------------------------------------------------------------------
+# The follower
+# --------------------------------------------------------------------------------------------
+
+
+class PathFollower:
+    """Follows one path at a time: `set_path`, then `compute` on every control tick.
+
+    `compute(pose, stamp, scan_points, pose_stamp)` returns the Command for sim time `stamp`;
+    acceleration limits apply from the previous command over the dt between stamps. A terminal
+    command (succeeded / failed) leaves the follower idle.
+    """
+
+    def __init__(self, config: ControllerConfig) -> None:
+        self.cfg = config
+        self.path: PolylinePath | None = None
+        self._corners = np.zeros(0)
+        self.goal_theta: float | None = None
+        self._reset_motion()
+        self._reset_goal_timers()
+
+    # -- lifecycle ------------------------------------------------------------------------------
+
+    @property
+    def active(self) -> bool:
+        return self.path is not None
+
+    def set_path(self, poses: np.ndarray, goal_theta: float | None = None,
+                 keep_progress: bool = False) -> None:
+        """Follow `poses` ([n, 2] world x, y) to its last point, then align to `goal_theta`.
+
+        `keep_progress` (a replan of the same goal) keeps the progress and blocked timers and
+        the current velocity, so replanning can neither hide a stall nor jerk the robot.
+        """
+        self.path = PolylinePath(poses)
+        self._corners = self.path.corners(self.cfg.corner_angle_rad, self.cfg.corner_window_m)
+        self.goal_theta = None if goal_theta is None else wrap_angle(goal_theta)
+        self._s = 0.0
+        self._rotating = False
+        self._xy_reached = False
+        if not keep_progress:
+            self._reset_motion()
+            self._reset_goal_timers()
+
+    def clear(self) -> None:
+        """Drop the path (cancel, preemption): the follower is idle."""
+        self.path = None
+        self.goal_theta = None
+        self._reset_motion()
+        self._reset_goal_timers()
+
+    def _reset_motion(self) -> None:
+        self._v_prev = 0.0
+        self._w_prev = 0.0
+        self._s = 0.0
+        self._rotating = False
+        self._xy_reached = False
+
+    def _reset_goal_timers(self) -> None:
+        self._last_stamp: float | None = None
+        self._progress_ref: tuple[float, float] | None = None
+        self._progress_t = 0.0
+        self._blocked_since: float | None = None
+        self._outage_since: float | None = None
+        self._remaining = math.inf
+
+    # -- helpers ---------------------------------------------------------------------------------
+
+    def _dt(self, stamp: float) -> float:
+        """dt since the last compute; a clock that jumped back (sim restart) re-arms the timers."""
+        last = self._last_stamp
+        self._last_stamp = stamp
+        if last is None:
+            return self.cfg.period_s
+        dt = stamp - last
+        if dt < -_EPS:
+            self._progress_ref = None
+            self._blocked_since = None
+            self._outage_since = None
+            return self.cfg.period_s
+        return min(dt, 1.0)
+
+    def _finish(self, state: str, reason: str = "", failure: str = "") -> Command:
+        remaining = 0.0 if state == SUCCEEDED else self._remaining
+        self.clear()
+        return Command(0.0, 0.0, state, reason, remaining if math.isfinite(remaining) else 0.0,
+                       "stopped", failure)
+
+    def _stop(self, reason: str, mode: str) -> Command:
+        """An immediate zero command while the goal stays active."""
+        self._v_prev = 0.0
+        self._w_prev = 0.0
+        remaining = self._remaining if math.isfinite(self._remaining) else 0.0
+        return Command(0.0, 0.0, FOLLOWING, reason, remaining, mode)
+
+    def _command(self, v: float, w: float, dt: float, mode: str, reason: str = "") -> Command:
+        v, w = limit_acceleration(v, w, self._v_prev, self._w_prev, dt, self.cfg)
+        self._v_prev, self._w_prev = v, w
+        return Command(v, w, FOLLOWING, reason, self._remaining, mode)
+
+    # -- the control step ------------------------------------------------------------------------
+
+    def compute(self, pose_xytheta: tuple[float, float, float] | None, stamp: float,
+                scan_points_robot_frame: np.ndarray | None = None,
+                pose_stamp: float | None = None) -> Command:
+        """The command at sim time `stamp` for the robot at `pose_xytheta` (map frame).
+
+        `pose_stamp` is when the pose was estimated (None: at `stamp`); a missing pose or one
+        older than `pose_timeout_s` gives a zero command, and `failed` after
+        `pose_outage_timeout_s`. `scan_points_robot_frame` ([k, 2], or None when no recent scan)
+        drives the proximity slow-down and the collision stop.
+        """
+        cfg = self.cfg
+        if self.path is None:
+            return Command(0.0, 0.0, IDLE)
+        dt = self._dt(stamp)
+
+        # Pose watchdog (sim time).
+        age = math.inf if pose_xytheta is None else (
+            0.0 if pose_stamp is None else stamp - pose_stamp)
+        if not (-cfg.pose_timeout_s <= age <= cfg.pose_timeout_s):
+            if self._outage_since is None:
+                self._outage_since = (pose_stamp if pose_stamp is not None and 0.0 <= age
+                                      < math.inf else stamp)
+            outage = stamp - self._outage_since
+            self._progress_ref = None  # an outage is not a stall: restart the progress window
+            self._blocked_since = None
+            if outage >= cfg.pose_outage_timeout_s:
+                return self._finish(FAILED, f"no pose from localization for {outage:.1f} s",
+                                    NO_POSE)
+            return self._stop(f"waiting for a fresh pose (none for {outage:.2f} s)", NO_POSE)
+        self._outage_since = None
+
+        x, y, th = pose_xytheta
+        p = np.array([x, y], dtype=float)
+        path = self.path
+        goal = path.goal
+
+        # Where are we on the path?
+        window = 2.0 * cfg.max_lookahead_m + cfg.max_speed_mps * 2.0
+        self._s, q = path.project(p, self._s, window)
+        d_goal = float(np.hypot(*(goal - p)))
+        self._remaining = max(path.length - self._s, d_goal)
+
+        # Goal: stop translating when close (or passed), then align, then succeed.
+        u = path.final_direction()
+        passed = u is not None and float((p - goal) @ u) >= 0.0
+        if not self._xy_reached:
+            if d_goal <= cfg.goal_stop_distance_m or (passed and d_goal <= cfg.goal_tolerance_m):
+                self._xy_reached = True
+        elif d_goal > cfg.goal_tolerance_m:
+            self._xy_reached = False  # the estimate moved away (EKF correction): go back
+        if self._xy_reached:
+            self._remaining = d_goal
+            if self.goal_theta is None:
+                return self._finish(SUCCEEDED)
+            err = wrap_angle(self.goal_theta - th)
+            if abs(err) <= cfg.yaw_stop_tolerance_rad:
+                return self._finish(SUCCEEDED)
+            return self._command(0.0, rotate_to_heading(err, cfg), dt, "align",
+                                 "aligning to the goal heading")
+
+        # Progress watchdog: 0.2 m within 10 s (sim time).
+        if self._progress_ref is None or math.hypot(x - self._progress_ref[0],
+                                                    y - self._progress_ref[1]) \
+                >= cfg.progress_distance_m:
+            self._progress_ref = (x, y)
+            self._progress_t = stamp
+        elif stamp - self._progress_t >= cfg.progress_timeout_s:
+            moved = math.hypot(x - self._progress_ref[0], y - self._progress_ref[1])
+            return self._finish(FAILED, f"no progress: moved {moved:.2f} m in "
+                                f"{stamp - self._progress_t:.1f} s", NO_PROGRESS)
+
+        # Pure pursuit towards the carrot.
+        ahead = self._corners[self._corners > self._s + cfg.corner_release_m]
+        s_corner = float(ahead[0]) if len(ahead) else path.length
+        lookahead = lookahead_distance(self._v_prev, cfg)
+        carrot = to_robot_frame(pose_xytheta,
+                                lookahead_point(path, p, lookahead, self._s, s_corner))
+        angle = math.atan2(carrot[1], carrot[0])
+        if self._rotating:
+            self._rotating = abs(angle) > cfg.rotate_to_heading_exit_rad
+        else:
+            self._rotating = abs(angle) > cfg.rotate_to_heading_threshold_rad
+        if self._rotating:
+            self._blocked_since = None  # turning in place is always safe for a round robot
+            return self._command(0.0, rotate_to_heading(angle, cfg), dt, "rotate",
+                                 "rotating towards the path")
+
+        kappa = curvature(carrot)
+        blocked, clearance = collision_imminent(scan_points_robot_frame, 1.0, cfg)
+        if blocked:
+            if self._blocked_since is None:
+                self._blocked_since = stamp
+            held = stamp - self._blocked_since
+            if held >= cfg.blocked_timeout_s:
+                return self._finish(FAILED, f"blocked: obstacle {max(clearance, 0.0):.2f} m "
+                                    f"ahead of the footprint for {held:.1f} s", BLOCKED)
+            return self._stop(f"blocked: obstacle {max(clearance, 0.0):.2f} m ahead of the "
+                              "footprint", BLOCKED)
+        self._blocked_since = None
+
+        to_corner = s_corner - self._s if len(ahead) else math.inf
+        v = regulated_linear_velocity(kappa, self._remaining, clearance, cfg, to_corner)
+        w = v * kappa
+        if abs(w) > cfg.max_angular_rps:  # keep the arc: slow down rather than turn wider
+            v = cfg.max_angular_rps / abs(kappa)
+            w = math.copysign(cfg.max_angular_rps, w)
+        return self._command(v, w, dt, "track")
