@@ -1,0 +1,351 @@
+"""The planner's core: occupancy grid -> configuration space -> A*/Dijkstra -> world path.
+
+Pure: numpy and the compiled kernels of `services.planner.search`; no Zenoh, no threads, no
+clock. Time enters only through the caller's stopwatch (``elapsed_s``) and cancel check, the
+way Nav2's ``createPlan(start, goal, cancel_checker)`` gets them.
+
+Pipeline (`Planner`, built once per map):
+
+1. **Obstacles.** Cells with value >= 50 are obstacles; unknown cells (-1) are obstacles too
+   unless ``unknown_is_free``.
+2. **Configuration space.** For a disc robot, the robot's centre may stand in a cell only if the
+   cell centre is farther than ``inflation_radius_m`` (robot radius + safety margin, 0.105 +
+   0.05 m by default) from every obstacle cell centre. The clearance d(v) of each cell is an
+   exact Euclidean distance transform (Felzenszwalb & Huttenlocher 2012), so inflation is
+   ``blocked = d <= inflation_radius_m``.
+3. **Clearance cost** (optional, like Nav2's inflation layer): each move into a free cell v is
+   charged ``step * (1 + p(v))`` with ``p(v) = cost_weight * exp(-(d(v) - inflation_radius_m) /
+   cost_decay_m)``, so paths keep away from walls where that is cheap. ``cost_weight = 0``
+   (default) is the paper's pure shortest path.
+4. **Goals and start.** A goal in a blocked cell snaps to the nearest free cell centre within
+   ``goal_tolerance_m``, as in the paper; farther than that it is rejected with the reason (outside
+   the map, inside an obstacle / the inflated zone / unknown space, and how far the nearest free
+   cell is). The start (the robot) snaps likewise.
+5. **Search.** A* or Dijkstra (`services.planner.search`), after a constant-time check that both
+   cells lie in the same connected component (else `NoPath` at once).
+6. **Path.** Cell centres in world coordinates, the last one replaced by the goal itself (when it
+   was not snapped), then greedy line-of-sight shortcutting that never touches a blocked cell.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from common import grid as gridlib
+from common.messages import OccupancyGrid
+from services.planner import search as k
+from services.planner.config import PlannerConfig
+
+SLICE_EXPANSIONS = 1 << 14
+"""Nodes expanded between two checks of the time limit and the cancel request."""
+
+
+# ------------------------------------------------------------------------------------------
+# Typed failures: str(error) is the reason a user reads in NavStatus.
+# ------------------------------------------------------------------------------------------
+
+class PlanningError(Exception):
+    """A plan that could not be made; ``str(err)`` says why, for a person to act on."""
+
+    state = "rejected"
+    """The NavStatus state this failure ends a goal with."""
+
+
+class GoalOutsideMap(PlanningError):
+    pass
+
+
+class GoalInObstacle(PlanningError):
+    pass
+
+
+class StartOutsideMap(PlanningError):
+    pass
+
+
+class StartInObstacle(PlanningError):
+    pass
+
+
+class NoPath(PlanningError):
+    state = "no_path"
+
+
+class PlanTimeout(PlanningError):
+    state = "no_path"
+
+
+class PlanCanceled(PlanningError):
+    """The caller's cancel check fired (a newer goal preempted this one)."""
+
+    state = "canceled"
+
+
+# ------------------------------------------------------------------------------------------
+# Results
+# ------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class SearchResult:
+    """A path between two cells: (row, col) of every cell, cost in cells, nodes expanded."""
+
+    cells: np.ndarray
+    cost_cells: float
+    expanded: int
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """A world path from the robot to the goal, with what the Path message reports."""
+
+    poses: np.ndarray
+    """[n, 2] world (x, y): the start cell's centre first, the goal (or its snap) last."""
+    cells: np.ndarray
+    """[m, 2] (row, col) of the grid path before shortcutting."""
+    planner: str
+    heuristic: str
+    """The heuristic used; "none" for Dijkstra."""
+    expanded: int
+    length_m: float
+    """Length of the `poses` polyline."""
+    cost_m: float
+    """Search cost of the grid path in metres (its length when cost_weight is 0)."""
+    plan_ms: float
+    """Time from the caller's stopwatch (0 when none was given)."""
+    start_snap_m: float
+    goal_snap_m: float
+
+
+def polyline_length(points: np.ndarray) -> float:
+    if len(points) < 2:
+        return 0.0
+    return float(np.hypot(*np.diff(points, axis=0).T).sum())
+
+
+def distance_to_polyline(points: np.ndarray, x: float, y: float) -> float:
+    """Shortest distance from (x, y) to a polyline of [n, 2] points (a point when n == 1)."""
+    p = np.asarray(points, dtype=float)
+    if len(p) == 1:
+        return float(math.hypot(x - p[0, 0], y - p[0, 1]))
+    a, b = p[:-1], p[1:]
+    ab = b - a
+    denom = np.einsum("ij,ij->i", ab, ab)
+    t = np.where(denom > 0, np.einsum("ij,ij->i", np.array([x, y]) - a, ab) /
+                 np.where(denom > 0, denom, 1.0), 0.0)
+    t = np.clip(t, 0.0, 1.0)
+    closest = a + t[:, None] * ab
+    return float(np.min(np.hypot(closest[:, 0] - x, closest[:, 1] - y)))
+
+
+# ------------------------------------------------------------------------------------------
+# The planner
+# ------------------------------------------------------------------------------------------
+
+class Planner:
+    """A* / Dijkstra on the configuration space of one occupancy grid.
+
+    Build once per map (the distance transforms, components and search workspace are computed
+    here), then call `plan` per goal. Not thread-safe: one plan at a time per instance.
+    """
+
+    def __init__(self, grid: OccupancyGrid, config: PlannerConfig | None = None) -> None:
+        self.grid = grid
+        self.config = cfg = config or PlannerConfig()
+        res = grid.resolution
+        data = np.asarray(grid.data)
+        self.height, self.width = h, w = data.shape
+        self.obstacle = gridlib.occupied_mask(grid, unknown_is_occupied=not cfg.unknown_is_free)
+        self.clearance_m = k.distance_transform(self.obstacle) * res
+        """Distance from each cell centre to the nearest obstacle cell centre (m)."""
+        self.blocked = self.clearance_m <= cfg.inflation_radius_m
+        """The configuration-space obstacles: obstacles grown by the inflation radius."""
+        free = ~self.blocked
+        self.free_distance_m = k.distance_transform(free) * res
+        """Distance from each cell centre to the nearest free cell centre (m), for reasons."""
+        self.has_free = bool(free.any())
+
+        worst_cost = float(free.sum()) * k.SQRT2 * (1.0 + cfg.cost_weight)
+        if worst_cost >= k.F_MAX_CELLS:
+            raise ValueError(f"grid of {h} x {w} cells with cost_weight {cfg.cost_weight:g}: a "
+                             f"path could cost up to {worst_cost:.3g} cells, more than the "
+                             f"search key holds ({k.F_MAX_CELLS:.3g})")
+        self._w2 = w + 2
+        padded = np.ones((h + 2, w + 2), np.uint8)
+        padded[1:-1, 1:-1] = self.blocked
+        self._blocked_flat = padded.ravel()
+        self.use_penalty = cfg.cost_weight > 0.0
+        penalty = np.zeros((h + 2, w + 2), np.float64)
+        if self.use_penalty:
+            excess_m = np.maximum(self.clearance_m - cfg.inflation_radius_m, 0.0)
+            penalty[1:-1, 1:-1] = np.where(
+                free, cfg.cost_weight * np.exp(-excess_m / cfg.cost_decay_m), 0.0)
+        self.penalty = penalty[1:-1, 1:-1]
+        self._penalty_flat = penalty.ravel()
+        self._labels = k.label_components(self._blocked_flat, self._w2,
+                                          cfg.connectivity == 8)
+        self._ws = k.make_workspace(self._blocked_flat.size)
+
+    # -- cells ---------------------------------------------------------------------------------
+
+    def _node(self, row: int, col: int) -> int:
+        return (row + 1) * self._w2 + col + 1
+
+    def search_cells(self, start_rc: tuple[int, int], goal_rc: tuple[int, int],
+                     planner: str = "astar", heuristic: str = "diagonal", *,
+                     elapsed_s: Callable[[], float] | None = None,
+                     cancelled: Callable[[], bool] | None = None) -> SearchResult:
+        """Search between two free cells (row, col); no snapping, no world coordinates.
+
+        Raises `NoPath` when the goal is not reachable, `PlanTimeout` when ``elapsed_s()``
+        passes ``time_limit_s`` between two slices of the search, `PlanCanceled` when
+        ``cancelled()`` turns true. Cells must be in bounds and free (ValueError otherwise).
+        """
+        for name, (r, c) in (("start", start_rc), ("goal", goal_rc)):
+            if not (0 <= r < self.height and 0 <= c < self.width):
+                raise ValueError(f"{name} cell {(r, c)} is outside the {self.height} x "
+                                 f"{self.width} grid")
+            if self.blocked[r, c]:
+                raise ValueError(f"{name} cell {(r, c)} is blocked")
+        if planner not in ("astar", "dijkstra"):
+            raise ValueError(f"planner {planner!r}: expected 'astar' or 'dijkstra'")
+        kind = k.H_ZERO if planner == "dijkstra" else k.HEURISTIC_CODES.get(heuristic, -1)
+        if kind < 0 or (planner == "astar" and heuristic == "none"):
+            raise ValueError(f"heuristic {heuristic!r}: expected manhattan, diagonal or "
+                             "euclidean")
+        s, g = self._node(*start_rc), self._node(*goal_rc)
+        if self._labels[s] != self._labels[g]:
+            raise NoPath("the goal lies in a region of free space not connected to the start "
+                         "(walls or the inflated zone separate them)")
+        ws = self._ws
+        k.astar_start(s, g, kind, self.config.connectivity == 8, self._w2, ws["g"],
+                      ws["parent"], ws["seen"], ws["hpos"], ws["heap_k"], ws["heap_n"], ws["state"])
+        while True:
+            status = k.astar_run(self._blocked_flat, self._penalty_flat, self.use_penalty,
+                                 self._w2, ws["g"], ws["parent"], ws["seen"], ws["hpos"],
+                                 ws["heap_k"], ws["heap_n"], ws["state"], SLICE_EXPANSIONS)
+            if status != k.RUNNING:
+                break
+            if elapsed_s is not None and elapsed_s() > self.config.time_limit_s:
+                raise PlanTimeout(f"planning exceeded its time limit of "
+                                  f"{self.config.time_limit_s:g} s after expanding "
+                                  f"{int(ws['state'][k.S_EXPANDED])} cells")
+            if cancelled is not None and cancelled():
+                raise PlanCanceled("planning was canceled")
+        expanded = int(ws["state"][k.S_EXPANDED])
+        if status == k.EXHAUSTED:  # cannot happen when the labels agree; kept as a guard
+            raise NoPath(f"no path: the search exhausted {expanded} reachable cells")
+        nodes = k.trace_path(ws["parent"], g)
+        cells = np.stack([nodes // self._w2 - 1, nodes % self._w2 - 1], axis=1)
+        return SearchResult(cells=cells, cost_cells=float(ws["g"][g]), expanded=expanded)
+
+    # -- world ---------------------------------------------------------------------------------
+
+    def _bounds_text(self) -> str:
+        g = self.grid
+        return (f"x in [{g.origin_x:.2f}, {g.origin_x + g.width * g.resolution:.2f}], "
+                f"y in [{g.origin_y:.2f}, {g.origin_y + g.height * g.resolution:.2f}] m")
+
+    def snap(self, x: float, y: float, role: str = "goal") -> tuple[int, int, float]:
+        """The free cell (row, col) for world point (x, y), and how far it moved (m).
+
+        A point in a free cell keeps its cell (distance 0); a point in a blocked cell snaps to
+        the nearest free cell centre within ``goal_tolerance_m``. Raises GoalOutsideMap /
+        GoalInObstacle (StartOutsideMap / StartInObstacle when role is "start").
+        """
+        outside, inside = ((StartOutsideMap, StartInObstacle) if role == "start"
+                           else (GoalOutsideMap, GoalInObstacle))
+        what = "the robot" if role == "start" else "the goal"
+        row, col = gridlib.world_to_cell(self.grid, x, y)
+        if not gridlib.in_bounds(self.grid, row, col):
+            raise outside(f"{what} ({x:.2f}, {y:.2f}) is outside the map ({self._bounds_text()})")
+        if not self.blocked[row, col]:
+            return row, col, 0.0
+        res = self.grid.resolution
+        tol = self.config.goal_tolerance_m
+        reach = int(math.ceil(tol / res)) + 1
+        r0, r1 = max(0, row - reach), min(self.height, row + reach + 1)
+        c0, c1 = max(0, col - reach), min(self.width, col + reach + 1)
+        rr, cc = np.mgrid[r0:r1, c0:c1]
+        cx, cy = gridlib.cell_center(self.grid, rr, cc)
+        dist = np.hypot(cx - x, cy - y)
+        dist[self.blocked[r0:r1, c0:c1]] = np.inf
+        best = int(np.argmin(dist))  # first minimum in row-major order: deterministic ties
+        if dist.flat[best] <= tol:
+            return int(rr.flat[best]), int(cc.flat[best]), float(dist.flat[best])
+        value = int(self.grid.data[row, col])
+        if value >= gridlib.OCCUPIED_THRESHOLD:
+            why = "inside an obstacle (an occupied cell)"
+        elif value < 0 and not self.config.unknown_is_free:
+            why = "in unknown space (unknown cells are obstacles: planner.unknown_is_free)"
+        else:
+            why = (f"inside the inflated zone: {self.clearance_m[row, col]:.2f} m from an "
+                   f"obstacle, closer than the inflation radius "
+                   f"{self.config.inflation_radius_m:.3f} m")
+        if not self.has_free:
+            nearest = "the map has no free cell at all"
+        else:
+            nearest_m = max(float(self.free_distance_m[row, col]), float(np.min(dist)))
+            nearest = (f"the nearest free cell is {nearest_m:.2f} m away, beyond the goal "
+                       f"tolerance of {tol:.2f} m")
+        hint = ("move the robot or lower planner.inflation_radius_m" if role == "start"
+                else "choose a goal in free space")
+        raise inside(f"{what} ({x:.2f}, {y:.2f}) is {why}; {nearest}: {hint}")
+
+    def plan(self, start_xy: tuple[float, float], goal_xy: tuple[float, float],
+             planner: str | None = None, heuristic: str | None = None, *,
+             elapsed_s: Callable[[], float] | None = None,
+             cancelled: Callable[[], bool] | None = None) -> PlanResult:
+        """Plan from the robot's position to a goal, both in world metres.
+
+        ``elapsed_s`` is the caller's stopwatch (seconds since planning began): with it the
+        plan obeys ``time_limit_s`` (PlanTimeout) and reports ``plan_ms``. ``cancelled`` is
+        polled between search slices (PlanCanceled). Other failures: GoalOutsideMap,
+        GoalInObstacle, StartOutsideMap, StartInObstacle, NoPath; all are PlanningError.
+        """
+        planner = planner or self.config.planner
+        heuristic = "none" if planner == "dijkstra" else (heuristic or self.config.heuristic)
+        gx, gy = float(goal_xy[0]), float(goal_xy[1])
+        sx, sy = float(start_xy[0]), float(start_xy[1])
+        goal_r, goal_c, goal_snap = self.snap(gx, gy, "goal")
+        start_r, start_c, start_snap = self.snap(sx, sy, "start")
+        found = self.search_cells((start_r, start_c), (goal_r, goal_c), planner, heuristic,
+                                  elapsed_s=elapsed_s, cancelled=cancelled)
+        res = self.grid.resolution
+        # Points in padded cell units (cell (r, c) spans [c+1, c+2) x [r+1, r+2)).
+        px = found.cells[:, 1].astype(np.float64) + 1.5
+        py = found.cells[:, 0].astype(np.float64) + 1.5
+        if goal_snap == 0.0:
+            px[-1] = (gx - self.grid.origin_x) / res + 1.0
+            py[-1] = (gy - self.grid.origin_y) / res + 1.0
+        if self.config.shortcut and len(px) > 2:
+            keep = k.shortcut(self._blocked_flat, self._penalty_flat, self.use_penalty,
+                              self._w2, px, py)
+            px, py = px[keep], py[keep]
+        poses = np.stack([self.grid.origin_x + (px - 1.0) * res,
+                          self.grid.origin_y + (py - 1.0) * res], axis=1)
+        if len(poses) == 1:  # start and goal share a cell: a path still goes start -> goal
+            poses = np.vstack([poses, poses])
+            cx, cy = gridlib.cell_center(self.grid, start_r, start_c)
+            poses[0] = (cx, cy)
+        plan_ms = elapsed_s() * 1e3 if elapsed_s is not None else 0.0
+        return PlanResult(poses=poses, cells=found.cells, planner=planner, heuristic=heuristic,
+                          expanded=found.expanded, length_m=polyline_length(poses),
+                          cost_m=found.cost_cells * res, plan_ms=plan_ms,
+                          start_snap_m=start_snap, goal_snap_m=goal_snap)
+
+
+def warm_up() -> float:
+    """Compile (or load from numba's cache) every kernel on a tiny grid; returns the cost."""
+    data = np.zeros((12, 12), np.int8)
+    data[5, 2:9] = 100
+    data[0, :] = -1
+    grid = gridlib.make_grid(data, 0.05, 0.0, 0.0)
+    for weight in (0.0, 1.0):
+        p = Planner(grid, PlannerConfig(cost_weight=weight, inflation_radius_m=0.05))
+        for planner, heuristic in (("astar", "diagonal"), ("dijkstra", None)):
+            result = p.plan((0.1, 0.1), (0.5, 0.5), planner, heuristic)
+    return result.cost_m

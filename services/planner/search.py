@@ -1,0 +1,555 @@
+"""Grid search kernels: one A* for A* and Dijkstra, plus the grid transforms the planner needs.
+
+Everything here is compiled with numba (``cache=True``, so a process pays the compile once per
+machine, and the node warms it up at start). The functions take flat numpy arrays and plain
+numbers only, so they read and test like ordinary Python (``NUMBA_DISABLE_JIT=1`` runs them as
+such).
+
+The graph (Moving AI's octile rule, Sturtevant 2012, "Benchmarks for Grid-Based Pathfinding")
+---------------------------------------------------------------------------------------------
+Nodes are the free cells of a grid *padded with one blocked cell on every side*, indexed
+``n = r * W2 + c`` in the padded grid of width ``W2 = W + 2``; the border spares every bounds
+check in the inner loop. From a cell, the 4 cardinal neighbours cost 1 (cell) and, when
+8-connected, the 4 diagonal ones cost sqrt(2); a diagonal move is allowed only when both cells
+beside it (the two cardinal cells it passes between) are free: no corner cutting.
+
+An optional per-cell penalty p(v) >= 0 multiplies the step length of any move *into* v:
+
+    c(u, v) = d(u, v) * (1 + p(v)),   d = 1 or sqrt(2)
+
+so every edge costs at least its length and the distance heuristics below stay admissible and
+consistent; with p = 0 the search is the pure shortest path.
+
+A* (Hart, Nilsson & Raphael 1968)
+---------------------------------
+The open list is a 4-ary min-heap on flat arrays with an index (``hpos``) per node, so a
+cheaper way to an open node lowers its key in place (decrease-key) instead of pushing a copy:
+the heap never holds more than one entry per node, and a query allocates nothing. Each node is
+expanded (moved to the closed set) once; with a consistent heuristic this is exactly A*, optimal.
+Dijkstra is the same search with h = 0.
+
+Heuristics, with dx, dy the column and row distance to the goal, in cells:
+
+    manhattan  h = dx + dy
+    diagonal   h = max(dx, dy) + (sqrt(2) - 1) * min(dx, dy)     (octile distance)
+    euclidean  h = sqrt(dx^2 + dy^2)
+
+On an 8-connected grid, octile is the exact cost on an empty grid (admissible, consistent, the
+tightest); Euclidean is admissible and consistent but weaker; Manhattan overestimates a diagonal
+step (2 for a move costing sqrt(2)), so it is not admissible and A* may return a longer path. It
+is however sqrt(2)-consistent (h(u) <= sqrt(2) c(u, v) + h(v)), so A* without re-expansion still
+returns a path at most sqrt(2) times the optimum (Likhachev, Gordon & Thrun 2003, ARA*, thm. 1),
+usually much closer, after expanding fewer nodes. On a 4-connected grid all three are admissible
+and consistent, Manhattan being the exact one there.
+
+Tie-breaking
+------------
+Open nodes are ordered by f = g + h, rounded to a quantum of 2^-20 cells, and on equal f by
+smaller h, i.e. larger g (the node nearer the goal) first; both live in one int64 key (f in the
+high 44 bits, h rounded to 1/8 cell in the low 19), so the heap compares one integer. Rounding
+makes "equal f" mean equal up to float noise: g sums of 1 and sqrt(2) that are equal in exact
+arithmetic differ in their last bits, and without the rounding the plateau of equal f that
+octile A* meets in open space would be ordered by that noise instead of by depth. Larger g first
+then runs straight down the plateau to the goal. The rounding costs no optimality on unit /
+sqrt(2) grids: two path costs a + b sqrt(2) that differ differ by at least about 1 / (3 |b|)
+(sqrt(2) is badly approximable), far above 2^-20 for any path shorter than ~300 000 diagonal
+steps, so the returned cost is exactly the optimum; with penalties the bound is
+g(goal) <= C* + 2^-20. Equal keys keep heap order (deterministic for a given query). Dijkstra
+(h = 0) orders by g alone.
+
+Because A* with a consistent h expands only nodes with f <= C* (and Dijkstra every node with
+g < C*, plus some with g = C*), and f = g + h >= g with h = 0 only at the goal, A* never expands
+more nodes than Dijkstra on the same query; the tests check this on every Moving AI query.
+
+The kernel is resumable: ``astar_run`` expands at most ``budget`` nodes and returns, leaving its
+state in the workspace arrays, so the caller can check a time limit or a cancel request between
+slices without any clock in compiled code.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+SQRT2 = math.sqrt(2.0)
+F_SCALE = float(1 << 20)
+"""f is rounded to multiples of 1/F_SCALE cells before ordering (see Tie-breaking)."""
+H_BITS = 19
+H_SCALE = 8.0
+H_MASK = (1 << H_BITS) - 1
+"""The tie-break h is rounded to 1/8 cell and capped at 2^19 - 1 (65 535 cells)."""
+F_MAX_CELLS = float(1 << (63 - H_BITS)) / F_SCALE
+"""Largest path cost (cells) the int64 key holds: 2^24 = 16.7 million cells."""
+
+H_ZERO, H_MANHATTAN, H_DIAGONAL, H_EUCLIDEAN = 0, 1, 2, 3
+HEURISTIC_CODES = {"none": H_ZERO, "manhattan": H_MANHATTAN, "diagonal": H_DIAGONAL,
+                   "euclidean": H_EUCLIDEAN}
+
+_BIG = 1e300
+
+RUNNING, FOUND, EXHAUSTED = 0, 1, 2
+"""`astar_run` results: budget spent (call again), goal reached, open list empty (no path)."""
+
+# Indices into the int64 `state` array of a search in progress.
+S_GEN, S_SIZE, S_EXPANDED, S_GOAL, S_HEURISTIC, S_CONN8 = range(6)
+STATE_LEN = 6
+
+
+def make_workspace(n_cells: int) -> dict[str, np.ndarray]:
+    """The per-node arrays of a search, allocated once per grid and reused by every query.
+
+    ``seen[n] == generation`` marks the nodes touched by the current query, so starting a new
+    query costs O(1) instead of clearing O(cells) memory.
+    """
+    return {
+        "g": np.zeros(n_cells, np.float64),
+        "parent": np.full(n_cells, -1, np.int32),
+        "seen": np.zeros(n_cells, np.int32),
+        "hpos": np.zeros(n_cells, np.int32),
+        "heap_k": np.zeros(n_cells, np.int64),
+        "heap_n": np.zeros(n_cells, np.int32),
+        "state": np.zeros(STATE_LEN, np.int64),
+    }
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _heuristic(n: int, goal_r: int, goal_c: int, w2: int, kind: int) -> float:
+    if kind == H_ZERO:
+        return 0.0
+    r = n // w2
+    dy = abs(r - goal_r)
+    dx = abs(n - r * w2 - goal_c)
+    if kind == H_DIAGONAL:
+        return dx + dy + (SQRT2 - 2.0) * min(dx, dy)
+    if kind == H_MANHATTAN:
+        return float(dx + dy)
+    return math.sqrt(dx * dx + dy * dy)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _key(g: float, h: float) -> int:
+    """The open-list order as one int64: rounded f in the high bits, rounded h in the low ones
+    (on equal f, smaller h = larger g first)."""
+    fq = np.int64(math.floor((g + h) * F_SCALE + 0.5))
+    hq = np.int64(min(math.floor(h * H_SCALE + 0.5), H_MASK))
+    return (fq << H_BITS) | hq
+
+
+@njit(cache=True, nogil=True)
+def _sift_up(i, key, n, heap_k, heap_n, hpos):
+    """Move the hole at heap position i up until (key, n) fits there, then place it."""
+    while i > 0:
+        p = (i - 1) >> 2
+        kp = heap_k[p]
+        if kp <= key:
+            break
+        heap_k[i] = kp
+        heap_n[i] = heap_n[p]
+        hpos[heap_n[i]] = i
+        i = p
+    heap_k[i] = key
+    heap_n[i] = n
+    hpos[n] = i
+
+
+@njit(cache=True, nogil=True)
+def _pop(size, heap_k, heap_n, hpos):
+    """Remove the top of the 4-ary heap; the last entry sinks from the root. New size."""
+    size -= 1
+    if size == 0:
+        return 0
+    key = heap_k[size]
+    n = heap_n[size]
+    i = 0
+    while True:
+        c = 4 * i + 1
+        if c >= size:
+            break
+        best = c
+        kb = heap_k[c]
+        last = min(c + 4, size)
+        for j in range(c + 1, last):
+            kj = heap_k[j]
+            if kj < kb:
+                kb = kj
+                best = j
+        if kb >= key:
+            break
+        heap_k[i] = kb
+        heap_n[i] = heap_n[best]
+        hpos[heap_n[i]] = i
+        i = best
+    heap_k[i] = key
+    heap_n[i] = n
+    hpos[n] = i
+    return size
+
+
+@njit(cache=True, nogil=True)
+def astar_start(start, goal, heuristic, conn8, w2, g, parent, seen, hpos, heap_k, heap_n, state):
+    """Begin a query from node `start` to node `goal` (padded indices): open = {start}."""
+    gen = state[S_GEN] + 1
+    if gen >= 2147483647:  # int32 stamps wrapped: forget every old stamp once
+        seen[:] = 0
+        gen = 1
+    state[S_GEN] = gen
+    state[S_GOAL] = goal
+    state[S_HEURISTIC] = heuristic
+    state[S_CONN8] = conn8
+    state[S_EXPANDED] = 0
+    gr = goal // w2
+    h = _heuristic(start, gr, goal - gr * w2, w2, heuristic)
+    seen[start] = gen
+    g[start] = 0.0
+    parent[start] = -1
+    heap_k[0] = _key(0.0, h)
+    heap_n[0] = start
+    hpos[start] = 0
+    state[S_SIZE] = 1
+
+
+@njit(cache=True, nogil=True)
+def astar_run(blocked, penalty, use_penalty, w2, g, parent, seen, hpos, heap_k, heap_n, state,
+              budget):
+    """Expand up to `budget` nodes of the query begun by `astar_start`.
+
+    `blocked` is the padded uint8 grid (nonzero: not traversable), `penalty` the per-cell
+    penalty p(v) (read only when `use_penalty`). Returns RUNNING, FOUND or EXHAUSTED; the number
+    of expanded nodes (the closed set, goal included) accumulates in ``state[S_EXPANDED]``.
+    """
+    gen = state[S_GEN]
+    size = state[S_SIZE]
+    goal = state[S_GOAL]
+    kind = state[S_HEURISTIC]
+    conn8 = state[S_CONN8] != 0
+    goal_r = goal // w2
+    goal_c = goal - goal_r * w2
+    expanded = state[S_EXPANDED]
+    stop_at = expanded + budget
+    status = RUNNING
+    while True:
+        if size == 0:
+            status = EXHAUSTED
+            break
+        if expanded >= stop_at:
+            break
+        u = heap_n[0]
+        size = _pop(size, heap_k, heap_n, hpos)
+        hpos[u] = -1  # closed
+        expanded += 1
+        if u == goal:
+            status = FOUND
+            break
+        gu = g[u]
+        n_free = blocked[u - w2] == 0
+        s_free = blocked[u + w2] == 0
+        e_free = blocked[u + 1] == 0
+        w_free = blocked[u - 1] == 0
+        for k in range(8):
+            if k == 0:
+                if not n_free:
+                    continue
+                v, d = u - w2, 1.0
+            elif k == 1:
+                if not s_free:
+                    continue
+                v, d = u + w2, 1.0
+            elif k == 2:
+                if not e_free:
+                    continue
+                v, d = u + 1, 1.0
+            elif k == 3:
+                if not w_free:
+                    continue
+                v, d = u - 1, 1.0
+            else:
+                if not conn8:
+                    break
+                # A diagonal needs both cells beside it free (no corner cutting).
+                if k == 4:
+                    if not (n_free and e_free):
+                        continue
+                    v = u - w2 + 1
+                elif k == 5:
+                    if not (n_free and w_free):
+                        continue
+                    v = u - w2 - 1
+                elif k == 6:
+                    if not (s_free and e_free):
+                        continue
+                    v = u + w2 + 1
+                else:
+                    if not (s_free and w_free):
+                        continue
+                    v = u + w2 - 1
+                if blocked[v] != 0:
+                    continue
+                d = SQRT2
+            fresh = seen[v] != gen
+            if not fresh and hpos[v] < 0:
+                continue  # closed
+            if use_penalty:
+                ng = gu + d * (1.0 + penalty[v])
+            else:
+                ng = gu + d
+            if fresh:
+                seen[v] = gen
+                pos = size
+                size += 1
+            elif ng < g[v]:
+                pos = hpos[v]
+            else:
+                continue
+            g[v] = ng
+            parent[v] = u
+            _sift_up(pos, _key(ng, _heuristic(v, goal_r, goal_c, w2, kind)), v, heap_k, heap_n,
+                     hpos)
+    state[S_SIZE] = size
+    state[S_EXPANDED] = expanded
+    return status
+
+
+@njit(cache=True, nogil=True)
+def trace_path(parent, goal):
+    """Padded node indices from the start to `goal`, following parents."""
+    count = 0
+    n = goal
+    while n >= 0:
+        count += 1
+        n = parent[n]
+    out = np.empty(count, np.int64)
+    n = goal
+    for i in range(count - 1, -1, -1):
+        out[i] = n
+        n = parent[n]
+    return out
+
+
+@njit(cache=True, nogil=True)
+def segment_free(blocked, w2, x0, y0, x1, y1):
+    """Whether the segment between two points (in padded cell units: cell (r, c) spans
+    x in [c, c+1), y in [r, r+1)) touches only free cells.
+
+    Walks every cell the segment passes through (Amanatides & Woo 1987); where it crosses a
+    cell corner exactly, both cells beside the corner must be free too, the same rule as the
+    search's no corner cutting.
+    """
+    c = int(math.floor(x0))
+    r = int(math.floor(y0))
+    c1 = int(math.floor(x1))
+    r1 = int(math.floor(y1))
+    if blocked[r * w2 + c] != 0:
+        return False
+    dx = x1 - x0
+    dy = y1 - y0
+    step_c = 1 if dx > 0 else -1
+    step_r = 1 if dy > 0 else -1
+    inf = 1e300
+    t_dx = abs(1.0 / dx) if dx != 0.0 else inf
+    t_dy = abs(1.0 / dy) if dy != 0.0 else inf
+    if dx > 0:
+        t_mx = (c + 1 - x0) * t_dx
+    elif dx < 0:
+        t_mx = (x0 - c) * t_dx
+    else:
+        t_mx = inf
+    if dy > 0:
+        t_my = (r + 1 - y0) * t_dy
+    elif dy < 0:
+        t_my = (y0 - r) * t_dy
+    else:
+        t_my = inf
+    n_steps = abs(c1 - c) + abs(r1 - r)
+    i = 0
+    while i < n_steps:
+        if abs(t_mx - t_my) < 1e-12:
+            # Through a corner: the two side cells, then the diagonal one.
+            if blocked[r * w2 + c + step_c] != 0 or blocked[(r + step_r) * w2 + c] != 0:
+                return False
+            c += step_c
+            r += step_r
+            t_mx += t_dx
+            t_my += t_dy
+            i += 2
+        elif t_mx < t_my:
+            c += step_c
+            t_mx += t_dx
+            i += 1
+        else:
+            r += step_r
+            t_my += t_dy
+            i += 1
+        if blocked[r * w2 + c] != 0:
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def shortcut(blocked, penalty, use_penalty, w2, xs, ys):
+    """Greedy line-of-sight shortcutting of a polyline through cell points (padded units).
+
+    From each kept vertex, jump to the farthest later vertex visible through free cells only;
+    with penalties, a shortcut may also not touch a cell whose penalty exceeds the largest one
+    on the stretch of path it replaces (it never runs closer to walls than the path did).
+    Returns the indices of the kept vertices (first and last always kept).
+    """
+    n = xs.shape[0]
+    keep = np.empty(n, np.int64)
+    keep[0] = 0
+    m = 1
+    anchor = 0
+    j = 1
+    while j < n - 1:
+        ok = segment_free(blocked, w2, xs[anchor], ys[anchor], xs[j + 1], ys[j + 1])
+        if ok and use_penalty:
+            worst = 0.0
+            for k in range(anchor, j + 2):
+                cell = int(math.floor(ys[k])) * w2 + int(math.floor(xs[k]))
+                worst = max(worst, penalty[cell])
+            ok = _segment_max_penalty(penalty, w2, xs[anchor], ys[anchor], xs[j + 1],
+                                      ys[j + 1]) <= worst + 1e-12
+        if not ok:
+            keep[m] = j
+            m += 1
+            anchor = j
+        j += 1
+    if n > 1:
+        keep[m] = n - 1
+        m += 1
+    return keep[:m]
+
+
+@njit(cache=True, nogil=True)
+def _segment_max_penalty(penalty, w2, x0, y0, x1, y1):
+    """Largest penalty of the cells under a segment, sampled at 1/4-cell steps."""
+    length = math.sqrt((x1 - x0) ** 2 + (y1 - y0) ** 2)
+    steps = int(math.ceil(length * 4.0)) + 1
+    worst = 0.0
+    for i in range(steps + 1):
+        t = i / steps
+        cell = int(math.floor(y0 + t * (y1 - y0))) * w2 + int(math.floor(x0 + t * (x1 - x0)))
+        worst = max(worst, penalty[cell])
+    return worst
+
+
+@njit(cache=True, nogil=True)
+def _edt_1d(f, out, v, z):
+    """Felzenszwalb & Huttenlocher (2012) 1D squared distance transform of sampled f:
+    out[q] = min_p (q - p)^2 + f[p], by the lower envelope of the parabolas rooted at the
+    finite samples (f >= _BIG means no sample there)."""
+    n = f.shape[0]
+    k = -1
+    for q in range(n):
+        if f[q] >= _BIG:
+            continue
+        s = -np.inf
+        while k >= 0:
+            p = v[k]
+            s = ((f[q] + q * q) - (f[p] + p * p)) / (2.0 * (q - p))
+            if s <= z[k]:
+                k -= 1
+                s = -np.inf
+            else:
+                break
+        k += 1
+        v[k] = q
+        z[k] = s
+        z[k + 1] = np.inf
+    if k < 0:
+        for q in range(n):
+            out[q] = _BIG
+        return
+    k = 0
+    for q in range(n):
+        while z[k + 1] < q:
+            k += 1
+        p = v[k]
+        out[q] = (q - p) * (q - p) + f[p]
+
+
+@njit(cache=True, nogil=True)
+def distance_transform(mask):
+    """Exact Euclidean distance, in cells, from every cell centre to the nearest True cell's
+    centre (0 on True cells; 1e150 everywhere when there is none). Two passes of `_edt_1d`:
+    columns, then rows (the squared EDT is separable)."""
+    h, w = mask.shape
+    big = _BIG
+    d2 = np.empty((h, w), np.float64)
+    n = max(h, w)
+    f = np.empty(n, np.float64)
+    out = np.empty(n, np.float64)
+    v = np.empty(n, np.int64)
+    z = np.empty(n + 1, np.float64)
+    for c in range(w):
+        for r in range(h):
+            f[r] = 0.0 if mask[r, c] else big
+        _edt_1d(f[:h], out[:h], v, z)
+        for r in range(h):
+            d2[r, c] = out[r]
+    for r in range(h):
+        for c in range(w):
+            f[c] = d2[r, c]
+        _edt_1d(f[:w], out[:w], v, z)
+        for c in range(w):
+            d2[r, c] = out[c]
+    res = np.empty((h, w), np.float64)
+    for r in range(h):
+        for c in range(w):
+            res[r, c] = math.sqrt(d2[r, c]) if d2[r, c] < _BIG else 1e150
+    return res
+
+
+@njit(cache=True, nogil=True)
+def label_components(blocked, w2, conn8):
+    """Connected components of the free cells under the search's move rule (padded, flat).
+
+    Returns int32 labels: 0 on blocked cells, 1.. per component, so "no path" between two
+    free cells is a label comparison, answered before any search.
+    """
+    n = blocked.shape[0]
+    labels = np.zeros(n, np.int32)
+    stack = np.empty(n, np.int64)
+    current = 0
+    for s in range(n):
+        if blocked[s] != 0 or labels[s] != 0:
+            continue
+        current += 1
+        labels[s] = current
+        top = 0
+        stack[0] = s
+        top = 1
+        while top > 0:
+            top -= 1
+            u = stack[top]
+            n_free = blocked[u - w2] == 0
+            s_free = blocked[u + w2] == 0
+            e_free = blocked[u + 1] == 0
+            w_free = blocked[u - 1] == 0
+            for k in range(8):
+                if k == 0:
+                    ok, v = n_free, u - w2
+                elif k == 1:
+                    ok, v = s_free, u + w2
+                elif k == 2:
+                    ok, v = e_free, u + 1
+                elif k == 3:
+                    ok, v = w_free, u - 1
+                else:
+                    if not conn8:
+                        break
+                    if k == 4:
+                        ok, v = n_free and e_free, u - w2 + 1
+                    elif k == 5:
+                        ok, v = n_free and w_free, u - w2 - 1
+                    elif k == 6:
+                        ok, v = s_free and e_free, u + w2 + 1
+                    else:
+                        ok, v = s_free and w_free, u + w2 - 1
+                    ok = ok and blocked[v] == 0
+                if ok and labels[v] == 0:
+                    labels[v] = current
+                    stack[top] = v
+                    top += 1
+    return labels

@@ -1,0 +1,178 @@
+"""The planner's search: optimal lengths, valid moves, expansions, heuristics.
+
+Ground truth: the Moving AI benchmark's optimal lengths (../shared/data/movingai, skipped when
+absent) and, always, an independent textbook Dijkstra (heapq, written here) on seeded random
+grids.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+
+import numpy as np
+import pytest
+
+from services.planner import movingai
+from services.planner.config import PlannerConfig
+from services.planner.core import NoPath, Planner
+from tests.support import SHARED_DATA
+
+MOVINGAI = SHARED_DATA / "movingai"
+SCENARIOS_PER_MAP = 200
+SQRT2 = math.sqrt(2.0)
+PURE = PlannerConfig(inflation_radius_m=0.0, shortcut=False)
+
+
+def reference_dijkstra(blocked: np.ndarray, start: tuple[int, int], conn8: bool = True
+                       ) -> np.ndarray:
+    """Shortest cost from `start` to every cell, Moving AI move rule, by the book."""
+    h, w = blocked.shape
+    dist = np.full((h, w), np.inf)
+    dist[start] = 0.0
+    queue = [(0.0, start)]
+    moves = [(-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0)]
+    if conn8:
+        moves += [(dr, dc, SQRT2) for dr in (-1, 1) for dc in (-1, 1)]
+    while queue:
+        d, (r, c) = heapq.heappop(queue)
+        if d > dist[r, c]:
+            continue
+        for dr, dc, step in moves:
+            rr, cc = r + dr, c + dc
+            if not (0 <= rr < h and 0 <= cc < w) or blocked[rr, cc]:
+                continue
+            if dr and dc and (blocked[r + dr, c] or blocked[r, c + dc]):
+                continue
+            if d + step < dist[rr, cc]:
+                dist[rr, cc] = d + step
+                heapq.heappush(queue, (d + step, (rr, cc)))
+    return dist
+
+
+def check_path(blocked: np.ndarray, cells: np.ndarray, start: tuple[int, int],
+               goal: tuple[int, int], conn8: bool = True) -> float:
+    """Assert the path is a chain of legal moves through free cells; return its length."""
+    assert tuple(cells[0]) == start and tuple(cells[-1]) == goal
+    assert not blocked[cells[:, 0], cells[:, 1]].any(), "path enters a blocked cell"
+    steps = np.diff(cells, axis=0)
+    assert (np.abs(steps) <= 1).all() and (np.abs(steps).sum(axis=1) > 0).all(), "not adjacent"
+    diag = (steps[:, 0] != 0) & (steps[:, 1] != 0)
+    if not conn8:
+        assert not diag.any(), "diagonal move on a 4-connected grid"
+    src = cells[:-1][diag]
+    side_a = blocked[src[:, 0] + steps[diag, 0], src[:, 1]]
+    side_b = blocked[src[:, 0], src[:, 1] + steps[diag, 1]]
+    assert not (side_a | side_b).any(), "a diagonal move cuts a corner"
+    return float((~diag).sum() + SQRT2 * diag.sum())
+
+
+def random_grid(rng: np.random.Generator, h: int, w: int, density: float) -> np.ndarray:
+    blocked = rng.random((h, w)) < density
+    blocked[rng.integers(0, h), :] |= rng.random(w) < 0.8  # a broken wall or two
+    blocked[:, rng.integers(0, w)] |= rng.random(h) < 0.8
+    return blocked
+
+
+def free_pairs(rng: np.random.Generator, blocked: np.ndarray, n: int):
+    free = np.argwhere(~blocked)
+    for _ in range(n):
+        a, b = free[rng.integers(len(free), size=2)]
+        yield (int(a[0]), int(a[1])), (int(b[0]), int(b[1]))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_generated_maps_match_reference_dijkstra(seed):
+    rng = np.random.default_rng(seed)
+    blocked = random_grid(rng, 40 + 5 * seed, 50, 0.25)
+    planner = Planner(movingai.as_grid(blocked), PURE)
+    checked = 0
+    for start, goal in free_pairs(rng, blocked, 25):
+        truth = reference_dijkstra(blocked, start)[goal]
+        if not np.isfinite(truth):
+            with pytest.raises(NoPath):
+                planner.search_cells(start, goal, "astar", "diagonal")
+            continue
+        results = {h: planner.search_cells(start, goal, "astar", h)
+                   for h in ("diagonal", "euclidean", "manhattan")}
+        dijkstra = planner.search_cells(start, goal, "dijkstra")
+        for name, r in (*results.items(), ("dijkstra", dijkstra)):
+            length = check_path(blocked, r.cells, start, goal)
+            assert r.cost_cells == pytest.approx(length, rel=1e-12), name
+        for name in ("diagonal", "euclidean"):
+            assert results[name].cost_cells == pytest.approx(truth, rel=1e-9), name
+            assert results[name].expanded <= dijkstra.expanded, name
+        assert dijkstra.cost_cells == pytest.approx(truth, rel=1e-9)
+        manhattan = results["manhattan"].cost_cells
+        assert truth - 1e-9 <= manhattan <= SQRT2 * truth + 1e-9
+        checked += 1
+    assert checked >= 10
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_four_connected_matches_reference(seed):
+    rng = np.random.default_rng(100 + seed)
+    blocked = random_grid(rng, 35, 45, 0.2)
+    planner = Planner(movingai.as_grid(blocked),
+                      PlannerConfig(inflation_radius_m=0.0, shortcut=False, connectivity=4))
+    checked = 0
+    for start, goal in free_pairs(rng, blocked, 20):
+        truth = reference_dijkstra(blocked, start, conn8=False)[goal]
+        if not np.isfinite(truth):
+            continue
+        dijkstra = planner.search_cells(start, goal, "dijkstra")
+        for h in ("manhattan", "diagonal", "euclidean"):  # all admissible on 4-connected
+            r = planner.search_cells(start, goal, "astar", h)
+            assert check_path(blocked, r.cells, start, goal, conn8=False) == truth
+            assert r.cost_cells == pytest.approx(truth, rel=1e-12)
+            assert r.expanded <= dijkstra.expanded
+        checked += 1
+    assert checked >= 5
+
+
+def test_tie_breaking_runs_straight_down_the_plateau():
+    """On an empty grid octile A* with larger-g-first expands only the cells of one path."""
+    planner = Planner(movingai.as_grid(np.zeros((60, 60), bool)), PURE)
+    r = planner.search_cells((5, 3), (50, 41), "astar", "diagonal")
+    assert r.expanded == len(r.cells)
+    assert r.cost_cells == pytest.approx(38 * SQRT2 + 7)
+
+
+def test_start_equals_goal():
+    planner = Planner(movingai.as_grid(np.zeros((5, 5), bool)), PURE)
+    r = planner.search_cells((2, 2), (2, 2), "astar", "diagonal")
+    assert r.cost_cells == 0.0 and r.expanded == 1 and len(r.cells) == 1
+
+
+def _movingai_files():
+    return [pytest.param(name, id=name) for name in movingai.MAPS]
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("name", _movingai_files())
+def test_movingai_optimal(name):
+    map_path = MOVINGAI / f"{name}.map"
+    if not map_path.exists():
+        pytest.skip(f"Moving AI data absent: {map_path} (../shared/data is not checked out)")
+    blocked = movingai.load_map(map_path)
+    scenarios = movingai.spread(movingai.load_scenarios(f"{map_path}.scen"), SCENARIOS_PER_MAP)
+    # arena's file holds 160 queries: all of them; the others give SCENARIOS_PER_MAP.
+    assert len(scenarios) >= min(SCENARIOS_PER_MAP, 160)
+    assert len({s.bucket for s in scenarios}) >= min(10, len(scenarios))
+    planner = Planner(movingai.as_grid(blocked), PURE)
+    for s in scenarios:
+        start, goal = (s.start_y, s.start_x), (s.goal_y, s.goal_x)
+        astar = planner.search_cells(start, goal, "astar", "diagonal")
+        dijkstra = planner.search_cells(start, goal, "dijkstra")
+        euclid = planner.search_cells(start, goal, "astar", "euclidean")
+        manhattan = planner.search_cells(start, goal, "astar", "manhattan")
+        where = f"{name} bucket {s.bucket} {start}->{goal}"
+        for label, r in (("astar", astar), ("dijkstra", dijkstra), ("euclidean", euclid)):
+            assert check_path(blocked, r.cells, start, goal) == pytest.approx(r.cost_cells,
+                                                                             rel=1e-12)
+            assert r.cost_cells == pytest.approx(s.optimal_length, rel=1e-5), f"{label} {where}"
+        assert astar.expanded <= dijkstra.expanded, where
+        assert euclid.expanded <= dijkstra.expanded, where
+        check_path(blocked, manhattan.cells, start, goal)
+        assert manhattan.cost_cells >= s.optimal_length * (1 - 1e-5), where
+        assert manhattan.cost_cells <= SQRT2 * s.optimal_length * (1 + 1e-5), where
