@@ -288,7 +288,9 @@ class Planner:
         if not self.has_free:
             nearest = "the map has no free cell at all"
         else:
-            nearest_m = max(float(self.free_distance_m[row, col]), float(np.min(dist)))
+            in_window = float(np.min(dist))  # exact from the point, when within the window
+            nearest_m = in_window if math.isfinite(in_window) else float(
+                self.free_distance_m[row, col])
             nearest = (f"the nearest free cell is {nearest_m:.2f} m away, beyond the goal "
                        f"tolerance of {tol:.2f} m")
         hint = ("move the robot or lower planner.inflation_radius_m" if role == "start"
@@ -327,6 +329,8 @@ class Planner:
             px, py = px[keep], py[keep]
         poses = np.stack([self.grid.origin_x + (px - 1.0) * res,
                           self.grid.origin_y + (py - 1.0) * res], axis=1)
+        if goal_snap == 0.0:
+            poses[-1] = (gx, gy)  # exactly, not through cell units and back
         if len(poses) == 1:  # start and goal share a cell: a path still goes start -> goal
             poses = np.vstack([poses, poses])
             cx, cy = gridlib.cell_center(self.grid, start_r, start_c)
