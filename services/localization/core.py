@@ -205,7 +205,9 @@ class ObservationReport:
         self.invalid += other.invalid
         self.stale += other.stale
         self.pending += other.pending
-        self.unknown_ids.extend(other.unknown_ids)
+        # Distinct ids only, so the running totals stay bounded.
+        self.unknown_ids.extend(i for i in dict.fromkeys(other.unknown_ids)
+                                if i not in self.unknown_ids)
 
 
 @dataclass
