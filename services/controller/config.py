@@ -50,10 +50,12 @@ class ControllerConfig:
     min_approach_speed_mps: float = 0.05
     """... but not below this."""
     corner_angle_rad: float = 0.35
-    """A path vertex turning more than this (20 deg, measured over corner_window_m either side)
-    is a corner: the carrot stops at it instead of cutting across (planner paths are a few
-    straight segments whose vertices graze inflated obstacles)."""
-    corner_window_m: float = 0.15
+    """A vertex where the path turns by more than this (20 deg) is a corner: the carrot stops at
+    it instead of cutting across (planner paths are a few straight segments whose vertices graze
+    inflated obstacles)."""
+    corner_simplify_m: float = 0.04
+    """Corners are found on the path simplified to this tolerance (Ramer-Douglas-Peucker), so
+    grid staircases are not corners."""
     corner_release_m: float = 0.02
     """The carrot moves past a corner once the robot is within this of it (along the path)."""
     corner_slowdown_distance_m: float = 0.25
@@ -99,7 +101,7 @@ class ControllerConfig:
         positive = ("rate_hz", "status_rate_hz", "lookahead_m", "min_lookahead_m",
                     "max_lookahead_m", "max_speed_mps", "max_angular_rps", "max_accel_mps2",
                     "max_angular_accel_rps2", "rotate_gain_per_s", "min_turning_radius_m",
-                    "corner_angle_rad", "corner_window_m", "goal_tolerance_m",
+                    "corner_angle_rad", "corner_simplify_m", "goal_tolerance_m",
                     "yaw_tolerance_rad", "goal_stop_distance_m",
                     "yaw_stop_tolerance_rad", "footprint_radius_m", "pose_timeout_s",
                     "pose_outage_timeout_s", "scan_timeout_s", "progress_distance_m",

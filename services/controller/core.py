@@ -80,6 +80,12 @@ class Command:
 # --------------------------------------------------------------------------------------------
 
 
+def _turn(d_in: np.ndarray, d_out: np.ndarray) -> float:
+    """Unsigned angle (rad) between two direction vectors."""
+    return abs(math.atan2(d_in[0] * d_out[1] - d_in[1] * d_out[0], float(d_in @ d_out)))
+
+
+
 class PolylinePath:
     """A path as a polyline with arc-length bookkeeping.
 
@@ -99,30 +105,51 @@ class PolylinePath:
         self.cum = np.concatenate(([0.0], np.cumsum(self.seg_len)))
         self.length = float(self.cum[-1])
 
-    def turn_angles(self, window_m: float) -> np.ndarray:
-        """Turn angle at each interior vertex, between the path's directions over `window_m`
-        before and after it (so a dense staircase of grid steps reads as nearly straight)."""
-        out = np.zeros(max(len(self.points) - 2, 0))
-        for i in range(1, len(self.points) - 1):
-            a, _ = self.point_at(self.cum[i] - window_m)
-            c, _ = self.point_at(self.cum[i] + window_m)
-            d_in, d_out = self.points[i] - a, c - self.points[i]
-            out[i - 1] = abs(math.atan2(d_in[0] * d_out[1] - d_in[1] * d_out[0],
-                                        float(d_in @ d_out)))
-        return out
+    def simplified(self, tolerance_m: float) -> np.ndarray:
+        """Indices of the vertices kept by Ramer-Douglas-Peucker with `tolerance_m`.
 
-    def corners(self, angle_rad: float, window_m: float) -> np.ndarray:
-        """Arc lengths of the vertices turning more than `angle_rad` (the corners), ascending.
-
-        Of consecutive corner vertices closer than `window_m` (one bend drawn as several grid
-        steps) only the first is kept.
+        (Ramer 1972; Douglas & Peucker 1973.) A vertex survives when it lies farther than the
+        tolerance from the chord of the span being simplified, so a staircase of grid steps
+        collapses to its diagonal while a real bend keeps its vertex.
         """
-        cand = self.cum[1:-1][self.turn_angles(window_m) > angle_rad]
-        kept: list[float] = []
-        for c in cand:
-            if not kept or c - kept[-1] > window_m:
-                kept.append(float(c))
-        return np.array(kept)
+        n = len(self.points)
+        keep = np.zeros(n, dtype=bool)
+        keep[0] = keep[-1] = True
+        stack = [(0, n - 1)]
+        while stack:
+            i0, i1 = stack.pop()
+            if i1 <= i0 + 1:
+                continue
+            a, b = self.points[i0], self.points[i1]
+            d = b - a
+            inner = self.points[i0 + 1:i1] - a
+            chord = math.hypot(d[0], d[1])
+            if chord < _EPS:
+                dist = np.hypot(inner[:, 0], inner[:, 1])
+            else:
+                dist = np.abs(d[0] * inner[:, 1] - d[1] * inner[:, 0]) / chord
+            k = int(np.argmax(dist))
+            if dist[k] > tolerance_m:
+                mid = i0 + 1 + k
+                keep[mid] = True
+                stack += [(i0, mid), (mid, i1)]
+        return np.flatnonzero(keep)
+
+    def corners(self, angle_rad: float, tolerance_m: float) -> np.ndarray:
+        """Arc lengths of the corners, ascending.
+
+        A corner is a vertex of the simplified path (`simplified`) where that path turns by more
+        than `angle_rad` and the path itself bends sharply (by more than half of it between its
+        own two segments): a smooth curve sampled densely has no corners, pure pursuit with
+        curvature regulation follows it; a staircase has none either, its steps simplify away.
+        """
+        idx = self.simplified(tolerance_m)
+        out = []
+        for prev, i, nxt in zip(idx, idx[1:], idx[2:]):
+            if (_turn(self.points[i] - self.points[prev], self.points[nxt] - self.points[i])
+                    > angle_rad and _turn(self.seg[i - 1], self.seg[i]) > 0.5 * angle_rad):
+                out.append(float(self.cum[i]))
+        return np.array(out)
 
     @property
     def goal(self) -> np.ndarray:
@@ -361,7 +388,7 @@ class PathFollower:
         the current velocity, so replanning can neither hide a stall nor jerk the robot.
         """
         self.path = PolylinePath(poses)
-        self._corners = self.path.corners(self.cfg.corner_angle_rad, self.cfg.corner_window_m)
+        self._corners = self.path.corners(self.cfg.corner_angle_rad, self.cfg.corner_simplify_m)
         self.goal_theta = None if goal_theta is None else wrap_angle(goal_theta)
         self._s = 0.0
         self._rotating = False

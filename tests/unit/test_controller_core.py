@@ -1,0 +1,439 @@
+"""Unit tests of the controller core: the regulation maths alone, then the PathFollower driving
+a unicycle model that the test integrates itself (seeded, sim time only)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import pytest
+
+from common.geometry import wrap_angle
+from services.controller import core
+from services.controller.config import ControllerConfig
+from services.controller.core import Command, PathFollower, PolylinePath
+
+CFG = ControllerConfig()
+
+
+# --------------------------------------------------------------------------------------------
+# A unicycle world for the follower
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class Run:
+    commands: list[tuple[float, Command]] = field(default_factory=list)
+    truth: list[tuple[float, float, float, float]] = field(default_factory=list)
+    driven_m: float = 0.0
+
+    @property
+    def last(self) -> Command:
+        return self.commands[-1][1]
+
+    @property
+    def end_t(self) -> float:
+        return self.commands[-1][0]
+
+    @property
+    def pose(self) -> tuple[float, float, float]:
+        return self.truth[-1][1:]
+
+
+def drive(path, pose0=(0.0, 0.0, 0.0), cfg: ControllerConfig = CFG, goal_theta=None,
+          t_max_s: float = 90.0, obstacles: np.ndarray | None = None, stuck: bool = False,
+          pose_noise: tuple[float, float] = (0.0, 0.0), lag_s: float = 0.0, seed: int = 0,
+          on_tick=None) -> Run:
+    """Integrate v, w with 5 ms Euler steps; the follower runs at cfg.rate_hz on the truth pose
+    (plus optional Gaussian noise). `obstacles` are world points the 'lidar' returns each tick
+    (within 3.5 m). `stuck` wheels spin but the robot does not move. `lag_s` is a first-order
+    actuator lag. `on_tick(t, follower)` may change the world (returns new obstacles or None)."""
+    rng = np.random.default_rng(seed)
+    f = PathFollower(cfg)
+    f.set_path(np.asarray(path, dtype=float), goal_theta)
+    x, y, th = pose0
+    v = w = v_cmd = w_cmd = 0.0
+    phys = 0.005
+    per_tick = int(round(cfg.period_s / phys))
+    run = Run()
+    t = 0.0
+    k = 0
+    while t <= t_max_s:
+        if k % per_tick == 0:
+            if on_tick is not None:
+                changed = on_tick(t, f)
+                if changed is not None:
+                    obstacles = changed
+            pts = None
+            if obstacles is not None:
+                c, s = math.cos(th), math.sin(th)
+                d = np.asarray(obstacles, dtype=float) - (x, y)
+                pts = np.column_stack((c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]))
+                pts = pts[np.hypot(pts[:, 0], pts[:, 1]) <= 3.5]
+            meas = (x + rng.normal(0, pose_noise[0]), y + rng.normal(0, pose_noise[0]),
+                    wrap_angle(th + rng.normal(0, pose_noise[1])))
+            cmd = f.compute(meas, t, pts)
+            run.commands.append((t, cmd))
+            run.truth.append((t, x, y, th))
+            v_cmd, w_cmd = cmd.v, cmd.w
+            if cmd.state != core.FOLLOWING:
+                break
+        if lag_s > 0:
+            v += (v_cmd - v) * min(phys / lag_s, 1.0)
+            w += (w_cmd - w) * min(phys / lag_s, 1.0)
+        else:
+            v, w = v_cmd, w_cmd
+        if not stuck:
+            nx, ny = x + v * math.cos(th) * phys, y + v * math.sin(th) * phys
+            run.driven_m += math.hypot(nx - x, ny - y)
+            x, y = nx, ny
+            th = wrap_angle(th + w * phys)
+        t = round(t + phys, 9)
+        k += 1
+    run.truth.append((t, x, y, th))
+    return run
+
+
+def path_length(path) -> float:
+    p = np.asarray(path, dtype=float)
+    return float(np.sum(np.hypot(*np.diff(p, axis=0).T)))
+
+
+def max_deviation(run: Run, path) -> float:
+    poly = PolylinePath(np.asarray(path, dtype=float))
+    return max(float(np.hypot(*(poly.project(np.array([x, y]), 0.0, 1e9)[1] - (x, y))))
+               for _, x, y, _ in run.truth)
+
+
+STRAIGHT = [(0.0, 0.0), (2.0, 0.0)]
+L_SHAPE = [(0.0, 0.0), (1.5, 0.0), (1.5, 1.2)]
+ARC = [(math.sin(a), 1.0 - math.cos(a)) for a in np.linspace(0.0, math.pi, 60)]  # r = 1 m
+ZIGZAG = [(0.0, 0.0), (1.0, 0.5), (1.5, -0.3), (2.5, 0.2)]
+GRID_L = [(0.05 * i, 0.0) for i in range(30)] + [(1.45, 0.05 * i) for i in range(1, 20)]
+STAIRS = [(0.05 * ((i + 1) // 2), 0.05 * (i // 2)) for i in range(61)]
+
+
+# --------------------------------------------------------------------------------------------
+# The regulation maths
+# --------------------------------------------------------------------------------------------
+
+
+def test_lookahead_scales_with_speed_and_is_clamped():
+    assert core.lookahead_distance(0.0, CFG) == CFG.min_lookahead_m
+    assert core.lookahead_distance(0.22, CFG) == pytest.approx(0.22 * CFG.lookahead_time_s)
+    assert 0.25 <= core.lookahead_distance(0.22, CFG) <= 0.35  # "about 0.3 m" at full speed
+    assert core.lookahead_distance(5.0, CFG) == CFG.max_lookahead_m
+    assert core.lookahead_distance(-0.22, CFG) == core.lookahead_distance(0.22, CFG)
+    fixed = replace(CFG, lookahead_time_s=0.0)
+    assert core.lookahead_distance(0.1, fixed) == fixed.lookahead_m
+
+
+def test_curvature_is_that_of_the_arc_through_the_carrot():
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        r = rng.uniform(0.2, 5.0) * rng.choice([-1.0, 1.0])
+        a = rng.uniform(0.05, 1.5)
+        # A point on the circle of radius r tangent to the x axis at the origin.
+        carrot = np.array([abs(r) * math.sin(a), r * (1.0 - math.cos(a))])
+        assert core.curvature(carrot) == pytest.approx(1.0 / r, rel=1e-9)
+    assert core.curvature(np.array([1.0, 0.0])) == 0.0
+    assert core.curvature(np.array([0.0, 0.0])) == 0.0
+
+
+def test_regulation_caps_curvature_obstacles_corners_and_approach():
+    v_max = CFG.max_speed_mps
+    assert core.regulated_linear_velocity(0.0, 10.0, math.inf, CFG) == v_max
+    # Curvature: radius 0.2 m below r_min = 0.4 m halves the speed.
+    assert core.regulated_linear_velocity(5.0, 10.0, math.inf, CFG) == pytest.approx(v_max / 2)
+    assert core.regulated_linear_velocity(1e6, 10.0, math.inf, CFG) == CFG.min_regulated_speed_mps
+    # Approach: half-way into the approach distance, half speed; never below the floor.
+    half = core.regulated_linear_velocity(0.0, CFG.approach_distance_m / 2, math.inf, CFG)
+    assert half == pytest.approx(v_max / 2)
+    assert core.regulated_linear_velocity(0.0, 1e-4, math.inf, CFG) == CFG.min_approach_speed_mps
+    # Obstacles: slower as the clearance shrinks, full speed beyond the slow-down distance.
+    speeds = [core.obstacle_speed(c, CFG) for c in (0.06, 0.15, 0.3, 0.39, 0.5)]
+    assert speeds == sorted(speeds) and speeds[-1] == v_max and speeds[0] >= CFG.min_obstacle_speed_mps
+    assert core.regulated_linear_velocity(0.0, 10.0, 0.15, CFG) == pytest.approx(speeds[1])
+    # Corners: slower into a corner.
+    assert core.regulated_linear_velocity(0.0, 10.0, math.inf, CFG, 0.1) < v_max / 2
+    assert core.corner_speed(0.0, CFG) == CFG.min_corner_speed_mps
+
+
+def test_rotate_to_heading_never_overshoots_under_the_acceleration_limit():
+    for target in (0.05, 0.5, math.pi / 2, -2.5, math.pi):
+        heading, w_prev = 0.0, 0.0
+        peak = 0.0
+        for _ in range(200):
+            err = wrap_angle(target - heading)
+            w = core.rotate_to_heading(err, CFG)
+            _, w = core.limit_acceleration(0.0, w, 0.0, w_prev, CFG.period_s, CFG)
+            heading += w * CFG.period_s
+            w_prev = w
+            peak = max(peak, abs(w))
+            # Never past the target (the sign of the error never flips beyond a hair).
+            assert wrap_angle(target - heading) * math.copysign(1.0, target) > -1e-3
+        assert abs(wrap_angle(target - heading)) < 1e-3
+        assert peak <= CFG.max_angular_rps + 1e-12
+    assert core.rotate_to_heading(0.0, CFG) == 0.0
+
+
+def test_acceleration_limits_clamp_around_the_previous_command():
+    v, w = core.limit_acceleration(0.22, -2.84, 0.0, 0.0, 0.05, CFG)
+    assert v == pytest.approx(CFG.max_accel_mps2 * 0.05)
+    assert w == pytest.approx(-CFG.max_angular_accel_rps2 * 0.05)
+    assert core.limit_acceleration(0.1, 0.1, 0.1, 0.1, 0.05, CFG) == (0.1, 0.1)
+
+
+def test_collision_check_looks_in_the_direction_of_motion_only():
+    r = CFG.footprint_radius_m + CFG.stop_margin_m
+    ahead = np.array([[r - 0.01, 0.0]])
+    assert core.collision_imminent(ahead, 1.0, CFG)[0]
+    assert not core.collision_imminent(-ahead, 1.0, CFG)[0]  # behind when driving forward
+    assert core.collision_imminent(-ahead, -1.0, CFG)[0]  # ... ahead when reversing
+    assert not core.collision_imminent(np.array([[r + 0.01, 0.0]]), 1.0, CFG)[0]
+    assert not core.collision_imminent(np.array([[0.0, 0.14]]), 1.0, CFG)[0]  # beside
+    assert not core.collision_imminent(np.array([[0.05, 0.2]]), 1.0, CFG)[0]  # off the corridor
+    assert not core.collision_imminent(None, 1.0, CFG)[0]
+    assert not core.collision_imminent(np.zeros((0, 2)), 1.0, CFG)[0]
+    blocked, clearance = core.collision_imminent(np.array([[0.14, 0.05], [1.0, 0.0]]), 1.0, CFG)
+    assert blocked and clearance == pytest.approx(math.hypot(0.14, 0.05) - 0.105)
+    assert core.forward_clearance(np.array([[0.5, 0.0]]), 1.0, CFG) == pytest.approx(0.395)
+
+
+# --------------------------------------------------------------------------------------------
+# The path geometry
+# --------------------------------------------------------------------------------------------
+
+
+def test_polyline_drops_duplicates_and_projects_forward_only():
+    p = PolylinePath(np.array([[0, 0], [0, 0], [2, 0], [2, 0], [2, 1], [0, 1], [0, 0.05]]))
+    assert len(p.points) == 5 and p.length == pytest.approx(5.95)
+    s, q = p.project(np.array([1.0, 0.2]), 0.0, 10.0)
+    assert s == pytest.approx(1.0) and q == pytest.approx([1.0, 0.0])
+    # The path comes back near its start; from progress 4.5 m the robot at (0.5, 0.1) projects on
+    # the last leg, never back onto the first one.
+    s, q = p.project(np.array([0.1, 0.1]), 4.5, 10.0)
+    assert s >= 4.5 and q[0] == pytest.approx(0.0)
+    single = PolylinePath(np.array([[1.0, 2.0]]))
+    assert single.length == 0.0 and single.project(np.zeros(2), 0.0, 1.0)[1] == pytest.approx([1, 2])
+    with pytest.raises(ValueError):
+        PolylinePath(np.zeros((0, 2)))
+
+
+def test_lookahead_point_on_the_circle_capped_at_corner_and_goal():
+    p = PolylinePath(np.array(L_SHAPE))
+    carrot = core.lookahead_point(p, np.array([0.2, 0.05]), 0.3, 0.2)
+    assert math.hypot(carrot[0] - 0.2, carrot[1] - 0.05) == pytest.approx(0.3)
+    assert carrot[1] == pytest.approx(0.0)
+    # Near the corner the circle leaves the path on the second leg, unless capped at the corner.
+    past = core.lookahead_point(p, np.array([1.4, 0.0]), 0.3, 1.4)
+    assert past[0] == pytest.approx(1.5) and past[1] > 0.0
+    capped = core.lookahead_point(p, np.array([1.4, 0.0]), 0.3, 1.4, s_end=1.5)
+    assert capped == pytest.approx([1.5, 0.0])
+    # Near the goal: the goal. Far off the path: its projection.
+    assert core.lookahead_point(p, np.array([1.5, 1.1]), 0.3, 2.6) == pytest.approx([1.5, 1.2])
+    assert core.lookahead_point(p, np.array([0.5, -1.0]), 0.3, 0.5) == pytest.approx([0.5, 0.0])
+
+
+def test_corners_are_real_bends_not_grid_steps():
+    assert PolylinePath(np.array(L_SHAPE)).corners(CFG.corner_angle_rad,
+                                                   CFG.corner_simplify_m) == pytest.approx([1.5])
+    assert len(PolylinePath(np.array([(0, 0), (1, 0), (2, 0.1)])).corners(
+        CFG.corner_angle_rad, CFG.corner_simplify_m)) == 0  # a 6 degree bend
+    # A staircase of 5 cm grid steps (4-connected) along a diagonal reads as straight, and so
+    # does an 8-connected line at 26.6 deg (east, north-east, east, ...).
+    stairs = [(0.05 * ((i + 1) // 2), 0.05 * (i // 2)) for i in range(41)]
+    knight = [(0.05 * i, 0.05 * (i // 2)) for i in range(31)]
+    for pts in (stairs, knight):
+        assert len(PolylinePath(np.array(pts)).corners(CFG.corner_angle_rad,
+                                                       CFG.corner_simplify_m)) == 0
+    # A right-angle bend drawn in grid cells is one corner, at the bend.
+    dense_l = [(0.05 * i, 0.0) for i in range(30)] + [(1.45, 0.05 * i) for i in range(1, 20)]
+    assert PolylinePath(np.array(dense_l)).corners(CFG.corner_angle_rad,
+                                                   CFG.corner_simplify_m) == pytest.approx([1.45])
+
+
+# --------------------------------------------------------------------------------------------
+# The follower on a unicycle
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name,path,pose0", [
+    ("straight", STRAIGHT, (0.0, 0.0, 0.0)),
+    ("L", L_SHAPE, (0.0, 0.0, 0.0)),
+    ("arc", ARC, (0.0, 0.0, 0.0)),
+    ("zigzag", ZIGZAG, (0.0, 0.0, 0.3)),
+    ("grid-L", GRID_L, (0.0, 0.0, 0.0)),
+    ("stairs", STAIRS, (0.0, 0.0, math.pi / 4)),
+])
+def test_reaches_the_goal_within_tolerance_and_time(name, path, pose0):
+    run = drive(path, pose0)
+    assert run.last.state == core.SUCCEEDED, (name, run.last)
+    x, y, _ = run.pose
+    assert math.hypot(x - path[-1][0], y - path[-1][1]) <= CFG.goal_tolerance_m
+    # The end-to-end budget the lead checks: 1.5 x (length / 0.22 m/s) + 10 s.
+    assert run.end_t <= 1.5 * path_length(path) / 0.22 + 10.0
+    # Tracks the path tightly (the planner's corners graze inflated obstacles).
+    assert max_deviation(run, path) <= 0.05, name
+
+
+def test_driven_length_within_5_percent_on_an_l_shaped_path():
+    for lag in (0.0, 0.05):
+        run = drive(L_SHAPE, lag_s=lag)
+        assert run.last.state == core.SUCCEEDED
+        assert abs(run.driven_m / path_length(L_SHAPE) - 1.0) <= 0.05, (lag, run.driven_m)
+
+
+def test_respects_speed_and_acceleration_limits():
+    run = drive(ZIGZAG, goal_theta=math.pi, lag_s=0.05)
+    assert run.last.state == core.SUCCEEDED
+    cmds = [c for _, c in run.commands]
+    assert max(abs(c.v) for c in cmds) <= CFG.max_speed_mps + 1e-12
+    assert max(abs(c.w) for c in cmds) <= CFG.max_angular_rps + 1e-12
+    assert max(c.v for c in cmds) == pytest.approx(CFG.max_speed_mps)  # and uses the speed
+    dt = CFG.period_s
+    for prev, cur in zip(cmds, cmds[1:]):
+        if cur.mode in ("stopped", "blocked", "no_pose"):
+            continue  # safety and final stops are immediate by design
+        assert abs(cur.v - prev.v) <= CFG.max_accel_mps2 * dt + 1e-9
+        assert abs(cur.w - prev.w) <= CFG.max_angular_accel_rps2 * dt + 1e-9
+
+
+def test_rotates_in_place_first_when_the_path_is_behind():
+    path = [(0.0, 0.0), (-1.5, 0.0)]
+    run = drive(path, (0.0, 0.0, 0.0))
+    assert run.last.state == core.SUCCEEDED
+    first = [c for _, c in run.commands[:5]]
+    assert all(c.mode == "rotate" and c.v == 0.0 and abs(c.w) > 0 for c in first[1:])
+    # It does not translate until the heading error is below the threshold.
+    for (t, c), (_, x, y, th) in zip(run.commands, run.truth):
+        if c.v > 0:
+            assert abs(wrap_angle(math.pi - th)) <= CFG.rotate_to_heading_threshold_rad
+            break
+        assert math.hypot(x, y) < 1e-9
+
+
+@pytest.mark.parametrize("goal_theta", [0.0, math.pi / 2, -math.pi / 2, math.pi, 2.5])
+def test_aligns_to_the_goal_heading(goal_theta):
+    run = drive(L_SHAPE, goal_theta=goal_theta)
+    assert run.last.state == core.SUCCEEDED
+    x, y, th = run.pose
+    assert math.hypot(x - 1.5, y - 1.2) <= CFG.goal_tolerance_m
+    assert abs(wrap_angle(th - goal_theta)) <= CFG.yaw_tolerance_rad
+    assert any(c.mode == "align" for _, c in run.commands) or abs(wrap_angle(goal_theta -
+                                                                             math.pi / 2)) < 0.1
+
+
+def test_noisy_pose_and_actuator_lag_still_end_within_tolerance():
+    for seed in range(3):
+        run = drive(ZIGZAG, goal_theta=0.0, pose_noise=(0.01, 0.01), lag_s=0.05, seed=seed)
+        assert run.last.state == core.SUCCEEDED, run.last
+        x, y, th = run.pose
+        assert math.hypot(x - 2.5, y - 0.2) <= CFG.goal_tolerance_m
+        assert abs(wrap_angle(th)) <= CFG.yaw_tolerance_rad
+
+
+def wall(x_m: float, y0: float = -2.0, y1: float = 2.0) -> np.ndarray:
+    ys = np.arange(y0, y1, 0.01)
+    return np.column_stack((np.full_like(ys, x_m), ys))
+
+
+def test_stops_for_an_obstacle_ahead_and_fails_when_blocked():
+    run = drive([(0.0, 0.0), (2.0, 0.0)], obstacles=wall(1.0))
+    assert run.last.state == core.FAILED and run.last.failure == core.BLOCKED
+    assert "blocked" in run.last.reason
+    x, _, _ = run.pose
+    gap = 1.0 - x - CFG.footprint_radius_m
+    assert 0.0 < gap <= CFG.stop_margin_m + 0.01  # stopped at the margin, never touched
+    blocked = [t for t, c in run.commands if c.mode == "blocked"]
+    assert blocked[-1] - blocked[0] == pytest.approx(CFG.blocked_timeout_s, abs=0.06)
+    # Slowed down on the way in.
+    v_near = [c.v for (t, c), (_, xt, _, _) in zip(run.commands, run.truth)
+              if 1.0 - xt - 0.105 < 0.2 and c.v > 0]
+    assert v_near and max(v_near) < CFG.max_speed_mps * 0.6
+
+
+def test_resumes_when_the_obstacle_goes_away():
+    def world(t, _f):
+        return wall(1.0) if t < 8.0 else np.zeros((0, 2))
+    run = drive([(0.0, 0.0), (2.0, 0.0)], obstacles=wall(1.0), on_tick=world)
+    assert run.last.state == core.SUCCEEDED
+    assert any(c.mode == "blocked" for _, c in run.commands)
+
+
+def test_obstacles_beside_the_path_do_not_stop_it():
+    rail = np.column_stack((np.arange(-1, 3, 0.01), np.full(400, 0.2)))
+    run = drive(STRAIGHT, obstacles=rail)
+    assert run.last.state == core.SUCCEEDED
+    assert not any(c.mode == "blocked" for _, c in run.commands)
+
+
+def test_fails_on_no_progress():
+    run = drive(STRAIGHT, stuck=True, t_max_s=30.0)
+    assert run.last.state == core.FAILED and run.last.failure == core.NO_PROGRESS
+    assert run.end_t == pytest.approx(CFG.progress_timeout_s, abs=0.06)
+    assert "no progress" in run.last.reason
+
+
+def test_replanning_the_same_goal_does_not_hide_a_stall():
+    def replan(t, f):
+        if t > 0 and abs(t % 2.0) < 1e-6:
+            f.set_path(np.array(STRAIGHT), None, keep_progress=True)
+    run = drive(STRAIGHT, stuck=True, t_max_s=30.0, on_tick=replan)
+    assert run.last.failure == core.NO_PROGRESS
+    assert run.end_t == pytest.approx(CFG.progress_timeout_s, abs=0.06)
+
+
+def test_stale_pose_stops_at_once_and_fails_after_a_long_outage():
+    f = PathFollower(CFG)
+    f.set_path(np.array(STRAIGHT))
+    t = 0.0
+    for _ in range(20):  # get moving
+        cmd = f.compute((0.0, 0.0, 0.0), t)
+        t += CFG.period_s
+    assert cmd.v > 0
+    last_pose_t = t
+    cmd = f.compute((0.0, 0.0, 0.0), t + 0.2, pose_stamp=last_pose_t)
+    assert cmd.v > 0  # 0.2 s old: still fresh
+    cmd = f.compute((0.0, 0.0, 0.0), t + 0.3, pose_stamp=last_pose_t)
+    assert (cmd.v, cmd.w, cmd.mode, cmd.state) == (0.0, 0.0, core.NO_POSE, core.FOLLOWING)
+    assert "pose" in cmd.reason
+    # A long outage does not count as no progress ...
+    for k in range(1, int(CFG.pose_outage_timeout_s / CFG.period_s) - 10):
+        cmd = f.compute((0.0, 0.0, 0.0), t + 0.3 + k * CFG.period_s, pose_stamp=last_pose_t)
+        assert cmd.state == core.FOLLOWING and cmd.v == 0.0
+    # ... but past pose_outage_timeout_s it is a failure with a reason.
+    cmd = f.compute(None, last_pose_t + CFG.pose_outage_timeout_s + 0.01)
+    assert cmd.state == core.FAILED and cmd.failure == core.NO_POSE
+    assert cmd.reason.startswith("no pose from localization for")
+    assert not f.active
+
+
+def test_pose_returning_after_an_outage_resumes_from_zero_speed():
+    f = PathFollower(CFG)
+    f.set_path(np.array(STRAIGHT))
+    for k in range(20):
+        f.compute((0.0, 0.0, 0.0), k * CFG.period_s)
+    f.compute(None, 2.0)
+    cmd = f.compute((0.0, 0.0, 0.0), 2.05)
+    assert cmd.state == core.FOLLOWING and 0 < cmd.v <= CFG.max_accel_mps2 * CFG.period_s + 1e-12
+
+
+def test_clock_going_back_and_idle_are_harmless():
+    f = PathFollower(CFG)
+    assert f.compute((0.0, 0.0, 0.0), 1.0).state == core.IDLE
+    f.set_path(np.array(STRAIGHT))
+    f.compute((0.0, 0.0, 0.0), 100.0)
+    cmd = f.compute((0.0, 0.0, 0.0), 0.5)  # the sim restarted
+    assert cmd.state == core.FOLLOWING and abs(cmd.v) <= CFG.max_speed_mps
+    f.clear()
+    assert not f.active and f.compute((0.0, 0.0, 0.0), 1.0).state == core.IDLE
+
+
+def test_single_pose_path_and_goal_at_the_start():
+    run = drive([(0.5, 0.3)], (0.0, 0.0, 0.0))
+    assert run.last.state == core.SUCCEEDED
+    assert math.hypot(run.pose[0] - 0.5, run.pose[1] - 0.3) <= CFG.goal_tolerance_m
+    run = drive([(0.0, 0.0), (0.01, 0.0)], (0.0, 0.0, 0.0), goal_theta=1.0)
+    assert run.last.state == core.SUCCEEDED and abs(wrap_angle(run.pose[2] - 1.0)) <= 0.1
