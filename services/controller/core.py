@@ -324,12 +324,16 @@ def limit_acceleration(v: float, w: float, v_prev: float, w_prev: float, dt_s: f
 
 def _corridor(points: np.ndarray | None, direction: float, cfg: ControllerConfig
               ) -> np.ndarray:
-    """Returns in the corridor swept by the footprint plus margin, ahead in `direction` (+-1)."""
+    """Returns in the corridor the footprint sweeps driving straight in `direction` (+-1).
+
+    The corridor is |y| < r on the side of motion (x > 0 forward, x < 0 backward): a return
+    beside it cannot be hit by driving on, however close (the planner's paths graze inflated
+    obstacles, so the robot often passes a few centimetres from one).
+    """
     if points is None or len(points) == 0:
         return np.zeros((0, 2))
     pts = np.asarray(points, dtype=float).reshape(-1, 2)
-    half_width = cfg.footprint_radius_m + cfg.stop_margin_m
-    ahead = (pts[:, 0] * direction > 0.0) & (np.abs(pts[:, 1]) < half_width)
+    ahead = (pts[:, 0] * direction > 0.0) & (np.abs(pts[:, 1]) < cfg.footprint_radius_m)
     return pts[ahead]
 
 
@@ -337,8 +341,7 @@ def forward_clearance(points: np.ndarray | None, direction: float, cfg: Controll
                       ) -> float:
     """Distance from the footprint edge to the nearest return in the corridor ahead (inf if none).
 
-    Points are lidar returns (x, y) in the robot frame; the corridor is |y| < r + margin on the
-    side of motion (x > 0 forward, x < 0 backward).
+    Points are lidar returns (x, y) in the robot frame (the lidar sits at the robot's centre).
     """
     ahead = _corridor(points, direction, cfg)
     if len(ahead) == 0:
@@ -348,7 +351,8 @@ def forward_clearance(points: np.ndarray | None, direction: float, cfg: Controll
 
 def collision_imminent(points: np.ndarray | None, direction: float, cfg: ControllerConfig
                        ) -> tuple[bool, float]:
-    """(True, clearance) when a return ahead lies inside the footprint plus the stop margin."""
+    """(True, clearance) when a return in the corridor ahead lies inside the footprint plus the
+    stop margin: |p| < r + margin, |y| < r, x in the direction of motion."""
     clearance = forward_clearance(points, direction, cfg)
     return clearance < cfg.stop_margin_m, clearance
 

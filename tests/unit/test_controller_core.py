@@ -193,6 +193,9 @@ def test_collision_check_looks_in_the_direction_of_motion_only():
     assert core.collision_imminent(-ahead, -1.0, CFG)[0]  # ... ahead when reversing
     assert not core.collision_imminent(np.array([[r + 0.01, 0.0]]), 1.0, CFG)[0]
     assert not core.collision_imminent(np.array([[0.0, 0.14]]), 1.0, CFG)[0]  # beside
+    # Inside footprint + margin but off the swept corridor |y| < r: it passes beside.
+    assert not core.collision_imminent(np.array([[0.08, 0.11]]), 1.0, CFG)[0]
+    assert core.collision_imminent(np.array([[0.11, 0.10]]), 1.0, CFG)[0]
     assert not core.collision_imminent(np.array([[0.05, 0.2]]), 1.0, CFG)[0]  # off the corridor
     assert not core.collision_imminent(None, 1.0, CFG)[0]
     assert not core.collision_imminent(np.zeros((0, 2)), 1.0, CFG)[0]
@@ -363,7 +366,8 @@ def test_resumes_when_the_obstacle_goes_away():
 
 
 def test_obstacles_beside_the_path_do_not_stop_it():
-    rail = np.column_stack((np.arange(-1, 3, 0.01), np.full(400, 0.2)))
+    # A rail 0.13 m beside the path: the footprint edge passes 2.5 cm from it.
+    rail = np.column_stack((np.arange(-1, 3, 0.01), np.full(400, 0.13)))
     run = drive(STRAIGHT, obstacles=rail)
     assert run.last.state == core.SUCCEEDED
     assert not any(c.mode == "blocked" for _, c in run.commands)
