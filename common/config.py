@@ -56,7 +56,7 @@ def _coerce(key: str, hint: Any, value: Any) -> Any:
             except ConfigError as exc:
                 errors.append(str(exc))
         raise ConfigError(errors[0] if errors else f"{key}: invalid value {value!r}")
-    if dataclasses.is_dataclass(hint):
+    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
         if not isinstance(value, dict):
             raise ConfigError(f"{key}: expected a table, got {type(value).__name__}")
         return load_config(hint, value, key)
@@ -96,6 +96,8 @@ def load_config(cls: type[C], table: dict[str, Any] | None, where: str) -> C:
     """Build dataclass `cls` from a TOML table; errors name ``where.key``."""
     table = dict(table or {})
     hints = typing.get_type_hints(cls)
+    if not dataclasses.is_dataclass(cls):
+        raise TypeError(f"{cls!r} is not a dataclass")
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(table) - names)
     if unknown:

@@ -252,7 +252,19 @@ class _Field:
     choices: frozenset[str] | None = None
 
 
+    @property
+    def array(self) -> ArraySpec:
+        assert self.spec is not None, self.name
+        return self.spec
+
+    @property
+    def item_type(self) -> type:
+        assert self.item is not None, self.name
+        return self.item
+
+
 _SPECS: dict[type, tuple[_Field, ...]] = {}
+_SCALAR_KINDS: dict[Any, int] = {float: _K_FLOAT, int: _K_INT, str: _K_STR}
 
 
 def _fields_of(cls: type) -> tuple[_Field, ...]:
@@ -269,22 +281,22 @@ def _fields_of(cls: type) -> tuple[_Field, ...]:
             optional = len(args) < len(typing.get_args(hint))
             hint = args[0]
         has_default = f.default is not dataclasses.MISSING
-        common = dict(name=f.name, optional=optional, required=not (optional or has_default),
-                      default=f.default if has_default else None,
-                      choices=f.metadata.get("choices"))
+        arr_spec: ArraySpec | None = None
+        item: type | None = None
         if typing.get_origin(hint) is Annotated:
+            kind = _K_ARRAY
             arr_spec = next(a for a in typing.get_args(hint)[1:] if isinstance(a, ArraySpec))
-            out.append(_Field(kind=_K_ARRAY, spec=arr_spec, **common))
         elif typing.get_origin(hint) is list:
-            out.append(_Field(kind=_K_LIST, item=typing.get_args(hint)[0], **common))
-        elif hint is float:
-            out.append(_Field(kind=_K_FLOAT, **common))
-        elif hint is int:
-            out.append(_Field(kind=_K_INT, **common))
-        elif hint is str:
-            out.append(_Field(kind=_K_STR, **common))
+            kind = _K_LIST
+            item = typing.get_args(hint)[0]
+        elif hint in _SCALAR_KINDS:
+            kind = _SCALAR_KINDS[hint]
         else:  # pragma: no cover - a programming error in this module
             raise TypeError(f"{cls.__name__}.{f.name}: unsupported field type {hint!r}")
+        out.append(_Field(name=f.name, kind=kind, optional=optional,
+                          required=not (optional or has_default),
+                          default=f.default if has_default else None, spec=arr_spec, item=item,
+                          choices=f.metadata.get("choices")))
     _SPECS[cls] = spec = tuple(out)
     return spec
 
@@ -310,8 +322,8 @@ def _to_plain(msg: Any) -> dict[str, Any]:
                 continue
             raise MessageError(f"{type(msg).__name__}.{f.name}: missing")
         if f.kind == _K_ARRAY:
-            arr = np.ascontiguousarray(value, dtype=f.spec.np_dtype)
-            value = {"dtype": f.spec.dtype, "shape": list(arr.shape), "data": arr.tobytes()}
+            arr = np.ascontiguousarray(value, dtype=f.array.np_dtype)
+            value = {"dtype": f.array.dtype, "shape": list(arr.shape), "data": arr.tobytes()}
         elif f.kind == _K_LIST:
             value = [_to_plain(item) for item in value]
         elif f.kind == _K_FLOAT:
@@ -422,12 +434,12 @@ def _from_plain(cls: type, obj: Any, where: str) -> Any:
             if f.choices is not None and value not in f.choices:
                 raise MessageError(f"{fw}: expected one of {sorted(f.choices)}, got {value!r}")
         elif kind == _K_ARRAY:
-            value = _check_array(fw, f.spec, value)
+            value = _check_array(fw, f.array, value)
         else:
             if not isinstance(value, list):
-                raise MessageError(f"{fw}: expected array of {f.item.__name__}, "
+                raise MessageError(f"{fw}: expected array of {f.item_type.__name__}, "
                                    f"got {_type_name(value)}")
-            value = [_from_plain(f.item, item, f"{fw}[{i}]") for i, item in enumerate(value)]
+            value = [_from_plain(f.item_type, item, f"{fw}[{i}]") for i, item in enumerate(value)]
         kwargs[f.name] = value
     return cls(**kwargs)
 
@@ -499,7 +511,7 @@ def _compile_fast(cls: type) -> tuple[Any, Any]:
         elif f.kind == _K_LIST:
             return _compile_generic(cls)
         else:
-            spec = f.spec
+            spec = f.array
             env[f"DT{i}"] = spec.np_dtype
             size = spec.np_dtype.itemsize
             nd = len(spec.shape)
