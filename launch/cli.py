@@ -296,6 +296,13 @@ def build_parser() -> argparse.ArgumentParser:
     ca.set_defaults(func=cmd_cancel)
 
     try:
+        from launch import mapping_cli
+    except ImportError:  # the mapping subcommands ship with services/mapping
+        pass
+    else:
+        mapping_cli.register(add)
+
+    try:
         from launch import demo
     except ImportError:
         pass
