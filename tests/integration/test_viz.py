@@ -241,8 +241,8 @@ def test_navigation_run_recorded_and_readable(start_service, zsession, tmp_path)
                                                                    abs=0.05)
     plan = column(ent["/plots/planning/plan_ms"], "Scalars:scalars")
     assert plan == [[4.5]]
-    texts = column(ent["/log/nav"], "TextLog:text")
-    assert any("g1 succeeded" in t for t in texts), texts
+    texts = [t for row in column(ent["/log/nav"], "TextLog:text") for t in row]
+    assert "g1 succeeded" in texts and any(t.startswith("goal g1 at") for t in texts), texts
 
 
 def garbage_for(key: str) -> list[bytes]:
