@@ -162,13 +162,28 @@ def column(batches: list, name: str) -> list:
     return values
 
 
+def _seconds(v) -> float:
+    return v.total_seconds() if hasattr(v, "total_seconds") else v / 1e9
+
+
 def sim_times_s(batches: list) -> list[float]:
+    """The sim_time of every row, sorted (chunks are not stored in any particular order)."""
     out = []
     for rb in batches:
         if "sim_time" in rb.schema.names:
-            out.extend(v.total_seconds() if hasattr(v, "total_seconds") else v / 1e9
-                       for v in rb.column("sim_time").to_pylist() if v is not None)
-    return out
+            out.extend(_seconds(v) for v in rb.column("sim_time").to_pylist() if v is not None)
+    return sorted(out)
+
+
+def timed(batches: list, name: str) -> list[tuple[float, object]]:
+    """(sim_time, value) of every temporal row that has component `name`, in time order."""
+    out = []
+    for rb in batches:
+        if name in rb.schema.names and "sim_time" in rb.schema.names:
+            out.extend((_seconds(t), v) for t, v in zip(rb.column("sim_time").to_pylist(),
+                                                        rb.column(name).to_pylist())
+                       if t is not None and v is not None)
+    return sorted(out, key=lambda tv: tv[0])
 
 
 def start_viz(start_service, zsession, rrd: Path, extra: tuple[str, ...] = ()):

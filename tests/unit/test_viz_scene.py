@@ -17,7 +17,7 @@ from services.viz import SPEC
 from services.viz.config import LOGGABLE_KEYS, VizConfig
 from services.viz.scene import Scene, open_recording
 from tests.integration.test_viz import (ROOM_HALF_M, column, read_entities, room_grid,
-                                        room_ranges, sim_times_s)
+                                        room_ranges, sim_times_s, timed)
 
 
 def make_scene(tmp_path, **cfg):
@@ -111,7 +111,7 @@ def test_localization_error_and_speeds_are_time_series_on_sim_time(tmp_path):
     assert [e[0] for e in err] == pytest.approx([0.05] * 50)
     assert sim_times_s(ent["/plots/loc_error/position_m"]) == pytest.approx(
         [i * 0.02 for i in range(50)], abs=1e-6)
-    assert [v[0] for v in column(ent["/plots/w/cmd"], "Scalars:scalars")] == [-0.1] * 10
+    assert [v[0] for _, v in timed(ent["/plots/w/cmd"], "Scalars:scalars")] == [-0.1] * 10
     tr = sim_times_s(ent["/world/truth"])
     assert len(tr) == 50 and tr[-1] == pytest.approx(0.98)
     ellipses = column(ent["/world/estimate_cov"], "LineStrips3D:strips")
@@ -120,15 +120,15 @@ def test_localization_error_and_speeds_are_time_series_on_sim_time(tmp_path):
 
 def test_status_log_keeps_changes_only_and_goal_uses_the_given_time(tmp_path):
     sc = make_scene(tmp_path)
-    sc.on_goal(m.Goal(x=1.0, y=2.0, id="g7"), 3.5)
+    sc.on_goal(m.Goal(x=1.0, y=2.0, id="g7"), 3.4)
     for i in range(5):
         sc.on_nav_status(m.NavStatus(stamp=3.5 + i * 0.5, goal_id="g7", state="following",
                                      distance_remaining=2.0 - i * 0.1), 0.0)
     sc.on_nav_status(m.NavStatus(stamp=6.0, goal_id="g7", state="failed", reason="stuck"), 0.0)
     ent = close(sc)
-    texts = [t for row in column(ent["/log/nav"], "TextLog:text") for t in row]
+    texts = [t for _, row in timed(ent["/log/nav"], "TextLog:text") for t in row]
     assert texts == ["goal g7 at (1.00, 2.00), any heading", "g7 following", "g7 failed: stuck"]
-    assert sim_times_s(ent["/world/goal"]) == [pytest.approx(3.5)]
+    assert sim_times_s(ent["/world/goal"]) == [pytest.approx(3.4)]
     assert len(column(ent["/plots/nav/distance_m"], "Scalars:scalars")) == 6
 
 
