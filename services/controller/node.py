@@ -59,6 +59,7 @@ class ControllerNode:
         self.ended: deque[str] = deque(maxlen=ENDED_GOALS_KEPT)
         self.next_status_s = 0.0
         self.last_mode = ""
+        self.moving = False  # the last Twist sent was not zero
         k = svc.keys
         self.cmd_pub = svc.publisher(k.cmd_vel)
         self.status_pub = svc.publisher(k.nav_status)
@@ -68,6 +69,7 @@ class ControllerNode:
         svc.subscribe(k.goal, m.Goal, self.on_goal)
         svc.subscribe(k.goal_cancel, m.Cancel, self.on_cancel)
         svc.every(self.cfg.period_s, self.tick)
+        svc.on_clock(self.watchdog)
 
     # -- helpers ---------------------------------------------------------------------------------
 
@@ -78,6 +80,7 @@ class ControllerNode:
 
     def publish_zero(self) -> None:
         self.cmd_pub.put(m.Twist(stamp=self.now(), v=0.0, w=0.0))
+        self.moving = False
 
     def publish_status(self, state: str, reason: str = "", distance_remaining: float = 0.0
                        ) -> None:
@@ -183,6 +186,15 @@ class ControllerNode:
 
     # -- the control tick ------------------------------------------------------------------------
 
+    def watchdog(self, stamp: float) -> None:
+        """On every clock message (100 Hz), not only every tick: stop as soon as the pose goes
+        stale, so the robot halts within pose_timeout_s plus one clock period."""
+        if not self.moving or self.goal_id is None:
+            return
+        pose = self.pose
+        if pose is None or abs(stamp - pose.stamp) > self.cfg.pose_timeout_s:
+            self.tick(stamp)
+
     def tick(self, stamp: float) -> None:
         if self.goal_id is None or not self.follower.active:
             return
@@ -191,6 +203,7 @@ class ControllerNode:
             None if pose is None else _pose_tuple(pose), stamp, self.scan_points(stamp, pose),
             None if pose is None else pose.stamp)
         self.cmd_pub.put(m.Twist(stamp=stamp, v=cmd.v, w=cmd.w))
+        self.moving = cmd.v != 0.0 or cmd.w != 0.0
         if cmd.state in (SUCCEEDED, FAILED):
             self.end_goal(cmd.state, cmd.reason, cmd.distance_remaining)
             return

@@ -232,7 +232,8 @@ def test_stale_pose_gives_zero_twists_and_resumes(controller, robot_factory, zse
     with robot.lock:
         twists = [(t, tw) for t, tw in robot.twists if t > t_lost]
         speeds = [(t, v) for t, v, _ in robot.speeds if t > t_lost]
-    # Stopped within the 0.25 s stale-pose timeout plus a tick, then zero on every tick.
+    # Stopped within the 0.25 s stale-pose timeout (checked on every clock message) plus
+    # transport, then zero on every tick.
     stopped_at = next(t for t, v in speeds if v == 0.0)
     assert stopped_at - t_lost <= 0.25 + 0.05 + 0.05
     zeros = [t for t, tw in twists if t > stopped_at + 0.05]
