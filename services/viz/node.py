@@ -123,6 +123,7 @@ class VizNode:
                     if not self._heavy[suffix]:  # a put that arrived meanwhile wins
                         self._heavy[suffix].append((msg, msg.stamp))
                         self._pending_heavy += 1
+                        self.received += 1
                     self._cond.notify()
 
     def _run_worker(self) -> None:

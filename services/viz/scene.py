@@ -110,8 +110,9 @@ def open_recording(config: VizConfig, recording_id: str | None = None
     rec.set_sinks(*sinks, default_blueprint=blueprint())
     if server is not None:
         rr.serve_web_viewer(web_port=config.web_port, open_browser=False, connect_to=server.uri)
-        described.append(f"serving gRPC at {server.uri} and the web viewer at "
-                         f"http://localhost:{config.web_port}/?url={server.uri}")
+        uri = server.uri.replace("0.0.0.0", "localhost")  # bound on every interface
+        described.append(f"serving gRPC at {uri} (all interfaces) and the web viewer at "
+                         f"http://localhost:{config.web_port}/?url={uri}")
     return rec, described
 
 

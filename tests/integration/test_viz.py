@@ -12,9 +12,12 @@ from __future__ import annotations
 import math
 import os
 import shutil
+import signal
+import socket
 import subprocess
 import sys
 import time
+import urllib.request
 from pathlib import Path
 
 import msgpack
@@ -24,7 +27,7 @@ import pytest
 from common import messages as m
 from common.grid import make_grid
 from common.keys import Keys
-from tests.support import REPO, wait_alive, wait_until
+from tests.support import REPO, free_port, wait_alive, wait_until
 
 pytestmark = pytest.mark.integration
 
@@ -330,3 +333,86 @@ def test_default_sink_is_navstack_rrd_in_the_working_directory(router, zsession,
     assert proc.returncode == 0, out
     assert "saving to navstack.rrd (no sink given: the default)" in out, out
     assert (tmp_path / "navstack.rrd").stat().st_size > 0
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")  # the CLI's --save, on Ctrl-C
+def test_streams_to_a_running_viewer(start_service, zsession, tmp_path):
+    """--viewer URL: a rerun gRPC server (the rerun CLI, headless, saving what it receives)."""
+    port = free_port()
+    received = tmp_path / "received.rrd"
+    server = subprocess.Popen([RERUN, "--port", str(port), "--save", str(received)],
+                              env=RERUN_ENV, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                              text=True)
+    try:
+        assert wait_until(lambda: _listening(port), 20), "the rerun server did not start"
+        viz = start_service("services.viz", ["--viewer", f"rerun+http://127.0.0.1:{port}/proxy"],
+                            env={"RERUN_TELEMETRY_ENABLED": "false"})
+        assert wait_alive(zsession, NS, ["viz"], timeout_s=20), viz.text()
+        assert "streaming to the viewer at" in viz.text() and "saving to" not in viz.text()
+        stack = Stack(zsession)
+        stack.send(stack.keys.map, room_grid())
+        play_run(stack, t0=0.0, duration_s=1.0, rtf=8.0, goal_id="live")
+        stack.close()
+        time.sleep(0.3)
+        stop_viz(viz)
+    finally:
+        server.send_signal(signal.SIGINT)  # the CLI finishes the file on Ctrl-C
+        try:
+            server.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            server.kill()
+            server.wait()
+    ent = read_entities(received)
+    assert {"/world/map", "/world/scan", "/world/truth", "/world/path"} <= set(ent)
+
+
+@pytest.mark.timeout(60)
+def test_serve_hosts_grpc_and_the_web_viewer(start_service, zsession, tmp_path):
+    grpc_port, web_port = free_port(), free_port()
+    conf = tmp_path / "viz.toml"
+    conf.write_text(f"[viz]\ngrpc_port = {grpc_port}\nweb_port = {web_port}\n")
+    viz = start_service("services.viz", ["--serve", "--config", str(conf)],
+                        env={"RERUN_TELEMETRY_ENABLED": "false"})
+    assert wait_alive(zsession, NS, ["viz"], timeout_s=20), viz.text()
+    assert f"http://localhost:{web_port}/" in viz.text(), viz.text()
+    assert _listening(grpc_port)
+    with urllib.request.urlopen(f"http://127.0.0.1:{web_port}/", timeout=10) as resp:
+        assert resp.status == 200 and b"Rerun" in resp.read()
+    stop_viz(viz)
+
+
+def _listening(port: int) -> bool:
+    with socket.socket() as s:
+        s.settimeout(0.2)
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+@pytest.mark.timeout(150)
+def test_real_stack_navigation_recorded(tmp_path):
+    """The whole stack through the launcher (default profile, viz included), one short goal."""
+    from tests.support import Stack
+
+    rrd = tmp_path / "stack.rrd"
+    stack = Stack(profile="default", rtf=4.0, extra=["--record", str(rrd)])
+    try:
+        summary = stack.goal(-1.5, -0.5, goal_id="short", timeout_s=60)
+        launcher_out = stack.launcher
+    finally:
+        stack.close()
+    text = launcher_out.text()
+    assert summary.state == "succeeded", text[-3000:]
+    assert "recording closed" in text, text[-3000:]
+    verify = subprocess.run([RERUN, "rrd", "verify", str(rrd)], capture_output=True, text=True,
+                            env=RERUN_ENV, timeout=60)
+    assert verify.returncode == 0, verify.stdout + verify.stderr
+    printed = subprocess.run([RERUN, "rrd", "print", str(rrd)], capture_output=True, text=True,
+                             env=RERUN_ENV, timeout=60).stdout
+    for entity in ("/world/map", "/world/path", "/world/truth", "/world/estimate",
+                   "/world/estimate_cov", "/world/scan", "/plots/loc_error/position_m"):
+        assert f" - {entity} - " in printed, f"{entity} missing from:\n{printed}"
+    ent = read_entities(rrd)
+    err = [v[0] for _, v in timed(ent["/plots/loc_error/position_m"], "Scalars:scalars")]
+    assert err and max(err) < 0.5  # the EKF tracks the truth on a 0.5 m drive
+    labels = [lab for _, row in timed(ent["/world/path"], "LineStrips3D:labels") for lab in row]
+    assert "short" in labels
