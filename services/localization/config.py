@@ -36,9 +36,10 @@ class LocalizationConfig:
 
     # Timing: a gap between odometry stamps longer than this is clamped (and logged).
     max_dt_s: float = 1.0
-    # An observation stamped this much before the filter's time is still used as if current;
-    # older ones are dropped as stale.
-    max_observation_age_s: float = 0.1
+    # Observations that arrive late, stamped up to this long before the filter's time, are fused
+    # at their own stamp by replaying the odometry since (a short history, like
+    # robot_localization's history_length); older ones are dropped as stale.
+    max_observation_age_s: float = 0.5
     # Odometry stamps that go back by more than this mean the sim restarted: re-anchor time.
     restart_backjump_s: float = 1.0
     # How long the start-up `get` of the landmark map waits (wall time, I/O only).

@@ -16,7 +16,8 @@ Two layers, both pure (numpy and filterpy only; no Zenoh, no threads, no clock):
   than ``max_dt_s``, re-anchor when stamps jump back as after a sim restart); match
   observations to the landmark map by id; an observation stamped after the filter's time waits
   for the odometry that reaches its stamp, so the filter predicts exactly to the observation
-  time, updates, then predicts on to the odometry stamp.
+  time, updates, then predicts on to the odometry stamp; one that arrives late is inserted at
+  its stamp into a short history of odometry steps, which is replayed.
 
 The maths of the models and their Jacobians is in `services.localization.models`.
 """
@@ -220,8 +221,29 @@ class Counters:
     observations: ObservationReport = field(default_factory=ObservationReport)
 
 
+@dataclass
+class _Step:
+    """One odometry step of the history: the inputs over (previous stamp, stamp], the batches
+    fused inside it (in stamp order) and the belief at its end, so it can be replayed."""
+
+    stamp: float
+    v_mps: float
+    w_radps: float
+    dt_s: float                    # dt integrated: 0 for a base step, max_dt_s when clamped
+    clamped: bool = False
+    scans: list[tuple[float, list[Observation]]] = field(default_factory=list)
+    x: np.ndarray | None = None
+    P: np.ndarray | None = None
+
+
 class Localizer:
-    """The localization service's logic: odometry stamps, landmark map, pending observations."""
+    """The localization service's logic: odometry stamps, landmark map, late observations.
+
+    It keeps the last `max_observation_age_s` of odometry steps with the belief after each
+    (like robot_localization's ``history_length``). An observation stamped inside that window
+    but before the current belief (it arrived late) is inserted at its own time and the steps
+    after it are replayed; one stamped after the belief waits for the odometry that reaches it.
+    """
 
     def __init__(self, config: LocalizationConfig) -> None:
         self.config = config
@@ -230,15 +252,22 @@ class Localizer:
         self.stamp: float | None = None
         """The time of the current belief (the last odometry stamp integrated)."""
         self._pending: list[tuple[float, list[Observation]]] = []
+        self._history: list[_Step] = []
         self.counters = Counters()
 
     def set_landmark_map(self, landmarks: Mapping[int, tuple[float, float]]) -> None:
         self.landmarks = {int(i): (float(x), float(y)) for i, (x, y) in landmarks.items()}
 
     def reset(self, x: float, y: float, theta: float) -> None:
-        """Re-initialise at (x, y, theta) with the configured covariance; time is kept."""
+        """Re-initialise at (x, y, theta) with the configured covariance; time is kept.
+
+        Nothing before a reset is replayed: the history restarts from the new belief.
+        """
         self.filter.reset(x, y, theta)
         self._pending.clear()
+        self._history.clear()
+        if self.stamp is not None:
+            self._history.append(self._snapshot(_Step(self.stamp, 0.0, 0.0, 0.0)))
 
     # -- odometry ------------------------------------------------------------------------------
 
@@ -250,70 +279,103 @@ class Localizer:
         """
         cfg = self.config
         if self.stamp is None:
-            self.stamp = stamp
-            self._fuse_pending_until(stamp, v_mps, w_radps, split=False)
-            return OdomOutcome.FIRST
-        dt = stamp - self.stamp
-        if dt < -cfg.restart_backjump_s:
-            self.stamp = stamp
-            self._pending.clear()
-            return OdomOutcome.RESTARTED
-        if dt < 0.0:
-            self.counters.skipped_odom += 1
-            return OdomOutcome.OUT_OF_ORDER
-        if dt == 0.0:
-            self.counters.skipped_odom += 1
-            return OdomOutcome.DUPLICATE
-        if dt > cfg.max_dt_s:
-            if not self.filter.predict(v_mps, w_radps, cfg.max_dt_s):
+            step = _Step(stamp, v_mps, w_radps, 0.0, clamped=True,
+                         scans=self._take_pending(stamp, young_only=True))
+            outcome = OdomOutcome.FIRST
+        else:
+            dt = stamp - self.stamp
+            if dt < -cfg.restart_backjump_s:
+                self.stamp = stamp
+                self._pending.clear()
+                self._history = [self._snapshot(_Step(stamp, 0.0, 0.0, 0.0))]
+                return OdomOutcome.RESTARTED
+            if dt < 0.0:
                 self.counters.skipped_odom += 1
-                return OdomOutcome.NON_FINITE
-            self.stamp = stamp
-            self.counters.predicts += 1
-            self.counters.clamped += 1
-            self._fuse_pending_until(stamp, v_mps, w_radps, split=False)
-            return OdomOutcome.CLAMPED
-        ok = self._fuse_pending_until(stamp, v_mps, w_radps, split=True)
-        if ok and stamp > self.stamp:
-            ok = self.filter.predict(v_mps, w_radps, stamp - self.stamp)
-        if not ok:
+                return OdomOutcome.OUT_OF_ORDER
+            if dt == 0.0:
+                self.counters.skipped_odom += 1
+                return OdomOutcome.DUPLICATE
+            clamped = dt > cfg.max_dt_s
+            step = _Step(stamp, v_mps, w_radps, min(dt, cfg.max_dt_s), clamped=clamped,
+                         scans=self._take_pending(stamp, young_only=clamped))
+            outcome = OdomOutcome.CLAMPED if clamped else OdomOutcome.PREDICTED
+        x_before, p_before = self.filter.ekf.x.copy(), self.filter.ekf.P.copy()
+        reports = {id(batch): ObservationReport() for _, batch in step.scans}
+        if not self._run(step, self.stamp, reports):
+            self.filter.ekf.x, self.filter.ekf.P = x_before, p_before
             self.counters.skipped_odom += 1
+            self.counters.observations.stale += sum(len(b) for _, b in step.scans)
             return OdomOutcome.NON_FINITE
+        for r in reports.values():
+            self.counters.observations.add(r)
         self.stamp = stamp
-        self.counters.predicts += 1
-        return OdomOutcome.PREDICTED
+        self._history.append(step)
+        self._trim()
+        if outcome is not OdomOutcome.FIRST:
+            self.counters.predicts += 1
+        if outcome is OdomOutcome.CLAMPED:
+            self.counters.clamped += 1
+        return outcome
 
-    def _fuse_pending_until(self, stamp: float, v_mps: float, w_radps: float,
-                            split: bool) -> bool:
-        """Fuse the pending batches stamped at or before `stamp`.
+    def _take_pending(self, stamp: float, young_only: bool) -> list[tuple[float, list[Observation]]]:
+        """Remove and return the pending batches stamped at or before `stamp`, in stamp order.
 
-        With `split`, predict to each batch's stamp first (exact timing); without (first stamp,
-        clamped gap), a batch is fused at the current time if young enough, else it is stale.
+        With `young_only` (first stamp, clamped gap: their time cannot be placed exactly) only
+        batches at most `max_observation_age_s` old are kept; the rest count as stale.
         """
-        if not self._pending:
-            return True
-        due = [p for p in self._pending if p[0] <= stamp]
+        due = sorted((p for p in self._pending if p[0] <= stamp), key=lambda p: p[0])
         if not due:
-            return True
+            return []
         self._pending = [p for p in self._pending if p[0] > stamp]
-        for obs_stamp, batch in sorted(due, key=lambda p: p[0]):
-            report = ObservationReport()
-            if split and self.stamp is not None and obs_stamp > self.stamp:
-                if not self.filter.predict(v_mps, w_radps, obs_stamp - self.stamp):
-                    return False
-                self.stamp = obs_stamp
-            if split or stamp - obs_stamp <= self.config.max_observation_age_s:
-                self._fuse(batch, report)
-            else:
-                report.stale += len(batch)
-            self.counters.observations.add(report)
+        if young_only:
+            old = [p for p in due if stamp - p[0] > self.config.max_observation_age_s]
+            self.counters.observations.stale += sum(len(b) for _, b in old)
+            due = [p for p in due if stamp - p[0] <= self.config.max_observation_age_s]
+        return due
+
+    def _run(self, step: _Step, t_prev: float | None,
+             reports: dict[int, ObservationReport]) -> bool:
+        """Advance the filter through one step from its belief at `t_prev`; snapshot the end.
+
+        Batches inside the step are fused at their own stamps (predict to each, fuse, go on);
+        in a first or clamped step, whose timing is not exact, at its end. A batch's verdicts go
+        to ``reports[id(batch)]`` when present (a replay does not count old batches twice).
+        """
+        f = self.filter
+        if step.clamped:
+            if step.dt_s > 0 and not f.predict(step.v_mps, step.w_radps, step.dt_s):
+                return False
+            for _, batch in step.scans:
+                self._fuse(batch, reports.get(id(batch)))
+        else:
+            t = step.stamp if t_prev is None else t_prev
+            for obs_stamp, batch in step.scans:
+                if obs_stamp > t:
+                    if not f.predict(step.v_mps, step.w_radps, obs_stamp - t):
+                        return False
+                    t = obs_stamp
+                self._fuse(batch, reports.get(id(batch)))
+            if step.stamp > t and not f.predict(step.v_mps, step.w_radps, step.stamp - t):
+                return False
+        self._snapshot(step)
         return True
+
+    def _snapshot(self, step: _Step) -> _Step:
+        step.x, step.P = self.filter.ekf.x.copy(), self.filter.ekf.P.copy()
+        return step
+
+    def _trim(self) -> None:
+        """Keep one step at or before (now - max_observation_age_s) as the replay base."""
+        horizon = self.stamp - self.config.max_observation_age_s
+        while len(self._history) >= 2 and self._history[1].stamp <= horizon:
+            self._history.pop(0)
 
     # -- observations --------------------------------------------------------------------------
 
     def on_landmarks(self, stamp: float, observations: Iterable[Observation]
                      ) -> ObservationReport:
-        """Fuse a batch of observations stamped `stamp` now, or hold it until odometry reaches it."""
+        """Fuse a batch of observations stamped `stamp`: now, at its own time in the recent past
+        (replaying what came after), or later when odometry reaches it."""
         batch = list(observations)
         report = ObservationReport()
         if self.stamp is None or stamp > self.stamp:
@@ -322,16 +384,51 @@ class Localizer:
             if len(self._pending) > MAX_PENDING_SCANS:
                 _, dropped = self._pending.pop(0)
                 report.stale += len(dropped)
-        elif self.stamp - stamp <= self.config.max_observation_age_s:
+        elif stamp == self.stamp:
             self._fuse(batch, report)
-        else:
+            last = self._history[-1]
+            last.scans.append((stamp, batch))
+            self._snapshot(last)
+        elif (self.stamp - stamp > self.config.max_observation_age_s
+              or not self._replay(stamp, batch, report)):
             report.stale = len(batch)
         self.counters.observations.add(ObservationReport(
             accepted=report.accepted, rejected=report.rejected, degenerate=report.degenerate,
             invalid=report.invalid, stale=report.stale, unknown_ids=list(report.unknown_ids)))
         return report
 
-    def _fuse(self, batch: list[Observation], report: ObservationReport) -> None:
+    def _replay(self, stamp: float, batch: list[Observation], report: ObservationReport) -> bool:
+        """Insert a late batch into the step that contains `stamp` and replay from there.
+
+        False (nothing changed) when the history does not reach back that far.
+        """
+        hist = self._history
+        j = next((i for i in range(1, len(hist)) if hist[i - 1].stamp < stamp <= hist[i].stamp),
+                 None)
+        if j is None:
+            return False
+        f = self.filter
+        saved = [(st.x, st.P) for st in hist[j:]]
+        x_now, p_now = f.ekf.x, f.ekf.P
+        scans_before = list(hist[j].scans)
+        at = sum(1 for s, _ in hist[j].scans if s <= stamp)
+        hist[j].scans.insert(at, (stamp, batch))
+        f.ekf.x, f.ekf.P = hist[j - 1].x.copy(), hist[j - 1].P.copy()
+        for i in range(j, len(hist)):
+            if not self._run(hist[i], hist[i - 1].stamp, {id(batch): report}):
+                # Leave everything as it was before the late batch.
+                f.ekf.x, f.ekf.P = x_now, p_now
+                hist[j].scans = scans_before
+                for st, (x, P) in zip(hist[j:], saved):
+                    st.x, st.P = x, P
+                report.accepted = report.rejected = 0
+                report.degenerate = len(batch)
+                return True
+        return True
+
+    def _fuse(self, batch: list[Observation], report: ObservationReport | None) -> None:
+        if report is None:
+            report = ObservationReport()
         for ob in batch:
             if not (ob.range_m > 0.0 and math.isfinite(ob.range_m)
                     and math.isfinite(ob.bearing_rad)):

@@ -193,11 +193,48 @@ def test_unknown_invalid_and_degenerate_observations_are_counted_not_fused() -> 
 def test_a_scan_stamped_long_before_the_belief_is_stale() -> None:
     loc = _loc()
     loc.on_odom(0.0, 0.0, 0.0)
-    loc.on_odom(1.0, 0.0, 0.0)
-    report = loc.on_landmarks(0.5, _true_obs((0.0, 0.0, 0.0)))
+    for k in range(1, 51):
+        loc.on_odom(k * 0.02, 0.0, 0.0)
+    pose = loc.pose
+    report = loc.on_landmarks(1.0 - CFG.max_observation_age_s - 0.04, _true_obs((0.0, 0.0, 0.0)))
     assert report.stale == 3 and report.accepted == 0
-    report = loc.on_landmarks(1.0 - CFG.max_observation_age_s / 2, _true_obs((0.0, 0.0, 0.0)))
+    assert loc.pose == pose
+    report = loc.on_landmarks(1.0 - CFG.max_observation_age_s + 0.04, _true_obs((0.0, 0.0, 0.0)))
     assert report.accepted == 3
+
+
+def test_late_scans_are_fused_at_their_own_time_by_replaying_odometry() -> None:
+    # Each scan arrives 1 to 20 odometry steps (20-400 ms) late, as on a loaded machine: the
+    # filter inserts it at its stamp and replays, ending exactly where on-time delivery ends.
+    sc = S.simulate(seed=8, duration_s=12.0)
+    on_time = Localizer(CFG)
+    on_time.set_landmark_map(sc.landmarks)
+    ref, _ = S.run(on_time, sc)
+    rng = np.random.default_rng(1)
+    late = Localizer(CFG)
+    late.set_landmark_map(sc.landmarks)
+    due: dict[int, list[int]] = {}
+    for k in sc.scans:
+        due.setdefault(k + int(rng.integers(1, 21)), []).append(k)
+    for k, t in enumerate(sc.stamps_s):
+        late.on_odom(float(t), float(sc.v_mps[k]), float(sc.w_radps[k]))
+        for j in due.get(k, []):
+            late.on_landmarks(float(sc.stamps_s[j]), sc.scans[j])
+    for j in [j for kk in sorted(due) if kk >= len(sc.stamps_s) for j in due[kk]]:
+        late.on_landmarks(float(sc.stamps_s[j]), sc.scans[j])   # the last ones, after the end
+    np.testing.assert_allclose(late.pose, ref[-1], atol=1e-9)
+    np.testing.assert_allclose(late.covariance, on_time.covariance, atol=1e-12)
+    assert late.counters.observations.stale == 0
+    assert late.counters.observations.accepted == on_time.counters.observations.accepted
+
+
+def test_nothing_before_a_reset_is_replayed() -> None:
+    loc = _loc()
+    for k in range(11):
+        loc.on_odom(k * 0.02, 0.1, 0.0)
+    loc.reset(1.0, 1.0, 0.0)
+    report = loc.on_landmarks(0.1, _true_obs((0.01, 0.0, 0.0)))
+    assert report.stale == 3 and loc.pose == (1.0, 1.0, 0.0)
 
 
 # -- config ---------------------------------------------------------------------------------
