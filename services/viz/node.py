@@ -80,7 +80,7 @@ class VizNode:
             return  # the clock, or a key outside the contract: not ours to draw
         suffix, cls = route
         try:
-            msg = m.decode(cls, payload)
+            msg: Any = m.decode(cls, payload)
             _check(suffix, msg)
         except m.MessageError:
             self.bad += 1

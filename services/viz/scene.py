@@ -156,17 +156,17 @@ class _Columns:
         for entity, (times, values) in self.scalars.items():
             rec.send_columns(entity, indexes=[rr.TimeColumn(TIMELINE, duration=times)],
                              columns=rr.Scalars.columns(scalars=np.asarray(values, float)))
-        for entity, (times, values) in self.poses.items():
-            p = np.asarray(values, dtype=float)
+        for entity, (times, poses) in self.poses.items():
+            p = np.asarray(poses, dtype=float)
             half = 0.5 * p[:, 2]
             quat = np.column_stack([np.zeros_like(half), np.zeros_like(half), np.sin(half),
                                     np.cos(half)])  # xyzw, a yaw about +z
             trans = np.column_stack([p[:, 0], p[:, 1], np.full(len(p), Z_ROBOT)])
             rec.send_columns(entity, indexes=[rr.TimeColumn(TIMELINE, duration=times)],
                              columns=rr.Transform3D.columns(translation=trans, quaternion=quat))
-        for entity, (times, values) in self.strips.items():
+        for entity, (times, strips) in self.strips.items():
             rec.send_columns(entity, indexes=[rr.TimeColumn(TIMELINE, duration=times)],
-                             columns=rr.LineStrips3D.columns(strips=values))
+                             columns=rr.LineStrips3D.columns(strips=strips))
         self.scalars.clear()
         self.poses.clear()
         self.strips.clear()
@@ -240,17 +240,20 @@ class Scene:
 
     # -- placing things at the robot's pose ----------------------------------------------------
 
-    def _pose_for(self, stamp: float, final: bool) -> core.StampedPose | None | bool:
-        """The pose that places data stamped `stamp`; False while it is worth waiting for."""
-        tol = self.config.match_max_dt_s
-        sources = [self.estimates, self.errors.truth]
-        if self.config.scan_pose == "truth":
-            sources.reverse()
-        first = sources[0]
-        if not final and (first.latest is None or first.latest.stamp < stamp) and len(first):
-            return False  # the pose of this very stamp may still be on its way
-        for history in sources:
-            pose = history.nearest(stamp, tol)
+    def _sources(self) -> list[core.PoseHistory]:
+        first, second = self.estimates, self.errors.truth
+        return [second, first] if self.config.scan_pose == "truth" else [first, second]
+
+    def _worth_waiting(self, stamp: float) -> bool:
+        """Whether the preferred pose of this very stamp may still be on its way."""
+        first = self._sources()[0]
+        return bool(len(first)) and first.latest is not None and first.latest.stamp < stamp \
+            and self.now - stamp < PLACE_WAIT_S
+
+    def _pose_for(self, stamp: float) -> core.StampedPose | None:
+        """The pose that places data stamped `stamp`: the preferred source, else the other."""
+        for history in self._sources():
+            pose = history.nearest(stamp, self.config.match_max_dt_s)
             if pose is not None:
                 return pose
         return None
@@ -262,13 +265,9 @@ class Scene:
         self._drain_waiting()
 
     def _drain_waiting(self) -> None:
-        while self._waiting:
-            item = self._waiting[0]
-            final = self.now - item.stamp >= PLACE_WAIT_S
-            pose = self._pose_for(item.stamp, final)
-            if pose is False:
-                return
-            self._waiting.popleft()
+        while self._waiting and not self._worth_waiting(self._waiting[0].stamp):
+            item = self._waiting.popleft()
+            pose = self._pose_for(item.stamp)
             if pose is None:
                 self._count("unplaced")
                 continue
@@ -429,6 +428,6 @@ class Scene:
         """Place whatever still waits for a pose (at stop): nearest pose, or drop it."""
         while self._waiting:
             item = self._waiting.popleft()
-            pose = self._pose_for(item.stamp, final=True)
-            if isinstance(pose, core.StampedPose):
+            pose = self._pose_for(item.stamp)
+            if pose is not None:
                 item.draw(pose)
