@@ -82,12 +82,19 @@ def test_node_fuses_odometry_and_landmarks_like_the_core(router, zsession, start
     for p in msgs:
         assert np.isfinite(p.cov).all() and np.allclose(p.cov, p.cov.T)
         assert np.linalg.eigvalsh(p.cov).min() > 0
-    # The same scenario through the pure core ends in the same place (a scan that arrives a
-    # step late over the network is fused 20 ms late, hence a small tolerance).
+    # The same scenario through the pure core ends in exactly the same place, however the
+    # network interleaved scans and odometry (late scans are replayed at their own stamps).
+    # One more odometry message gets a pose out that includes the last scan.
     ref = Localizer(LocalizationConfig())
     ref.set_landmark_map(sc.landmarks)
-    ref_est, _ = S.run(ref, sc)
-    assert np.abs(est[-1, :2] - ref_est[-1, :2]).max() < 0.01
+    S.run(ref, sc)
+    t_end = float(sc.stamps_s[-1]) + 0.02
+    ref.on_odom(t_end, 0.0, 0.0)
+    _put(zsession, keys.odom, m.Odometry(stamp=t_end, x=0.0, y=0.0, theta=0.0, v=0.0, w=0.0))
+    last = poses.wait_for(lambda p: p.stamp == t_end, timeout_s=5)
+    assert last is not None
+    np.testing.assert_allclose((last.x, last.y, last.theta), ref.pose, atol=1e-9)
+    np.testing.assert_allclose(last.cov, ref.covariance, atol=1e-12)
     assert "callback failed" not in proc.text()
     queryable.undeclare()
 
