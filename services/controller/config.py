@@ -58,8 +58,8 @@ class ControllerConfig:
     grid staircases are not corners."""
     corner_release_m: float = 0.02
     """The carrot moves past a corner once the robot is within this of it (along the path)."""
-    corner_slowdown_distance_m: float = 0.25
-    """Slow down linearly over the last corner_slowdown_distance_m before a corner ..."""
+    corner_decel_mps2: float = 0.5
+    """Brake into a corner at this deceleration (v = sqrt(2 a d) at distance d) ..."""
     min_corner_speed_mps: float = 0.08
     """... but not below this."""
     obstacle_slowdown_distance_m: float = 0.4
@@ -100,7 +100,8 @@ class ControllerConfig:
             require(math.isfinite(value), f"controller.{f.name}", f"must be finite, got {value}")
         positive = ("rate_hz", "status_rate_hz", "lookahead_m", "min_lookahead_m",
                     "max_lookahead_m", "max_speed_mps", "max_angular_rps", "max_accel_mps2",
-                    "max_angular_accel_rps2", "rotate_gain_per_s", "min_turning_radius_m",
+                    "max_angular_accel_rps2", "corner_decel_mps2", "rotate_gain_per_s",
+                    "min_turning_radius_m",
                     "corner_angle_rad", "corner_simplify_m", "goal_tolerance_m",
                     "yaw_tolerance_rad", "goal_stop_distance_m",
                     "yaw_stop_tolerance_rad", "footprint_radius_m", "pose_timeout_s",
@@ -111,7 +112,7 @@ class ControllerConfig:
             require(value > 0.0, f"controller.{name}", f"must be > 0, got {value}")
         non_negative = ("lookahead_time_s", "min_regulated_speed_mps", "approach_distance_m",
                         "min_approach_speed_mps", "corner_release_m",
-                        "corner_slowdown_distance_m", "min_corner_speed_mps",
+                        "min_corner_speed_mps",
                         "obstacle_slowdown_distance_m",
                         "min_obstacle_speed_mps", "stop_margin_m")
         for name in non_negative:

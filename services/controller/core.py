@@ -282,11 +282,16 @@ def obstacle_speed(clearance_m: float, cfg: ControllerConfig) -> float:
 
 
 def corner_speed(distance_to_corner_m: float, cfg: ControllerConfig) -> float:
-    """Speed allowed `distance_to_corner_m` before a corner: v_max * d / d_c, floored."""
-    d_c = cfg.corner_slowdown_distance_m
-    if not math.isfinite(distance_to_corner_m) or distance_to_corner_m >= d_c:
+    """Speed allowed `distance_to_corner_m` before a corner: sqrt(2 a_c d), floored.
+
+    The constant-deceleration profile: braking at `corner_decel_mps2` from this speed stops at
+    the corner, where the robot turns in place; it keeps full speed until the last few
+    centimetres (0.05 m at 0.22 m/s and 0.5 m/s^2).
+    """
+    if not math.isfinite(distance_to_corner_m):
         return cfg.max_speed_mps
-    return max(cfg.max_speed_mps * max(distance_to_corner_m, 0.0) / d_c, cfg.min_corner_speed_mps)
+    v = math.sqrt(2.0 * cfg.corner_decel_mps2 * max(distance_to_corner_m, 0.0))
+    return min(cfg.max_speed_mps, max(v, cfg.min_corner_speed_mps))
 
 
 def regulated_linear_velocity(kappa: float, distance_remaining_m: float, clearance_m: float,
@@ -537,10 +542,17 @@ class PathFollower:
         carrot = to_robot_frame(pose_xytheta,
                                 lookahead_point(path, p, lookahead, self._s, s_corner))
         angle = math.atan2(carrot[1], carrot[0])
+        # Just past a corner, turn in place onto the next segment whenever the corner is sharp
+        # enough to be one: faster than a slow tight arc, and it never cuts the corner.
+        passed = self._corners[(self._corners <= self._s + cfg.corner_release_m)
+                               & (self._corners > self._s - cfg.max_lookahead_m)]
+        threshold = cfg.rotate_to_heading_threshold_rad
+        if len(passed):
+            threshold = min(threshold, cfg.corner_angle_rad)
         if self._rotating:
             self._rotating = abs(angle) > cfg.rotate_to_heading_exit_rad
         else:
-            self._rotating = abs(angle) > cfg.rotate_to_heading_threshold_rad
+            self._rotating = abs(angle) > threshold
         if self._rotating:
             self._blocked_since = None  # turning in place is always safe for a round robot
             return self._command(0.0, rotate_to_heading(angle, cfg), dt, "rotate",

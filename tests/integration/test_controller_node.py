@@ -189,9 +189,12 @@ def test_follows_an_l_shaped_path_to_the_goal_and_heading(controller, robot_fact
     assert max(abs(tw.v) for tw in twists) <= 0.22 + 1e-9
     assert max(abs(tw.w) for tw in twists) <= 2.84 + 1e-9
     assert twists[-1].v == 0.0 and twists[-1].w == 0.0
-    # 20 Hz of sim time while active.
+    # 20 Hz of sim time while active: never a gap longer than a period (an extra zero Twist
+    # between ticks is allowed: the watchdog stops at once on a stale pose).
     stamps = [tw.stamp for tw in twists]
-    assert abs(len(stamps) - 20.0 * (stamps[-1] - stamps[0])) <= 3
+    gaps = np.diff(stamps)
+    assert gaps.max() <= 0.05 + 1e-6 and gaps.min() >= 0.0
+    assert np.count_nonzero(np.isclose(gaps, 0.05)) >= 0.95 * len(gaps)
     assert proc.alive()
 
 

@@ -153,11 +153,16 @@ def test_regulation_caps_curvature_obstacles_corners_and_approach():
     assert core.regulated_linear_velocity(0.0, 1e-4, math.inf, CFG) == CFG.min_approach_speed_mps
     # Obstacles: slower as the clearance shrinks, full speed beyond the slow-down distance.
     speeds = [core.obstacle_speed(c, CFG) for c in (0.06, 0.15, 0.3, 0.39, 0.5)]
-    assert speeds == sorted(speeds) and speeds[-1] == v_max and speeds[0] >= CFG.min_obstacle_speed_mps
+    assert speeds == sorted(speeds) and speeds[-1] == v_max
+    assert speeds[0] >= CFG.min_obstacle_speed_mps
     assert core.regulated_linear_velocity(0.0, 10.0, 0.15, CFG) == pytest.approx(speeds[1])
-    # Corners: slower into a corner.
-    assert core.regulated_linear_velocity(0.0, 10.0, math.inf, CFG, 0.1) < v_max / 2
+    # Corners: a constant-deceleration profile that stops at the corner (down to the floor).
+    a = CFG.corner_decel_mps2
+    assert core.regulated_linear_velocity(0.0, 10.0, math.inf, CFG, 0.02) == pytest.approx(
+        math.sqrt(2 * a * 0.02))
+    assert core.regulated_linear_velocity(0.0, 10.0, math.inf, CFG, 0.2) == v_max
     assert core.corner_speed(0.0, CFG) == CFG.min_corner_speed_mps
+    assert core.corner_speed(math.inf, CFG) == v_max
 
 
 def test_rotate_to_heading_never_overshoots_under_the_acceleration_limit():
