@@ -55,6 +55,9 @@ class VizConfig:
     scan_pose: str = "estimate"
     """Pose that places the lidar returns in the world: the estimate (as RViz would show them
     through the localization's transform; falls back to truth without one) or the truth."""
+    file_chunk_s: float = 1.0
+    """When only saving to a file: how long rerun may gather rows into one chunk (bigger chunks,
+    smaller file); live sinks keep rerun's default of 0.2 s."""
     flush_timeout_s: float = 1.0
     """How long stopping may wait for the recording to reach its sinks."""
 
@@ -83,6 +86,8 @@ class VizConfig:
                 f"must be > 0, got {self.match_max_dt_s}")
         require(self.scan_pose in SCAN_POSE_SOURCES, "viz.scan_pose",
                 f"must be one of {', '.join(SCAN_POSE_SOURCES)}, got {self.scan_pose!r}")
+        require(0.0 < self.file_chunk_s <= 10.0, "viz.file_chunk_s",
+                f"must be in (0, 10] s, got {self.file_chunk_s}")
         require(self.flush_timeout_s > 0.0, "viz.flush_timeout_s",
                 f"must be > 0, got {self.flush_timeout_s}")
 

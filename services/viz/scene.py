@@ -32,6 +32,7 @@ import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import rerun as rr
@@ -45,7 +46,13 @@ TIMELINE = "sim_time"
 FOOTPRINT_RADIUS_M = 0.105
 """TurtleBot3 Burger footprint (ARCHITECTURE.md)."""
 HEADING_LENGTH_M = 0.18
+ELLIPSE_POINTS = 36
+"""Vertices of the covariance ellipse (every 10 degrees): smooth on screen, small on disk."""
 MAX_COLLISIONS = 1000
+COLUMNS_MIN_ROWS = 16
+"""Rows of one entity in one batch from which they go out as one send_columns chunk; fewer are
+logged one by one, so rerun's batcher merges them (a chunk per tiny batch would bloat the file
+with per-chunk metadata at rtf 1)."""
 PLACE_WAIT_S = 0.2
 """How long (sim time) a scan waits for the pose of its own stamp before the nearest is used."""
 
@@ -92,7 +99,12 @@ def open_recording(config: VizConfig, recording_id: str | None = None
 
     With no sink configured, the recording goes to ``navstack.rrd`` in the working directory.
     """
-    rec = rr.RecordingStream(config.application_id, recording_id=recording_id)
+    live = bool(config.viewer_url or config.serve)
+    # Only a file: rerun's batcher may hold rows longer, so chunks are bigger and fewer (each
+    # chunk carries its own schema; 0.2 s chunks tripled the file at rtf 1). Live: its default.
+    batcher = None if live else rr.ChunkBatcherConfig(flush_tick=config.file_chunk_s)
+    rec = rr.RecordingStream(config.application_id, recording_id=recording_id,
+                             batcher_config=batcher)
     sinks: list = []
     described: list[str] = []
     save_path = config.save_path or ("" if config.has_sink else "navstack.rrd")
@@ -154,22 +166,36 @@ class _Columns:
 
     def send(self, rec: rr.RecordingStream) -> None:
         for entity, (times, values) in self.scalars.items():
-            rec.send_columns(entity, indexes=[rr.TimeColumn(TIMELINE, duration=times)],
-                             columns=rr.Scalars.columns(scalars=np.asarray(values, float)))
+            self._send(rec, entity, times, rr.Scalars.columns(scalars=np.asarray(values, float)),
+                       [rr.Scalars(v) for v in values] if len(times) < COLUMNS_MIN_ROWS else [])
         for entity, (times, poses) in self.poses.items():
             p = np.asarray(poses, dtype=float)
             half = 0.5 * p[:, 2]
             quat = np.column_stack([np.zeros_like(half), np.zeros_like(half), np.sin(half),
                                     np.cos(half)])  # xyzw, a yaw about +z
             trans = np.column_stack([p[:, 0], p[:, 1], np.full(len(p), Z_ROBOT)])
-            rec.send_columns(entity, indexes=[rr.TimeColumn(TIMELINE, duration=times)],
-                             columns=rr.Transform3D.columns(translation=trans, quaternion=quat))
+            rows = ([rr.Transform3D(translation=t, quaternion=q) for t, q in zip(trans, quat)]
+                    if len(times) < COLUMNS_MIN_ROWS else [])
+            self._send(rec, entity, times,
+                       rr.Transform3D.columns(translation=trans, quaternion=quat), rows)
         for entity, (times, strips) in self.strips.items():
-            rec.send_columns(entity, indexes=[rr.TimeColumn(TIMELINE, duration=times)],
-                             columns=rr.LineStrips3D.columns(strips=strips))
+            lines = ([rr.LineStrips3D([s]) for s in strips] if len(times) < COLUMNS_MIN_ROWS
+                     else [])
+            self._send(rec, entity, times, rr.LineStrips3D.columns(strips=strips), lines)
         self.scalars.clear()
         self.poses.clear()
         self.strips.clear()
+
+    @staticmethod
+    def _send(rec: rr.RecordingStream, entity: str, times: list[float], columns: Any,
+              rows: list[Any]) -> None:
+        if rows:  # a few rows: rerun's own batcher merges them into big chunks
+            for t, row in zip(times, rows):
+                rec.set_time(TIMELINE, duration=t)
+                rec.log(entity, row)
+        else:  # many: one chunk, one call
+            rec.send_columns(entity, indexes=[rr.TimeColumn(TIMELINE, duration=times)],
+                             columns=columns)
 
 
 class Scene:
@@ -330,7 +356,8 @@ class Scene:
         self._loc_errors(self.errors.add_estimate(pose))
         if self._gates["estimate"].allow(pose.stamp):
             self._robot("estimate", pose)
-            ellipse = core.covariance_ellipse(msg.x, msg.y, np.asarray(msg.cov), n_sigma=2.0)
+            ellipse = core.covariance_ellipse(msg.x, msg.y, np.asarray(msg.cov), n_sigma=2.0,
+                                              n_points=ELLIPSE_POINTS)
             self._columns.strip("world/estimate_cov", msg.stamp, _xyz(ellipse, Z_ROBOT))
         self._trail("estimate", pose)
         self._drain_waiting()
