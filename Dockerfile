@@ -1,8 +1,8 @@
 # One image for every navstack process (sim, localization, planner, controller, viz, and the
 # `navstack` CLI); docker-compose.yml picks the module each container runs.
 #
-#   docker build -t navstack .
-#   docker run --rm navstack python -m services.planner --connect tcp/ROUTER_HOST:7447 \
+#   docker build -t navstack:0.1.0 .
+#   docker run --rm navstack:0.1.0 python -m services.planner --connect tcp/ROUTER_HOST:7447 \
 #       --config /app/launch/profiles/default.toml
 FROM python:3.11-slim
 

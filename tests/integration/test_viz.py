@@ -314,9 +314,41 @@ def test_survives_garbage_on_every_key_then_keeps_logging(start_service, zsessio
     after = [t for t in sim_times_s(ent["/world/truth"]) if t >= 10.0]
     assert len(after) >= 30 and max(after) == pytest.approx(11.5, abs=0.05)
     assert column(ent["/world/path"], "LineStrips3D:labels")[0] == ["after-garbage"]
-    summary = next(line for line in viz.output if "recording closed" in line)
-    bad = int(summary.split("bad ")[1].split(",")[0])
+    bad = _summary_counts(viz)["bad"]
     assert bad >= len(keys) - 3  # clock: the runtime's own subscription; unknown key: ignored
+
+
+def _summary_counts(viz) -> dict[str, int]:
+    line = next(line for line in viz.output if "recording closed" in line)
+    counts = {}
+    for part in line.split("recording closed: ")[1].split(", "):
+        value, name = part.split(" ")[1], part.split(" ")[0]
+        counts[name] = int(value)
+    return counts
+
+
+@pytest.mark.timeout(60)
+def test_a_burst_beyond_the_queue_is_dropped_and_counted_not_queued(start_service, zsession,
+                                                                   tmp_path):
+    conf = tmp_path / "viz.toml"
+    conf.write_text("[viz]\nmax_queue_len = 64\nbatch_period_s = 0.5\n")
+    rrd = tmp_path / "burst.rrd"
+    viz = start_viz(start_service, zsession, rrd, ("--config", str(conf)))
+    stack = Stack(zsession)
+    n = 3000
+    for i in range(n):  # far faster than one batch per 0.5 s can take: the queue overflows
+        stack.send(stack.keys.cmd_vel, m.Twist(stamp=i * 0.05, v=0.1, w=0.0))
+    stack.close()
+    time.sleep(1.5)
+    assert viz.alive(), viz.text()
+    stop_viz(viz)
+    c = _summary_counts(viz)
+    assert c["received"] == n
+    assert c["dropped"] > 0
+    assert c["received"] == c["logged"] + c["dropped"] + c["superseded"] + c["failed"]
+    logged = timed(read_entities(rrd)["/plots/v/cmd"], "Scalars:scalars")
+    assert len(logged) == c["logged"]
+    assert logged[-1][0] == pytest.approx((n - 1) * 0.05)  # the oldest go, the newest stay
 
 
 @pytest.mark.timeout(30)
