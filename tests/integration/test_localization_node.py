@@ -39,8 +39,21 @@ def _put(session: zenoh.Session, key: str, msg) -> None:
     session.put(key, m.encode(msg))
 
 
-def _feed(session: zenoh.Session, keys: Keys, sc: S.Scenario, pace_s: float = 0.001) -> None:
-    """Publish a scenario's odometry and scans in stamp order (scans after their odometry)."""
+def _wait_pose_stamp(poses: Recorder, stamp: float, timeout_s: float) -> bool:
+    """Wait (polling finely: this runs once per odometry message) for a pose stamped `stamp`."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        latest = poses.latest()
+        if latest is not None and latest.stamp >= stamp:
+            return True
+        time.sleep(0.0005)
+    return False
+
+
+def _feed(session: zenoh.Session, keys: Keys, sc: S.Scenario, poses: Recorder) -> None:
+    """Publish a scenario's odometry and scans in stamp order, each scan right after its
+    odometry, in lockstep: the next odometry goes out once the pose for this one is back (so a
+    loaded machine cannot make a scan later than the filter's replay history)."""
     odom = session.declare_publisher(keys.odom)
     scans = session.declare_publisher(keys.landmarks)
     for k, t in enumerate(sc.stamps_s):
@@ -52,7 +65,7 @@ def _feed(session: zenoh.Session, keys: Keys, sc: S.Scenario, pace_s: float = 0.
             scans.put(m.encode(m.LandmarkObservations(stamp=t, observations=[
                 m.LandmarkObservation(id=o.id, range=o.range_m, bearing=o.bearing_rad)
                 for o in sc.scans[k]])))
-        time.sleep(pace_s)
+        assert _wait_pose_stamp(poses, t, timeout_s=5), t
     odom.undeclare()
     scans.undeclare()
 
@@ -70,7 +83,7 @@ def test_node_fuses_odometry_and_landmarks_like_the_core(router, zsession, start
     assert wait_alive(zsession, keys.ns, ["localization"], timeout_s=20), proc.text()
     assert proc.wait_for_output("got the landmark map with 8 landmarks", 5), proc.text()
 
-    _feed(zsession, keys, sc)
+    _feed(zsession, keys, sc, poses)
     n = len(sc.stamps_s)
     assert wait_until(lambda: len(poses.messages) >= n, 15), (len(poses.messages), proc.text())
     msgs = poses.messages
