@@ -506,11 +506,14 @@ class PathFollower:
         d_goal = float(np.hypot(*(goal - p)))
         self._remaining = max(path.length - self._s, d_goal)
 
-        # Goal: stop translating when close (or passed), then align, then succeed.
+        # Goal: stop translating when close, or within the tolerance and past the goal or with
+        # the way ahead blocked (a goal near a wall); then align, then succeed.
+        blocked, clearance = collision_imminent(scan_points_robot_frame, 1.0, cfg)
         u = path.final_direction()
         passed = u is not None and float((p - goal) @ u) >= 0.0
         if not self._xy_reached:
-            if d_goal <= cfg.goal_stop_distance_m or (passed and d_goal <= cfg.goal_tolerance_m):
+            if d_goal <= cfg.goal_stop_distance_m or (
+                    (passed or blocked) and d_goal <= cfg.goal_tolerance_m):
                 self._xy_reached = True
         elif d_goal > cfg.goal_tolerance_m:
             self._xy_reached = False  # the estimate moved away (EKF correction): go back
@@ -544,10 +547,10 @@ class PathFollower:
         angle = math.atan2(carrot[1], carrot[0])
         # Just past a corner, turn in place onto the next segment whenever the corner is sharp
         # enough to be one: faster than a slow tight arc, and it never cuts the corner.
-        passed = self._corners[(self._corners <= self._s + cfg.corner_release_m)
-                               & (self._corners > self._s - cfg.max_lookahead_m)]
+        just_turned = self._corners[(self._corners <= self._s + cfg.corner_release_m)
+                                    & (self._corners > self._s - cfg.max_lookahead_m)]
         threshold = cfg.rotate_to_heading_threshold_rad
-        if len(passed):
+        if len(just_turned):
             threshold = min(threshold, cfg.corner_angle_rad)
         if self._rotating:
             self._rotating = abs(angle) > cfg.rotate_to_heading_exit_rad
@@ -559,7 +562,6 @@ class PathFollower:
                                  "rotating towards the path")
 
         kappa = curvature(carrot)
-        blocked, clearance = collision_imminent(scan_points_robot_frame, 1.0, cfg)
         if blocked:
             if self._blocked_since is None:
                 self._blocked_since = stamp

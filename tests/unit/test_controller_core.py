@@ -362,6 +362,15 @@ def test_stops_for_an_obstacle_ahead_and_fails_when_blocked():
     assert v_near and max(v_near) < CFG.max_speed_mps * 0.6
 
 
+def test_a_goal_close_to_a_wall_is_reached_not_blocked():
+    # The goal 0.12 m from a wall straight ahead: the stop margin is reached 3.5 cm before the
+    # goal (beyond the 3 cm the follower aims at), yet the goal is within tolerance.
+    run = drive([(0.0, 0.0), (1.0, 0.0)], obstacles=wall(1.12))
+    assert run.last.state == core.SUCCEEDED, run.last
+    assert 1.0 - run.pose[0] <= CFG.goal_tolerance_m
+    assert 1.12 - run.pose[0] > CFG.footprint_radius_m
+
+
 def test_resumes_when_the_obstacle_goes_away():
     def world(t, _f):
         return wall(1.0) if t < 8.0 else np.zeros((0, 2))
