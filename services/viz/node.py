@@ -12,6 +12,7 @@ Data flow::
 Rerun logging is the expensive part, so it never runs in the callback; when the logging thread
 cannot keep up, messages are dropped and counted (reported every 10 s of sim time and at stop),
 never queued without bound. Goal and Cancel carry no stamp: they are logged at the latest clock.
+docs/viz.md has the entities, the maths and the measurements.
 """
 
 from __future__ import annotations
@@ -66,6 +67,7 @@ class VizNode:
         self.received = self.bad = self.dropped = self.superseded = 0
         self.logged = self.failed = 0
         self._failures_by_key: dict[str, int] = {}
+        self._reported: tuple[int, ...] = (0, 0, 0, 0)
 
         svc.log.info("recording: %s", "; ".join(sinks))
         svc.subscribe_raw(svc.keys.all, self._on_sample)
@@ -180,7 +182,9 @@ class VizNode:
                     f"unplaced {self.scene.counts.get('unplaced', 0)}")
 
     def _report(self, stamp: float) -> None:
-        if self.dropped or self.superseded or self.bad or self.failed:
+        losses = (self.dropped, self.superseded, self.bad, self.failed)
+        if any(losses) and losses != self._reported:  # only when something new was lost
+            self._reported = losses
             self.svc.log.info("t=%.1f s: %s", stamp, self._summary())
 
     def close(self) -> None:

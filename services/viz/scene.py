@@ -137,11 +137,12 @@ class _Waiting:
 
 
 class _Columns:
-    """High-rate rows (scalars, poses, ellipses) gathered per batch and sent as columns.
+    """High-rate rows (scalars, poses, ellipses) gathered over one batch of the logging thread.
 
-    One ``send_columns`` per entity per batch instead of one ``log`` per row: under load the
-    logging thread takes bigger batches and the per-row cost falls (rerun's archetype
-    construction in Python, not the data, is what costs).
+    At the end of the batch, an entity with many rows goes out as one ``send_columns`` chunk
+    (under load the batches grow, and rerun's per-call Python cost, not the data, is what
+    costs); an entity with a few rows is logged row by row, so rerun's batcher merges them over
+    time instead of writing a tiny chunk, with its own schema, per batch.
     """
 
     def __init__(self) -> None:
@@ -166,36 +167,36 @@ class _Columns:
 
     def send(self, rec: rr.RecordingStream) -> None:
         for entity, (times, values) in self.scalars.items():
-            self._send(rec, entity, times, rr.Scalars.columns(scalars=np.asarray(values, float)),
-                       [rr.Scalars(v) for v in values] if len(times) < COLUMNS_MIN_ROWS else [])
+            v = np.asarray(values, dtype=float)
+            _send(rec, entity, times, lambda: rr.Scalars.columns(scalars=v),
+                  lambda: [rr.Scalars(x) for x in v])
         for entity, (times, poses) in self.poses.items():
             p = np.asarray(poses, dtype=float)
             half = 0.5 * p[:, 2]
-            quat = np.column_stack([np.zeros_like(half), np.zeros_like(half), np.sin(half),
-                                    np.cos(half)])  # xyzw, a yaw about +z
+            zero = np.zeros_like(half)
+            quat = np.column_stack([zero, zero, np.sin(half), np.cos(half)])  # xyzw, yaw about z
             trans = np.column_stack([p[:, 0], p[:, 1], np.full(len(p), Z_ROBOT)])
-            rows = ([rr.Transform3D(translation=t, quaternion=q) for t, q in zip(trans, quat)]
-                    if len(times) < COLUMNS_MIN_ROWS else [])
-            self._send(rec, entity, times,
-                       rr.Transform3D.columns(translation=trans, quaternion=quat), rows)
+            _send(rec, entity, times,
+                  lambda: rr.Transform3D.columns(translation=trans, quaternion=quat),
+                  lambda: [rr.Transform3D(translation=t, quaternion=q)
+                           for t, q in zip(trans, quat)])
         for entity, (times, strips) in self.strips.items():
-            lines = ([rr.LineStrips3D([s]) for s in strips] if len(times) < COLUMNS_MIN_ROWS
-                     else [])
-            self._send(rec, entity, times, rr.LineStrips3D.columns(strips=strips), lines)
+            _send(rec, entity, times, lambda: rr.LineStrips3D.columns(strips=strips),
+                  lambda: [rr.LineStrips3D([s]) for s in strips])
         self.scalars.clear()
         self.poses.clear()
         self.strips.clear()
 
-    @staticmethod
-    def _send(rec: rr.RecordingStream, entity: str, times: list[float], columns: Any,
-              rows: list[Any]) -> None:
-        if rows:  # a few rows: rerun's own batcher merges them into big chunks
-            for t, row in zip(times, rows):
-                rec.set_time(TIMELINE, duration=t)
-                rec.log(entity, row)
-        else:  # many: one chunk, one call
-            rec.send_columns(entity, indexes=[rr.TimeColumn(TIMELINE, duration=times)],
-                             columns=columns)
+
+def _send(rec: rr.RecordingStream, entity: str, times: list[float],
+          columns: Callable[[], Any], rows: Callable[[], list[Any]]) -> None:
+    if len(times) >= COLUMNS_MIN_ROWS:
+        rec.send_columns(entity, indexes=[rr.TimeColumn(TIMELINE, duration=times)],
+                         columns=columns())
+    else:
+        for t, row in zip(times, rows()):
+            rec.set_time(TIMELINE, duration=t)
+            rec.log(entity, row)
 
 
 class Scene:

@@ -95,17 +95,18 @@ def test_map_is_a_grid_map_at_its_origin_with_rows_flipped_to_a_raster(tmp_path)
                                                                     -ROOM_HALF_M, 0.0])
 
 
-def test_localization_error_and_speeds_are_time_series_on_sim_time(tmp_path):
+@pytest.mark.parametrize("flush_every", [10, 1000], ids=["row-by-row", "as-columns"])
+def test_localization_error_and_speeds_are_time_series_on_sim_time(tmp_path, flush_every):
     sc = make_scene(tmp_path, pose_period_s=0.0)
     cov = np.eye(3) * 1e-4
     for i in range(50):
         t = i * 0.02
         sc.on_pose(m.PoseWithCovariance(stamp=t, x=t + 0.03, y=0.04, theta=0.0, cov=cov), t)
-        sc.on_truth(m.Pose2D(stamp=t, x=t, y=0.0, theta=0.0), t)
+        sc.on_truth(m.Pose2D(stamp=t, x=t, y=0.0, theta=2.0 * t), t)
         if i % 5 == 0:
             sc.on_cmd_vel(m.Twist(stamp=t, v=0.2, w=-0.1), t)
-        if i % 10 == 9:
-            sc.flush()  # as the node does after each batch
+        if i % flush_every == flush_every - 1:
+            sc.flush()  # as the node does after each batch (50 rows at once: send_columns)
     ent = close(sc)
     err = column(ent["/plots/loc_error/position_m"], "Scalars:scalars")
     assert [e[0] for e in err] == pytest.approx([0.05] * 50)
@@ -114,6 +115,10 @@ def test_localization_error_and_speeds_are_time_series_on_sim_time(tmp_path):
     assert [v[0] for _, v in timed(ent["/plots/w/cmd"], "Scalars:scalars")] == [-0.1] * 10
     tr = sim_times_s(ent["/world/truth"])
     assert len(tr) == 50 and tr[-1] == pytest.approx(0.98)
+    (t_last, (quat,)) = timed(ent["/world/truth"], "Transform3D:quaternion")[-1]
+    (_, (trans,)) = timed(ent["/world/truth"], "Transform3D:translation")[-1]
+    assert quat == pytest.approx([0.0, 0.0, math.sin(0.98), math.cos(0.98)], abs=1e-6)
+    assert trans[:2] == pytest.approx([0.98, 0.0], abs=1e-6)
     ellipses = column(ent["/world/estimate_cov"], "LineStrips3D:strips")
     assert len([e for e in ellipses if e]) == 50
 
