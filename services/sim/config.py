@@ -67,9 +67,15 @@ class LidarConfig:
     range_min_m: float = 0.12
     range_max_m: float = 3.5
     range_sigma_m: float = 0.01
+    caster: str = "auto"
+    """How beams are cast: "numpy" (all beams at once), "pymunk" (one query per beam) or
+    "auto" (numpy for worlds of up to NUMPY_CASTER_MAX_EDGES edges, else pymunk); both
+    against the same shapes (services/sim/sensors.py; bench/bench_sim.py times them)."""
 
     def __post_init__(self) -> None:
         _positive(self.rate_hz, "sim.lidar.rate_hz")
+        require(self.caster in ("auto", "numpy", "pymunk"), "sim.lidar.caster",
+                f"must be \"auto\", \"numpy\" or \"pymunk\", got {self.caster!r}")
         require(1 <= self.beams <= 4096, "sim.lidar.beams", f"must be 1..4096, got {self.beams}")
         require(math.isfinite(self.angle_min_rad), "sim.lidar.angle_min_rad", "must be finite")
         _positive(self.range_min_m, "sim.lidar.range_min_m")

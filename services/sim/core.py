@@ -1,0 +1,203 @@
+"""The simulated world: a pymunk space stepped at a fixed rate, a TurtleBot3 Burger in it, and
+its sensors. No middleware, no threads, no clock: `SimCore.step()` advances sim time by one
+physics step (1 / physics_rate_hz) and the caller decides when to call it.
+
+Physics. Obstacles are static pymunk shapes (convex polygons, circles); the robot is a dynamic
+circle (radius 0.105 m, mass 1 kg, moment of a uniform disc). Before each step the base
+controller's twist (v, w) is written into the body as its velocity, ``(v cos theta,
+v sin theta)`` and angular velocity ``w``: the wheels drive the robot. The contact solver then
+removes any velocity into an obstacle, so the robot stops at (or slides along) a wall and never
+passes through: at 0.22 m/s it moves 1.1 mm a step, against walls at least 5 cm thick, and it
+overlaps a wall it pushes against by at most about 3 mm (`OVERLAP_CORRECTION_PER_STEP`).
+
+Collision events. A contact between the robot and an obstacle counts as new when the robot had
+touched nothing for `collision_rearm_s` of sim time, so driving along a wall (or along the many
+boxes of a map) gives one event, not one per step or per box.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pymunk
+
+from common.geometry import wrap_angle
+from common.messages import OccupancyGrid
+from services.sim.config import SimConfig
+from services.sim.drive import DiffDrive, EncoderOdometry
+from services.sim.sensors import (CAT_OBSTACLE, CAT_ROBOT, Caster, Lidar, LandmarkSensor,
+                                  NumpyCaster, PymunkCaster)
+from services.sim.worlds import Pose, World
+
+COLLISION_SLOP_M = 0.0005
+OVERLAP_CORRECTION_PER_STEP = 0.5
+"""Fraction of an overlap the solver pushes out per step. The drive writes the body velocity
+before every step and pymunk moves the body before it solves contacts, so each step the robot
+sinks v dt (1.1 mm at full speed) into a wall it pushes against; pymunk's default (about 3 %
+per step at 200 Hz) would settle at 35 mm deep, half per step settles at about 2 mm."""
+SOLVER_ITERATIONS = 20
+_TYPE_OBSTACLE, _TYPE_ROBOT = 1, 2
+NUMPY_CASTER_MAX_EDGES = 300
+"""Above this many edges (+ circles) the per-beam pymunk cast is faster (bench/bench_sim.py)."""
+
+
+@dataclass(frozen=True)
+class CollisionEvent:
+    stamp: float
+    x: float
+    y: float
+
+
+@dataclass(frozen=True)
+class OdomReading:
+    x: float
+    y: float
+    theta: float
+    v_mps: float
+    w_radps: float
+
+
+class SimCore:
+    """One robot in one static world; see the module docstring."""
+
+    def __init__(self, world: World, cfg: SimConfig, spawn: Pose | None = None) -> None:
+        self.world = world
+        self.cfg = cfg
+        self.dt_s = 1.0 / cfg.physics_rate_hz
+        self.steps = 0
+        self._periods: dict[float, int] = {}
+        self.spawn = spawn if spawn is not None else world.spawn
+        seeds = np.random.SeedSequence(cfg.seed).spawn(3)
+        rng_odom, rng_lidar, rng_landmarks = (np.random.default_rng(s) for s in seeds)
+
+        self.space = space = pymunk.Space()
+        space.iterations = SOLVER_ITERATIONS
+        space.collision_slop = COLLISION_SLOP_M
+        # collision_bias is the overlap left after one second; correct half of it every step
+        space.collision_bias = (1.0 - OVERLAP_CORRECTION_PER_STEP) ** cfg.physics_rate_hz
+        obstacle_filter = pymunk.ShapeFilter(categories=CAT_OBSTACLE)
+        statics: list[pymunk.Shape] = []
+        for poly in world.polygons:
+            statics.append(pymunk.Poly(space.static_body, poly.points.tolist()))
+        for c in world.circles:
+            statics.append(pymunk.Circle(space.static_body, c.radius_m, offset=(c.x, c.y)))
+        for s in statics:
+            s.filter = obstacle_filter
+            s.collision_type = _TYPE_OBSTACLE
+            s.friction = 0.0
+            s.elasticity = 0.0
+        space.add(*statics)
+
+        r = cfg.robot
+        self.body = pymunk.Body(r.mass_kg, pymunk.moment_for_circle(r.mass_kg, 0.0, r.radius_m))
+        self.body.position = (self.spawn[0], self.spawn[1])
+        self.body.angle = self.spawn[2]
+        self.robot_shape = pymunk.Circle(self.body, r.radius_m)
+        self.robot_shape.filter = pymunk.ShapeFilter(categories=CAT_ROBOT, mask=CAT_OBSTACLE)
+        self.robot_shape.collision_type = _TYPE_ROBOT
+        self.robot_shape.friction = 0.0
+        self.robot_shape.elasticity = 0.0
+        space.add(self.body, self.robot_shape)
+        self._contacts = 0
+        self._last_contact_s = -math.inf
+        space.on_collision(_TYPE_ROBOT, _TYPE_OBSTACLE, begin=self._on_begin,
+                           separate=self._on_separate)
+
+        self.drive = DiffDrive(r)
+        self.odom = EncoderOdometry(r, cfg.odom, rng_odom)
+        self.pymunk_caster = PymunkCaster(space)
+        self.lidar = Lidar(cfg.lidar, self._lidar_caster(), rng_lidar)
+        # one line-of-sight query per landmark: pymunk's tree beats numpy's all-edges test
+        self.landmark_sensor = LandmarkSensor(cfg.landmarks, world.landmarks,
+                                              self.pymunk_caster, rng_landmarks)
+        self._grid: OccupancyGrid | None = None
+
+    def _lidar_caster(self) -> Caster:
+        choice = self.cfg.lidar.caster
+        if choice == "auto":
+            edges = sum(len(p.points) for p in self.world.polygons) + len(self.world.circles)
+            choice = "numpy" if edges <= NUMPY_CASTER_MAX_EDGES else "pymunk"
+        if choice == "numpy":
+            return NumpyCaster(self.world.polygons, self.world.circles)
+        return self.pymunk_caster
+
+    # -- contacts ------------------------------------------------------------------------------
+
+    def _on_begin(self, _arbiter: pymunk.Arbiter, _space: pymunk.Space, _data: object) -> None:
+        self._contacts += 1
+
+    def _on_separate(self, _arbiter: pymunk.Arbiter, _space: pymunk.Space, _data: object) -> None:
+        self._contacts = max(0, self._contacts - 1)
+
+    @property
+    def in_contact(self) -> bool:
+        return self._contacts > 0
+
+    # -- time ----------------------------------------------------------------------------------
+
+    @property
+    def time_s(self) -> float:
+        """Sim time: whole steps times dt (no accumulated rounding)."""
+        return self.steps * self.dt_s
+
+    def command(self, v_mps: float, w_radps: float) -> None:
+        """A Twist arrived now (sim time)."""
+        self.drive.command(v_mps, w_radps, self.time_s)
+
+    def step(self) -> CollisionEvent | None:
+        """Advance by one physics step; the collision that began in it, if any."""
+        now = self.time_s
+        state = self.drive.step(now, self.dt_s)
+        body = self.body
+        theta0 = body.angle
+        x0, y0 = body.position
+        body.velocity = (state.v_mps * math.cos(theta0), state.v_mps * math.sin(theta0))
+        body.angular_velocity = state.w_radps
+        self.space.step(self.dt_s)
+        self.steps += 1
+        x1, y1 = body.position
+        dtheta = body.angle - theta0
+        mid = theta0 + dtheta / 2
+        self.odom.update((x1 - x0) * math.cos(mid) + (y1 - y0) * math.sin(mid), dtheta, self.dt_s)
+
+        if self._contacts > 0:
+            t = self.time_s
+            new = t - self._last_contact_s > self.cfg.collision_rearm_s
+            self._last_contact_s = t
+            if new:
+                return CollisionEvent(t, x1, y1)
+        return None
+
+    def is_due(self, rate_hz: float) -> bool:
+        """Whether an output at `rate_hz` falls on the step just taken."""
+        period = self._periods.get(rate_hz)
+        if period is None:
+            period = self._periods[rate_hz] = self.cfg.steps_per(rate_hz)
+        return self.steps % period == 0
+
+    # -- outputs -------------------------------------------------------------------------------
+
+    def truth(self) -> Pose:
+        x, y = self.body.position
+        return float(x), float(y), wrap_angle(self.body.angle)
+
+    def odometry(self) -> OdomReading:
+        """The encoder odometry now; v and w are measured since the previous call."""
+        v, w = self.odom.measured_twist()
+        return OdomReading(self.odom.x, self.odom.y, self.odom.theta, v, w)
+
+    def scan(self) -> np.ndarray:
+        x, y, theta = self.truth()
+        return self.lidar.scan(x, y, theta)
+
+    def observe_landmarks(self) -> list[tuple[int, float, float]]:
+        x, y, theta = self.truth()
+        return self.landmark_sensor.observe(x, y, theta)
+
+    def occupancy_grid(self) -> OccupancyGrid:
+        """The world rasterised once (cell size: config, else the world's own)."""
+        if self._grid is None:
+            self._grid = self.world.occupancy_grid(self.cfg.map_resolution_m)
+        return self._grid

@@ -1,0 +1,174 @@
+"""`sim`: the process that owns the world and the clock.
+
+Listens to ``<ns>/cmd_vel`` (Twist). Publishes ``<ns>/clock`` (100 Hz), ``<ns>/sim/truth`` and
+``<ns>/odom`` (50 Hz), ``<ns>/scan`` (5 Hz), ``<ns>/landmarks`` (10 Hz), ``<ns>/sim/collision``
+(on each new contact), and the latched ``<ns>/map`` and ``<ns>/landmark_map`` (once at start,
+and answered by queryables on the same keys). Rates are in sim time: each output falls on a
+whole number of 200 Hz physics steps.
+
+Pacing: sim time follows ``wall time x rtf`` from the start; between steps the loop sleeps
+(at least `MIN_SLEEP_S`, so at high rtf it wakes for a few steps at a time rather than spin).
+When it cannot keep up it runs flat out, logs the factor it achieves (at most every
+`lag_log_period_s`), and never bursts to repay more than `MAX_DEBT_WALL_S` of lag.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from typing import Any
+
+from common import messages as m
+from common.runtime import Service, ServiceSpec
+from services.sim.config import SimConfig
+from services.sim.core import SimCore
+from services.sim.worlds import WorldError, select_world
+
+MIN_SLEEP_S = 0.001
+MAX_BATCH_STEPS = 50
+"""Steps taken between two looks at the wall clock (and at new commands)."""
+MAX_DEBT_WALL_S = 0.05
+"""When behind by more than this much wall time, forget the debt instead of bursting."""
+
+
+def parse_pose(text: str) -> tuple[float, float, float]:
+    """``X,Y,THETA`` (m, m, rad) for ``--spawn``."""
+    parts = text.split(",")
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        values = ()
+    if len(values) != 3 or not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"expected X,Y,THETA (three finite numbers), got {text!r}")
+    return values  # type: ignore[return-value]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    g = parser.add_argument_group("sim")
+    g.add_argument("--world", help="world name (launch/worlds/NAME.toml) or a world TOML path")
+    g.add_argument("--map", help="a ROS map_server YAML to simulate alone (wins over --world)")
+    g.add_argument("--spawn", type=parse_pose, metavar="X,Y,THETA",
+                   help="spawn pose (m, m, rad); default: the world's")
+    g.add_argument("--rtf", type=float, help="real-time factor (default 1.0)")
+    g.add_argument("--seed", type=int, help="noise seed (default 0)")
+
+
+def overrides(args: argparse.Namespace) -> dict[str, Any]:
+    out: dict[str, Any] = {"world": args.world, "map": args.map, "spawn": args.spawn,
+                           "rtf": args.rtf, "seed": args.seed}
+    if args.world and not args.map:
+        out["map"] = ""  # an explicit --world wins over a map set in the profile
+    return out
+
+
+class SimNode:
+    def __init__(self, svc: Service[SimConfig]) -> None:
+        self.svc = svc
+        cfg = svc.config
+        try:
+            world = select_world(cfg.world, cfg.map_yaml)
+        except WorldError as exc:
+            raise RuntimeError(f"cannot load the world: {exc}") from None
+        self.core = SimCore(world, cfg, cfg.spawn)
+        k = svc.keys
+        self.pub_clock = svc.publisher(k.clock)
+        self.pub_truth = svc.publisher(k.truth)
+        self.pub_odom = svc.publisher(k.odom)
+        self.pub_scan = svc.publisher(k.scan)
+        self.pub_landmarks = svc.publisher(k.landmarks)
+        self.pub_collision = svc.publisher(k.collision)
+        self.pub_map = svc.publisher(k.map)
+        self.pub_landmark_map = svc.publisher(k.landmark_map)
+
+        grid = self.core.occupancy_grid()
+        self.map_msg = grid
+        self.landmark_map_msg = m.LandmarkMap(
+            stamp=0.0, landmarks=[m.Landmark(lm.id, lm.x, lm.y) for lm in world.landmarks])
+        svc.queryable(k.map, lambda: self.map_msg)
+        svc.queryable(k.landmark_map, lambda: self.landmark_map_msg)
+
+        self._pending_cmd: tuple[float, float] | None = None
+        svc.subscribe(k.cmd_vel, m.Twist, self._on_cmd)
+        x, y, th = self.core.spawn
+        svc.log.info("world %s (%s): %d shapes, %d landmarks, map %dx%d at %.3f m; spawn "
+                     "(%.2f, %.2f, %.2f); rtf %.2f, seed %d", world.name, world.source or "-",
+                     len(world.polygons) + len(world.circles), len(world.landmarks), grid.width,
+                     grid.height, grid.resolution, x, y, th, cfg.rtf, cfg.seed)
+
+    # -- input ---------------------------------------------------------------------------------
+
+    def _on_cmd(self, msg: m.Twist) -> None:
+        # decode() already rejected NaN/inf and wrong types; the limits are the drive's job
+        self._pending_cmd = (msg.v, msg.w)
+
+    # -- one physics step and its outputs ------------------------------------------------------
+
+    def _step(self) -> None:
+        core, cfg = self.core, self.svc.config
+        collision = core.step()
+        t = core.time_s
+        if collision is not None:
+            self.pub_collision.put(m.Collision(stamp=collision.stamp, x=collision.x,
+                                               y=collision.y))
+        if core.is_due(cfg.clock_rate_hz):
+            self.pub_clock.put(m.Clock(stamp=t))
+        if core.is_due(cfg.truth_rate_hz):
+            x, y, th = core.truth()
+            self.pub_truth.put(m.Pose2D(stamp=t, x=x, y=y, theta=th))
+        if core.is_due(cfg.odom.rate_hz):
+            o = core.odometry()
+            self.pub_odom.put(m.Odometry(stamp=t, x=o.x, y=o.y, theta=o.theta, v=o.v_mps,
+                                         w=o.w_radps))
+        if cfg.lidar.enabled and core.is_due(cfg.lidar.rate_hz):
+            lc = cfg.lidar
+            self.pub_scan.put(m.LaserScan(stamp=t, angle_min=lc.angle_min_rad,
+                                          angle_increment=core.lidar.angle_increment,
+                                          range_min=lc.range_min_m, range_max=lc.range_max_m,
+                                          ranges=core.scan()))
+        if cfg.landmarks.enabled and core.is_due(cfg.landmarks.rate_hz):
+            obs = [m.LandmarkObservation(id=i, range=r, bearing=b)
+                   for i, r, b in core.observe_landmarks()]
+            self.pub_landmarks.put(m.LandmarkObservations(stamp=t, observations=obs))
+
+    def _apply_command(self) -> None:
+        with self.svc.lock:
+            cmd, self._pending_cmd = self._pending_cmd, None
+        if cmd is not None:
+            self.core.command(*cmd)
+
+    # -- the loop ------------------------------------------------------------------------------
+
+    def run(self) -> None:
+        svc, core, cfg = self.svc, self.core, self.svc.config
+        self.pub_map.put(self.map_msg)
+        self.pub_landmark_map.put(self.landmark_map_msg)
+        rtf, dt = cfg.rtf, core.dt_s
+        max_debt = max(MAX_BATCH_STEPS, math.ceil(MAX_DEBT_WALL_S * rtf / dt))
+        wall0, sim0 = time.monotonic(), core.time_s
+        win_wall, win_sim, behind = wall0, sim0, False
+        while not svc.stopping.is_set():
+            now = time.monotonic()
+            owed = int((sim0 + (now - wall0) * rtf - core.time_s) / dt + 1e-9)
+            if owed > max_debt:
+                behind = True
+                # forget what cannot be repaid: the sim runs as fast as it can, no burst
+                sim0, wall0 = core.time_s - max_debt * dt, now
+                owed = max_debt
+            for _ in range(min(owed, MAX_BATCH_STEPS)):
+                self._apply_command()
+                self._step()
+            if now - win_wall >= cfg.lag_log_period_s:
+                achieved = (core.time_s - win_sim) / (now - win_wall)
+                if behind and achieved < 0.95 * rtf:
+                    svc.log.warning("falling behind: achieved real-time factor %.2f of the "
+                                    "requested %.2f", achieved, rtf)
+                win_wall, win_sim, behind = now, core.time_s, False
+            if owed <= MAX_BATCH_STEPS:
+                wait_s = wall0 + (core.time_s + dt - sim0) / rtf - time.monotonic()
+                if wait_s > 0:
+                    svc.stopping.wait(max(wait_s, MIN_SLEEP_S))
+
+
+SPEC = ServiceSpec("sim", SimConfig, SimNode, add_arguments=add_arguments, overrides=overrides,
+                   description="navstack sim: the world, the robot, its sensors and the clock")
