@@ -169,8 +169,7 @@ class PlannerNode:
 
     def _on_status(self, status: m.NavStatus) -> None:
         g = self.goal
-        if (g is not None and status.goal_id == g.goal_id and g.poses is not None
-                and status.state in m.TERMINAL_STATES):
+        if g is not None and status.goal_id == g.goal_id and status.state in m.TERMINAL_STATES:
             self.goal = None
             self.request = None
             self.generation += 1

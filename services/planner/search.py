@@ -129,7 +129,7 @@ def _heuristic(n: int, goal_r: int, goal_c: int, w2: int, kind: int) -> float:
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _key(g: float, h: float) -> int:
+def _key(g: float, h: float) -> np.int64:
     """The open-list order as one int64: rounded f in the high bits, rounded h in the low ones
     (on equal f, smaller h = larger g first)."""
     fq = np.int64(math.floor((g + h) * F_SCALE + 0.5))
