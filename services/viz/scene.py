@@ -84,7 +84,10 @@ def blueprint() -> rrb.Blueprint:
                 rrb.TimeSeriesView(origin="plots/v", name="v (m/s)"),
                 rrb.TimeSeriesView(origin="plots/w", name="w (rad/s)"),
                 rrb.TimeSeriesView(origin="plots/loc_error", name="localization error"),
-                rrb.TimeSeriesView(origin="plots/planning", name="planning time (ms)"),
+                rrb.Horizontal(
+                    rrb.TimeSeriesView(origin="plots/planning", name="planning time (ms)"),
+                    rrb.TimeSeriesView(origin="plots/nav", name="distance remaining (m)"),
+                ),
                 rrb.TextLogView(origin="log", name="navigation"),
             ),
             column_shares=[3, 2],

@@ -232,6 +232,7 @@ def test_navigation_run_recorded_and_readable(start_service, zsession, tmp_path)
                    "/world/goal", "/world/collisions", "/plots/v/cmd", "/plots/w/cmd",
                    "/plots/loc_error/position_m", "/plots/planning/plan_ms", "/log/nav"):
         assert f" - {entity} - " in printed.stdout, f"{entity} missing from:\n{printed.stdout}"
+    assert "ViewBlueprint:space_origin" in printed.stdout  # the default layout travels along
 
     # And the content is what was sent, in world coordinates, on the sim_time timeline.
     ent = read_entities(rrd)
