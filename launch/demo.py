@@ -196,7 +196,15 @@ def cmd_demo(args: argparse.Namespace) -> int:
     session = None
     subs: list[Any] = []
     try:
-        session = open_session("client", [endpoint])
+        deadline = time.monotonic() + 30
+        while session is None:
+            try:
+                session = open_session("client", [endpoint])
+            except zenoh.ZError:
+                if stack.poll() is not None or time.monotonic() > deadline:
+                    print("demo: the stack's router did not start", flush=True)
+                    return 1
+                time.sleep(0.2)
         names = [s.name for s in profile.services]
         deadline = time.monotonic() + 60
         while True:
