@@ -153,7 +153,8 @@ class SimCore:
         body = self.body
         theta0 = body.angle
         x0, y0 = body.position
-        body.velocity = (state.v_mps * math.cos(theta0), state.v_mps * math.sin(theta0))
+        heading = theta0 + state.w_radps * self.dt_s / 2  # midpoint: straight chords of the arc
+        body.velocity = (state.v_mps * math.cos(heading), state.v_mps * math.sin(heading))
         body.angular_velocity = state.w_radps
         self.space.step(self.dt_s)
         self.steps += 1

@@ -28,7 +28,7 @@ from services.sim.worlds import WorldError, select_world
 MIN_SLEEP_S = 0.001
 MAX_BATCH_STEPS = 50
 """Steps taken between two looks at the wall clock (and at new commands)."""
-MAX_DEBT_WALL_S = 0.05
+MAX_DEBT_WALL_S = 0.25
 """When behind by more than this much wall time, forget the debt instead of bursting."""
 
 

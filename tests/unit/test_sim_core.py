@@ -1,0 +1,284 @@
+"""Sim core: differential drive, limits, watchdog, collisions with walls and corners, encoder
+odometry. Pure: no Zenoh; sim time advances only through SimCore.step()."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from common.config import ConfigError
+from common.geometry import wrap_angle
+from services.sim.config import LidarConfig, OdomConfig, SimConfig
+from services.sim.core import SimCore
+from services.sim.drive import DiffDrive
+from services.sim.worlds import World, parse_world
+
+HALF_M = 2.0  # the test room spans [-2, 2] x [-2, 2] at the walls' centre lines
+WALL_M = 0.1
+INNER_M = HALF_M - WALL_M / 2  # the walls' inner faces
+RADIUS_M = 0.105
+TOLERANCE_M = 0.005
+
+
+def room(spawn: tuple[float, float, float] = (0.0, 0.0, 0.0), **extra: object) -> World:
+    data: dict[str, object] = {
+        "spawn": list(spawn),
+        "walls": [{"points": [[-HALF_M, -HALF_M], [HALF_M, -HALF_M], [HALF_M, HALF_M],
+                              [-HALF_M, HALF_M]], "thickness_m": WALL_M, "closed": True}]}
+    data.update(extra)
+    return parse_world(data, "test-room", Path("."))
+
+
+def drive(core: SimCore, v: float, w: float, seconds: float, cmd_rate_hz: float = 20.0,
+          watch=None) -> None:
+    """Send (v, w) at cmd_rate_hz for `seconds` of sim time, stepping the physics."""
+    every = core.cfg.steps_per(cmd_rate_hz)
+    for _ in range(int(round(seconds * core.cfg.physics_rate_hz))):
+        if core.steps % every == 0:
+            core.command(v, w)
+        event = core.step()
+        if watch is not None:
+            watch(core, event)
+
+
+def test_straight_line_0_2_mps_for_5_s_moves_1_m() -> None:
+    core = SimCore(room((-1.5, 0.3, 0.0)), SimConfig())
+    drive(core, 0.2, 0.0, 5.0)
+    drive(core, 0.0, 0.0, 0.5)  # the braking ramp gives back what the start ramp cost
+    x, y, theta = core.truth()
+    assert x - (-1.5) == pytest.approx(1.0, rel=0.02)
+    assert abs(y - 0.3) < 1e-9 and abs(theta) < 1e-9
+
+
+def test_turn_1_radps_for_pi_s_turns_pi() -> None:
+    core = SimCore(room((0.0, 0.0, 0.0)), SimConfig())
+    start = core.body.angle
+    drive(core, 0.0, 1.0, math.pi)
+    drive(core, 0.0, 0.0, 1.0)
+    assert core.body.angle - start == pytest.approx(math.pi, rel=0.02)
+    x, y, _ = core.truth()
+    assert math.hypot(x, y) < 1e-9
+
+
+def test_arc_follows_the_unicycle_model() -> None:
+    core = SimCore(room((0.0, -1.0, 0.0)), SimConfig())
+    drive(core, 0.2, 0.4, 3.0)  # radius 0.5 m
+    x, y, theta = core.truth()
+    # after the 0.125 s angular ramp the path is the circle of radius v/w; check the radius
+    centre = np.array([0.0, -1.0 + 0.5])
+    assert abs(np.hypot(x - centre[0], y - centre[1]) - 0.5) < 0.02
+    assert theta > 0.9
+
+
+@pytest.mark.parametrize("v,w", [(1.0, 10.0), (-1.0, -10.0), (0.5, 0.0), (0.0, -3.0)])
+def test_commands_beyond_the_limits_are_clamped(v: float, w: float) -> None:
+    core = SimCore(room(), SimConfig())
+    speeds = []
+    drive(core, v, w, 1.5, watch=lambda c, _e: speeds.append((c.body.velocity.length,
+                                                               c.body.angular_velocity)))
+    lin = max(s[0] for s in speeds)
+    ang = max(abs(s[1]) for s in speeds)
+    assert lin <= 0.22 + 1e-9 and ang <= 2.84 + 1e-9
+    assert lin == pytest.approx(min(abs(v), 0.22), abs=1e-9)
+    assert ang == pytest.approx(min(abs(w), 2.84), abs=1e-9)
+    assert math.copysign(1, core.drive.state.w_radps or 1) == math.copysign(1, w or 1)
+
+
+def test_acceleration_limits_and_braking() -> None:
+    d = DiffDrive(SimConfig().robot)
+    d.command(0.22, 2.84, 0.0)
+    dt = 0.005
+    d.step(0.0, dt)
+    assert d.state.v_mps == pytest.approx(2.5 * dt)
+    assert d.state.w_radps == pytest.approx(3.2 * dt)
+    t = dt
+    while t < 1.0:
+        d.command(0.22, 2.84, t)  # keep the watchdog fed
+        d.step(t, dt)
+        t += dt
+    assert (d.state.v_mps, d.state.w_radps) == (pytest.approx(0.22), pytest.approx(2.84))
+    d.command(0.0, 0.0, t)
+    braked = 0.0
+    while d.state.v_mps >= 0.01:
+        d.step(t + braked, dt)
+        braked += dt
+    assert braked < 0.1  # 0.22 m/s at 2.5 m/s^2: 0.084 s, well under the 0.5 s watchdog
+
+
+def test_wheel_speeds() -> None:
+    d = DiffDrive(SimConfig().robot)
+    d.state.v_mps, d.state.w_radps = 0.2, 1.0
+    left, right = d.wheel_speeds_radps()
+    assert left == pytest.approx((0.2 - 0.08) / 0.033)
+    assert right == pytest.approx((0.2 + 0.08) / 0.033)
+
+
+def test_robot_stops_by_itself_without_commands() -> None:
+    core = SimCore(room((-1.5, 0.0, 0.0)), SimConfig())
+    core.command(0.2, 0.0)
+    for _ in range(int(0.45 * 200)):
+        core.step()
+    assert core.body.velocity.length == pytest.approx(0.2)  # still within the 0.5 s watchdog
+    for _ in range(int(0.2 * 200)):
+        core.step()
+    assert core.body.velocity.length < 1e-9  # 0.5 s without a Twist: braked to a stop
+
+
+def _clearance_to_room_walls(core: SimCore) -> float:
+    x, y, _ = core.truth()
+    return min(INNER_M - x, x + INNER_M, INNER_M - y, y + INNER_M)
+
+
+@pytest.mark.parametrize("heading", [0.0, 0.3, math.pi / 2, -2.5])
+def test_full_speed_into_a_wall_never_gets_closer_than_the_radius(heading: float) -> None:
+    core = SimCore(room((0.0, 0.0, heading)), SimConfig())
+    closest = [math.inf]
+    events = []
+
+    def watch(c: SimCore, event: object) -> None:
+        closest[0] = min(closest[0], _clearance_to_room_walls(c))
+        if event is not None:
+            events.append(event)
+
+    drive(core, 0.22, 0.0, 15.0, watch=watch)
+    assert closest[0] >= RADIUS_M - TOLERANCE_M
+    assert closest[0] < RADIUS_M + 0.01  # it did reach the wall
+    assert len(events) == 1  # one Collision for one contact, not one per step
+
+
+@pytest.mark.parametrize("corner", [(1, 1), (-1, 1), (-1, -1), (1, -1)])
+def test_full_speed_into_a_corner_while_turning(corner: tuple[int, int]) -> None:
+    heading = math.atan2(corner[1], corner[0])
+    core = SimCore(room((0.0, 0.0, heading)), SimConfig())
+    closest = [math.inf]
+
+    def watch(c: SimCore, _event: object) -> None:
+        closest[0] = min(closest[0], _clearance_to_room_walls(c))
+
+    drive(core, 0.22, 0.0, 13.0, watch=watch)
+    x, y, _ = core.truth()
+    assert abs(x) > INNER_M - RADIUS_M - 0.01 and abs(y) > INNER_M - RADIUS_M - 0.01  # wedged
+    # and wiggle in the corner at full speed, turning at full angular speed both ways
+    for k in range(8):
+        drive(core, 0.22, 2.84 * (-1) ** k, 0.4, watch=watch)
+    assert closest[0] >= RADIUS_M - TOLERANCE_M
+
+
+def test_into_a_pillar_and_a_polygon() -> None:
+    world = room((-1.0, 0.0, 0.0), circles=[{"center": [0.0, 0.0], "radius_m": 0.15}],
+                 polygons=[{"points": [[0.0, 1.0], [0.6, 1.0], [0.3, 1.5]]}])
+    core = SimCore(world, SimConfig())
+    closest = [math.inf]
+    drive(core, 0.22, 0.0, 8.0, watch=lambda c, _e: closest.__setitem__(
+        0, min(closest[0], math.hypot(*c.truth()[:2]) - 0.15)))
+    assert RADIUS_M - TOLERANCE_M <= closest[0] < RADIUS_M + 0.01
+    # now head for the triangle's bottom edge (y = 1.0) from below
+    core2 = SimCore(replace(world, spawn=(0.3, 0.4, math.pi / 2)), SimConfig())
+    ys = []
+    drive(core2, 0.22, 0.0, 6.0, watch=lambda c, _e: ys.append(c.truth()[1]))
+    assert 1.0 - max(ys) >= RADIUS_M - TOLERANCE_M
+
+
+def test_each_new_contact_is_one_collision() -> None:
+    core = SimCore(room((1.0, 0.0, 0.0)), SimConfig())
+    events = []
+    watch = lambda _c, e: events.append(e) if e is not None else None  # noqa: E731
+    drive(core, 0.22, 0.0, 6.0, watch=watch)
+    assert len(events) == 1
+    assert events[0].x == pytest.approx(INNER_M - RADIUS_M, abs=0.01)
+    drive(core, -0.22, 0.0, 2.0, watch=watch)   # back off
+    drive(core, 0.22, 0.0, 4.0, watch=watch)    # and hit it again
+    assert len(events) == 2
+    assert events[1].stamp > events[0].stamp + 2.0
+
+
+def test_sliding_along_a_wall_is_one_collision() -> None:
+    core = SimCore(room((1.5, -1.5, 0.3)), SimConfig())
+    events = []
+    drive(core, 0.22, 0.0, 14.0, watch=lambda _c, e: events.append(e) if e else None)
+    x, y, _ = core.truth()
+    assert x == pytest.approx(INNER_M - RADIUS_M, abs=0.005)
+    assert y > -1.0  # slid up along the x = +2 wall (at v sin 0.3)
+    assert len(events) == 1
+
+
+def test_odometry_starts_at_zero_and_matches_truth_without_noise() -> None:
+    cfg = SimConfig(odom=OdomConfig(wheel_noise_m2_per_m=0.0))
+    spawn = (-1.0, 0.5, 0.7)
+    core = SimCore(room(spawn), cfg)
+    o = core.odometry()
+    assert (o.x, o.y, o.theta) == (0.0, 0.0, 0.0)
+    drive(core, 0.18, 0.5, 4.0)
+    core.odometry()  # v and w are measured since the previous reading: start a window
+    drive(core, 0.18, 0.5, 0.02)
+    o = core.odometry()
+    x, y, theta = core.truth()
+    # truth expressed in the odom frame (the spawn pose)
+    c, s = math.cos(spawn[2]), math.sin(spawn[2])
+    dx, dy = x - spawn[0], y - spawn[1]
+    assert o.x == pytest.approx(c * dx + s * dy, abs=1e-6)
+    assert o.y == pytest.approx(-s * dx + c * dy, abs=1e-6)
+    assert o.theta == pytest.approx(wrap_angle(theta - spawn[2]), abs=1e-6)
+    assert o.v_mps == pytest.approx(0.18, abs=1e-6)
+    assert o.w_radps == pytest.approx(0.5, abs=1e-6)
+
+
+def test_odometry_drifts_and_the_drift_grows_with_distance() -> None:
+    errors = {1.0: [], 4.0: []}
+    for seed in range(12):
+        core = SimCore(room((-1.8, -1.5, 0.0)), SimConfig(seed=seed))
+        for seconds in (1.0, 4.0):
+            drive(core, 0.2, 0.05, seconds - (1.0 if seconds == 4.0 else 0.0))
+            o = core.odometry()
+            x, y, _ = core.truth()
+            errors[seconds].append(math.hypot(o.x - (x + 1.8), o.y - (y + 1.5)))
+    e1, e4 = np.mean(errors[1.0]), np.mean(errors[4.0])
+    assert e1 > 0  # it drifts
+    assert e4 > 1.5 * e1  # and more after rolling further
+    assert e4 < 0.05  # but stays odometry-sized (a few cm after 0.8 m)
+
+
+def test_odometry_is_still_when_the_robot_is() -> None:
+    core = SimCore(room(), SimConfig(seed=4))
+    for _ in range(400):
+        core.step()
+    o = core.odometry()
+    assert (o.x, o.y, o.theta, o.v_mps, o.w_radps) == (0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def test_noise_is_seeded() -> None:
+    def run(seed: int) -> tuple:
+        core = SimCore(room((-1.0, 0.0, 0.0)), SimConfig(seed=seed))
+        drive(core, 0.2, 0.3, 2.0)
+        o = core.odometry()
+        return o.x, o.y, tuple(core.scan()[:20]), tuple(core.observe_landmarks())
+
+    assert run(5) == run(5)
+    assert run(5) != run(6)
+
+
+def test_outputs_fall_on_whole_steps() -> None:
+    core = SimCore(room(), SimConfig())
+    due = {name: 0 for name in ("clock", "odom", "scan")}
+    for _ in range(200):
+        core.step()
+        due["clock"] += core.is_due(100.0)
+        due["odom"] += core.is_due(50.0)
+        due["scan"] += core.is_due(5.0)
+    assert core.time_s == pytest.approx(1.0, abs=1e-12)
+    assert due == {"clock": 100, "odom": 50, "scan": 5}
+
+
+def test_config_is_validated_once() -> None:
+    with pytest.raises(ConfigError, match="sim.lidar.rate_hz"):
+        SimConfig(lidar=LidarConfig(rate_hz=7.0))
+    with pytest.raises(ConfigError, match="sim.rtf"):
+        SimConfig(rtf=0.0)
+    with pytest.raises(ConfigError, match="sim.lidar.caster"):
+        LidarConfig(caster="gpu")
+    with pytest.raises(ConfigError, match="sim.spawn"):
+        SimConfig(spawn=(0.0, math.nan, 0.0))
