@@ -2,12 +2,12 @@
 
 Data flow::
 
-    Zenoh callback (under svc.lock, tiny)          logging thread (svc.spawn)
-    decode + validate -> bad: dropped, counted     takes the whole queue and the latest
-    small messages  -> bounded queue (oldest          heavy messages, hands each to Scene,
-                       dropped when full)             which logs it to rerun at its stamp;
-    map, landmark_map, scan -> short line per key     columns of high-rate rows are sent
-                       (the oldest unread superseded) once per batch
+    Zenoh callback (under svc.lock, tiny)            logging thread (svc.spawn)
+    decode + validate; bad -> dropped, counted       every batch_period_s: take the queue and
+    small messages -> bounded queue (oldest          the heavy lines, sort by stamp, hand each
+                      dropped when full)             to Scene (rerun, at the message's stamp),
+    map, landmark_map, scan -> short line per key    then send the batch's high-rate rows
+                      (the oldest unread superseded)
 
 Rerun logging is the expensive part, so it never runs in the callback; when the logging thread
 cannot keep up, messages are dropped and counted (reported every 10 s of sim time and at stop),
