@@ -37,7 +37,7 @@ class ControllerConfig:
     # -- regulation ----------------------------------------------------------------------------
     rotate_to_heading_threshold_rad: float = math.pi / 4.0
     """Rotate in place when the carrot is more than this off the heading (45 deg)."""
-    rotate_to_heading_exit_rad: float = 0.15
+    rotate_to_heading_exit_rad: float = 0.05
     """... and keep rotating until it is within this (hysteresis: drive off nearly aligned)."""
     rotate_gain_per_s: float = 6.0
     """Proportional gain of in-place rotation near the target heading (w = gain * error)."""
@@ -80,7 +80,12 @@ class ControllerConfig:
     # -- safety --------------------------------------------------------------------------------
     footprint_radius_m: float = 0.105
     stop_margin_m: float = 0.05
-    """Stop when a scan return ahead is inside the footprint plus this margin."""
+    """Stop when a scan return lies inside the footprint extended by this margin in the
+    direction of motion (the disc would touch it within this much travel)."""
+    obstacle_min_returns: int = 2
+    """Returns needed to call the way blocked (and to slow down for): fewer is lidar noise."""
+    scan_median_window: int = 3
+    """Median filter over this many neighbouring beams before anything else (1: off)."""
     blocked_timeout_s: float = 5.0
     """`failed` when the way ahead stays blocked this long (sim time)."""
     pose_timeout_s: float = 0.25
@@ -98,6 +103,11 @@ class ControllerConfig:
         for f in fields(self):
             value = getattr(self, f.name)
             require(math.isfinite(value), f"controller.{f.name}", f"must be finite, got {value}")
+        require(self.obstacle_min_returns >= 1, "controller.obstacle_min_returns",
+                f"must be >= 1, got {self.obstacle_min_returns}")
+        require(self.scan_median_window >= 1 and self.scan_median_window % 2 == 1,
+                "controller.scan_median_window",
+                f"must be an odd number >= 1, got {self.scan_median_window}")
         positive = ("rate_hz", "status_rate_hz", "lookahead_m", "min_lookahead_m",
                     "max_lookahead_m", "max_speed_mps", "max_angular_rps", "max_accel_mps2",
                     "max_angular_accel_rps2", "corner_decel_mps2", "rotate_gain_per_s",

@@ -22,22 +22,11 @@ import numpy as np
 from common import messages as m
 from common.runtime import Service, ServiceSpec
 from services.controller.config import ControllerConfig
-from services.controller.core import FAILED, FOLLOWING, SUCCEEDED, Command, PathFollower
+from services.controller.core import (FAILED, FOLLOWING, SUCCEEDED, Command, PathFollower,
+                                      scan_to_points)
 
 ENDED_GOALS_KEPT = 64
 """How many ended goal ids are remembered, to ignore a late Path for a canceled goal."""
-
-
-def scan_to_points(scan: m.LaserScan) -> np.ndarray:
-    """Lidar returns as [k, 2] points (x, y) in the robot frame; inf and out-of-range dropped.
-
-    Beam i points at angle_min + i * angle_increment (counter-clockwise from +x).
-    """
-    r = np.asarray(scan.ranges, dtype=float)
-    angles = scan.angle_min + scan.angle_increment * np.arange(len(r))
-    keep = np.isfinite(r) & (r >= scan.range_min) & (r <= scan.range_max)
-    r, a = r[keep], angles[keep]
-    return np.column_stack((r * np.cos(a), r * np.sin(a)))
 
 
 def _pose_tuple(pose: m.PoseWithCovariance) -> tuple[float, float, float]:
@@ -123,7 +112,8 @@ class ControllerNode:
             # Raised as MessageError: the runtime drops it with one line naming the key.
             raise m.MessageError(f"LaserScan: angle_increment {msg.angle_increment} and range "
                                  f"[{msg.range_min}, {msg.range_max}] do not describe a scan")
-        pts = scan_to_points(msg)
+        pts = scan_to_points(msg.angle_min, msg.angle_increment, msg.range_min, msg.range_max,
+                             msg.ranges, self.cfg.scan_median_window)
         self.scan_stamp = msg.stamp
         if self.pose is None:
             self.scan_world, self.scan_robot = None, pts

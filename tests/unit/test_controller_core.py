@@ -191,22 +191,85 @@ def test_acceleration_limits_clamp_around_the_previous_command():
 
 
 def test_collision_check_looks_in_the_direction_of_motion_only():
+    one = replace(CFG, obstacle_min_returns=1)  # the geometry, return by return
     r = CFG.footprint_radius_m + CFG.stop_margin_m
     ahead = np.array([[r - 0.01, 0.0]])
-    assert core.collision_imminent(ahead, 1.0, CFG)[0]
-    assert not core.collision_imminent(-ahead, 1.0, CFG)[0]  # behind when driving forward
-    assert core.collision_imminent(-ahead, -1.0, CFG)[0]  # ... ahead when reversing
-    assert not core.collision_imminent(np.array([[r + 0.01, 0.0]]), 1.0, CFG)[0]
-    assert not core.collision_imminent(np.array([[0.0, 0.14]]), 1.0, CFG)[0]  # beside
+    assert core.collision_imminent(ahead, 1.0, one)[0]
+    assert not core.collision_imminent(-ahead, 1.0, one)[0]  # behind when driving forward
+    assert core.collision_imminent(-ahead, -1.0, one)[0]  # ... ahead when reversing
+    assert not core.collision_imminent(np.array([[r + 0.01, 0.0]]), 1.0, one)[0]
+    assert not core.collision_imminent(np.array([[0.0, 0.14]]), 1.0, one)[0]  # beside
     # Inside footprint + margin but off the swept corridor |y| < r: it passes beside.
-    assert not core.collision_imminent(np.array([[0.08, 0.11]]), 1.0, CFG)[0]
-    assert core.collision_imminent(np.array([[0.11, 0.10]]), 1.0, CFG)[0]
-    assert not core.collision_imminent(np.array([[0.05, 0.2]]), 1.0, CFG)[0]  # off the corridor
-    assert not core.collision_imminent(None, 1.0, CFG)[0]
-    assert not core.collision_imminent(np.zeros((0, 2)), 1.0, CFG)[0]
-    blocked, clearance = core.collision_imminent(np.array([[0.14, 0.05], [1.0, 0.0]]), 1.0, CFG)
-    assert blocked and clearance == pytest.approx(math.hypot(0.14, 0.05) - 0.105)
-    assert core.forward_clearance(np.array([[0.5, 0.0]]), 1.0, CFG) == pytest.approx(0.395)
+    assert not core.collision_imminent(np.array([[0.08, 0.11]]), 1.0, one)[0]
+    # In the corridor, touched after x - sqrt(r^2 - y^2) of travel: 4.8 cm (stop), 7.8 cm (go).
+    assert core.collision_imminent(np.array([[0.08, 0.10]]), 1.0, one)[0]
+    assert not core.collision_imminent(np.array([[0.11, 0.10]]), 1.0, one)[0]
+    assert core.forward_clearance(np.array([[0.11, 0.10]]), 1.0, one) == pytest.approx(
+        0.11 - math.sqrt(0.105 ** 2 - 0.01))
+    assert not core.collision_imminent(np.array([[0.05, 0.2]]), 1.0, one)[0]  # off the corridor
+    assert not core.collision_imminent(None, 1.0, one)[0]
+    assert not core.collision_imminent(np.zeros((0, 2)), 1.0, one)[0]
+    blocked, clearance = core.collision_imminent(np.array([[0.14, 0.05], [1.0, 0.0]]), 1.0, one)
+    assert blocked and clearance == pytest.approx(0.14 - math.sqrt(0.105 ** 2 - 0.05 ** 2))
+    assert core.forward_clearance(np.array([[0.5, 0.0]]), 1.0, one) == pytest.approx(0.395)
+
+
+
+def test_one_stray_return_is_noise_two_are_an_obstacle():
+    assert CFG.obstacle_min_returns == 2
+    assert not core.collision_imminent(np.array([[0.12, 0.0], [1.0, 0.0]]), 1.0, CFG)[0]
+    blocked, clearance = core.collision_imminent(np.array([[0.12, 0.0], [0.13, 0.01]]), 1.0, CFG)
+    assert blocked and clearance == pytest.approx(0.13 - math.sqrt(0.105 ** 2 - 0.01 ** 2))
+
+
+def lds01_scan(rng, wall_y: float | None = None, wall_x: float | None = None) -> np.ndarray:
+    """360 ranges (1 deg, from -pi) of an infinite wall y = wall_y or x = wall_x, 1 cm noise."""
+    a = -math.pi + np.arange(360) * (2 * math.pi / 360)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if wall_y is not None:
+            r = np.where(np.sin(a) > 1e-6, wall_y / np.sin(a), np.inf)
+        else:
+            r = np.where(np.cos(a) > 1e-6, wall_x / np.cos(a), np.inf)
+    r = r + rng.normal(0.0, 0.01, 360)
+    return np.where((r >= 0.12) & (r <= 3.5), r, np.inf)
+
+
+def test_median_filter_keeps_walls_and_drops_noise_beside_the_path():
+    rng = np.random.default_rng(7)
+    inc = 2 * math.pi / 360
+    # A wall 0.112 m beside the centre (7 mm from the footprint), parallel to the motion: the
+    # paper world's box corner passed with a few centimetres of EKF error. Raw returns stop the
+    # robot in about half the scans (it crawls or gets stuck); filtered, in about 1 in 20.
+    raw = filtered = 0
+    for _ in range(300):
+        r = lds01_scan(rng, wall_y=0.112)
+        raw += core.collision_imminent(core.scan_to_points(-math.pi, inc, 0.12, 3.5, r, 1),
+                                       1.0, replace(CFG, obstacle_min_returns=1))[0]
+        filtered += core.collision_imminent(core.scan_to_points(-math.pi, inc, 0.12, 3.5, r),
+                                            1.0, CFG)[0]
+    assert raw > 120 and filtered <= 30
+    # A wall 0.14 m ahead stops it in every scan; one at 0.5 m in none.
+    for _ in range(100):
+        pts = core.scan_to_points(-math.pi, inc, 0.12, 3.5, lds01_scan(rng, wall_x=0.14))
+        assert core.collision_imminent(pts, 1.0, CFG)[0]
+        pts = core.scan_to_points(-math.pi, inc, 0.12, 3.5, lds01_scan(rng, wall_x=0.5))
+        assert not core.collision_imminent(pts, 1.0, CFG)[0]
+
+
+def test_scan_to_points_geometry():
+    r = np.array([1.0, np.inf, 2.0, 0.05, 4.0], dtype=np.float32)
+    pts = core.scan_to_points(0.0, math.pi / 2, 0.12, 3.5, r, median_window=1)
+    assert pts == pytest.approx(np.array([[1.0, 0.0], [-2.0, 0.0]]), abs=1e-6)
+    # A lone return among no-returns is removed by the median; a run of returns is kept.
+    r = np.full(360, np.inf)
+    r[10] = 1.0
+    r[100:110] = 1.0
+    pts = core.scan_to_points(-math.pi, 2 * math.pi / 360, 0.12, 3.5, r)
+    assert len(pts) == 10 and np.hypot(pts[:, 0], pts[:, 1]) == pytest.approx(np.ones(10))
+    # The median wraps round a full turn: beam 0's neighbours include beam 359.
+    r = np.full(360, np.inf)
+    r[[359, 0, 1]] = 1.0
+    assert len(core.scan_to_points(-math.pi, 2 * math.pi / 360, 0.12, 3.5, r)) == 3
 
 
 # --------------------------------------------------------------------------------------------
@@ -369,6 +432,52 @@ def test_a_goal_close_to_a_wall_is_reached_not_blocked():
     assert run.last.state == core.SUCCEEDED, run.last
     assert 1.0 - run.pose[0] <= CFG.goal_tolerance_m
     assert 1.12 - run.pose[0] > CFG.footprint_radius_m
+
+
+def box(x0: float, x1: float, y0: float, y1: float, step: float = 0.01) -> np.ndarray:
+    """Points on the outline of an axis-aligned box (what a lidar can return)."""
+    xs, ys = np.arange(x0, x1 + 1e-9, step), np.arange(y0, y1 + 1e-9, step)
+    return np.vstack([np.column_stack((xs, np.full_like(xs, y0))),
+                      np.column_stack((xs, np.full_like(xs, y1))),
+                      np.column_stack((np.full_like(ys, x0), ys)),
+                      np.column_stack((np.full_like(ys, x1), ys))])
+
+
+def min_clearance(run: Run, obstacles: np.ndarray) -> float:
+    """Smallest distance between the footprint edge and an obstacle point along the run."""
+    return min(float(np.min(np.hypot(obstacles[:, 0] - x, obstacles[:, 1] - y)))
+               for _, x, y, _ in run.truth) - CFG.footprint_radius_m
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_passes_an_obstacle_corner_the_path_grazes(seed):
+    # From the paper world: the planner's path (0.1 m grid, cell-centre inflation) passes the
+    # corner of the box x 1..3, y 7.5..8.5 at 0.123 m, 1.8 cm from the footprint; the robot
+    # starts facing away from the path. It must neither stop for good nor touch the box.
+    obstacles = box(1.0, 3.0, 7.5, 8.5)
+    path = [(0.95, 8.95), (0.85, 8.35), (0.85, 7.35), (1.0, 1.0)]
+    run = drive(path, (0.95, 8.95, math.pi), goal_theta=0.0, obstacles=obstacles,
+                pose_noise=(0.005, 0.01), lag_s=0.05, seed=seed)
+    assert run.last.state == core.SUCCEEDED, run.last
+    assert min_clearance(run, obstacles) > 0.0
+    assert run.end_t <= 1.5 * path_length(path) / 0.22 + 10.0
+
+
+def test_blocked_on_its_heading_but_clear_along_the_path_it_turns_clear():
+    # Heading 0.7 rad off a straight path (under the 45 deg rotate threshold) with an obstacle
+    # 0.15 m dead ahead: blocked on this heading, clear towards the carrot. It turns in place.
+    ahead = np.array([[0.15, 0.0], [0.152, 0.004]])
+    f = PathFollower(CFG)
+    f.set_path(np.array(STRAIGHT))
+    cmd = f.compute((0.0, 0.0, 0.7), 0.0, ahead)
+    assert (cmd.mode, cmd.v, cmd.reason) == ("rotate", 0.0, "turning clear of an obstacle")
+    assert cmd.w < 0.0
+    # With the way along the path blocked too, it stops.
+    along = core.rotate_points(np.array([[0.15, 0.0], [0.152, 0.004]]), 0.7)
+    f = PathFollower(CFG)
+    f.set_path(np.array(STRAIGHT))
+    cmd = f.compute((0.0, 0.0, 0.7), 0.0, np.vstack((ahead, along)))
+    assert (cmd.mode, cmd.v, cmd.w) == ("blocked", 0.0, 0.0)
 
 
 def test_resumes_when_the_obstacle_goes_away():
