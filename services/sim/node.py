@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 import time
 from typing import Any
 
@@ -45,6 +46,9 @@ def parse_pose(text: str) -> tuple[float, float, float]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    # `--spawn -2.0,-0.5,0` should work as typed: let argparse read "-2.0,-0.5,0" as a value,
+    # not an option (its own rule only knows plain negative numbers such as "-2.0").
+    parser._negative_number_matcher = re.compile(r"^-\.?\d[\d.,eE+-]*$")  # noqa: SLF001
     g = parser.add_argument_group("sim")
     g.add_argument("--world", help="world name (launch/worlds/NAME.toml) or a world TOML path")
     g.add_argument("--map", help="a ROS map_server YAML to simulate alone (wins over --world)")
