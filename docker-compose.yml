@@ -7,6 +7,7 @@
 #
 # Each service runs the same command the launcher (`navstack up`) runs:
 #   python -m <module> --connect tcp/router:7447 --ns tb3 --config /app/launch/profiles/default.toml <args>
+# (localization also gets the launcher's --initial-pose: the spawn of the profile's world)
 # so the profile's tables ([sim], [planner], ...) configure the containers exactly as they do a
 # local stack. docs/deploy.md explains how to run one service on another host instead.
 name: navstack
@@ -35,8 +36,10 @@ services:
 
   localization:
     <<: *navstack
+    # As the launcher does: start the EKF where the sim spawns the robot (the world's spawn).
     command: ["python", "-m", "services.localization", "--connect", "tcp/router:7447",
-              "--ns", "tb3", "--config", "/app/launch/profiles/default.toml"]
+              "--ns", "tb3", "--config", "/app/launch/profiles/default.toml",
+              "--initial-pose", "-2.000000,-0.500000,0.000000"]
 
   planner:
     <<: *navstack

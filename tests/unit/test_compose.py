@@ -8,7 +8,9 @@ every one reaches the router; the router image is the zenohd of the installed ec
 from __future__ import annotations
 
 import importlib.metadata
+import io
 import json
+import sys
 import tomllib
 
 import pytest
@@ -43,13 +45,38 @@ def test_services_are_the_default_profile_plus_router_and_cli(compose, profile):
     assert set(compose["services"]) == set(_stack_services(profile)) | {"router", "cli"}
 
 
+def launcher_commands() -> dict[str, list[str]]:
+    """What `navstack up` would run for each service of the default profile, connected to the
+    compose router, as a container runs it (python, the profile at its path in the image)."""
+    from launch.launcher import LaunchOptions, Launcher
+    from launch.profile import load_profile
+    from services.sim.worlds import resolve_spawn
+
+    prof = load_profile(str(PROFILE))
+    sim = tomllib.loads(PROFILE.read_text()).get("sim", {})
+    spawn = resolve_spawn(sim.get("world"), sim.get("map"),
+                          tuple(sim["spawn"]) if "spawn" in sim else None)
+    launcher = Launcher(prof, LaunchOptions(endpoint=ROUTER_ENDPOINT, initial_pose=spawn),
+                        out=io.StringIO())
+    out = {}
+    for child in launcher.children:
+        cmd = launcher.command(child)
+        assert cmd[:3] == [sys.executable, "-u", "-m"]
+        cmd = ["python", "-m", *cmd[3:]]
+        cmd[cmd.index("--config") + 1] = PROFILE_IN_IMAGE
+        i = cmd.index("--log-level")  # info, the default, in compose
+        assert cmd[i + 1] == "info"
+        del cmd[i:i + 2]
+        out[child.entry.name] = cmd
+    return out
+
+
 def test_each_service_runs_the_launchers_command(compose, profile):
-    ns = profile["stack"].get("ns", "tb3")
-    for name in _stack_services(profile):
-        entry = profile["service"][name]
-        want = ["python", "-m", entry["module"], "--connect", ROUTER_ENDPOINT, "--ns", ns,
-                "--config", PROFILE_IN_IMAGE, *entry.get("args", [])]
+    commands = launcher_commands()
+    assert set(commands) == set(_stack_services(profile))
+    for name, want in commands.items():
         assert compose["services"][name]["command"] == want, name
+    assert "--initial-pose" in commands["localization"]  # the launcher's spawn hand-over
 
 
 def test_every_service_is_built_from_the_one_dockerfile_and_waits_for_the_router(compose,
