@@ -2,7 +2,7 @@
 # default stack profile (launch/profiles/default.toml), all built from the one Dockerfile.
 #
 #   docker compose up --build                      # router, sim, localization, planner, controller, viz
-#   docker compose run --rm cli navstack goal 1 0  # send a goal (status, echo KEY, cancel likewise)
+#   docker compose run --rm cli navstack goal 1.5 -0.5  # a goal (status, echo KEY, cancel too)
 #   rerun recordings/navstack.rrd                  # open what viz recorded
 #
 # Each service runs the same command the launcher (`navstack up`) runs:
@@ -60,7 +60,7 @@ services:
               "--config", "/app/launch/profiles/default.toml", "--save", "navstack.rrd"]
 
   cli:
-    # `docker compose run --rm cli navstack goal 1 0`: the navstack command, already pointed at
+    # `docker compose run --rm cli navstack goal 1.5 -0.5`: the navstack command, pointed at
     # the router through a Zenoh config file (ZENOH_CONFIG), so no --connect is needed.
     <<: *navstack
     restart: "no"
