@@ -183,7 +183,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
     record = Path(args.record).resolve()
     has_viz = profile.service("viz") is not None
     cmd = [sys.executable, "-u", "-m", "launch", "up", "--profile", args.profile, "--listen",
-           endpoint, "--rtf", str(args.rtf), "--log-level", args.log_level]
+           endpoint, "--rtf", str(args.rtf), "--log-level", args.log_level,
+           # the first run on a machine compiles the planner's kernels (cached afterwards)
+           "--ready-timeout", "120"]
     if args.world:
         cmd += ["--world", args.world]
     env = dict(os.environ)
@@ -206,7 +208,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
                     return 1
                 time.sleep(0.2)
         names = [s.name for s in profile.services]
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 150
         while True:
             alive = {str(r.ok.key_expr).rsplit("/", 1)[-1]
                      for r in session.liveliness().get(keys.alive_all, timeout=0.5)

@@ -48,3 +48,13 @@ def start_service(router: Router):
     finally:
         for p in reversed(started):
             p.stop()
+
+
+def pytest_sessionstart(session) -> None:
+    """Compile the planner's numba kernels once, into their on-disk cache, before any test
+    starts a planner process (a cold compile on a busy 2-core machine can take 20 s)."""
+    try:
+        from services.planner.core import warm_up
+    except ImportError:
+        return
+    warm_up()

@@ -224,7 +224,8 @@ class Stack:
         from launch.demo import Run
 
         self.endpoint = endpoint_for(free_port())
-        args = ["up", "--profile", profile, "--listen", self.endpoint, "--rtf", str(rtf)]
+        args = ["up", "--profile", profile, "--listen", self.endpoint, "--rtf", str(rtf),
+                "--ready-timeout", str(ready_timeout_s)]
         if world:
             args += ["--world", world]
         self.launcher = ServiceProcess("launch", None, [*args, *extra])
