@@ -101,14 +101,14 @@ def test_turtlebot3_world_model() -> None:
 
 @needs_tb3_map
 def test_turtlebot3_world_model_agrees_with_the_slam_map() -> None:
-    """The model's obstacles and the reference map's occupied cells lie within 0.15 m."""
+    """Nearly all of the reference map's occupied cells lie within 0.15 m of the model's."""
     model = load_world("turtlebot3_world").occupancy_grid()
     ref = load_map_yaml(TB3_MAP)
     rows, cols = np.nonzero(np.asarray(ref.data) == 100)
     xs, ys = cell_center(ref, rows, cols)
     occ = dilate(np.asarray(model.data) == 100, 0.15 / model.resolution)
     hits = [occ[world_to_cell(model, x, y)] for x, y in zip(xs, ys)]
-    assert np.mean(hits) > 0.9
+    assert np.mean(hits) > 0.95
 
 
 @pytest.mark.parametrize("name", WORLDS)
