@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -146,6 +147,8 @@ def main() -> int:
     ap.add_argument("--scipy-queries", type=int, default=40)
     ap.add_argument("--maps", default=",".join(movingai.MAPS))
     args = ap.parse_args()
+    # nano-astar warns that Manhattan is inadmissible on 8-connected grids: measured on purpose.
+    warnings.filterwarnings("ignore", message="manhattan is inadmissible")
     if not DATA.exists():
         print(f"Moving AI data absent ({DATA}): nothing to measure")
         return 0

@@ -221,14 +221,16 @@ class Planner:
             raise NoPath("the goal lies in a region of free space not connected to the start "
                          "(walls or the inflated zone separate them)")
         ws = self._ws
-        k.astar_start(s, g, kind, self.config.connectivity == 8, self._w2, ws["g"],
-                      ws["parent"], ws["seen"], ws["hpos"], ws["heap_k"], ws["heap_n"], ws["state"])
+        conn8 = self.config.connectivity == 8
+        resume = False
         while True:
-            status = k.astar_run(self._blocked_flat, self._penalty_flat, self.use_penalty,
-                                 self._w2, ws["g"], ws["parent"], ws["seen"], ws["hpos"],
-                                 ws["heap_k"], ws["heap_n"], ws["state"], SLICE_EXPANSIONS)
+            status, cells = k.astar_query(self._blocked_flat, self._penalty_flat,
+                                          self.use_penalty, self._w2, s, g, kind, conn8,
+                                          ws["g"], ws["ints"], ws["heap_k"], ws["state"],
+                                          SLICE_EXPANSIONS, resume)
             if status != k.RUNNING:
                 break
+            resume = True
             if elapsed_s is not None and elapsed_s() > self.config.time_limit_s:
                 raise PlanTimeout(f"planning exceeded its time limit of "
                                   f"{self.config.time_limit_s:g} s after expanding "
@@ -238,8 +240,6 @@ class Planner:
         expanded = int(ws["state"][k.S_EXPANDED])
         if status == k.EXHAUSTED:  # cannot happen when the labels agree; kept as a guard
             raise NoPath(f"no path: the search exhausted {expanded} reachable cells")
-        nodes = k.trace_path(ws["parent"], g)
-        cells = np.stack([nodes // self._w2 - 1, nodes % self._w2 - 1], axis=1)
         return SearchResult(cells=cells, cost_cells=float(ws["g"][g]), expanded=expanded)
 
     # -- world ---------------------------------------------------------------------------------

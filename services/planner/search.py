@@ -100,16 +100,17 @@ STATE_LEN = 6
 def make_workspace(n_cells: int) -> dict[str, np.ndarray]:
     """The per-node arrays of a search, allocated once per grid and reused by every query.
 
-    ``seen[n] == generation`` marks the nodes touched by the current query, so starting a new
-    query costs O(1) instead of clearing O(cells) memory.
+    ``ints`` holds four int32 rows: parent, seen, hpos, heap_n. ``seen[n] == generation``
+    marks the nodes touched by the current query, so starting a new query costs O(1) instead of
+    clearing O(cells) memory. (Few, packed arguments also keep numba's call overhead small:
+    it is paid per argument, and dominates short queries.)
     """
+    ints = np.zeros((4, n_cells), np.int32)
+    ints[0] = -1
     return {
         "g": np.zeros(n_cells, np.float64),
-        "parent": np.full(n_cells, -1, np.int32),
-        "seen": np.zeros(n_cells, np.int32),
-        "hpos": np.zeros(n_cells, np.int32),
+        "ints": ints,
         "heap_k": np.zeros(n_cells, np.int64),
-        "heap_n": np.zeros(n_cells, np.int32),
         "state": np.zeros(STATE_LEN, np.int64),
     }
 
@@ -309,6 +310,35 @@ def astar_run(blocked, penalty, use_penalty, w2, g, parent, seen, hpos, heap_k, 
     state[S_SIZE] = size
     state[S_EXPANDED] = expanded
     return status
+
+
+@njit(cache=True, nogil=True)
+def astar_query(blocked, penalty, use_penalty, w2, start, goal, heuristic, conn8, g, ints,
+                heap_k, state, budget, resume):
+    """One call per slice: begin the query (unless `resume`), expand up to `budget` nodes, and
+    when the goal is reached return its path as [m, 2] (row, col) of the unpadded grid.
+
+    Returns (status, cells); cells is empty unless status is FOUND. `ints` rows: parent, seen,
+    hpos, heap_n (see `make_workspace`).
+    """
+    parent = ints[0]
+    seen = ints[1]
+    hpos = ints[2]
+    heap_n = ints[3]
+    if not resume:
+        astar_start(start, goal, heuristic, conn8, w2, g, parent, seen, hpos, heap_k, heap_n,
+                    state)
+    status = astar_run(blocked, penalty, use_penalty, w2, g, parent, seen, hpos, heap_k,
+                       heap_n, state, budget)
+    if status != FOUND:
+        return status, np.empty((0, 2), np.int64)
+    nodes = trace_path(parent, goal)
+    cells = np.empty((nodes.shape[0], 2), np.int64)
+    for i in range(nodes.shape[0]):
+        r = nodes[i] // w2
+        cells[i, 0] = r - 1
+        cells[i, 1] = nodes[i] - r * w2 - 1
+    return status, cells
 
 
 @njit(cache=True, nogil=True)
