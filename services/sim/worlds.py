@@ -137,6 +137,12 @@ class World:
 # Rules for what a world does not say
 # --------------------------------------------------------------------------------------------
 
+def _centres(grid: OccupancyGrid, rows: np.ndarray, cols: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray]:
+    xs, ys = cell_center(grid, rows, cols)
+    return np.atleast_1d(np.asarray(xs, dtype=float)), np.atleast_1d(np.asarray(ys, dtype=float))
+
+
 def _clear_cells(grid: OccupancyGrid, clearance_m: float) -> np.ndarray:
     """Free cells whose centre is at least `clearance_m` from any occupied or unknown cell."""
     data = np.asarray(grid.data)
@@ -153,7 +159,7 @@ def default_spawn(grid: OccupancyGrid) -> Pose:
     if len(rows) == 0:
         raise WorldError("the map has no free cell with "
                          f"{SPAWN_CLEARANCE_M} m clearance for the robot to spawn in")
-    xs, ys = cell_center(grid, rows, cols)
+    xs, ys = _centres(grid, rows, cols)
     i = int(np.argmin(np.hypot(xs, ys) + 1e-9 * (rows * grid.width + cols)))
     return float(xs[i]), float(ys[i]), 0.0
 
@@ -164,7 +170,7 @@ def default_landmarks(grid: OccupancyGrid) -> tuple[LandmarkSpec, ...]:
     rows, cols = np.nonzero(ok)
     if len(rows) == 0:
         return ()
-    xs, ys = cell_center(grid, rows, cols)
+    xs, ys = _centres(grid, rows, cols)
     step = LANDMARK_SPACING_M
     out: list[LandmarkSpec] = []
     seen: set[tuple[int, int]] = set()
@@ -313,7 +319,10 @@ def parse_world(data: dict[str, Any], source: str, base_dir: Path) -> World:
         used_ids.add(lid)
         landmarks.append(LandmarkSpec(lid, x, y))
 
-    spawn = _vec(data["spawn"], 3, f"{where}: spawn") if "spawn" in data else None
+    spawn: Pose | None = None
+    if "spawn" in data:
+        sx, sy, st = _vec(data["spawn"], 3, f"{where}: spawn")
+        spawn = (sx, sy, st)
 
     grid_spec = None
     if "grid" in data:
