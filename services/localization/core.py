@@ -9,8 +9,9 @@ Two layers, both pure (numpy and filterpy only; no Zenoh, no threads, no clock):
   Mahalanobis distance ``d2 = y^T S^-1 y`` (chi-square, 2 dof) and passes it to
   ``ExtendedKalmanFilter.update`` with ``residual=`` wrapping the bearing residual to (-pi, pi]
   (filterpy's default residual is a plain subtraction). filterpy's update uses the Joseph form
-  ``P = (I - KH) P (I - KH)^T + K R K^T``. Sequential per-landmark updates (independent
-  measurement noise makes them equal to one stacked update, and they gate one by one).
+  ``P = (I - KH) P (I - KH)^T + K R K^T``. Updates are sequential, one landmark at a time:
+  with independent measurement noise that equals one stacked update for a linear model (the
+  EKF relinearises in between, which only helps), and each observation is gated on its own.
 * `Localizer`: what the node feeds it, with time as an argument. Predict on each odometry
   message over the dt between stamps (skip dt <= 0 and out-of-order stamps, clamp gaps longer
   than ``max_dt_s``, re-anchor when stamps jump back as after a sim restart); match
