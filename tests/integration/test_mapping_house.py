@@ -1,0 +1,130 @@
+"""End to end on `house`: the mapping profile through the real launcher, `navstack explore`
+until no reachable frontier is left, the map saved with `--save`; then a fresh stack simulating
+that saved map (`--map`) must take the robot across the house."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zenoh
+
+from common import messages as m
+from common.keys import Keys
+from common.map_io import load_map_yaml
+from launch.profile import PROFILES_DIR
+from services.mapping.explore import Explorer
+from services.sim.config import SimConfig
+from services.sim.worlds import load_world
+from tests.support import ServiceProcess, Stack
+from tests.unit.test_mapping_core import agreement
+
+pytestmark = pytest.mark.integration
+
+RTF = 6.0
+SPAWN = (-4.0, -3.0, 0.0)
+ACROSS = (3.5, 2.0)
+"""In the study, from the living room's far corner: through two doors and the kitchen."""
+
+
+def sim_can_hide_its_map() -> bool:
+    return any(f.name == "publish_map" for f in dataclasses.fields(SimConfig))
+
+
+def mapping_profile(tmp_path: Path) -> Path:
+    """The mapping profile; without the `publish_map` line while the sim lacks that key (the
+    sim's static map then still answers on <ns>/map, next to the mapping service's)."""
+    src = PROFILES_DIR / "mapping.toml"
+    if sim_can_hide_its_map():
+        return src
+    dst = tmp_path / "mapping.toml"
+    dst.write_text("".join(line for line in src.read_text().splitlines(keepends=True)
+                           if not line.startswith("publish_map")))
+    return dst
+
+
+def map_replies(session: zenoh.Session, keys: Keys) -> list[m.OccupancyGrid]:
+    out = []
+    for reply in session.get(keys.map, timeout=3.0, target=zenoh.QueryTarget.ALL,
+                             consolidation=zenoh.ConsolidationMode.NONE):
+        if reply.ok is not None:
+            out.append(m.decode(m.OccupancyGrid, reply.ok.payload.to_bytes()))
+    return out
+
+
+def reachable_known_fraction(truth: m.OccupancyGrid, grid: m.OccupancyGrid,
+                             spawn: tuple[float, float]) -> float:
+    """Of the cells the robot's centre can reach in the true world (the planner's C-space
+    component of the spawn), the fraction known free in `grid`."""
+    found = Explorer(truth).reachable(*spawn)
+    assert found is not None
+    rows, cols = np.nonzero(found[0])
+    xs = truth.origin_x + (cols + 0.5) * truth.resolution
+    ys = truth.origin_y + (rows + 0.5) * truth.resolution
+    mr = np.floor((ys - grid.origin_y) / grid.resolution).astype(int)
+    mc = np.floor((xs - grid.origin_x) / grid.resolution).astype(int)
+    inside = (mr >= 0) & (mr < grid.height) & (mc >= 0) & (mc < grid.width)
+    vals = np.where(inside, grid.data[np.clip(mr, 0, grid.height - 1),
+                                      np.clip(mc, 0, grid.width - 1)], -1)
+    return float(((vals >= 0) & (vals < 50)).mean())
+
+
+@pytest.mark.timeout(330)
+def test_explore_the_house_save_the_map_and_navigate_on_it(tmp_path: Path) -> None:
+    truth = load_world("house").occupancy_grid()
+    saved = tmp_path / "house_explored.yaml"
+    profile = mapping_profile(tmp_path)
+
+    stack = Stack(world="house", rtf=RTF, profile=str(profile))
+    try:
+        assert stack.session is not None
+        replies = map_replies(stack.session, stack.keys)
+        if sim_can_hide_its_map():
+            assert all(g.stamp > 0 for g in replies), "the sim still serves its static map"
+        else:
+            print(f"NOTE: sim has no publish_map key yet: {len(replies)} replies on "
+                  f"{stack.keys.map} (stamps {[round(g.stamp, 1) for g in replies]})")
+        explore = ServiceProcess("launch", None, [
+            "explore", "--connect", stack.endpoint, "--save", str(saved), "--timeout", "200",
+            "--config", str(profile)])
+        try:
+            explore.proc.wait(timeout=240)
+        finally:
+            explore.stop()
+        out = explore.text()
+        print(out)
+        assert explore.proc.returncode == 0, out[-3000:]
+        assert "no reachable frontier left" in out
+        assert saved.exists() and saved.with_suffix(".pgm").exists()
+        assert not stack.run.collisions, f"collisions while exploring: {stack.run.collisions}"
+        assert "collisions                  0" in out
+    finally:
+        stack.close()
+
+    grid = load_map_yaml(saved)
+    known = reachable_known_fraction(truth, grid, SPAWN[:2])
+    agree, observed = agreement(truth, grid)
+    print(f"explored: {known:.3f} of the reachable free area known; {agree:.3f} of {observed} "
+          "known cells agree with the world")
+    assert known >= 0.90, f"only {known:.3f} of the reachable free area known"
+    assert agree >= 0.95
+
+    # the saved map loads as the sim's world; a goal across the house succeeds on it
+    stack = Stack(rtf=RTF, profile="headless",
+                  extra=["--map", str(saved), "--spawn=" + ",".join(map(str, SPAWN))])
+    try:
+        served = map_replies(stack.session, stack.keys) if stack.session else []
+        assert served and served[0].width == grid.width and served[0].height == grid.height
+        started = time.monotonic()
+        summary = stack.goal(*ACROSS, timeout_s=150)
+        print("\n".join(summary.lines()), f"(wall {time.monotonic() - started:.1f} s)")
+        assert summary.state == "succeeded", summary
+        assert summary.collisions == 0
+        assert summary.position_error_m < 0.3
+        assert summary.driven_length_m > math.hypot(ACROSS[0] - SPAWN[0], ACROSS[1] - SPAWN[1])
+    finally:
+        stack.close()
