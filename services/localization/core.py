@@ -56,6 +56,12 @@ class UnicycleEKF(ExtendedKalmanFilter):
         x[0, 0], x[1, 0], x[2, 0] = models.motion(x[0, 0], x[1, 0], x[2, 0], v, w, dt)
 
 
+def _finite(x: np.ndarray, P: np.ndarray) -> bool:
+    """Whether the belief is all finite (a NaN or inf anywhere in P makes its sum non-finite)."""
+    return (math.isfinite(x[0, 0]) and math.isfinite(x[1, 0]) and math.isfinite(x[2, 0])
+            and math.isfinite(P.sum()))
+
+
 def _given(_x: np.ndarray, value: np.ndarray) -> np.ndarray:
     """HJacobian / Hx for filterpy: return the H or h(x) already computed at this x for gating."""
     return value
@@ -111,7 +117,7 @@ class PoseFilter:
             cfg.wheel_noise_floor_m2_per_s)
         models.process_noise(gamma, var_r, var_l, cfg.wheel_separation_m, out=ekf.Q)
         ekf.predict(u=(v_mps, w_radps, dt_s))
-        if not (np.isfinite(ekf.x).all() and np.isfinite(ekf.P).all()):
+        if not _finite(ekf.x, ekf.P):
             ekf.x, ekf.P = x_before, p_before
             return False
         return True
@@ -145,7 +151,7 @@ class PoseFilter:
                    residual=_wrapped_residual)
         ekf.x[2, 0] = wrap_angle(ekf.x[2, 0])
         ekf.P = 0.5 * (ekf.P + ekf.P.T)
-        if not (np.isfinite(ekf.x).all() and np.isfinite(ekf.P).all()):
+        if not _finite(ekf.x, ekf.P):
             ekf.x, ekf.P = x_before, p_before
             return Verdict.DEGENERATE
         return Verdict.ACCEPTED
