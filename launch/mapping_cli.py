@@ -159,7 +159,7 @@ class _Watch:
     def _decoder(self, cls: type, attr: str) -> Callable[[zenoh.Sample], None]:
         def on(sample: zenoh.Sample) -> None:
             try:
-                msg = m.decode(cls, sample.payload.to_bytes())
+                msg: Any = m.decode(cls, sample.payload.to_bytes())
             except m.MessageError:
                 return
             with self.lock:

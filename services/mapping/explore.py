@@ -61,6 +61,13 @@ class FrontierGoal:
     """Size of the frontier cluster the goal looks at."""
 
 
+def _centres(grid: OccupancyGrid, rows: np.ndarray, cols: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """`common.grid.cell_center` for arrays of cells (typed as arrays)."""
+    xs, ys = gridlib.cell_center(grid, rows, cols)
+    return np.atleast_1d(np.asarray(xs, dtype=float)), np.atleast_1d(np.asarray(ys, dtype=float))
+
+
 def free_mask(grid: OccupancyGrid) -> np.ndarray:
     data = np.asarray(grid.data)
     return (data >= 0) & (data < gridlib.OCCUPIED_THRESHOLD)
@@ -180,7 +187,7 @@ class Explorer:
         if tried:
             rr, cc = np.nonzero(cand)
             if len(rr):
-                cx, cy = gridlib.cell_center(g, rr, cc)
+                cx, cy = _centres(g, rr, cc)
                 t = np.asarray(tried, dtype=float).reshape(-1, 2)
                 d = np.hypot(cx[:, None] - t[None, :, 0], cy[:, None] - t[None, :, 1]).min(axis=1)
                 cand[rr[d <= p.revisit_radius_m], cc[d <= p.revisit_radius_m]] = False
@@ -207,7 +214,7 @@ class Explorer:
         rows, cols = np.nonzero(self.labels > 0)
         if not len(rows):
             return False
-        cx, cy = gridlib.cell_center(self.grid, rows, cols)
+        cx, cy = _centres(self.grid, rows, cols)
         return bool((np.hypot(cx - x, cy - y) <= radius_m).any())
 
 
