@@ -57,6 +57,10 @@ NO_POSE = "no_pose"
 
 _EPS = 1e-9
 
+POSE_AHEAD_LIMIT_S = 1.0
+"""A pose stamped ahead of the clock is fresh (our clock messages are merely late), unless by
+more than this: then it is from before a sim restart."""
+
 
 @dataclass(frozen=True)
 class Command:
@@ -513,7 +517,7 @@ class PathFollower:
         # Pose watchdog (sim time).
         age = math.inf if pose_xytheta is None else (
             0.0 if pose_stamp is None else stamp - pose_stamp)
-        if not (-cfg.pose_timeout_s <= age <= cfg.pose_timeout_s):
+        if pose_xytheta is None or not (-POSE_AHEAD_LIMIT_S <= age <= cfg.pose_timeout_s):
             if self._outage_since is None:
                 self._outage_since = (pose_stamp if pose_stamp is not None and 0.0 <= age
                                       < math.inf else stamp)

@@ -22,8 +22,8 @@ import numpy as np
 from common import messages as m
 from common.runtime import Service, ServiceSpec
 from services.controller.config import ControllerConfig
-from services.controller.core import (FAILED, FOLLOWING, SUCCEEDED, Command, PathFollower,
-                                      scan_to_points)
+from services.controller.core import (FAILED, FOLLOWING, POSE_AHEAD_LIMIT_S, SUCCEEDED,
+                                      Command, PathFollower, scan_to_points)
 
 ENDED_GOALS_KEPT = 64
 """How many ended goal ids are remembered, to ignore a late Path for a canceled goal."""
@@ -182,7 +182,8 @@ class ControllerNode:
         if not self.moving or self.goal_id is None:
             return
         pose = self.pose
-        if pose is None or abs(stamp - pose.stamp) > self.cfg.pose_timeout_s:
+        age = math.inf if pose is None else stamp - pose.stamp
+        if not -POSE_AHEAD_LIMIT_S <= age <= self.cfg.pose_timeout_s:
             self.tick(stamp)
 
     def tick(self, stamp: float) -> None:

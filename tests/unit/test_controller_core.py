@@ -523,6 +523,8 @@ def test_stale_pose_stops_at_once_and_fails_after_a_long_outage():
     last_pose_t = t
     cmd = f.compute((0.0, 0.0, 0.0), t + 0.2, pose_stamp=last_pose_t)
     assert cmd.v > 0  # 0.2 s old: still fresh
+    cmd = f.compute((0.0, 0.0, 0.0), t + 0.21, pose_stamp=t + 0.8)
+    assert cmd.v > 0  # stamped ahead of our clock (clock messages late): fresh too
     cmd = f.compute((0.0, 0.0, 0.0), t + 0.3, pose_stamp=last_pose_t)
     assert (cmd.v, cmd.w, cmd.mode, cmd.state) == (0.0, 0.0, core.NO_POSE, core.FOLLOWING)
     assert "pose" in cmd.reason
