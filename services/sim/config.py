@@ -115,6 +115,8 @@ class SimConfig:
     physics_rate_hz: float = 200.0
     clock_rate_hz: float = 100.0
     truth_rate_hz: float = 50.0
+    publish_map: bool = True
+    """Publish and serve `<ns>/map`; false when a mapping service owns that key."""
     map_resolution_m: float | None = None
     """Cell size of the published map; default the world's own (0.05 m unless it says)."""
     collision_rearm_s: float = 0.2

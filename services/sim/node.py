@@ -82,14 +82,16 @@ class SimNode:
         self.pub_scan = svc.publisher(k.scan)
         self.pub_landmarks = svc.publisher(k.landmarks)
         self.pub_collision = svc.publisher(k.collision)
-        self.pub_map = svc.publisher(k.map)
+        # the map is the sim's unless a mapping service owns <ns>/map (publish_map = false)
+        self.pub_map = svc.publisher(k.map) if cfg.publish_map else None
         self.pub_landmark_map = svc.publisher(k.landmark_map)
 
         grid = self.core.occupancy_grid()
         self.map_msg = grid
         self.landmark_map_msg = m.LandmarkMap(
             stamp=0.0, landmarks=[m.Landmark(lm.id, lm.x, lm.y) for lm in world.landmarks])
-        svc.queryable(k.map, lambda: self.map_msg)
+        if cfg.publish_map:
+            svc.queryable(k.map, lambda: self.map_msg)
         svc.queryable(k.landmark_map, lambda: self.landmark_map_msg)
 
         self._pending_cmd: tuple[float, float] | None = None
@@ -145,7 +147,8 @@ class SimNode:
 
     def run(self) -> None:
         svc, core, cfg = self.svc, self.core, self.svc.config
-        self.pub_map.put(self.map_msg)
+        if self.pub_map is not None:
+            self.pub_map.put(self.map_msg)
         self.pub_landmark_map.put(self.landmark_map_msg)
         rtf, dt = cfg.rtf, core.dt_s
         max_debt = max(MAX_BATCH_STEPS, math.ceil(MAX_DEBT_WALL_S * rtf / dt))

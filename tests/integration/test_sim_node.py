@@ -162,3 +162,15 @@ def test_a_bad_world_fails_at_start_with_a_message(start_service) -> None:
     bad.proc.wait(timeout=30)
     assert bad.proc.returncode == 2
     assert "sim.rtf" in bad.text()
+
+
+def test_publish_map_false_leaves_the_map_key_to_a_mapping_service(zsession, start_service,
+                                                                   tmp_path: Path) -> None:
+    profile = tmp_path / "p.toml"
+    profile.write_text('[sim]\nworld = "paper"\nrtf = 4.0\npublish_map = false\n')
+    maps = Recorder(zsession, KEYS.map, m.OccupancyGrid)
+    _start(start_service, zsession, "--config", str(profile))
+    assert Recorder(zsession, KEYS.clock, m.Clock).wait_for(timeout_s=15) is not None
+    assert _get(zsession, KEYS.landmark_map, m.LandmarkMap) is not None
+    assert _get(zsession, KEYS.map, m.OccupancyGrid) is None
+    assert maps.messages == []
