@@ -126,7 +126,8 @@ class Launcher:
             elif self.opts.initial_pose is not None:
                 pose = self.opts.initial_pose
         if pose is not None:
-            cmd += ["--initial-pose", ",".join(f"{v:.6f}" for v in pose)]
+            # One token: a value such as -2.0,-0.5,0 would read as an option if separate.
+            cmd.append("--initial-pose=" + ",".join(f"{v:.6f}" for v in pose))
         return cmd
 
     def _start(self, child: Child) -> None:
