@@ -45,8 +45,8 @@ class ControllerConfig:
     """Curvature regulation: below this radius of curvature, v scales with radius/this."""
     min_regulated_speed_mps: float = 0.05
     """Floor of the curvature and obstacle regulation (never crawl slower than this)."""
-    approach_distance_m: float = 0.4
-    """Slow down linearly over the last approach_distance_m of the path ..."""
+    approach_distance_m: float = 0.3
+    """Slow down over the last approach_distance_m of the path (v_max sqrt(d / d_a)) ..."""
     min_approach_speed_mps: float = 0.05
     """... but not below this."""
     corner_angle_rad: float = 0.35

@@ -20,19 +20,27 @@ Regulation (what makes it "regulated"):
   slow, longer (smooth) when fast;
 * curvature heuristic: on tight arcs, radius r = 1/|kappa| below r_min, v <- v * r / r_min, so
   the robot slows into corners instead of cutting them;
-* approach scaling: over the last d_a of the path, v <- v * d_remaining / d_a (floored), so it
-  arrives slowly and stops precisely;
-* proximity scaling: a scan return in the corridor ahead at clearance c from the footprint edge
-  gives v <- v_max * (c - margin) / (d_o - margin) (floored), so it slows near obstacles;
+* approach scaling: over the last d_a of the path, v <- v * sqrt(d_remaining / d_a) (floored),
+  a constant deceleration, so it arrives slowly and stops precisely;
+* proximity scaling: scan returns in the corridor ahead that the footprint would touch after
+  c metres of travel give v <- v_max * (c - margin) / (d_o - margin) (floored), so it slows near
+  obstacles;
 * rotate to heading: when the carrot is more than 45 deg off the heading, turn in place
   (w only) until it is nearly ahead, then drive; at the goal, turn in place to the goal heading;
 * limits: |v| <= v_max, |w| <= w_max (v reduced to keep the curvature), and acceleration limits
   |dv| <= a_max * dt, |dw| <= alpha_max * dt from the previous command (dt between stamps).
 
-Safety, judged on sim-time stamps only: a stale pose stops the robot; a return inside the
-footprint plus a margin in the direction of motion stops it, and `failed` if it stays so for
-`blocked_timeout_s`; no progress (0.2 m in 10 s) is `failed`. Safety stops are immediate (a zero
-command, not acceleration-limited).
+Corners (a navstack addition). The planner's paths are a few straight segments whose vertices
+graze inflated obstacles on the inside of the turn, where plain pure pursuit cuts across by
+5-12 cm. So the carrot never passes the next *corner* (a vertex of the Douglas-Peucker simplified
+path turning by more than 20 deg) until the robot is within 2 cm of it; the robot brakes into it
+at constant deceleration, v <= sqrt(2 a_c d), turns in place, and drives on.
+
+Safety, judged on sim-time stamps only: a stale pose stops the robot; returns inside the
+footprint extended by a margin in the direction of motion stop it (after a 3-beam median and
+with two returns required, so lidar noise off a wall beside the path does not), and `failed` if
+it stays so for `blocked_timeout_s`; no progress (0.2 m in 10 s) is `failed`. Safety stops are
+immediate (a zero command, not acceleration-limited).
 """
 
 from __future__ import annotations
@@ -265,10 +273,16 @@ def curvature_scale(kappa: float, cfg: ControllerConfig) -> float:
 
 
 def approach_speed(distance_remaining_m: float, v_mps: float, cfg: ControllerConfig) -> float:
-    """Approach scaling: v * d / d_a over the last d_a metres, floored at min_approach_speed."""
+    """Approach scaling over the last d_a metres: v * sqrt(d / d_a), floored at
+    min_approach_speed.
+
+    The square root is a constant-deceleration profile (a = v^2 / (2 d_a), 0.08 m/s^2 for
+    0.22 m/s over 0.3 m): it brakes late and evenly and arrives slowly (0.07 m/s at 3 cm),
+    where Nav2's linear v * d / d_a crawls over the whole distance.
+    """
     if cfg.approach_distance_m <= 0.0 or distance_remaining_m >= cfg.approach_distance_m:
         return v_mps
-    scaled = v_mps * distance_remaining_m / cfg.approach_distance_m
+    scaled = v_mps * math.sqrt(max(distance_remaining_m, 0.0) / cfg.approach_distance_m)
     return min(v_mps, max(scaled, cfg.min_approach_speed_mps))
 
 

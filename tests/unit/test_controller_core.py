@@ -147,9 +147,9 @@ def test_regulation_caps_curvature_obstacles_corners_and_approach():
     # Curvature: radius 0.2 m below r_min = 0.4 m halves the speed.
     assert core.regulated_linear_velocity(5.0, 10.0, math.inf, CFG) == pytest.approx(v_max / 2)
     assert core.regulated_linear_velocity(1e6, 10.0, math.inf, CFG) == CFG.min_regulated_speed_mps
-    # Approach: half-way into the approach distance, half speed; never below the floor.
-    half = core.regulated_linear_velocity(0.0, CFG.approach_distance_m / 2, math.inf, CFG)
-    assert half == pytest.approx(v_max / 2)
+    # Approach: constant deceleration, v_max sqrt(d / d_a); never below the floor.
+    quarter = core.regulated_linear_velocity(0.0, CFG.approach_distance_m / 4, math.inf, CFG)
+    assert quarter == pytest.approx(v_max / 2)
     assert core.regulated_linear_velocity(0.0, 1e-4, math.inf, CFG) == CFG.min_approach_speed_mps
     # Obstacles: slower as the clearance shrinks, full speed beyond the slow-down distance.
     speeds = [core.obstacle_speed(c, CFG) for c in (0.06, 0.15, 0.3, 0.39, 0.5)]
