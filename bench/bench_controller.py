@@ -5,8 +5,8 @@
 Peers, all the same `PathFollower` code with different settings:
 
 * navstack   -- the defaults (regulated pure pursuit, carrot capped at corners);
-* nav2-rpp   -- Nav2's RPP defaults where they differ (min turning radius 0.9 m, approach 0.6 m),
-                no corner cap (the carrot cuts corners, as in Nav2);
+* nav2-rpp   -- Nav2's RPP defaults where they differ (min turning radius 0.9 m, linear approach
+                over 0.6 m), no corner cap (the carrot cuts corners, as in Nav2);
 * pure-pp    -- classic pure pursuit: fixed 0.3 m lookahead, no curvature/approach/corner
                 regulation (still rotates in place when the path is behind, else it cannot start).
 
@@ -36,7 +36,7 @@ BASE = ControllerConfig()
 PEERS = {
     "navstack": BASE,
     "nav2-rpp": replace(BASE, corner_angle_rad=3.1, min_turning_radius_m=0.9,
-                        approach_distance_m=0.6),
+                        approach_distance_m=0.6, approach_profile="linear"),
     "pure-pp": replace(BASE, corner_angle_rad=3.1, lookahead_time_s=0.0, lookahead_m=0.3,
                        min_turning_radius_m=1e-3, approach_distance_m=0.0),
 }

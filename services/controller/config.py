@@ -49,6 +49,8 @@ class ControllerConfig:
     """Slow down over the last approach_distance_m of the path (v_max sqrt(d / d_a)) ..."""
     min_approach_speed_mps: float = 0.05
     """... but not below this."""
+    approach_profile: str = "sqrt"
+    """"sqrt": v_max sqrt(d / d_a), a constant deceleration; "linear": Nav2's v_max d / d_a."""
     corner_angle_rad: float = 0.35
     """A vertex where the path turns by more than this (20 deg) is a corner: the carrot stops at
     it instead of cutting across (planner paths are a few straight segments whose vertices graze
@@ -102,7 +104,11 @@ class ControllerConfig:
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            require(math.isfinite(value), f"controller.{f.name}", f"must be finite, got {value}")
+            if isinstance(value, (int, float)):
+                require(math.isfinite(value), f"controller.{f.name}",
+                        f"must be finite, got {value}")
+        require(self.approach_profile in ("sqrt", "linear"), "controller.approach_profile",
+                f'must be "sqrt" or "linear", got {self.approach_profile!r}')
         require(self.obstacle_min_returns >= 1, "controller.obstacle_min_returns",
                 f"must be >= 1, got {self.obstacle_min_returns}")
         require(self.scan_median_window >= 1 and self.scan_median_window % 2 == 1,

@@ -278,11 +278,13 @@ def approach_speed(distance_remaining_m: float, v_mps: float, cfg: ControllerCon
 
     The square root is a constant-deceleration profile (a = v^2 / (2 d_a), 0.08 m/s^2 for
     0.22 m/s over 0.3 m): it brakes late and evenly and arrives slowly (0.07 m/s at 3 cm),
-    where Nav2's linear v * d / d_a crawls over the whole distance.
+    where Nav2's linear v * d / d_a (`approach_profile = "linear"`) crawls over the whole
+    distance.
     """
     if cfg.approach_distance_m <= 0.0 or distance_remaining_m >= cfg.approach_distance_m:
         return v_mps
-    scaled = v_mps * math.sqrt(max(distance_remaining_m, 0.0) / cfg.approach_distance_m)
+    ratio = max(distance_remaining_m, 0.0) / cfg.approach_distance_m
+    scaled = v_mps * (math.sqrt(ratio) if cfg.approach_profile == "sqrt" else ratio)
     return min(v_mps, max(scaled, cfg.min_approach_speed_mps))
 
 

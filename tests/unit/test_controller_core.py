@@ -151,6 +151,9 @@ def test_regulation_caps_curvature_obstacles_corners_and_approach():
     quarter = core.regulated_linear_velocity(0.0, CFG.approach_distance_m / 4, math.inf, CFG)
     assert quarter == pytest.approx(v_max / 2)
     assert core.regulated_linear_velocity(0.0, 1e-4, math.inf, CFG) == CFG.min_approach_speed_mps
+    linear = replace(CFG, approach_profile="linear")
+    assert core.regulated_linear_velocity(0.0, CFG.approach_distance_m / 4, math.inf,
+                                          linear) == pytest.approx(v_max / 4)
     # Obstacles: slower as the clearance shrinks, full speed beyond the slow-down distance.
     speeds = [core.obstacle_speed(c, CFG) for c in (0.06, 0.15, 0.3, 0.39, 0.5)]
     assert speeds == sorted(speeds) and speeds[-1] == v_max
@@ -287,7 +290,8 @@ def test_polyline_drops_duplicates_and_projects_forward_only():
     s, q = p.project(np.array([0.1, 0.1]), 4.5, 10.0)
     assert s >= 4.5 and q[0] == pytest.approx(0.0)
     single = PolylinePath(np.array([[1.0, 2.0]]))
-    assert single.length == 0.0 and single.project(np.zeros(2), 0.0, 1.0)[1] == pytest.approx([1, 2])
+    assert single.length == 0.0
+    assert single.project(np.zeros(2), 0.0, 1.0)[1] == pytest.approx([1, 2])
     with pytest.raises(ValueError):
         PolylinePath(np.zeros((0, 2)))
 

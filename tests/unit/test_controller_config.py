@@ -1,0 +1,60 @@
+"""The controller's configuration: defaults, validation with the key's name, TOML loading."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from common.config import ConfigError, load_config, load_service_config
+from services.controller.config import ControllerConfig
+
+
+def test_defaults_are_the_turtlebot3_burger():
+    c = ControllerConfig()
+    assert (c.max_speed_mps, c.max_angular_rps) == (0.22, 2.84)
+    assert (c.max_accel_mps2, c.max_angular_accel_rps2) == (2.5, 3.2)
+    assert c.footprint_radius_m == 0.105 and c.stop_margin_m == 0.05
+    assert c.rotate_to_heading_threshold_rad == pytest.approx(math.radians(45))
+    assert (c.goal_tolerance_m, c.yaw_tolerance_rad) == (0.10, 0.10)
+    assert c.pose_timeout_s == 0.25 and c.rate_hz == 20.0 and c.period_s == 0.05
+    assert (c.progress_distance_m, c.progress_timeout_s) == (0.2, 10.0)
+    assert c.lookahead_m == 0.3
+
+
+@pytest.mark.parametrize("table,key", [
+    ({"max_speed_mps": -0.1}, "controller.max_speed_mps"),
+    ({"rate_hz": 0.0}, "controller.rate_hz"),
+    ({"min_lookahead_m": 0.5}, "controller.min_lookahead_m"),
+    ({"lookahead_m": 1.0}, "controller.lookahead_m"),
+    ({"rotate_to_heading_threshold_rad": 4.0}, "controller.rotate_to_heading_threshold_rad"),
+    ({"rotate_to_heading_exit_rad": 1.0}, "controller.rotate_to_heading_exit_rad"),
+    ({"goal_stop_distance_m": 0.2}, "controller.goal_stop_distance_m"),
+    ({"yaw_stop_tolerance_rad": 0.2}, "controller.yaw_stop_tolerance_rad"),
+    ({"pose_timeout_s": 40.0}, "controller.pose_timeout_s"),
+    ({"min_approach_speed_mps": 0.3}, "controller.min_approach_speed_mps"),
+    ({"obstacle_min_returns": 0}, "controller.obstacle_min_returns"),
+    ({"scan_median_window": 2}, "controller.scan_median_window"),
+    ({"approach_profile": "cubic"}, "controller.approach_profile"),
+    ({"stop_margin_m": float("nan")}, "controller.stop_margin_m"),
+    ({"max_speed": 0.2}, "controller"),  # unknown key
+    ({"max_speed_mps": "fast"}, "controller.max_speed_mps"),
+])
+def test_bad_values_are_errors_naming_the_key(table, key):
+    with pytest.raises(ConfigError) as err:
+        load_config(ControllerConfig, table, "controller")
+    assert str(err.value).startswith(key)
+
+
+def test_loads_the_controller_table_of_a_profile(tmp_path):
+    profile = tmp_path / "p.toml"
+    profile.write_text("[controller]\nmax_speed_mps = 0.15\nobstacle_min_returns = 3\n"
+                       "[planner]\nsomething = 1\n")
+    c = load_service_config(ControllerConfig, "controller", profile)
+    assert c.max_speed_mps == 0.15 and c.obstacle_min_returns == 3
+    assert c.max_angular_rps == 2.84
+    # The stack profiles shipped with the project load.
+    from tests.support import REPO
+    for name in ("default", "headless"):
+        load_service_config(ControllerConfig, "controller",
+                            REPO / "launch" / "profiles" / f"{name}.toml")
