@@ -43,6 +43,10 @@ NUMPY_CASTER_MAX_EDGES = 300
 """Above this many edges (+ circles) the per-beam pymunk cast is faster (bench/bench_sim.py)."""
 
 
+class SpawnBlocked(ValueError):
+    """The spawn pose puts the robot's footprint inside an obstacle."""
+
+
 @dataclass(frozen=True)
 class CollisionEvent:
     stamp: float
@@ -100,6 +104,11 @@ class SimCore:
         self.robot_shape.friction = 0.0
         self.robot_shape.elasticity = 0.0
         space.add(self.body, self.robot_shape)
+        overlaps = [q for q in space.shape_query(self.robot_shape) if q.shape is not None
+                    and q.shape.body is space.static_body]
+        if overlaps:
+            raise SpawnBlocked(f"spawn ({self.spawn[0]:.3f}, {self.spawn[1]:.3f}) puts the "
+                               f"robot (radius {r.radius_m} m) inside an obstacle")
         self._contacts = 0
         self._last_contact_s = -math.inf
         space.on_collision(_TYPE_ROBOT, _TYPE_OBSTACLE, begin=self._on_begin,

@@ -23,7 +23,7 @@ from typing import Any
 from common import messages as m
 from common.runtime import Service, ServiceSpec
 from services.sim.config import SimConfig
-from services.sim.core import SimCore
+from services.sim.core import SimCore, SpawnBlocked
 from services.sim.worlds import WorldError, select_world
 
 MIN_SLEEP_S = 0.001
@@ -74,7 +74,10 @@ class SimNode:
             world = select_world(cfg.world, cfg.map_yaml)
         except WorldError as exc:
             raise RuntimeError(f"cannot load the world: {exc}") from None
-        self.core = SimCore(world, cfg, cfg.spawn)
+        try:
+            self.core = SimCore(world, cfg, cfg.spawn)
+        except SpawnBlocked as exc:
+            raise RuntimeError(f"{exc}; choose a free pose with --spawn X,Y,THETA") from None
         k = svc.keys
         self.pub_clock = svc.publisher(k.clock)
         self.pub_truth = svc.publisher(k.truth)

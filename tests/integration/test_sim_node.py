@@ -162,6 +162,10 @@ def test_a_bad_world_fails_at_start_with_a_message(start_service) -> None:
     bad.proc.wait(timeout=30)
     assert bad.proc.returncode == 2
     assert "sim.rtf" in bad.text()
+    walled = start_service("services.sim", ["--world", "house", "--spawn", "-4.95,0,0"])
+    walled.proc.wait(timeout=30)
+    assert walled.proc.returncode != 0
+    assert "inside an obstacle" in walled.text()
 
 
 def test_publish_map_false_leaves_the_map_key_to_a_mapping_service(zsession, start_service,

@@ -13,7 +13,7 @@ import pytest
 from common.config import ConfigError
 from common.geometry import wrap_angle
 from services.sim.config import LidarConfig, OdomConfig, SimConfig
-from services.sim.core import SimCore
+from services.sim.core import SimCore, SpawnBlocked
 from services.sim.drive import DiffDrive
 from services.sim.worlds import World, parse_world
 
@@ -282,3 +282,9 @@ def test_config_is_validated_once() -> None:
         LidarConfig(caster="gpu")
     with pytest.raises(ConfigError, match="sim.spawn"):
         SimConfig(spawn=(0.0, math.nan, 0.0))
+
+
+def test_a_spawn_inside_an_obstacle_is_refused() -> None:
+    with pytest.raises(SpawnBlocked, match="inside an obstacle"):
+        SimCore(room((1.9, 0.0, 0.0)), SimConfig())  # the centre 5 cm from the wall's face
+    SimCore(room((INNER_M - RADIUS_M - 0.001, 0.0, 0.0)), SimConfig())  # touching-close is fine
