@@ -358,20 +358,23 @@ def trace_path(parent, goal):
 
 
 @njit(cache=True, nogil=True)
-def segment_free(blocked, w2, x0, y0, x1, y1):
-    """Whether the segment between two points (in padded cell units: cell (r, c) spans
-    x in [c, c+1), y in [r, r+1)) touches only free cells.
+def segment_worst(blocked, penalty, use_penalty, w2, x0, y0, x1, y1):
+    """Walk the cells under the segment between two points (padded cell units: cell (r, c)
+    spans x in [c, c+1), y in [r, r+1)): -1 if it touches a blocked cell, else the largest
+    penalty among them (0 without penalties).
 
-    Walks every cell the segment passes through (Amanatides & Woo 1987); where it crosses a
-    cell corner exactly, both cells beside the corner must be free too, the same rule as the
+    Every cell the segment passes through is visited (Amanatides & Woo 1987); where it crosses
+    a cell corner exactly, both cells beside the corner count too, the same rule as the
     search's no corner cutting.
     """
     c = int(math.floor(x0))
     r = int(math.floor(y0))
     c1 = int(math.floor(x1))
     r1 = int(math.floor(y1))
-    if blocked[r * w2 + c] != 0:
-        return False
+    cell = r * w2 + c
+    if blocked[cell] != 0:
+        return -1.0
+    worst = penalty[cell] if use_penalty else 0.0
     dx = x1 - x0
     dy = y1 - y0
     step_c = 1 if dx > 0 else -1
@@ -396,8 +399,11 @@ def segment_free(blocked, w2, x0, y0, x1, y1):
     while i < n_steps:
         if abs(t_mx - t_my) < 1e-12:
             # Through a corner: the two side cells, then the diagonal one.
-            if blocked[r * w2 + c + step_c] != 0 or blocked[(r + step_r) * w2 + c] != 0:
-                return False
+            for side in (r * w2 + c + step_c, (r + step_r) * w2 + c):
+                if blocked[side] != 0:
+                    return -1.0
+                if use_penalty:
+                    worst = max(worst, penalty[side])
             c += step_c
             r += step_r
             t_mx += t_dx
@@ -411,9 +417,18 @@ def segment_free(blocked, w2, x0, y0, x1, y1):
             r += step_r
             t_my += t_dy
             i += 1
-        if blocked[r * w2 + c] != 0:
-            return False
-    return True
+        cell = r * w2 + c
+        if blocked[cell] != 0:
+            return -1.0
+        if use_penalty:
+            worst = max(worst, penalty[cell])
+    return worst
+
+
+@njit(cache=True, nogil=True)
+def segment_free(blocked, w2, x0, y0, x1, y1):
+    """Whether the segment touches only free cells (see `segment_worst`)."""
+    return segment_worst(blocked, np.zeros(1), False, w2, x0, y0, x1, y1) >= 0.0
 
 
 @njit(cache=True, nogil=True)
@@ -430,38 +445,30 @@ def shortcut(blocked, penalty, use_penalty, w2, xs, ys):
     keep[0] = 0
     m = 1
     anchor = 0
+    stretch_worst = 0.0  # largest penalty on the path from the anchor to vertex j + 1
+    if use_penalty:
+        stretch_worst = penalty[int(math.floor(ys[0])) * w2 + int(math.floor(xs[0]))]
     j = 1
     while j < n - 1:
-        ok = segment_free(blocked, w2, xs[anchor], ys[anchor], xs[j + 1], ys[j + 1])
-        if ok and use_penalty:
-            worst = 0.0
-            for k in range(anchor, j + 2):
-                cell = int(math.floor(ys[k])) * w2 + int(math.floor(xs[k]))
-                worst = max(worst, penalty[cell])
-            ok = _segment_max_penalty(penalty, w2, xs[anchor], ys[anchor], xs[j + 1],
-                                      ys[j + 1]) <= worst + 1e-12
-        if not ok:
+        if use_penalty:
+            stretch_worst = max(stretch_worst, penalty[int(math.floor(ys[j + 1])) * w2
+                                                       + int(math.floor(xs[j + 1]))],
+                                penalty[int(math.floor(ys[j])) * w2 + int(math.floor(xs[j]))])
+        worst = segment_worst(blocked, penalty, use_penalty, w2, xs[anchor], ys[anchor],
+                              xs[j + 1], ys[j + 1])
+        if worst < 0.0 or worst > stretch_worst + 1e-12:
             keep[m] = j
             m += 1
             anchor = j
+            if use_penalty:
+                stretch_worst = max(
+                    penalty[int(math.floor(ys[j])) * w2 + int(math.floor(xs[j]))],
+                    penalty[int(math.floor(ys[j + 1])) * w2 + int(math.floor(xs[j + 1]))])
         j += 1
     if n > 1:
         keep[m] = n - 1
         m += 1
     return keep[:m]
-
-
-@njit(cache=True, nogil=True)
-def _segment_max_penalty(penalty, w2, x0, y0, x1, y1):
-    """Largest penalty of the cells under a segment, sampled at 1/4-cell steps."""
-    length = math.sqrt((x1 - x0) ** 2 + (y1 - y0) ** 2)
-    steps = int(math.ceil(length * 4.0)) + 1
-    worst = 0.0
-    for i in range(steps + 1):
-        t = i / steps
-        cell = int(math.floor(y0 + t * (y1 - y0))) * w2 + int(math.floor(x0 + t * (x1 - x0)))
-        worst = max(worst, penalty[cell])
-    return worst
 
 
 @njit(cache=True, nogil=True)

@@ -320,3 +320,13 @@ def test_without_map_or_pose_goals_are_rejected_saying_what_to_do(router, zsessi
     assert [p.goal_id for p in paths.messages] == ["completes"]
     assert paths.messages[0].length > 0.9 * 0.05 * n * (n // 4)  # it went all the way round
     assert proc.alive()
+
+
+@pytest.mark.timeout(60)
+def test_bad_configuration_stops_the_planner_naming_the_key(router, start_service, tmp_path):
+    profile = tmp_path / "bad.toml"
+    profile.write_text("[planner]\ninflation_radius_m = -1.0\n")
+    proc = start_service("services.planner", args=["--config", str(profile)], ns=NS)
+    assert wait_until(lambda: not proc.alive(), 30), proc.text()
+    assert proc.proc.returncode == 2
+    assert "planner.inflation_radius_m: must be >= 0" in proc.text()

@@ -268,6 +268,30 @@ def test_shortcut_paths_never_touch_a_blocked_cell(seed):
     assert done >= 10
 
 
+def test_shortcut_with_clearance_cost_never_runs_closer_to_walls_than_the_grid_path():
+    rng = np.random.default_rng(7)
+    data = room(60, 80)
+    for _ in range(20):
+        r, c = rng.integers(2, 58), rng.integers(2, 78)
+        data[r:r + rng.integers(1, 4), c:c + rng.integers(1, 4)] = 100
+    g = grid_of(data)
+    cfg = PlannerConfig(cost_weight=3.0, cost_decay_m=0.25)
+    p = Planner(g, cfg)
+    free = np.argwhere(~p.blocked)
+    shortened = 0
+    for _ in range(15):
+        a, b = free[rng.integers(len(free), size=2)]
+        try:
+            r = p.plan(gridlib.cell_center(g, *a), gridlib.cell_center(g, *b))
+        except NoPath:
+            continue
+        rows, cols = cells_of(g, sample_path(r.poses))
+        along_grid_path = p.clearance_m[r.cells[:, 0], r.cells[:, 1]].min()
+        assert p.clearance_m[rows, cols].min() >= along_grid_path - 1e-12
+        shortened += len(r.poses) < len(r.cells)
+    assert shortened >= 5
+
+
 def test_segment_free_refuses_to_squeeze_through_a_corner():
     blocked = np.zeros((6, 6), np.uint8)
     blocked[2, 3] = blocked[3, 2] = 1  # two cells touching at a corner
