@@ -216,7 +216,7 @@ def load_map_world(map_yaml: str | Path) -> World:
 def world_path(name_or_path: str) -> Path:
     """A world by name (launch/worlds/<name>.toml) or by path to a TOML file."""
     p = Path(name_or_path)
-    if p.suffix == ".toml" or p.exists():
+    if p.suffix == ".toml" or p.is_file():
         if not p.is_file():
             raise WorldError(f"world {name_or_path}: file not found")
         return p
