@@ -37,6 +37,9 @@ class MappingConfig:
     is the boundary of the obstacle, so the cell behind the surface is the occupied one."""
     free_margin_m: float = 0.025
     """Each beam clears cells up to this short of its return (half a cell)."""
+    fill_between_beams: bool = True
+    """Clear the space between neighbouring beams up to the shorter of their reaches, so that
+    the cells between diverging beams at long range do not stay unknown (core._between_beams)."""
     grow_margin_m: float = 2.0
     """When a scan reaches past the grid, the grid grows by at least this much on that side."""
 

@@ -54,7 +54,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from common.geometry import wrap_angle
+from common.geometry import wrap_angle, wrap_angles
 from common.grid import FREE, OCCUPIED, UNKNOWN, make_grid
 from common.messages import OccupancyGrid
 from services.mapping.config import MappingConfig
@@ -92,6 +92,43 @@ def beam_endpoints(ranges: np.ndarray, angles: np.ndarray, pose: Pose, depth_m: 
     r = np.asarray(ranges, dtype=np.float64) + depth_m
     a = np.asarray(angles, dtype=np.float64) + th
     return np.stack([x + r * np.cos(a), y + r * np.sin(a)], axis=1)
+
+
+def _between_beams(angles: np.ndarray, reach: np.ndarray, resolution: float
+                   ) -> tuple[np.ndarray, np.ndarray, float]:
+    """Virtual free-space beams between neighbouring beams: (robot-frame angles, reach, and
+    the distance from which they are needed).
+
+    At long range the beams of a scan diverge (1 degree is 6 cm at 3.5 m, more than a cell), so
+    the cells between two beams would stay unknown, a speckle of unknown cells that the planner
+    inflates into obstacles. Between two neighbouring beams (angle step within 1.5 times the
+    scan's typical step; the last and first beams too when the scan closes the circle), the space
+    up to the shorter of their two free reaches is taken as free: `k - 1` evenly spaced virtual
+    beams, with k chosen so that they are at most 0.6 cells apart at that reach. Nearer than
+    0.6 cells / step the real beams are already that close, so the virtual ones start there.
+    They only clear; they never mark a hit.
+    """
+    none = (np.zeros(0), np.zeros(0), 0.0)
+    n = len(angles)
+    if n < 2:
+        return none
+    i0 = np.arange(n)
+    i1 = (i0 + 1) % n
+    gap = wrap_angles(angles[i1] - angles[i0])
+    typical = float(np.median(np.abs(gap[:-1])))
+    if typical <= 0.0:
+        return none
+    pair_reach = np.minimum(reach[i0], reach[i1])
+    ok = (np.abs(gap) > 0) & (np.abs(gap) <= 1.5 * typical) & (pair_reach > 0)
+    if not ok.any():
+        return none
+    k = int(math.ceil(float(pair_reach[ok].max()) * typical / (0.6 * resolution)))
+    if k < 2:
+        return none
+    frac = np.arange(1, k) / k
+    va = angles[i0][ok, None] + gap[ok, None] * frac[None, :]
+    vr = np.repeat(pair_reach[ok], k - 1)
+    return va.ravel(), vr, 0.6 * resolution / typical
 
 
 class LogOddsMap:
@@ -165,14 +202,22 @@ class LogOddsMap:
         if not use.any():
             return 0
         x, y, th = pose
-        a = angles[use] + th
         is_hit = hit[use]
-        reach = np.where(is_hit, np.minimum(ranges[use], range_max_m) - cfg.free_margin_m,
-                         range_max_m)
+        reach_all = np.zeros(len(ranges))
+        reach_all[hit] = np.minimum(ranges[hit], range_max_m) - cfg.free_margin_m
+        reach_all[no_return] = range_max_m
+        a = angles[use] + th
+        reach = reach_all[use]
+        start = np.zeros(len(a))
+        if cfg.fill_between_beams:
+            va, vr, v_from = _between_beams(angles, reach_all, self.resolution)
+            a = np.concatenate([a, va + th])
+            reach = np.concatenate([reach, vr])
+            start = np.concatenate([start, np.full(len(va), v_from)])
         step = self.resolution * 0.5
         n_samples = max(int(math.ceil(float(reach.max()) / step)), 1)
         t = np.arange(n_samples) * step                                  # [S]
-        valid = t[None, :] < reach[:, None]                              # [B, S]
+        valid = (t[None, :] < reach[:, None]) & (t[None, :] >= start[:, None])  # [B, S]
         ca, sa = np.cos(a), np.sin(a)
         px = (x + ca[:, None] * t[None, :])[valid]
         py = (y + sa[:, None] * t[None, :])[valid]

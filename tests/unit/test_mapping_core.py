@@ -203,7 +203,7 @@ def test_match_declines_without_enough_evidence(house: House, plain_map: Mapper)
 # -- the grid itself ----------------------------------------------------------------------------
 
 def test_one_beam_clears_its_cells_and_marks_its_end() -> None:
-    cfg = MappingConfig()
+    cfg = MappingConfig(fill_between_beams=False)
     grid = LogOddsMap(cfg)
     grid.insert(np.array([1.0, np.inf]), np.array([0.0, math.pi / 2]), (0.025, 0.025, 0.0),
                 RANGE_MIN, RANGE_MAX)
@@ -217,6 +217,26 @@ def test_one_beam_clears_its_cells_and_marks_its_end() -> None:
     assert cell(0.025, 3.4) == 0
     assert (out.data == 100).sum() == 1
     assert cell(0.5, 0.5) == -1
+
+
+def test_the_space_between_diverging_beams_is_cleared() -> None:
+    """360 beams with no return: without filling, the cells between the beams far out stay
+    unknown (a speckle the planner would inflate into obstacles); with it, the disc is free."""
+    angles = np.arange(360) * (2 * math.pi / 360)
+    ranges = np.full(360, np.inf)
+    unknown_inside = []
+    for fill in (False, True):
+        grid = LogOddsMap(MappingConfig(fill_between_beams=fill))
+        grid.insert(ranges, angles, (0.0, 0.0, 0.0), RANGE_MIN, RANGE_MAX)
+        out = grid.to_grid(crop=False)
+        rows, cols = np.indices(out.data.shape)
+        xs = out.origin_x + (cols + 0.5) * out.resolution
+        ys = out.origin_y + (rows + 0.5) * out.resolution
+        inside = np.hypot(xs, ys) < RANGE_MAX - 0.1
+        unknown_inside.append(int((out.data[inside] == -1).sum()))
+        assert not (out.data == 100).any()
+    assert unknown_inside[0] > 100, "without filling, beams at 3.4 m leave gaps"
+    assert unknown_inside[1] == 0, f"{unknown_inside[1]} unknown cells left inside the disc"
 
 
 def test_log_odds_are_clamped_and_updated_once_per_scan() -> None:
