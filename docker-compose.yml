@@ -39,7 +39,7 @@ services:
     # As the launcher does: start the EKF where the sim spawns the robot (the world's spawn).
     command: ["python", "-m", "services.localization", "--connect", "tcp/router:7447",
               "--ns", "tb3", "--config", "/app/launch/profiles/default.toml",
-              "--initial-pose", "-2.000000,-0.500000,0.000000"]
+              "--initial-pose=-2.000000,-0.500000,0.000000"]
 
   planner:
     <<: *navstack

@@ -76,7 +76,7 @@ def test_each_service_runs_the_launchers_command(compose, profile):
     assert set(commands) == set(_stack_services(profile))
     for name, want in commands.items():
         assert compose["services"][name]["command"] == want, name
-    assert "--initial-pose" in commands["localization"]  # the launcher's spawn hand-over
+    assert any(a.startswith("--initial-pose") for a in commands["localization"])  # the spawn
 
 
 def test_every_service_is_built_from_the_one_dockerfile_and_waits_for_the_router(compose,
