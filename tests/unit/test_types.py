@@ -10,7 +10,7 @@ import pytest
 
 from tests.support import REPO
 
-CHECKED = ["common"]
+CHECKED = ["common", "services/viz"]
 
 
 @pytest.mark.timeout(180)
