@@ -10,7 +10,8 @@ on ``<ns>/goal``, follows ``<ns>/nav/status`` to its end, and repeats until no r
 frontier is left; then it prints the explored area (m^2 of known free cells) and exits 0. A goal
 whose frontier disappears while the robot is on its way (seen from afar) is canceled and the next
 one chosen. It always stops: after ``--max-goals`` goals or ``--timeout`` wall seconds it prints
-the same report and exits 3. Exit 1 when the stack gives it no map or no pose.
+the same report and exits 3. Exit 1 when the stack gives it no map or no pose within
+``--ready-timeout`` seconds.
 
 ``map save`` `get`s the current map from the ``<ns>/map`` queryable and writes it in the ROS
 map_server format (YAML + PGM, thresholds 0.65 / 0.196) with `common.map_io.save_map_yaml`, so
@@ -38,7 +39,7 @@ from common.map_io import save_map_yaml
 from common.session import open_session
 
 MAP_WAIT_S = 30.0
-"""Wall seconds to wait for the first map and pose."""
+"""Wall seconds to wait for the first map and pose (default of --ready-timeout)."""
 FRESH_MAP_WAIT_S = 10.0
 """After a goal ends, wall seconds to wait for a map stamped after its end."""
 CANCEL_WAIT_S = 5.0
@@ -56,6 +57,9 @@ def register(add: Callable[[str, str], argparse.ArgumentParser]) -> None:
                     help="stop after this many wall seconds (default: %(default)s)")
     ex.add_argument("--goal-timeout", type=float, default=180.0,
                     help="give up on one goal after this many wall seconds (default: "
+                         "%(default)s)")
+    ex.add_argument("--ready-timeout", type=float, default=MAP_WAIT_S,
+                    help="wall seconds to wait for the first map and pose (default: "
                          "%(default)s)")
     ex.add_argument("--config", metavar="PROFILE.toml", default=None,
                     help="stack profile whose [planner] table the planner runs with, so "
@@ -261,11 +265,11 @@ def cmd_explore(args: argparse.Namespace) -> int:
             if first is not None:
                 watch.offer_map(first)
             if not _wait(lambda: watch.pose is not None and watch.map_payload is not None,
-                         MAP_WAIT_S):
+                         args.ready_timeout):
                 missing = [k for k, v in ((keys.pose, watch.pose),
                                           (keys.map, watch.map_payload)) if v is None]
                 say(f"navstack explore: nothing on {' and '.join(missing)} within "
-                    f"{MAP_WAIT_S:.0f} s (start the stack with --profile mapping)")
+                    f"{args.ready_timeout:g} s (start the stack with --profile mapping)")
                 return 1
             t0 = watch.clock
             tried: list[tuple[float, float]] = []

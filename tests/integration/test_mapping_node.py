@@ -120,3 +120,22 @@ def test_bad_mapping_config_is_an_error_at_start(tmp_path, start_service) -> Non
     proc.proc.wait(timeout=20)
     assert proc.proc.returncode == 2
     assert "mapping.resolution_m" in proc.text()
+
+
+@pytest.mark.timeout(60)
+def test_cli_without_a_map_exits_1(router: Router, tmp_path: Path) -> None:
+    """Nothing serves <ns>/map: `map save` and `explore` say so and exit 1, writing nothing."""
+    saved = tmp_path / "none.yaml"
+    procs = [ServiceProcess("launch", None, ["map", "save", str(saved), "--ns", NS,
+                                             "--connect", router.endpoint, "--timeout", "1"]),
+             ServiceProcess("launch", None, ["explore", "--ns", NS, "--connect",
+                                             router.endpoint, "--ready-timeout", "2"])]
+    try:
+        codes = [p.proc.wait(timeout=40) for p in procs]
+    finally:
+        for p in procs:
+            p.stop()
+    assert codes == [1, 1], [p.text() for p in procs]
+    assert "nothing answered on maptest/map" in procs[0].text()
+    assert "nothing on maptest/pose and maptest/map" in procs[1].text()
+    assert not saved.exists()
