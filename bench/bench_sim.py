@@ -7,10 +7,12 @@
    (numpy all-beams-at-once vs one pymunk query per beam), and the cost of one scan. Also on the
    turtlebot3_world SLAM map (213 boxes) when ../shared/data is there: the case the "auto"
    caster choice is for.
-2. The real process, ``python -m services.sim --world house --rtf R``, over a router, with a
-   subscriber on every key (as the viz would be): requested 20 (the target: sustain at least 20)
-   and 1000 (flat out: the most it can do). The achieved factor is sim time (clock stamps) over
-   wall time (their arrival).
+2. The real process, ``python -m services.sim --world house --rtf R``, over a router, watched
+   by a subscriber on the clock only, then on every key (as the viz would be): requested 20
+   (the target: sustain at least 20) and 1000 (flat out: the most it can do). The achieved
+   factor is sim time (clock stamps) over wall time (their arrival); "received" is the share of
+   the messages sent that the every-key subscriber got (Zenoh drops under congestion, and a
+   slow subscriber slows the flat-out sim: its puts wait before they drop).
 
 The figures depend on what else runs on the machine's 2 cores; the load average is printed.
 """
@@ -60,11 +62,18 @@ def core_rtf(world, caster: str, sim_seconds: float) -> tuple[float, float]:
     return sim_seconds / wall, (time.perf_counter() - t0) / 50 * 1e3
 
 
-def process_rtf(world: str, rtf: float, wall_seconds: float) -> tuple[float, float]:
-    """(achieved rtf, sim CPU fraction) of the real process with a subscriber on every key."""
+MESSAGES_PER_SIM_S = 100 + 50 + 50 + 5 + 10
+"""clock, truth, odom, scan, landmarks (collisions aside)."""
+
+
+def process_rtf(world: str, rtf: float, wall_seconds: float, every_key: bool
+                ) -> tuple[float, float, float | None]:
+    """(achieved rtf, sim CPU fraction, fraction of the messages received) of the real process,
+    observed by a subscriber on the clock only or on every key (as the viz would be)."""
     router = Router()
     session = client(router.endpoint)
-    everything = Recorder(session, "tb3/**")  # raw: counts every sample, decodes nothing
+    # raw recorders: they keep every sample and decode nothing
+    everything = Recorder(session, "tb3/**") if every_key else None
     clock = Recorder(session, "tb3/clock")
     proc = ServiceProcess("services.sim", router.endpoint,
                           ["--world", world, "--rtf", str(rtf), "--log-level", "warning"])
@@ -74,16 +83,20 @@ def process_rtf(world: str, rtf: float, wall_seconds: float) -> tuple[float, flo
         clock.wait_for(timeout_s=10)
         time.sleep(1.0)
         first = clock.items[-1]
+        n0 = len(everything.items) if everything else 0
         cpu0 = _cpu_s(proc.pid)
         time.sleep(wall_seconds)
         last = clock.items[-1]
+        n1 = len(everything.items) if everything else 0
         cpu = (_cpu_s(proc.pid) - cpu0) / (last[0] - first[0])
         stamp = lambda item: msgpack.unpackb(item[1][1])["stamp"]  # noqa: E731
-        achieved = (stamp(last) - stamp(first)) / (last[0] - first[0])
-        return achieved, cpu
+        sim_s = stamp(last) - stamp(first)
+        received = (n1 - n0) / (sim_s * MESSAGES_PER_SIM_S) if everything else None
+        return sim_s / (last[0] - first[0]), cpu, received
     finally:
         proc.stop()
-        everything.close()
+        if everything:
+            everything.close()
         clock.close()
         session.close()
         router.close()
@@ -114,11 +127,16 @@ def main() -> int:
             print(f"{label:<22}{caster:<9}{rtf:>9.1f}{ms:>10.3f}{ratio:>15.2f}")
 
     if not args.skip_process:
-        print(f"\n2. the real process over a router, subscriber on every key, world {args.world}")
-        print(f"{'requested rtf':<15}{'achieved':>10}{'achieved/requested':>20}{'sim CPU':>10}")
-        for rtf in (20.0, 1000.0):
-            achieved, cpu = process_rtf(args.world, rtf, args.seconds)
-            print(f"{rtf:<15.0f}{achieved:>10.2f}{achieved / rtf:>20.3f}{cpu:>9.0%}")
+        print(f"\n2. the real process over a router, world {args.world}")
+        print(f"{'subscriber':<12}{'requested rtf':>14}{'achieved':>10}{'achieved/requested':>20}"
+              f"{'sim CPU':>9}{'received':>10}")
+        for every_key in (False, True):
+            for rtf in (20.0, 1000.0):
+                achieved, cpu, got = process_rtf(args.world, rtf, args.seconds, every_key)
+                label = "every key" if every_key else "clock only"
+                got_s = f"{got:>10.1%}" if got is not None else f"{'-':>10}"
+                print(f"{label:<12}{rtf:>14.0f}{achieved:>10.2f}{achieved / rtf:>20.3f}"
+                      f"{cpu:>9.0%}{got_s}")
     print(f"\nload average after: {os.getloadavg()[0]:.2f}")
     return 0
 
