@@ -178,3 +178,14 @@ def test_publish_map_false_leaves_the_map_key_to_a_mapping_service(zsession, sta
     assert _get(zsession, KEYS.landmark_map, m.LandmarkMap) is not None
     assert _get(zsession, KEYS.map, m.OccupancyGrid) is None
     assert maps.messages == []
+
+
+def test_it_logs_the_achieved_factor_when_it_falls_behind(zsession, start_service,
+                                                          tmp_path: Path) -> None:
+    profile = tmp_path / "p.toml"
+    profile.write_text('[sim]\nworld = "house"\nlag_log_period_s = 1.0\n')
+    proc = _start(start_service, zsession, "--config", str(profile), "--rtf", "1000")
+    assert proc.wait_for_output("falling behind: achieved real-time factor", 15), proc.text()
+    line = next(x for x in proc.output if "falling behind" in x)
+    achieved = float(line.split("real-time factor ")[1].split()[0])
+    assert 1.0 < achieved < 1000.0
