@@ -14,8 +14,10 @@ the sim's stepping loop) and ``close()`` (called once on stop). `run_service` do
 * subscriptions whose callbacks decode and validate; a bad payload is dropped with one log line
   naming the key and the problem (rate-limited per key), and an exception in the node's callback is
   logged, never fatal;
-* callbacks serialised under ``svc.lock`` (one executor, as in a ROS single-threaded node), so a
-  node's state needs no locking of its own between callbacks; long work goes to ``svc.spawn``;
+* callbacks and timers run one at a time on one executor thread, under ``svc.lock`` (as in a ROS
+  single-threaded executor), so a node's state needs no locking of its own between callbacks;
+  Zenoh's threads only decode and enqueue, so a callback may publish to a key its own service
+  subscribes to; long work goes to ``svc.spawn`` (take ``svc.lock`` there to touch node state);
 * work driven by the sim clock: ``svc.every(period_s, fn)`` calls ``fn(stamp)`` on sim time;
 * one log line at start (what it listens to and publishes) and one at stop; SIGINT/SIGTERM stop it
   cleanly with exit code 0 within 2 s.
@@ -30,6 +32,7 @@ import signal
 import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
@@ -43,7 +46,9 @@ from common.session import DEFAULT_ENDPOINT, MODES, open_session
 
 LOG_FORMAT = "%(asctime)s.%(msecs)03d %(levelname)-5s %(name)s: %(message)s"
 STOP_DEADLINE_S = 2.0
-BAD_INPUT_LOG_PER_S = 5
+EXECUTOR_QUEUE_MAX = 10_000
+"""Callbacks queued beyond this (a service far behind its inputs) drop the oldest, counted."""
+BAD_INPUT_LOG_PER_S = 20
 """At most this many 'dropped' lines per key and wall second; the rest are counted."""
 
 C = TypeVar("C")
@@ -138,6 +143,13 @@ class Service(Generic[C]):
         self._clock_callbacks: list[Callable[[float], None]] = []
         self._clock_subscribed = False
         self._drops = _DropLog(self.log)
+        self._work: deque[tuple[str, Callable[[], None]]] = deque()
+        self._work_ready = threading.Condition()
+        self._work_dropped = 0
+        self._started = threading.Event()
+        self._executor_thread = threading.Thread(target=self._executor, daemon=True,
+                                                 name=f"{name}-executor")
+        self._executor_thread.start()
 
     # -- inputs --------------------------------------------------------------------------------
 
@@ -152,14 +164,51 @@ class Service(Generic[C]):
         except Exception:  # a bug in a callback must not stop the service
             self.log.exception("%s: callback failed", key)
 
+    def _enqueue(self, key: str, fn: Callable[[], None]) -> None:
+        """Hand a callback to the executor thread; Zenoh's own threads never wait on svc.lock."""
+        with self._work_ready:
+            if len(self._work) >= EXECUTOR_QUEUE_MAX:
+                self._work.popleft()
+                self._work_dropped += 1
+                if self._work_dropped in (1, 10, 100) or self._work_dropped % 1000 == 0:
+                    self.log.warning("callbacks fall behind: dropped %d of the oldest queued "
+                                     "messages so far", self._work_dropped)
+            self._work.append((key, fn))
+            self._work_ready.notify()
+
+    def _executor(self) -> None:
+        """The one thread that runs every subscription callback and timer, in arrival order.
+
+        Publishing from a callback to a key this same session subscribes to would deadlock if
+        Zenoh's delivery threads waited for svc.lock (Zenoh hands local samples over through a
+        bounded queue); with this executor they only enqueue, so that can never happen.
+        """
+        self._started.wait()
+        while True:
+            with self._work_ready:
+                while not self._work and not self.stopping.is_set():
+                    self._work_ready.wait(0.2)
+                if self.stopping.is_set():
+                    return
+                key, fn = self._work.popleft()
+            self._guarded(key, fn)
+
     def subscribe(self, key: str, msg_type: type, callback: Callable[[Any], None]) -> None:
-        """Call ``callback(msg)`` for each valid `msg_type` message on `key`; drop bad ones."""
+        """Call ``callback(msg)`` for each valid `msg_type` message on `key`; drop bad ones.
+
+        Decoding and validation run on Zenoh's thread; the callback runs on the executor.
+        """
 
         def on_sample(sample: zenoh.Sample) -> None:
-            if sample.kind != zenoh.SampleKind.PUT:
+            if sample.kind != zenoh.SampleKind.PUT or self.stopping.is_set():
                 return
-            payload = sample.payload.to_bytes()
-            self._guarded(str(sample.key_expr), lambda: callback(m.decode(msg_type, payload)))
+            k = str(sample.key_expr)
+            try:
+                msg: Any = m.decode(msg_type, sample.payload.to_bytes())
+            except m.MessageError as exc:
+                self._drops.dropped(k, str(exc))
+                return
+            self._enqueue(k, lambda: callback(msg))
 
         self._declared.append(self.session.declare_subscriber(key, on_sample))
         self.listens.append(key)
@@ -168,10 +217,10 @@ class Service(Generic[C]):
         """Call ``callback(key, payload)`` for every sample on a key expression (viz, echo)."""
 
         def on_sample(sample: zenoh.Sample) -> None:
-            if sample.kind != zenoh.SampleKind.PUT:
+            if sample.kind != zenoh.SampleKind.PUT or self.stopping.is_set():
                 return
             k, payload = str(sample.key_expr), sample.payload.to_bytes()
-            self._guarded(k, lambda: callback(k, payload))
+            self._enqueue(k, lambda: callback(k, payload))
 
         self._declared.append(self.session.declare_subscriber(key, on_sample))
         self.listens.append(key)
@@ -338,6 +387,7 @@ def run_service(spec: ServiceSpec[Any], argv: list[str] | None = None) -> int:
         svc._undeclare_all()
         session.close()
         return 1
+    svc._started.set()  # callbacks queued while the node was being built run from now on
     token = session.liveliness().declare_token(keys.alive(spec.name))
     log.info("started: ns=%s, listens to [%s], publishes [%s]", keys.ns,
              ", ".join(svc.listens) or "-", ", ".join(svc.publishes) or "-")
@@ -359,6 +409,10 @@ def run_service(spec: ServiceSpec[Any], argv: list[str] | None = None) -> int:
 
 
 def _shutdown(svc: Service[Any], node: Any, token: Any, log: logging.Logger) -> None:
+    svc._started.set()
+    with svc._work_ready:
+        svc._work_ready.notify_all()
+    svc._executor_thread.join(timeout=0.5)
     close = getattr(node, "close", None)
     if close is not None:
         try:
