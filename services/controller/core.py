@@ -596,12 +596,12 @@ class PathFollower:
         carrot = to_robot_frame(pose_xytheta,
                                 lookahead_point(path, p, lookahead, self._s, s_corner))
         angle = math.atan2(carrot[1], carrot[0])
-        # Just past a corner, turn in place onto the next segment whenever the corner is sharp
-        # enough to be one: faster than a slow tight arc, and it never cuts the corner.
+        # Just past a corner (or at the start), turn in place onto the segment whenever it is
+        # off by more than a corner's angle: faster than a slow tight arc, and it never cuts.
         just_turned = self._corners[(self._corners <= self._s + cfg.corner_release_m)
                                     & (self._corners > self._s - cfg.max_lookahead_m)]
         threshold = cfg.rotate_to_heading_threshold_rad
-        if len(just_turned):
+        if len(just_turned) or self._s < cfg.max_lookahead_m:
             threshold = min(threshold, cfg.corner_angle_rad)
         if self._rotating:
             self._rotating = abs(angle) > cfg.rotate_to_heading_exit_rad

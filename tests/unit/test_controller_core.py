@@ -375,6 +375,13 @@ def test_respects_speed_and_acceleration_limits():
         assert abs(cur.w - prev.w) <= CFG.max_angular_accel_rps2 * dt + 1e-9
 
 
+def test_turns_in_place_onto_a_first_segment_more_than_20_degrees_off():
+    run = drive(STRAIGHT, (0.0, 0.0, 0.5))
+    assert run.last.state == core.SUCCEEDED
+    assert run.commands[1][1].mode == "rotate"
+    assert max_deviation(run, STRAIGHT) <= 0.01
+
+
 def test_rotates_in_place_first_when_the_path_is_behind():
     path = [(0.0, 0.0), (-1.5, 0.0)]
     run = drive(path, (0.0, 0.0, 0.0))
@@ -468,19 +475,20 @@ def test_passes_an_obstacle_corner_the_path_grazes(seed):
 
 
 def test_blocked_on_its_heading_but_clear_along_the_path_it_turns_clear():
-    # Heading 0.7 rad off a straight path (under the 45 deg rotate threshold) with an obstacle
-    # 0.15 m dead ahead: blocked on this heading, clear towards the carrot. It turns in place.
+    # Half a metre along a straight path, heading 0.7 rad off it (under the 45 deg rotate
+    # threshold) with an obstacle 0.15 m dead ahead: blocked on this heading, clear towards the
+    # carrot. It turns in place.
     ahead = np.array([[0.15, 0.0], [0.152, 0.004]])
     f = PathFollower(CFG)
     f.set_path(np.array(STRAIGHT))
-    cmd = f.compute((0.0, 0.0, 0.7), 0.0, ahead)
+    cmd = f.compute((0.5, 0.0, 0.7), 0.0, ahead)
     assert (cmd.mode, cmd.v, cmd.reason) == ("rotate", 0.0, "turning clear of an obstacle")
     assert cmd.w < 0.0
     # With the way along the path blocked too, it stops.
     along = core.rotate_points(np.array([[0.15, 0.0], [0.152, 0.004]]), 0.7)
     f = PathFollower(CFG)
     f.set_path(np.array(STRAIGHT))
-    cmd = f.compute((0.0, 0.0, 0.7), 0.0, np.vstack((ahead, along)))
+    cmd = f.compute((0.5, 0.0, 0.7), 0.0, np.vstack((ahead, along)))
     assert (cmd.mode, cmd.v, cmd.w) == ("blocked", 0.0, 0.0)
 
 
