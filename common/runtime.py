@@ -242,8 +242,11 @@ class Service(Generic[C]):
 
     # -- outputs -------------------------------------------------------------------------------
 
-    def publisher(self, key: str) -> Publisher:
-        pub = self.session.declare_publisher(key)
+    def publisher(self, key: str, reliable: bool = False) -> Publisher:
+        """A publisher on `key`. ``reliable=True`` blocks instead of dropping under congestion
+        (for messages that must not be lost: Path, NavStatus); streams keep Zenoh's default."""
+        cc = zenoh.CongestionControl.BLOCK if reliable else zenoh.CongestionControl.DROP
+        pub = self.session.declare_publisher(key, congestion_control=cc)
         self._declared.append(pub)
         self.publishes.append(key)
         return Publisher(pub, key)

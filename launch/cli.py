@@ -65,7 +65,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         if value is not None:
             sim_args += [flag, str(value)]
     if args.spawn is not None:
-        sim_args += ["--spawn", ",".join(str(v) for v in args.spawn)]
+        sim_args.append("--spawn=" + ",".join(str(v) for v in args.spawn))  # one token: may start with -
     initial_pose = args.spawn
     if initial_pose is None:
         initial_pose = _spawn_of(profile, args)
@@ -181,7 +181,7 @@ def send_goal(session: zenoh.Session, keys: Keys, goal: m.Goal, wait: bool, time
               out: Any = sys.stdout) -> tuple[int, list[m.NavStatus]]:
     """Put `goal`; with `wait`, follow its NavStatus to an end state. (exit code, statuses)."""
     statuses: list[m.NavStatus] = []
-    last_state = [None]
+    last_state: list[str | None] = [None]
 
     def on_status(sample: zenoh.Sample) -> None:
         try:

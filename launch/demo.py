@@ -57,7 +57,7 @@ class Run:
         def sink(cls: type, target: list[Any]):
             def on(sample: zenoh.Sample) -> None:
                 try:
-                    msg = m.decode(cls, sample.payload.to_bytes())
+                    msg: Any = m.decode(cls, sample.payload.to_bytes())
                 except m.MessageError:
                     return
                 with self.lock:
@@ -224,15 +224,16 @@ def cmd_demo(args: argparse.Namespace) -> int:
         subs = run.subscribe(session, keys)
         time.sleep(1.0)  # let the planner see a pose and the subscriptions settle
         gx, gy, gth = args.goal
-        goal = m.Goal(x=gx, y=gy, theta=gth, id="demo-1")
+        goal_id = "demo-1"
+        goal = m.Goal(x=gx, y=gy, theta=gth, id=goal_id)
         start = run.clock
         # Exactly what any Zenoh client would do: a JSON put on <ns>/goal.
         session.put(keys.goal, json.dumps({"x": gx, "y": gy, "theta": gth, "id": goal.id}))
         print(f"demo: goal put on {keys.goal}: x={gx} y={gy} theta={gth}", flush=True)
         deadline = time.monotonic() + args.timeout
         seen = 0
-        while time.monotonic() < deadline and run.final_state(goal.id) is None:
-            sts = run.status_of(goal.id)
+        while time.monotonic() < deadline and run.final_state(goal_id) is None:
+            sts = run.status_of(goal_id)
             for st in sts[seen:]:
                 if st.state != "following" or int(st.stamp * 2) % 4 == 0:
                     print(f"demo: [{st.stamp:7.2f}] {st.state}"

@@ -373,6 +373,7 @@ class Localizer:
 
     def _trim(self) -> None:
         """Keep one step at or before (now - max_observation_age_s) as the replay base."""
+        assert self.stamp is not None, "trimmed before the first odometry"
         horizon = self.stamp - self.config.max_observation_age_s
         while len(self._history) >= 2 and self._history[1].stamp <= horizon:
             self._history.pop(0)
@@ -420,7 +421,9 @@ class Localizer:
         scans_before = list(hist[j].scans)
         at = sum(1 for s, _ in hist[j].scans if s <= stamp)
         hist[j].scans.insert(at, (stamp, batch))
-        f.ekf.x, f.ekf.P = hist[j - 1].x.copy(), hist[j - 1].P.copy()
+        base = hist[j - 1]
+        assert base.x is not None and base.P is not None, "history steps are snapshotted"
+        f.ekf.x, f.ekf.P = base.x.copy(), base.P.copy()
         for i in range(j, len(hist)):
             if not self._run(hist[i], hist[i - 1].stamp, {id(batch): report}):
                 # Leave everything as it was before the late batch.

@@ -96,7 +96,7 @@ class MappingNode:
         keys = svc.keys
         distance_transform(np.zeros((4, 4), bool))  # load the compiled EDT before going alive
         self.mapper = Mapper(cfg)
-        self.map_pub = svc.publisher(keys.map)
+        self.map_pub = svc.publisher(keys.map, reliable=True)
         self.correction_pub = svc.publisher(correction_key(svc.ns))
         # shared with the worker, under svc.lock
         self.stamps: deque[float] = deque()

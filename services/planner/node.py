@@ -75,8 +75,8 @@ class PlannerNode:
         warm_up()  # compile (or load the numba cache) before the service says it is alive
         svc.log.info("search kernels ready in %.2f s", time.perf_counter() - started)
 
-        self.path_pub = svc.publisher(keys.path)
-        self.status_pub = svc.publisher(keys.nav_status)
+        self.path_pub = svc.publisher(keys.path, reliable=True)
+        self.status_pub = svc.publisher(keys.nav_status, reliable=True)
         # State shared with the worker; guarded by svc.lock.
         self.planner: Planner | None = None
         self.new_map: m.OccupancyGrid | None = None

@@ -4,7 +4,6 @@ that saved map (`--map`) must take the robot across the house."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from pathlib import Path
@@ -18,7 +17,6 @@ from common.keys import Keys
 from common.map_io import load_map_yaml
 from launch.profile import PROFILES_DIR
 from services.mapping.explore import Explorer
-from services.sim.config import SimConfig
 from services.sim.worlds import load_world
 from tests.support import ServiceProcess, Stack
 from tests.unit.test_mapping_core import agreement
@@ -29,22 +27,6 @@ RTF = 6.0
 SPAWN = (-4.0, -3.0, 0.0)
 ACROSS = (3.5, 2.0)
 """In the study, from the living room's far corner: through two doors and the kitchen."""
-
-
-def sim_can_hide_its_map() -> bool:
-    return any(f.name == "publish_map" for f in dataclasses.fields(SimConfig))
-
-
-def mapping_profile(tmp_path: Path) -> Path:
-    """The mapping profile; without the `publish_map` line while the sim lacks that key (the
-    sim's static map then still answers on <ns>/map, next to the mapping service's)."""
-    src = PROFILES_DIR / "mapping.toml"
-    if sim_can_hide_its_map():
-        return src
-    dst = tmp_path / "mapping.toml"
-    dst.write_text("".join(line for line in src.read_text().splitlines(keepends=True)
-                           if not line.startswith("publish_map")))
-    return dst
 
 
 def map_replies(session: zenoh.Session, keys: Keys) -> list[m.OccupancyGrid]:
@@ -77,17 +59,16 @@ def reachable_known_fraction(truth: m.OccupancyGrid, grid: m.OccupancyGrid,
 def test_explore_the_house_save_the_map_and_navigate_on_it(tmp_path: Path) -> None:
     truth = load_world("house").occupancy_grid()
     saved = tmp_path / "house_explored.yaml"
-    profile = mapping_profile(tmp_path)
+    profile = PROFILES_DIR / "mapping.toml"
 
     stack = Stack(world="house", rtf=RTF, profile=str(profile))
     try:
         assert stack.session is not None
         replies = map_replies(stack.session, stack.keys)
-        if sim_can_hide_its_map():
-            assert all(g.stamp > 0 for g in replies), "the sim still serves its static map"
-        else:
-            print(f"NOTE: sim has no publish_map key yet: {len(replies)} replies on "
-                  f"{stack.keys.map} (stamps {[round(g.stamp, 1) for g in replies]})")
+        # Only the mapping service answers (its maps carry a sim stamp; the sim's static map
+        # would be stamped 0).
+        assert replies and all(g.stamp > 0 for g in replies), \
+            "the sim still serves its static map"
         explore = ServiceProcess("launch", None, [
             "explore", "--connect", stack.endpoint, "--save", str(saved), "--timeout", "200",
             "--config", str(profile)])

@@ -10,7 +10,7 @@ import pytest
 
 from tests.support import REPO
 
-CHECKED = ["common", "services/viz"]
+CHECKED = ["common", "launch", "services"]
 
 
 @pytest.mark.timeout(180)
