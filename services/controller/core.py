@@ -46,6 +46,7 @@ immediate (a zero command, not acceleration-limited).
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -404,6 +405,37 @@ def collision_imminent(points: np.ndarray | None, direction: float, cfg: Control
     return clearance < cfg.stop_margin_m, clearance
 
 
+def extrapolate_pose(pose_xytheta: tuple[float, float, float], pose_stamp: float,
+                     stamp: float, commands: list[tuple[float, float, float]]
+                     ) -> tuple[float, float, float]:
+    """Carry a pose estimated at `pose_stamp` forward to `stamp` with the commands sent since.
+
+    `commands` are (stamp, v, w), ascending; each holds until the next. Over a piece of
+    duration dt at (v, w) the unicycle moves on an arc (exact integration):
+
+        x += v dt cos(theta + w dt / 2) sinc(w dt / 2),  likewise y with sin,  theta += w dt
+
+    Localization that lags the clock (CPU load at a high real-time factor) otherwise makes the
+    controller steer on where the robot was: in-place turns at up to 2.84 rad/s overshoot, and
+    the final heading is judged on an old estimate.
+    """
+    x, y, th = pose_xytheta
+    if stamp <= pose_stamp or not commands:
+        return x, y, th
+    for i, (t_i, v, w) in enumerate(commands):
+        t_next = commands[i + 1][0] if i + 1 < len(commands) else stamp
+        t0, t1 = max(t_i, pose_stamp), min(t_next, stamp)
+        if t1 <= t0:
+            continue
+        dt = t1 - t0
+        half = 0.5 * w * dt
+        sinc = math.sin(half) / half if abs(half) > 1e-9 else 1.0
+        x += v * dt * math.cos(th + half) * sinc
+        y += v * dt * math.sin(th + half) * sinc
+        th = wrap_angle(th + w * dt)
+    return x, y, th
+
+
 def rotate_points(points: np.ndarray | None, angle_rad: float) -> np.ndarray | None:
     """Robot-frame points as seen after the robot turns in place by `angle_rad`."""
     if points is None:
@@ -467,6 +499,7 @@ class PathFollower:
     def _reset_motion(self) -> None:
         self._v_prev = 0.0
         self._w_prev = 0.0
+        self._sent: deque[tuple[float, float, float]] = deque()  # (stamp, v, w) recently sent
         self._s = 0.0
         self._rotating = False
         self._xy_reached = False
@@ -501,16 +534,29 @@ class PathFollower:
         return Command(0.0, 0.0, state, reason, remaining if math.isfinite(remaining) else 0.0,
                        "stopped", failure)
 
+    def _remember(self, stamp: float, v: float, w: float) -> None:
+        """Keep the commands of the last pose_timeout_s, for `extrapolate_pose`."""
+        sent = self._sent
+        if sent and stamp < sent[-1][0]:
+            sent.clear()  # the clock went back
+        sent.append((stamp, v, w))
+        while len(sent) > 1 and sent[1][0] <= stamp - self.cfg.pose_timeout_s - 0.1:
+            sent.popleft()
+
     def _stop(self, reason: str, mode: str) -> Command:
         """An immediate zero command while the goal stays active."""
         self._v_prev = 0.0
         self._w_prev = 0.0
+        if self._last_stamp is not None:
+            self._remember(self._last_stamp, 0.0, 0.0)
         remaining = self._remaining if math.isfinite(self._remaining) else 0.0
         return Command(0.0, 0.0, FOLLOWING, reason, remaining, mode)
 
     def _command(self, v: float, w: float, dt: float, mode: str, reason: str = "") -> Command:
         v, w = limit_acceleration(v, w, self._v_prev, self._w_prev, dt, self.cfg)
         self._v_prev, self._w_prev = v, w
+        if self._last_stamp is not None:
+            self._remember(self._last_stamp, v, w)
         return Command(v, w, FOLLOWING, reason, self._remaining, mode)
 
     # -- the control step ------------------------------------------------------------------------
@@ -545,6 +591,8 @@ class PathFollower:
                                     NO_POSE)
             return self._stop(f"waiting for a fresh pose (none for {outage:.2f} s)", NO_POSE)
         self._outage_since = None
+        if pose_stamp is not None and age > 0.0:
+            pose_xytheta = extrapolate_pose(pose_xytheta, pose_stamp, stamp, list(self._sent))
 
         x, y, th = pose_xytheta
         p = np.array([x, y], dtype=float)
@@ -553,7 +601,7 @@ class PathFollower:
 
         # Where are we on the path?
         window = 2.0 * cfg.max_lookahead_m + cfg.max_speed_mps * 2.0
-        self._s, q = path.project(p, self._s, window)
+        self._s, _ = path.project(p, self._s, window)
         d_goal = float(np.hypot(*(goal - p)))
         self._remaining = max(path.length - self._s, d_goal)
 

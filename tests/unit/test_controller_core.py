@@ -44,11 +44,13 @@ class Run:
 def drive(path, pose0=(0.0, 0.0, 0.0), cfg: ControllerConfig = CFG, goal_theta=None,
           t_max_s: float = 90.0, obstacles: np.ndarray | None = None, stuck: bool = False,
           pose_noise: tuple[float, float] = (0.0, 0.0), lag_s: float = 0.0, seed: int = 0,
-          on_tick=None) -> Run:
+          on_tick=None, pose_delay_s: float = 0.0) -> Run:
     """Integrate v, w with 5 ms Euler steps; the follower runs at cfg.rate_hz on the truth pose
     (plus optional Gaussian noise). `obstacles` are world points the 'lidar' returns each tick
     (within 3.5 m). `stuck` wheels spin but the robot does not move. `lag_s` is a first-order
-    actuator lag. `on_tick(t, follower)` may change the world (returns new obstacles or None)."""
+    actuator lag. `on_tick(t, follower)` may change the world (returns new obstacles or None).
+    `pose_delay_s`: the follower gets the pose of that long ago, with its stamp (a lagging
+    localization)."""
     rng = np.random.default_rng(seed)
     f = PathFollower(cfg)
     f.set_path(np.asarray(path, dtype=float), goal_theta)
@@ -57,6 +59,7 @@ def drive(path, pose0=(0.0, 0.0, 0.0), cfg: ControllerConfig = CFG, goal_theta=N
     phys = 0.005
     per_tick = int(round(cfg.period_s / phys))
     run = Run()
+    history: list[tuple[float, float, float, float]] = []
     t = 0.0
     k = 0
     while t <= t_max_s:
@@ -71,9 +74,12 @@ def drive(path, pose0=(0.0, 0.0, 0.0), cfg: ControllerConfig = CFG, goal_theta=N
                 d = np.asarray(obstacles, dtype=float) - (x, y)
                 pts = np.column_stack((c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]))
                 pts = pts[np.hypot(pts[:, 0], pts[:, 1]) <= 3.5]
-            meas = (x + rng.normal(0, pose_noise[0]), y + rng.normal(0, pose_noise[0]),
-                    wrap_angle(th + rng.normal(0, pose_noise[1])))
-            cmd = f.compute(meas, t, pts)
+            history.append((t, x, y, th))
+            t_pose, px, py, pth = next((h for h in reversed(history)
+                                        if h[0] <= t - pose_delay_s + 1e-9), history[0])
+            meas = (px + rng.normal(0, pose_noise[0]), py + rng.normal(0, pose_noise[0]),
+                    wrap_angle(pth + rng.normal(0, pose_noise[1])))
+            cmd = f.compute(meas, t, pts, t_pose)
             run.commands.append((t, cmd))
             run.truth.append((t, x, y, th))
             v_cmd, w_cmd = cmd.v, cmd.w
@@ -405,6 +411,33 @@ def test_aligns_to_the_goal_heading(goal_theta):
     assert abs(wrap_angle(th - goal_theta)) <= CFG.yaw_tolerance_rad
     assert any(c.mode == "align" for _, c in run.commands) or abs(wrap_angle(goal_theta -
                                                                              math.pi / 2)) < 0.1
+
+
+def test_extrapolate_pose_integrates_the_commands_exactly():
+    cmds = [(1.0, 0.2, 0.0), (1.1, 0.2, 1.5), (1.2, 0.0, -2.0), (1.3, 0.1, 0.5)]
+    # Fine Euler integration of the same piecewise-constant commands, from t = 1.05 to 1.37.
+    x, y, th, t, dt = 0.3, -0.2, 0.4, 1.05, 1e-5
+    while t < 1.37 - 1e-12:
+        v, w = next((v, w) for ts, v, w in reversed(cmds) if ts <= t + 1e-12)
+        x, y, th = x + v * math.cos(th) * dt, y + v * math.sin(th) * dt, th + w * dt
+        t += dt
+    got = core.extrapolate_pose((0.3, -0.2, 0.4), 1.05, 1.37, cmds)
+    assert got == pytest.approx((x, y, wrap_angle(th)), abs=1e-5)
+    # Nothing to do for a pose at (or after) the stamp, or without commands.
+    assert core.extrapolate_pose((1.0, 2.0, 3.0), 2.0, 2.0, cmds) == (1.0, 2.0, 3.0)
+    assert core.extrapolate_pose((1.0, 2.0, 3.0), 1.0, 2.0, []) == (1.0, 2.0, 3.0)
+
+
+@pytest.mark.parametrize("delay_s", [0.1, 0.2])
+def test_a_lagging_pose_is_carried_forward_with_the_commands_sent(delay_s):
+    # Localization lagging 0.1-0.2 s behind the clock (CPU load): without compensation the fast
+    # in-place turns overshoot and the final heading is judged on an old estimate.
+    run = drive(ZIGZAG, goal_theta=math.pi, pose_delay_s=delay_s, lag_s=0.05)
+    assert run.last.state == core.SUCCEEDED
+    x, y, th = run.pose
+    assert math.hypot(x - 2.5, y - 0.2) <= CFG.goal_tolerance_m
+    assert abs(wrap_angle(th - math.pi)) <= CFG.yaw_tolerance_rad
+    assert max_deviation(run, ZIGZAG) <= 0.05
 
 
 def test_noisy_pose_and_actuator_lag_still_end_within_tolerance():
