@@ -36,6 +36,9 @@ graze inflated obstacles on the inside of the turn, where plain pure pursuit cut
 path turning by more than 20 deg) until the robot is within 2 cm of it; the robot brakes into it
 at constant deceleration, v <= sqrt(2 a_c d), turns in place, and drives on.
 
+Latency. A pose stamped before the tick (a lagging localization) is carried forward to the
+tick's stamp with the commands sent since (`extrapolate_pose`).
+
 Safety, judged on sim-time stamps only: a stale pose stops the robot; returns inside the
 footprint extended by a margin in the direction of motion stop it (after a 3-beam median and
 with two returns required, so lidar noise off a wall beside the path does not), and `failed` if
