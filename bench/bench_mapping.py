@@ -35,11 +35,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from common.grid import OCCUPIED_THRESHOLD  # noqa: E402
 from common.messages import OccupancyGrid  # noqa: E402
 from services.mapping.config import MappingConfig  # noqa: E402
 from services.mapping.core import (LogOddsMap, Mapper, _transform, match,  # noqa: E402
                                    scan_points)
+from services.mapping import quality  # noqa: E402
 from services.mapping.explore import Explorer  # noqa: E402
 from services.sim.config import LidarConfig  # noqa: E402
 from services.sim.sensors import Lidar, NumpyCaster  # noqa: E402
@@ -87,33 +87,11 @@ def explore(world_name: str, seed: int = 3) -> dict:
 
 
 def agreement(truth: OccupancyGrid, grid: OccupancyGrid) -> float:
-    """Class agreement over the cells known in the map and in the ground truth."""
-    rows, cols = np.nonzero(grid.data >= 0)
-    xs = grid.origin_x + (cols + 0.5) * grid.resolution
-    ys = grid.origin_y + (rows + 0.5) * grid.resolution
-    tr = np.floor((ys - truth.origin_y) / truth.resolution).astype(int)
-    tc = np.floor((xs - truth.origin_x) / truth.resolution).astype(int)
-    inside = (tr >= 0) & (tr < truth.height) & (tc >= 0) & (tc < truth.width)
-    tv = np.where(inside, truth.data[np.clip(tr, 0, truth.height - 1),
-                                     np.clip(tc, 0, truth.width - 1)], 0)
-    known = tv >= 0
-    mine = grid.data[rows, cols][known] >= OCCUPIED_THRESHOLD
-    return float((mine == (tv[known] >= OCCUPIED_THRESHOLD)).mean())
+    return quality.agreement(truth, grid)[0]
 
 
 def reachable_known(truth: OccupancyGrid, grid: OccupancyGrid, spawn: tuple) -> float:
-    found = Explorer(truth).reachable(spawn[0], spawn[1])
-    if found is None:
-        return math.nan
-    rows, cols = np.nonzero(found[0])
-    xs = truth.origin_x + (cols + 0.5) * truth.resolution
-    ys = truth.origin_y + (rows + 0.5) * truth.resolution
-    mr = np.floor((ys - grid.origin_y) / grid.resolution).astype(int)
-    mc = np.floor((xs - grid.origin_x) / grid.resolution).astype(int)
-    inside = (mr >= 0) & (mr < grid.height) & (mc >= 0) & (mc < grid.width)
-    v = np.where(inside, grid.data[np.clip(mr, 0, grid.height - 1),
-                                   np.clip(mc, 0, grid.width - 1)], -1)
-    return float(((v >= 0) & (v < 50)).mean())
+    return quality.reachable_known_fraction(truth, grid, (spawn[0], spawn[1]))
 
 
 def same_cells(a: LogOddsMap, b: LogOddsMap) -> float:

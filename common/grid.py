@@ -63,3 +63,21 @@ def occupied_mask(grid: OccupancyGrid, unknown_is_occupied: bool = False) -> np.
     if unknown_is_occupied:
         mask |= data < 0
     return mask
+
+
+def values_at(grid: OccupancyGrid, xs: np.ndarray, ys: np.ndarray,
+              outside: int = UNKNOWN) -> np.ndarray:
+    """The grid's values at world points (xs, ys), vectorised; `outside` where off the grid."""
+    cols = np.floor((np.asarray(xs) - grid.origin_x) / grid.resolution).astype(np.int64)
+    rows = np.floor((np.asarray(ys) - grid.origin_y) / grid.resolution).astype(np.int64)
+    inside = (rows >= 0) & (rows < grid.height) & (cols >= 0) & (cols < grid.width)
+    data = np.asarray(grid.data)
+    vals = data[np.clip(rows, 0, grid.height - 1), np.clip(cols, 0, grid.width - 1)]
+    return np.where(inside, vals, outside)
+
+
+def cell_centers(grid: OccupancyGrid, rows: np.ndarray, cols: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """World (xs, ys) of the centres of cells (rows, cols), as arrays."""
+    return (grid.origin_x + (np.asarray(cols) + 0.5) * grid.resolution,
+            grid.origin_y + (np.asarray(rows) + 0.5) * grid.resolution)

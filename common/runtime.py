@@ -42,7 +42,7 @@ import zenoh
 from common import messages as m
 from common.config import ConfigError, load_service_config
 from common.keys import DEFAULT_NS, Keys
-from common.session import DEFAULT_ENDPOINT, MODES, open_session
+from common.session import DEFAULT_ENDPOINT, open_session
 
 LOG_FORMAT = "%(asctime)s.%(msecs)03d %(levelname)-5s %(name)s: %(message)s"
 STOP_DEADLINE_S = 2.0

@@ -279,3 +279,20 @@ class Stack:
             self.session.close()
             self.session = None
         self.launcher.stop(grace_s=15)
+
+
+def pids_with(*needles: str) -> list[int]:
+    """Pids of the processes whose command line contains every one of `needles` as an argument
+    (for finding a stack's children by their endpoint and module)."""
+    want = [n.encode() for n in needles]
+    pids = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            args = Path(f"/proc/{entry}/cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if all(w in args for w in want):
+            pids.append(int(entry))
+    return pids

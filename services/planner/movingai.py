@@ -12,7 +12,6 @@ The planner's grid convention puts row 0 at origin_y; a Moving AI map is used as
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 

@@ -44,7 +44,7 @@ import numpy as np
 from common.grid import OCCUPIED_THRESHOLD, cell_center
 from common.map_io import MapFormatError, load_map_yaml
 from common.messages import OccupancyGrid
-from services.sim.shapes import (Circle, GeometryError, Polygon, box, circle_cells, dilate,
+from services.sim.shapes import (Circle, GeometryError, Polygon, box, dilate,
                                  empty_grid, grid_boxes, make_polygon, rasterise, wall_segment)
 
 WORLDS_DIR = Path(__file__).resolve().parents[2] / "launch" / "worlds"

@@ -12,7 +12,7 @@ import pytest
 
 from common import messages as m
 from tests.support import (REPO, Recorder, ServiceProcess, alive_services, client, endpoint_for,
-                           free_port, wait_until)
+                           free_port, pids_with, wait_until)
 
 pytestmark = pytest.mark.integration
 PROFILE = Path(__file__).parent / "profiles" / "two.toml"
@@ -20,18 +20,8 @@ NS = "lt"
 
 
 def stack_pids(endpoint: str) -> list[int]:
-    """Pids of every process whose command line mentions this test's endpoint (children only)."""
-    pids = []
-    for entry in os.listdir("/proc"):
-        if not entry.isdigit():
-            continue
-        try:
-            cmd = Path(f"/proc/{entry}/cmdline").read_bytes().split(b"\0")
-        except OSError:
-            continue
-        if endpoint.encode() in cmd and b"--connect" in cmd:
-            pids.append(int(entry))
-    return pids
+    """Pids of every child of the stack: each is started with `--connect <endpoint>`."""
+    return pids_with("--connect", endpoint)
 
 
 @pytest.fixture

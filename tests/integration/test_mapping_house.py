@@ -8,7 +8,6 @@ import math
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 import zenoh
 
@@ -16,10 +15,9 @@ from common import messages as m
 from common.keys import Keys
 from common.map_io import load_map_yaml
 from launch.profile import PROFILES_DIR
-from services.mapping.explore import Explorer
+from services.mapping.quality import agreement, reachable_known_fraction
 from services.sim.worlds import load_world
 from tests.support import ServiceProcess, Stack
-from tests.unit.test_mapping_core import agreement
 
 pytestmark = pytest.mark.integration
 
@@ -36,23 +34,6 @@ def map_replies(session: zenoh.Session, keys: Keys) -> list[m.OccupancyGrid]:
         if reply.ok is not None:
             out.append(m.decode(m.OccupancyGrid, reply.ok.payload.to_bytes()))
     return out
-
-
-def reachable_known_fraction(truth: m.OccupancyGrid, grid: m.OccupancyGrid,
-                             spawn: tuple[float, float]) -> float:
-    """Of the cells the robot's centre can reach in the true world (the planner's C-space
-    component of the spawn), the fraction known free in `grid`."""
-    found = Explorer(truth).reachable(*spawn)
-    assert found is not None
-    rows, cols = np.nonzero(found[0])
-    xs = truth.origin_x + (cols + 0.5) * truth.resolution
-    ys = truth.origin_y + (rows + 0.5) * truth.resolution
-    mr = np.floor((ys - grid.origin_y) / grid.resolution).astype(int)
-    mc = np.floor((xs - grid.origin_x) / grid.resolution).astype(int)
-    inside = (mr >= 0) & (mr < grid.height) & (mc >= 0) & (mc < grid.width)
-    vals = np.where(inside, grid.data[np.clip(mr, 0, grid.height - 1),
-                                      np.clip(mc, 0, grid.width - 1)], -1)
-    return float(((vals >= 0) & (vals < 50)).mean())
 
 
 @pytest.mark.timeout(330)

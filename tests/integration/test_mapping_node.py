@@ -19,7 +19,7 @@ from common.map_io import load_map_yaml
 from launch.mapping_cli import get_map
 from services.sim.worlds import load_world
 from tests.support import Recorder, Router, ServiceProcess, wait_alive, wait_until
-from tests.unit.test_mapping_core import agreement
+from services.mapping.quality import agreement
 
 pytestmark = pytest.mark.integration
 

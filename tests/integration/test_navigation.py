@@ -9,13 +9,11 @@ import math
 import os
 import signal
 import time
-from pathlib import Path
 
 import pytest
 
 from common import messages as m
-from common.session import open_session
-from tests.support import Stack, wait_until
+from tests.support import Stack, pids_with, wait_until
 
 pytestmark = pytest.mark.integration
 
@@ -63,16 +61,8 @@ def speed_after(stack: Stack, stamp: float) -> float:
 
 
 def stack_pid(stack: Stack, module: str) -> int | None:
-    for entry in os.listdir("/proc"):
-        if not entry.isdigit():
-            continue
-        try:
-            cmd = Path(f"/proc/{entry}/cmdline").read_bytes().split(b"\0")
-        except OSError:
-            continue
-        if module.encode() in cmd and stack.endpoint.encode() in cmd:
-            return int(entry)
-    return None
+    pids = pids_with(module, stack.endpoint)
+    return pids[0] if pids else None
 
 
 @pytest.mark.timeout(420)

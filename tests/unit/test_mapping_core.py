@@ -12,6 +12,7 @@ from common.grid import OCCUPIED_THRESHOLD
 from common.messages import OccupancyGrid
 from services.mapping.config import MappingConfig
 from services.mapping.core import LogOddsMap, Mapper, ScanError, match
+from services.mapping.quality import agreement
 from services.sim.config import LidarConfig
 from services.sim.sensors import Lidar, NumpyCaster
 from services.sim.worlds import World, load_world
@@ -56,25 +57,6 @@ def house() -> House:
 def plain_map(house: House) -> Mapper:
     """Every scan inserted at its exact pose, no matching."""
     return build(house, MappingConfig(match_enabled=False))[0]
-
-
-def truth_at(truth: OccupancyGrid, grid: OccupancyGrid, rows: np.ndarray, cols: np.ndarray
-             ) -> np.ndarray:
-    """Ground-truth occupancy (bool) at the centres of `grid` cells (rows, cols)."""
-    xs = grid.origin_x + (cols + 0.5) * grid.resolution
-    ys = grid.origin_y + (rows + 0.5) * grid.resolution
-    tr = np.floor((ys - truth.origin_y) / truth.resolution).astype(int)
-    tc = np.floor((xs - truth.origin_x) / truth.resolution).astype(int)
-    inside = (tr >= 0) & (tr < truth.height) & (tc >= 0) & (tc < truth.width)
-    vals = truth.data[np.clip(tr, 0, truth.height - 1), np.clip(tc, 0, truth.width - 1)]
-    return np.where(inside, vals >= OCCUPIED_THRESHOLD, False)
-
-
-def agreement(truth: OccupancyGrid, grid: OccupancyGrid) -> tuple[float, int]:
-    """Fraction of the observed (known) cells whose class matches the ground truth."""
-    rows, cols = np.nonzero(grid.data >= 0)
-    mine = grid.data[rows, cols] >= OCCUPIED_THRESHOLD
-    return float((mine == truth_at(truth, grid, rows, cols)).mean()), len(rows)
 
 
 def build(house: House, config: MappingConfig, pose_noise: tuple[float, float] | None = None,

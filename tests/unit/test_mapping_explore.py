@@ -12,6 +12,7 @@ import pytest
 from common.grid import make_grid
 from services.mapping.config import MappingConfig
 from services.mapping.core import Mapper
+from services.mapping.quality import reachable_known_fraction
 from services.mapping.explore import (ExploreParams, Explorer, components, frontier_mask,
                                       known_free_area_m2, wavefront)
 from services.planner.config import PlannerConfig
@@ -102,16 +103,7 @@ def test_exploring_the_house_on_the_cores_knows_the_reachable_area() -> None:
     else:
         pytest.fail("exploration did not end within 40 goals")
     grid = mapper.to_grid()
-    reach, _ = Explorer(truth).reachable(*world.spawn[:2])
-    rows, cols = np.nonzero(reach)
-    xs = truth.origin_x + (cols + 0.5) * truth.resolution
-    ys = truth.origin_y + (rows + 0.5) * truth.resolution
-    mr = np.floor((ys - grid.origin_y) / grid.resolution).astype(int)
-    mc = np.floor((xs - grid.origin_x) / grid.resolution).astype(int)
-    inside = (mr >= 0) & (mr < grid.height) & (mc >= 0) & (mc < grid.width)
-    vals = np.where(inside, grid.data[np.clip(mr, 0, grid.height - 1),
-                                      np.clip(mc, 0, grid.width - 1)], -1)
-    known = ((vals >= 0) & (vals < 50)).mean()
+    known = reachable_known_fraction(truth, grid, world.spawn[:2])
     assert known >= 0.95, f"{known:.3f} of the reachable free area known"
     assert 3 <= len(tried) <= 30
     assert known_free_area_m2(grid) > 50.0

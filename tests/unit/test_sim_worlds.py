@@ -16,8 +16,7 @@ from services.sim.config import SimConfig
 from services.sim.core import SimCore
 from services.sim.shapes import Circle, Polygon, dilate, merge_cells_into_boxes
 from services.sim.worlds import (SPAWN_CLEARANCE_M, WorldError, default_landmarks,
-                                 load_map_world, load_world, parse_world, resolve_spawn,
-                                 world_from_map)
+                                 load_map_world, load_world, parse_world, resolve_spawn)
 from tests.support import SHARED_DATA
 
 TB3_MAP = SHARED_DATA / "maps" / "turtlebot3_world" / "map.yaml"
