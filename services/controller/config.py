@@ -39,7 +39,7 @@ class ControllerConfig:
     """Rotate in place when the carrot is more than this off the heading (45 deg)."""
     rotate_to_heading_exit_rad: float = 0.05
     """... and keep rotating until it is within this (hysteresis: drive off nearly aligned)."""
-    rotate_gain_per_s: float = 6.0
+    rotate_gain_per_s: float = 4.0
     """Proportional gain of in-place rotation near the target heading (w = gain * error)."""
     min_turning_radius_m: float = 0.4
     """Curvature regulation: below this radius of curvature, v scales with radius/this."""
