@@ -1,5 +1,8 @@
 """Regulated pure pursuit: the path follower of the controller, as plain numpy.
 
+This module holds the regulation maths and `PathFollower`; the path geometry is in `path.py`,
+the scan and obstacle geometry in `obstacles.py` (both re-exported here).
+
 The algorithm follows Nav2's Regulated Pure Pursuit controller (Macenski, Singh, Martin, Gines,
 "Regulated Pure Pursuit for Robot Path Tracking", Autonomous Robots 47, 2023), on top of the
 classic pure pursuit of Coulter ("Implementation of the Pure Pursuit Path Tracking Algorithm",
@@ -56,6 +59,18 @@ import numpy as np
 
 from common.geometry import wrap_angle
 from services.controller.config import ControllerConfig
+from services.controller.obstacles import (collision_imminent, forward_clearance,
+                                           rotate_points, scan_to_points)
+from services.controller.path import PolylinePath, lookahead_point
+
+__all__ = [  # the follower, its maths, and (from path.py, obstacles.py) the geometry it uses
+    "Command", "PathFollower", "FOLLOWING", "SUCCEEDED", "FAILED", "IDLE", "BLOCKED",
+    "NO_PROGRESS", "NO_POSE", "POSE_AHEAD_LIMIT_S", "lookahead_distance", "to_robot_frame",
+    "curvature", "curvature_scale", "approach_speed", "obstacle_speed", "corner_speed",
+    "regulated_linear_velocity", "rotate_to_heading", "limit_acceleration", "extrapolate_pose",
+    "PolylinePath", "lookahead_point", "scan_to_points", "forward_clearance",
+    "collision_imminent", "rotate_points",
+]
 
 FOLLOWING = "following"
 SUCCEEDED = "succeeded"
@@ -89,157 +104,6 @@ class Command:
     distance_remaining: float = 0.0
     mode: str = "idle"
     failure: str = ""
-
-
-# --------------------------------------------------------------------------------------------
-# The path
-# --------------------------------------------------------------------------------------------
-
-
-def _turn(d_in: np.ndarray, d_out: np.ndarray) -> float:
-    """Unsigned angle (rad) between two direction vectors."""
-    return abs(math.atan2(d_in[0] * d_out[1] - d_in[1] * d_out[0], float(d_in @ d_out)))
-
-
-
-class PolylinePath:
-    """A path as a polyline with arc-length bookkeeping.
-
-    Consecutive duplicate points are dropped. Segment i runs from `points[i]` to
-    `points[i + 1]`; `cum[i]` is the arc length at `points[i]`.
-    """
-
-    def __init__(self, poses: np.ndarray) -> None:
-        pts = np.asarray(poses, dtype=float).reshape(-1, 2)
-        if len(pts) == 0:
-            raise ValueError("a path needs at least one pose")
-        keep = np.ones(len(pts), dtype=bool)
-        keep[1:] = np.hypot(*(np.diff(pts, axis=0).T)) > 1e-6
-        self.points = pts[keep]
-        self.seg = np.diff(self.points, axis=0)
-        self.seg_len = np.hypot(self.seg[:, 0], self.seg[:, 1]) if len(self.seg) else np.zeros(0)
-        self.cum = np.concatenate(([0.0], np.cumsum(self.seg_len)))
-        self.length = float(self.cum[-1])
-
-    def simplified(self, tolerance_m: float) -> np.ndarray:
-        """Indices of the vertices kept by Ramer-Douglas-Peucker with `tolerance_m`.
-
-        (Ramer 1972; Douglas & Peucker 1973.) A vertex survives when it lies farther than the
-        tolerance from the chord of the span being simplified, so a staircase of grid steps
-        collapses to its diagonal while a real bend keeps its vertex.
-        """
-        n = len(self.points)
-        keep = np.zeros(n, dtype=bool)
-        keep[0] = keep[-1] = True
-        stack = [(0, n - 1)]
-        while stack:
-            i0, i1 = stack.pop()
-            if i1 <= i0 + 1:
-                continue
-            a, b = self.points[i0], self.points[i1]
-            d = b - a
-            inner = self.points[i0 + 1:i1] - a
-            chord = math.hypot(d[0], d[1])
-            if chord < _EPS:
-                dist = np.hypot(inner[:, 0], inner[:, 1])
-            else:
-                dist = np.abs(d[0] * inner[:, 1] - d[1] * inner[:, 0]) / chord
-            k = int(np.argmax(dist))
-            if dist[k] > tolerance_m:
-                mid = i0 + 1 + k
-                keep[mid] = True
-                stack += [(i0, mid), (mid, i1)]
-        return np.flatnonzero(keep)
-
-    def corners(self, angle_rad: float, tolerance_m: float) -> np.ndarray:
-        """Arc lengths of the corners, ascending.
-
-        A corner is a vertex of the simplified path (`simplified`) where that path turns by more
-        than `angle_rad` and the path itself bends sharply (by more than half of it between its
-        own two segments): a smooth curve sampled densely has no corners, pure pursuit with
-        curvature regulation follows it; a staircase has none either, its steps simplify away.
-        """
-        idx = self.simplified(tolerance_m)
-        out = []
-        for prev, i, nxt in zip(idx, idx[1:], idx[2:]):
-            if (_turn(self.points[i] - self.points[prev], self.points[nxt] - self.points[i])
-                    > angle_rad and _turn(self.seg[i - 1], self.seg[i]) > 0.5 * angle_rad):
-                out.append(float(self.cum[i]))
-        return np.array(out)
-
-    @property
-    def goal(self) -> np.ndarray:
-        return self.points[-1]
-
-    @property
-    def n_segments(self) -> int:
-        return len(self.seg)
-
-    def final_direction(self) -> np.ndarray | None:
-        """Unit direction of the last segment (None for a single-point path)."""
-        if self.n_segments == 0:
-            return None
-        return self.seg[-1] / self.seg_len[-1]
-
-    def point_at(self, s: float) -> tuple[np.ndarray, int]:
-        """The point at arc length s (clamped) and its segment index."""
-        if self.n_segments == 0:
-            return self.points[0].copy(), 0
-        s = min(max(s, 0.0), self.length)
-        i = int(np.clip(np.searchsorted(self.cum, s, side="right") - 1, 0, self.n_segments - 1))
-        t = (s - self.cum[i]) / self.seg_len[i]
-        return self.points[i] + t * self.seg[i], i
-
-    def project(self, p: np.ndarray, s_from: float, window_m: float) -> tuple[float, np.ndarray]:
-        """Closest point of the path to p with arc length in [s_from, s_from + window_m].
-
-        Searching forward only (from the progress already made) keeps a path that passes near
-        itself from pulling the robot back to an earlier part. Returns (s, point).
-        """
-        if self.n_segments == 0:
-            return 0.0, self.points[0].copy()
-        _, i0 = self.point_at(s_from)
-        i1 = int(np.searchsorted(self.cum, s_from + window_m, side="right"))
-        i1 = min(max(i1, i0 + 1), self.n_segments)
-        a, d, ln = self.points[i0:i1], self.seg[i0:i1], self.seg_len[i0:i1]
-        t = np.einsum("ij,ij->i", p - a, d) / (ln * ln)
-        t_min = np.zeros_like(t)
-        t_min[0] = (s_from - self.cum[i0]) / ln[0]  # not behind s_from on its own segment
-        t = np.clip(t, np.clip(t_min, 0.0, 1.0), 1.0)
-        q = a + t[:, None] * d
-        k = int(np.argmin(np.hypot(q[:, 0] - p[0], q[:, 1] - p[1])))
-        return float(self.cum[i0 + k] + t[k] * ln[k]), q[k]
-
-
-def lookahead_point(path: PolylinePath, p: np.ndarray, lookahead_m: float, s: float,
-                    s_end: float | None = None) -> np.ndarray:
-    """The carrot: where the circle |x - p| = L leaves the path between arc lengths s and s_end.
-
-    On segment a -> b with a inside the circle and b outside, the crossing is a + t (b - a) with
-    t the larger root of |a - p + t (b - a)|^2 = L^2. When the robot is farther than L from the
-    path the carrot is its projection (it heads back to the path); when the path up to `s_end`
-    (default: its end) lies inside the circle the carrot is the point at `s_end` (the next
-    corner, or the goal).
-    """
-    end = path.length if s_end is None else min(max(s_end, s), path.length)
-    q, i = path.point_at(s)
-    if float(np.hypot(*(q - p))) >= lookahead_m:
-        return q
-    end_point, i_end = path.point_at(end)
-    a = q
-    for j in range(i, i_end + 1 if path.n_segments else 0):
-        b = end_point if j == i_end else path.points[j + 1]
-        if float(np.hypot(*(b - p))) >= lookahead_m:
-            d = b - a
-            f = a - p
-            qa = float(d @ d)
-            qb = 2.0 * float(f @ d)
-            qc = float(f @ f) - lookahead_m * lookahead_m
-            disc = max(qb * qb - 4.0 * qa * qc, 0.0)
-            t = (-qb + math.sqrt(disc)) / (2.0 * qa) if qa > _EPS else 1.0
-            return a + min(max(t, 0.0), 1.0) * d
-        a = b
-    return end_point
 
 
 # --------------------------------------------------------------------------------------------
@@ -351,63 +215,6 @@ def limit_acceleration(v: float, w: float, v_prev: float, w_prev: float, dt_s: f
     return (min(max(v, v_prev - dv), v_prev + dv), min(max(w, w_prev - dw), w_prev + dw))
 
 
-def scan_to_points(angle_min_rad: float, angle_increment_rad: float, range_min_m: float,
-                   range_max_m: float, ranges_m: np.ndarray, median_window: int = 3
-                   ) -> np.ndarray:
-    """Lidar returns as [k, 2] points (x, y) in the robot frame; no-returns (inf) and ranges
-    outside [range_min, range_max] dropped. Beam i points at angle_min + i * increment.
-
-    A median over `median_window` neighbouring beams (wrapping round a full turn) first removes
-    single-beam outliers: the LDS-01's 1 cm range noise on a wall passing 2 cm beside the
-    footprint otherwise puts a few returns inside the footprint's path in most scans. Any
-    obstacle the robot can hit spans many 1-degree beams at the ranges that matter (0.12-0.5 m).
-    """
-    r = np.asarray(ranges_m, dtype=float)
-    n = len(r)
-    if median_window > 1 and n >= median_window:
-        half = median_window // 2
-        full_turn = abs(abs(angle_increment_rad) * n - 2.0 * math.pi) < abs(angle_increment_rad)
-        padded = (np.concatenate((r[-half:], r, r[:half])) if full_turn
-                  else np.concatenate((np.full(half, r[0]), r, np.full(half, r[-1]))))
-        windows = np.lib.stride_tricks.sliding_window_view(padded, median_window)
-        r = np.median(windows, axis=1)
-    angles = angle_min_rad + angle_increment_rad * np.arange(n)
-    keep = np.isfinite(r) & (r >= range_min_m) & (r <= range_max_m)
-    r, a = r[keep], angles[keep]
-    return np.column_stack((r * np.cos(a), r * np.sin(a)))
-
-
-def forward_clearance(points: np.ndarray | None, direction: float, cfg: ControllerConfig
-                      ) -> float:
-    """How far the footprint can drive straight in `direction` (+-1) before it touches
-    `obstacle_min_returns` returns (2 by default: one stray return is noise, not an obstacle).
-
-    Points are lidar returns (x, y) in the robot frame (the lidar sits at the robot's centre).
-    Only returns in the corridor the disc of radius r sweeps, |y| < r on the side of motion,
-    can be hit; one at (x, y) is touched after x - sqrt(r^2 - y^2) of travel. A return beside the
-    corridor never counts, however close: the planner's paths pass a few centimetres from the
-    inflated obstacles' corners. Inf when nothing is in the way; negative if inside the disc.
-    """
-    if points is None or len(points) == 0:
-        return math.inf
-    pts = np.asarray(points, dtype=float).reshape(-1, 2)
-    r = cfg.footprint_radius_m
-    ahead = pts[(pts[:, 0] * direction > 0.0) & (np.abs(pts[:, 1]) < r)]
-    k = cfg.obstacle_min_returns
-    if len(ahead) < k:
-        return math.inf
-    travel = ahead[:, 0] * direction - np.sqrt(r * r - ahead[:, 1] ** 2)
-    return float(np.partition(travel, k - 1)[k - 1])
-
-
-def collision_imminent(points: np.ndarray | None, direction: float, cfg: ControllerConfig
-                       ) -> tuple[bool, float]:
-    """(True, clearance) when returns lie inside the footprint extended by the stop margin in
-    the direction of motion: the disc would touch them within `stop_margin_m` of travel."""
-    clearance = forward_clearance(points, direction, cfg)
-    return clearance < cfg.stop_margin_m, clearance
-
-
 def extrapolate_pose(pose_xytheta: tuple[float, float, float], pose_stamp: float,
                      stamp: float, commands: list[tuple[float, float, float]]
                      ) -> tuple[float, float, float]:
@@ -437,15 +244,6 @@ def extrapolate_pose(pose_xytheta: tuple[float, float, float], pose_stamp: float
         y += v * dt * math.sin(th + half) * sinc
         th = wrap_angle(th + w * dt)
     return x, y, th
-
-
-def rotate_points(points: np.ndarray | None, angle_rad: float) -> np.ndarray | None:
-    """Robot-frame points as seen after the robot turns in place by `angle_rad`."""
-    if points is None:
-        return None
-    c, s = math.cos(angle_rad), math.sin(angle_rad)
-    pts = np.asarray(points, dtype=float).reshape(-1, 2)
-    return np.column_stack((c * pts[:, 0] + s * pts[:, 1], -s * pts[:, 0] + c * pts[:, 1]))
 
 
 # --------------------------------------------------------------------------------------------
