@@ -12,8 +12,9 @@ the sim's stepping loop) and ``close()`` (called once on stop). `run_service` do
   message naming the key;
 * the Zenoh session and the liveliness token ``<ns>/alive/<service>``;
 * subscriptions whose callbacks decode and validate; a bad payload is dropped with one log line
-  naming the key and the problem (rate-limited per key), and an exception in the node's callback is
-  logged, never fatal;
+  naming the key and the problem (rate-limited per key); a callback may raise `MessageError` for a
+  message that decodes but makes no sense (an empty path) and gets the same treatment; any other
+  exception in a callback is logged with its traceback, never fatal;
 * callbacks and timers run one at a time on one executor thread, under ``svc.lock`` (as in a ROS
   single-threaded executor), so a node's state needs no locking of its own between callbacks;
   Zenoh's threads only decode and enqueue, so a callback may publish to a key its own service

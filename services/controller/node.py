@@ -1,7 +1,9 @@
 """controller: follows `<ns>/path` with regulated pure pursuit, publishing `<ns>/cmd_vel`.
 
 Inputs: `<ns>/path` (Path), `<ns>/pose` (PoseWithCovariance), `<ns>/scan` (LaserScan),
-`<ns>/goal` (a new goal preempts the active one), `<ns>/goal/cancel` (Cancel) and `<ns>/clock`.
+`<ns>/goal` (a new goal preempts the active one), `<ns>/goal/cancel` (Cancel), `<ns>/clock`, and
+`<ns>/nav/status` (a `no_path` or `rejected` from the planner for the active goal, after a
+failed replan, stops the robot and ends the goal).
 Outputs: `<ns>/cmd_vel` (Twist, every 1/rate_hz of sim time while a path is active, a zero Twist
 on every stop) and `<ns>/nav/status` (NavStatus `following` at status_rate_hz, then exactly one
 of `succeeded`, `failed` with the reason, or `canceled`).
@@ -51,12 +53,13 @@ class ControllerNode:
         self.moving = False  # the last Twist sent was not zero
         k = svc.keys
         self.cmd_pub = svc.publisher(k.cmd_vel)
-        self.status_pub = svc.publisher(k.nav_status)
+        self.status_pub = svc.publisher(k.nav_status, reliable=True)
         svc.subscribe(k.path, m.Path, self.on_path)
         svc.subscribe(k.pose, m.PoseWithCovariance, self.on_pose)
         svc.subscribe(k.scan, m.LaserScan, self.on_scan)
         svc.subscribe(k.goal, m.Goal, self.on_goal)
         svc.subscribe(k.goal_cancel, m.Cancel, self.on_cancel)
+        svc.subscribe(k.nav_status, m.NavStatus, self.on_status)
         svc.every(self.cfg.period_s, self.tick)
         svc.on_clock(self.watchdog)
 
@@ -122,6 +125,19 @@ class ControllerNode:
         self.scan_robot = None
         self.scan_world = np.column_stack((self.pose.x + c * pts[:, 0] - s * pts[:, 1],
                                            self.pose.y + s * pts[:, 0] + c * pts[:, 1]))
+
+    def on_status(self, msg: m.NavStatus) -> None:
+        """A goal the planner ends (a replan found no path, the robot left the map) stops here
+        too: the planner's `no_path` / `rejected` is the goal's one terminal status."""
+        if msg.goal_id != self.goal_id or msg.state not in ("no_path", "rejected"):
+            return
+        self.publish_zero()
+        self.log.warning("goal %s: stopped: the planner says %s%s", msg.goal_id, msg.state,
+                         f" ({msg.reason})" if msg.reason else "")
+        self.ended.append(msg.goal_id)
+        self.goal_id = None
+        self.last_mode = ""
+        self.follower.clear()
 
     def on_path(self, msg: m.Path) -> None:
         if len(msg.poses) == 0:

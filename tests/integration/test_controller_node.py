@@ -226,6 +226,24 @@ def test_cancel_stops_at_once_and_reports_canceled(controller, robot_factory, zs
 
 
 @pytest.mark.timeout(60)
+def test_a_failed_replan_from_the_planner_stops_the_robot(controller, robot_factory, zsession):
+    proc = controller()
+    status = _status(zsession)
+    robot = robot_factory()
+    assert wait_until(lambda: robot.t > 0.5, 5)
+    put(zsession, KEYS.path, make_path([(0.0, 0.0), (4.0, 0.0)], "replan"))
+    assert wait_until(lambda: robot.speed()[0] > 0.15, 15), "never got up to speed"
+    # What the planner says when a replan finds no path: the goal is over.
+    put(zsession, KEYS.nav_status, m.NavStatus(stamp=robot.t, goal_id="replan", state="no_path",
+                                               reason="the map changed: no path"))
+    assert wait_until(lambda: robot.speed() == (0.0, 0.0), 5)
+    assert proc.wait_for_output("the planner says no_path", 5)
+    time.sleep(0.5)
+    ends = [s for s in status.messages if s.goal_id == "replan" and s.state in m.TERMINAL_STATES]
+    assert [s.state for s in ends] == ["no_path"]  # the controller adds no second end state
+
+
+@pytest.mark.timeout(60)
 def test_stale_pose_gives_zero_twists_and_resumes(controller, robot_factory, zsession):
     controller()
     status = _status(zsession)
