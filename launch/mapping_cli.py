@@ -33,6 +33,7 @@ from typing import Any
 import zenoh
 
 from common import messages as m
+from common.waiting import wait_until
 from common.config import ConfigError, load_service_config
 from common.keys import Keys
 from common.map_io import save_map_yaml
@@ -228,15 +229,6 @@ class _Watch:
                 pass
 
 
-def _wait(predicate: Callable[[], bool], timeout_s: float, poll_s: float = 0.05) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(poll_s)
-    return predicate()
-
-
 def _planner_config(path: str | None) -> Any:
     from services.planner.config import PlannerConfig
 
@@ -264,7 +256,7 @@ def cmd_explore(args: argparse.Namespace) -> int:
             first = get_map(session, keys, 2.0, out=sys.stderr)
             if first is not None:
                 watch.offer_map(first)
-            if not _wait(lambda: watch.pose is not None and watch.map_payload is not None,
+            if not wait_until(lambda: watch.pose is not None and watch.map_payload is not None,
                          args.ready_timeout):
                 missing = [k for k, v in ((keys.pose, watch.pose),
                                           (keys.map, watch.map_payload)) if v is None]
@@ -285,7 +277,7 @@ def cmd_explore(args: argparse.Namespace) -> int:
                     stop_reason = f"stopped after --timeout {args.timeout:g} s"
                     break
                 # decide on a map that includes what the robot saw up to the last goal's end
-                _wait(lambda: watch.map_stamp >= last_end, FRESH_MAP_WAIT_S)
+                wait_until(lambda: watch.map_stamp >= last_end, FRESH_MAP_WAIT_S)
                 grid = watch.grid()
                 pose = watch.pose
                 assert grid is not None and pose is not None
@@ -300,7 +292,7 @@ def cmd_explore(args: argparse.Namespace) -> int:
                     say(f"[{watch.clock:7.1f}] the robot at ({pose.x:.2f}, {pose.y:.2f}) is not "
                         "in free space on this map; waiting for the next map")
                     stamp = watch.map_stamp
-                    if not _wait(lambda: watch.map_stamp > stamp, FRESH_MAP_WAIT_S):
+                    if not wait_until(lambda: watch.map_stamp > stamp, FRESH_MAP_WAIT_S):
                         stop_reason = "the robot stays outside the free space of the map"
                         break
                     continue
@@ -373,9 +365,9 @@ def _follow(session: zenoh.Session, keys: Keys, watch: _Watch, goal_id: str, gx:
                     near = True
                 if not near:
                     session.put(keys.goal_cancel, m.encode(m.Cancel(id=goal_id)))
-                    _wait(lambda: watch.end_of(goal_id) is not None, CANCEL_WAIT_S)
+                    wait_until(lambda: watch.end_of(goal_id) is not None, CANCEL_WAIT_S)
                     return "cleared"
         time.sleep(0.1)
     session.put(keys.goal_cancel, m.encode(m.Cancel(id=goal_id)))
-    _wait(lambda: watch.end_of(goal_id) is not None, CANCEL_WAIT_S)
+    wait_until(lambda: watch.end_of(goal_id) is not None, CANCEL_WAIT_S)
     return "timeout"

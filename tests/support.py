@@ -23,6 +23,7 @@ import zenoh
 
 from common import messages as m
 from common.session import open_router, open_session
+from common.waiting import wait_until  # noqa: F401 - re-exported for the tests
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = REPO.parent / "shared" / "data"
@@ -203,15 +204,6 @@ def wait_alive(session: zenoh.Session, ns: str, services: Sequence[str],
             return True
         time.sleep(0.1)
     return False
-
-
-def wait_until(predicate: Callable[[], bool], timeout_s: float, poll_s: float = 0.05) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(poll_s)
-    return predicate()
 
 
 class Stack:
