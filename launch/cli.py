@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 import time
 import uuid
@@ -39,8 +40,36 @@ def _triple(text: str) -> tuple[float, float, float]:
     return parts[0], parts[1], parts[2]
 
 
+class NoRouter(Exception):
+    """No Zenoh router answered at the endpoint a client command was pointed at."""
+
+
 def _session(args: argparse.Namespace) -> zenoh.Session:
-    return open_session(args.mode, args.connect, None, args.zenoh_config)
+    try:
+        return open_session(args.mode, args.connect, None, args.zenoh_config)
+    except zenoh.ZError as exc:
+        where = ", ".join(args.connect or [DEFAULT_ENDPOINT])
+        reason = str(exc).split("  at ")[0]
+        raise NoRouter(f"cannot reach a Zenoh router at {where} ({reason}); is `navstack up` "
+                       "running there? (--connect ENDPOINT points elsewhere)") from None
+
+
+_NUMBER_LIST = re.compile(r"^-?[0-9.]+(e-?[0-9]+)?(,-?[0-9.]+(e-?[0-9]+)?)+$")
+
+
+def _join_negative_values(argv: list[str], options: tuple[str, ...] = ("--spawn",)) -> list[str]:
+    """`--spawn -2,-0.5,0` -> `--spawn=-2,-0.5,0`: argparse would read the value as an option."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        a = argv[i]
+        if a in options and i + 1 < len(argv) and _NUMBER_LIST.match(argv[i + 1]):
+            out.append(f"{a}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(a)
+        i += 1
+    return out
 
 
 def _full_key(keys: Keys, key: str) -> str:
@@ -315,14 +344,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> None:
     parser = build_parser()
+    argv = _join_negative_values(list(sys.argv[1:] if argv is None else argv))
     args = parser.parse_args(argv)
     if args.command == "up":
         # `--ns` on `up` overrides the profile's namespace only when given explicitly.
-        given = argv if argv is not None else sys.argv[1:]
-        explicit = any(a == "--ns" or a.startswith("--ns=") for a in given)
+        explicit = any(a == "--ns" or a.startswith("--ns=") for a in argv)
         args.ns_override = args.ns if explicit else None
     setup_logging(args.log_level)
-    sys.exit(args.func(args))
+    try:
+        code = args.func(args)
+    except NoRouter as exc:
+        print(f"navstack {args.command}: {exc}", file=sys.stderr)
+        code = 1
+    sys.exit(code)
 
 
 if __name__ == "__main__":

@@ -118,3 +118,22 @@ def test_every_subcommand_has_help():
         r = subprocess.run([sys.executable, "-m", "launch", sub, "--help"], cwd=REPO,
                            capture_output=True, text=True, timeout=30)
         assert r.returncode == 0 and "usage: navstack " + sub in r.stdout, sub
+
+
+@pytest.mark.timeout(60)
+def test_a_client_command_without_a_router_says_so():
+    from tests.support import endpoint_for, free_port
+
+    r = navstack(endpoint_for(free_port()), "goal", "1", "0")
+    assert r.returncode == 1
+    assert "cannot reach a Zenoh router" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_negative_triples_are_read_as_values_not_options():
+    from launch.cli import _join_negative_values, build_parser
+
+    argv = _join_negative_values(["up", "--spawn", "-2,-0.5,0", "--rtf", "2"])
+    assert argv == ["up", "--spawn=-2,-0.5,0", "--rtf", "2"]
+    args = build_parser().parse_args(argv)
+    assert args.spawn == (-2.0, -0.5, 0.0) and args.rtf == 2.0
+    assert _join_negative_values(["up", "--spawn", "--rtf"]) == ["up", "--spawn", "--rtf"]
