@@ -40,7 +40,7 @@ from services.mapping.config import MappingConfig  # noqa: E402
 from services.mapping.core import (LogOddsMap, Mapper, _transform, match,  # noqa: E402
                                    scan_points)
 from services.mapping import quality  # noqa: E402
-from services.mapping.explore import Explorer  # noqa: E402
+from services.mapping.offline import explore_offline  # noqa: E402
 from services.sim.config import LidarConfig  # noqa: E402
 from services.sim.sensors import Lidar, NumpyCaster  # noqa: E402
 from services.sim.worlds import load_world  # noqa: E402
@@ -54,36 +54,10 @@ def explore(world_name: str, seed: int = 3) -> dict:
     lidar = Lidar(LidarConfig(), NumpyCaster(world.polygons, world.circles),
                   np.random.default_rng(seed))
     mapper = Mapper(MappingConfig(match_enabled=False))
-    poses, scans = [], []
-
-    def look(pose: tuple[float, float, float]) -> None:
-        scan = lidar.scan(*pose)
-        poses.append(pose)
-        scans.append(scan)
-        mapper.add_scan(scan, lidar.angles, pose, RANGE_MIN, RANGE_MAX)
-
-    x, y, th = world.spawn
-    for k in range(4):
-        look((x, y, th + k * math.pi / 2))
-    tried: list[tuple[float, float]] = []
-    driven = 0.0
-    for _ in range(60):
-        ex = Explorer(mapper.to_grid())
-        goal = ex.next_goal(x, y, tried)
-        if goal is None:
-            break
-        tried.append((goal.x, goal.y))
-        path = ex.planner.plan((x, y), (goal.x, goal.y)).poses
-        for (x0, y0), (x1, y1) in zip(path, path[1:]):
-            th = math.atan2(y1 - y0, x1 - x0)
-            d = math.hypot(x1 - x0, y1 - y0)
-            n = max(1, int(d / 0.15))
-            for i in range(1, n + 1):
-                x, y = x0 + i / n * (x1 - x0), y0 + i / n * (y1 - y0)
-                look((x, y, th))
-            driven += d
-    return {"world": world, "mapper": mapper, "poses": poses, "scans": scans,
-            "angles": lidar.angles, "goals": len(tried), "driven_m": driven}
+    run = explore_offline(world.spawn, mapper, lidar, max_goals=60,
+                          range_min_m=RANGE_MIN, range_max_m=RANGE_MAX)
+    return {"world": world, "mapper": mapper, "poses": run.poses, "scans": run.scans,
+            "angles": lidar.angles, "goals": run.goals, "driven_m": run.driven_m}
 
 
 def agreement(truth: OccupancyGrid, grid: OccupancyGrid) -> float:

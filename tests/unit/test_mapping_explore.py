@@ -12,6 +12,7 @@ import pytest
 from common.grid import make_grid
 from services.mapping.config import MappingConfig
 from services.mapping.core import Mapper
+from services.mapping.offline import explore_offline
 from services.mapping.quality import reachable_known_fraction
 from services.mapping.explore import (ExploreParams, Explorer, components, frontier_mask,
                                       known_free_area_m2, wavefront)
@@ -82,28 +83,11 @@ def test_exploring_the_house_on_the_cores_knows_the_reachable_area() -> None:
     lidar = Lidar(LidarConfig(), NumpyCaster(world.polygons, world.circles),
                   np.random.default_rng(3))
     mapper = Mapper(MappingConfig())
-    x, y, th = world.spawn
-    for k in range(4):  # look around at the spawn
-        pose = (x, y, th + k * math.pi / 2)
-        mapper.add_scan(lidar.scan(*pose), lidar.angles, pose, 0.12, 3.5)
-    tried: list[tuple[float, float]] = []
-    for _ in range(40):
-        ex = Explorer(mapper.to_grid())
-        goal = ex.next_goal(x, y, tried)
-        if goal is None:
-            break
-        tried.append((goal.x, goal.y))
-        path = ex.planner.plan((x, y), (goal.x, goal.y)).poses
-        for (x0, y0), (x1, y1) in zip(path, path[1:]):
-            th = math.atan2(y1 - y0, x1 - x0)
-            n = max(1, int(math.hypot(x1 - x0, y1 - y0) / 0.15))
-            for i in range(1, n + 1):
-                x, y = x0 + i / n * (x1 - x0), y0 + i / n * (y1 - y0)
-                mapper.add_scan(lidar.scan(x, y, th), lidar.angles, (x, y, th), 0.12, 3.5)
-    else:
+    run = explore_offline(world.spawn, mapper, lidar, max_goals=40)
+    if not run.finished:
         pytest.fail("exploration did not end within 40 goals")
     grid = mapper.to_grid()
     known = reachable_known_fraction(truth, grid, world.spawn[:2])
     assert known >= 0.95, f"{known:.3f} of the reachable free area known"
-    assert 3 <= len(tried) <= 30
+    assert 3 <= run.goals <= 30
     assert known_free_area_m2(grid) > 50.0
