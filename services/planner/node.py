@@ -18,16 +18,14 @@ Goal life cycle, as the planner sees it:
   which owns the motion, publishes it.
 
 Callbacks run under ``svc.lock`` and only record requests; the worker does the slow work
-(building the configuration space, searching) outside the lock. Nothing is published under the
-lock either: messages go through an outbox drained by a sender thread, in order. (Publishing
-under the lock can deadlock: this node subscribes to ``<ns>/nav/status``, which it also
-publishes, and Zenoh delivers its own samples to that subscriber through a bounded queue whose
-consumer waits for the lock; a flood of goals fills that queue.)
+(building the configuration space, searching) outside the lock. Messages are published under
+the lock, so they go out in the order the state changed. That is safe although this node
+subscribes to ``<ns>/nav/status``, which it also publishes: the runtime's Zenoh threads only
+enqueue samples for its executor and never wait for the lock.
 """
 
 from __future__ import annotations
 
-import queue
 import threading
 import time
 from dataclasses import dataclass
@@ -86,7 +84,6 @@ class PlannerNode:
         self.generation = 0
         self.goal_count = 0
         self.wake = threading.Event()
-        self.outbox: queue.SimpleQueue = queue.SimpleQueue()
 
         svc.on_clock(lambda _stamp: None)  # keeps svc.sim_time current for output stamps
         svc.subscribe(keys.map, m.OccupancyGrid, self._on_map)
@@ -94,7 +91,6 @@ class PlannerNode:
         svc.subscribe(keys.goal, m.Goal, self._on_goal)
         svc.subscribe(keys.goal_cancel, m.Cancel, self._on_cancel)
         svc.subscribe(keys.nav_status, m.NavStatus, self._on_status)
-        svc.spawn(self._sender, name="planner-sender")
         svc.spawn(self._worker, name="planner-worker")
 
     # -- helpers (call under svc.lock) ---------------------------------------------------------
@@ -106,9 +102,9 @@ class PlannerNode:
 
     def _status(self, goal_id: str, state: str, reason: str = "",
                 distance_m: float = 0.0) -> None:
-        self.outbox.put((self.status_pub, m.NavStatus(
+        self.status_pub.put(m.NavStatus(
             stamp=self._stamp(), goal_id=goal_id, state=state, reason=reason,
-            distance_remaining=distance_m)))
+            distance_remaining=distance_m))
 
     def _end(self, state: str, reason: str) -> None:
         """End the current goal with a terminal state of the planner's own."""
@@ -175,15 +171,6 @@ class PlannerNode:
             self.generation += 1
 
     # -- threads -------------------------------------------------------------------------------
-
-    def _sender(self) -> None:
-        """Publish what the callbacks and the worker queued, in order, holding no lock."""
-        while not self.svc.stopping.is_set():
-            try:
-                pub, msg = self.outbox.get(timeout=0.2)
-            except queue.Empty:
-                continue
-            pub.put(msg)
 
     def _worker(self) -> None:
         svc = self.svc
@@ -275,11 +262,11 @@ class PlannerNode:
         with svc.lock:
             if self.goal is not g or self.generation != generation:
                 return
-            self.outbox.put((self.path_pub, m.Path(
+            self.path_pub.put(m.Path(
                 stamp=self._stamp(), goal_id=g.goal_id, poses=result.poses,
                 planner=result.planner, heuristic=result.heuristic, expanded=result.expanded,
                 plan_ms=result.plan_ms, length=result.length_m, cost=result.cost_m,
-                goal_theta=g.goal.theta)))
+                goal_theta=g.goal.theta))
             g.poses = result.poses
             g.replan_requested = False
             notes = []
