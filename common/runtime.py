@@ -28,7 +28,9 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import os
+import re
 import signal
 import sys
 import threading
@@ -53,6 +55,38 @@ BAD_INPUT_LOG_PER_S = 20
 """At most this many 'dropped' lines per key and wall second; the rest are counted."""
 
 C = TypeVar("C")
+
+
+POSE_OPTIONS = ("--spawn", "--initial-pose")
+"""Options whose value is a pose X,Y,THETA (see `pose_triple`, `join_pose_values`)."""
+_NUMBER_LIST = re.compile(r"^-?[0-9.]+(e-?[0-9]+)?(,-?[0-9.]+(e-?[0-9]+)?)+$")
+
+
+def pose_triple(text: str) -> tuple[float, float, float]:
+    """An argparse type: ``X,Y,THETA`` (m, m, rad), three finite numbers."""
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 3 or not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"expected X,Y,THETA (three finite numbers), got {text!r}")
+    return values[0], values[1], values[2]
+
+
+def join_pose_values(argv: list[str]) -> list[str]:
+    """``--spawn -2,-0.5,0`` -> ``--spawn=-2,-0.5,0`` for the `POSE_OPTIONS`: argparse would read
+    a value starting with '-' as an option and refuse it."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        a = argv[i]
+        if a in POSE_OPTIONS and i + 1 < len(argv) and _NUMBER_LIST.match(argv[i + 1]):
+            out.append(f"{a}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(a)
+        i += 1
+    return out
 
 
 def add_common_arguments(parser: argparse.ArgumentParser) -> None:
@@ -358,7 +392,7 @@ def build_parser(spec: ServiceSpec[Any]) -> argparse.ArgumentParser:
 
 def run_service(spec: ServiceSpec[Any], argv: list[str] | None = None) -> int:
     """Parse arguments, start the service, block until SIGINT/SIGTERM, stop it; the exit code."""
-    args = build_parser(spec).parse_args(argv)
+    args = build_parser(spec).parse_args(join_pose_values(sys.argv[1:] if argv is None else argv))
     setup_logging(args.log_level)
     log = logging.getLogger(spec.name)
     try:

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import sys
 import time
 import uuid
@@ -26,18 +25,8 @@ import zenoh
 from common import messages as m
 from common.config import ConfigError
 from common.keys import Keys
-from common.runtime import add_common_arguments, setup_logging
+from common.runtime import add_common_arguments, join_pose_values, pose_triple, setup_logging
 from common.session import DEFAULT_ENDPOINT, open_session
-
-
-def _triple(text: str) -> tuple[float, float, float]:
-    try:
-        parts = [float(p) for p in text.split(",")]
-    except ValueError:
-        parts = []
-    if len(parts) != 3:
-        raise argparse.ArgumentTypeError(f"expected X,Y,THETA (three numbers), got {text!r}")
-    return parts[0], parts[1], parts[2]
 
 
 class NoRouter(Exception):
@@ -52,24 +41,6 @@ def _session(args: argparse.Namespace) -> zenoh.Session:
         reason = str(exc).split("  at ")[0]
         raise NoRouter(f"cannot reach a Zenoh router at {where} ({reason}); is `navstack up` "
                        "running there? (--connect ENDPOINT points elsewhere)") from None
-
-
-_NUMBER_LIST = re.compile(r"^-?[0-9.]+(e-?[0-9]+)?(,-?[0-9.]+(e-?[0-9]+)?)+$")
-
-
-def _join_negative_values(argv: list[str], options: tuple[str, ...] = ("--spawn",)) -> list[str]:
-    """`--spawn -2,-0.5,0` -> `--spawn=-2,-0.5,0`: argparse would read the value as an option."""
-    out: list[str] = []
-    i = 0
-    while i < len(argv):
-        a = argv[i]
-        if a in options and i + 1 < len(argv) and _NUMBER_LIST.match(argv[i + 1]):
-            out.append(f"{a}={argv[i + 1]}")
-            i += 2
-            continue
-        out.append(a)
-        i += 1
-    return out
 
 
 def _full_key(keys: Keys, key: str) -> str:
@@ -285,7 +256,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="do not start a router; connect the services to --connect instead")
     up.add_argument("--world", help="world name (launch/worlds/NAME.toml) or TOML path")
     up.add_argument("--map", help="a ROS map_server YAML to simulate instead of a world")
-    up.add_argument("--spawn", type=_triple, help="spawn pose X,Y,THETA (m, m, rad)")
+    up.add_argument("--spawn", type=pose_triple, help="spawn pose X,Y,THETA (m, m, rad)")
     up.add_argument("--rtf", type=float, help="sim real-time factor (default 1.0)")
     up.add_argument("--seed", type=int, help="sim noise seed")
     up.add_argument("--record", metavar="FILE.rrd",
@@ -344,7 +315,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> None:
     parser = build_parser()
-    argv = _join_negative_values(list(sys.argv[1:] if argv is None else argv))
+    argv = join_pose_values(list(sys.argv[1:] if argv is None else argv))
     args = parser.parse_args(argv)
     if args.command == "up":
         # `--ns` on `up` overrides the profile's namespace only when given explicitly.

@@ -1,7 +1,4 @@
-import sys
-
 from common.runtime import main_for
-from services.localization.node import SPEC, join_pose_argument
+from services.localization.node import SPEC
 
-sys.argv[1:] = join_pose_argument(sys.argv[1:])
 main_for(SPEC)

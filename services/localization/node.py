@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from common import messages as m
-from common.runtime import Service, ServiceSpec
+from common.runtime import Service, ServiceSpec, pose_triple
 from services.localization.config import LocalizationConfig
 from services.localization.core import Localizer, Observation, ObservationReport, OdomOutcome
 
@@ -191,37 +191,8 @@ class LocalizationNode:
                                              stale=o.stale)
 
 
-def parse_pose(text: str) -> tuple[float, float, float]:
-    """``X,Y,THETA`` (metres, metres, radians) for ``--initial-pose``."""
-    try:
-        values = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        values = ()
-    if len(values) != 3 or not all(math.isfinite(v) for v in values):
-        raise argparse.ArgumentTypeError(f"expected X,Y,THETA (three finite numbers), got {text!r}")
-    return values  # type: ignore[return-value]
-
-
-def join_pose_argument(argv: list[str]) -> list[str]:
-    """Rewrite ``--initial-pose -2,-0.5,0`` as ``--initial-pose=-2,-0.5,0``.
-
-    argparse takes a value that starts with '-' (a negative x) for an option and refuses it;
-    the launcher passes the pose as a separate argument, so join it here.
-    """
-    out: list[str] = []
-    i = 0
-    while i < len(argv):
-        if argv[i] == "--initial-pose" and i + 1 < len(argv):
-            out.append(f"--initial-pose={argv[i + 1]}")
-            i += 2
-        else:
-            out.append(argv[i])
-            i += 1
-    return out
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--initial-pose", type=parse_pose, default=None, metavar="X,Y,THETA",
+    parser.add_argument("--initial-pose", type=pose_triple, default=None, metavar="X,Y,THETA",
                         help="start pose (m, m, rad); overrides [localization] initial_*")
 
 

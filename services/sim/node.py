@@ -16,12 +16,11 @@ from __future__ import annotations
 
 import argparse
 import math
-import re
 import time
 from typing import Any
 
 from common import messages as m
-from common.runtime import Service, ServiceSpec
+from common.runtime import Service, ServiceSpec, pose_triple
 from services.sim.config import SimConfig
 from services.sim.core import SimCore, SpawnBlocked
 from services.sim.worlds import WorldError, select_world
@@ -33,26 +32,12 @@ MAX_DEBT_WALL_S = 0.25
 """When behind by more than this much wall time, forget the debt instead of bursting."""
 
 
-def parse_pose(text: str) -> tuple[float, float, float]:
-    """``X,Y,THETA`` (m, m, rad) for ``--spawn``."""
-    parts = text.split(",")
-    try:
-        values = tuple(float(p) for p in parts)
-    except ValueError:
-        values = ()
-    if len(values) != 3 or not all(math.isfinite(v) for v in values):
-        raise argparse.ArgumentTypeError(f"expected X,Y,THETA (three finite numbers), got {text!r}")
-    return values  # type: ignore[return-value]
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    # `--spawn -2.0,-0.5,0` should work as typed: let argparse read "-2.0,-0.5,0" as a value,
-    # not an option (its own rule only knows plain negative numbers such as "-2.0").
-    parser._negative_number_matcher = re.compile(r"^-\.?\d[\d.,eE+-]*$")  # noqa: SLF001
+    # `--spawn -2.0,-0.5,0` works as typed: the runtime joins a pose option with its value.
     g = parser.add_argument_group("sim")
     g.add_argument("--world", help="world name (launch/worlds/NAME.toml) or a world TOML path")
     g.add_argument("--map", help="a ROS map_server YAML to simulate alone (wins over --world)")
-    g.add_argument("--spawn", type=parse_pose, metavar="X,Y,THETA",
+    g.add_argument("--spawn", type=pose_triple, metavar="X,Y,THETA",
                    help="spawn pose (m, m, rad); default: the world's")
     g.add_argument("--rtf", type=float, help="real-time factor (default 1.0)")
     g.add_argument("--seed", type=int, help="noise seed (default 0)")

@@ -130,10 +130,12 @@ def test_a_client_command_without_a_router_says_so():
 
 
 def test_negative_triples_are_read_as_values_not_options():
-    from launch.cli import _join_negative_values, build_parser
+    from common.runtime import join_pose_values
+    from launch.cli import build_parser
 
-    argv = _join_negative_values(["up", "--spawn", "-2,-0.5,0", "--rtf", "2"])
+    argv = join_pose_values(["up", "--spawn", "-2,-0.5,0", "--rtf", "2"])
     assert argv == ["up", "--spawn=-2,-0.5,0", "--rtf", "2"]
     args = build_parser().parse_args(argv)
     assert args.spawn == (-2.0, -0.5, 0.0) and args.rtf == 2.0
-    assert _join_negative_values(["up", "--spawn", "--rtf"]) == ["up", "--spawn", "--rtf"]
+    assert join_pose_values(["up", "--spawn", "--rtf"]) == ["up", "--spawn", "--rtf"]
+    assert join_pose_values(["--initial-pose", "-1.5,0.25,3.0"]) == ["--initial-pose=-1.5,0.25,3.0"]
