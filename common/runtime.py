@@ -105,6 +105,15 @@ def add_common_arguments(parser: argparse.ArgumentParser) -> None:
                         help="log level (default: %(default)s)")
 
 
+def alive_services(session: zenoh.Session, ns: str, timeout_s: float = 1.0) -> set[str]:
+    """Names of the services whose liveliness token `<ns>/alive/<name>` is up."""
+    names = set()
+    for reply in session.liveliness().get(Keys(ns).alive_all, timeout=timeout_s):
+        if reply.ok is not None:
+            names.add(str(reply.ok.key_expr).rsplit("/", 1)[-1])
+    return names
+
+
 def setup_logging(level: str) -> None:
     logging.basicConfig(level=getattr(logging, level.upper()), format=LOG_FORMAT,
                         datefmt="%H:%M:%S", stream=sys.stderr, force=True)

@@ -25,7 +25,8 @@ import zenoh
 from common import messages as m
 from common.config import ConfigError
 from common.keys import Keys
-from common.runtime import add_common_arguments, join_pose_values, pose_triple, setup_logging
+from common.runtime import (add_common_arguments, alive_services, join_pose_values, pose_triple,
+                            setup_logging)
 from common.session import DEFAULT_ENDPOINT, open_session
 
 
@@ -106,9 +107,7 @@ def _spawn_of(profile: Any, args: argparse.Namespace) -> tuple[float, float, flo
 def cmd_status(args: argparse.Namespace) -> int:
     keys = Keys(args.ns)
     with _session(args) as s:
-        names = sorted(str(r.ok.key_expr).rsplit("/", 1)[-1]
-                       for r in s.liveliness().get(keys.alive_all, timeout=args.timeout)
-                       if r.ok is not None)
+        names = sorted(alive_services(s, keys.ns, args.timeout))
     if not names:
         print(f"no navstack service alive in namespace {keys.ns}")
         return 1

@@ -27,6 +27,7 @@ import zenoh
 from common import messages as m
 from common.geometry import wrap_angle
 from common.keys import Keys
+from common.runtime import alive_services
 from common.session import open_session
 
 DEFAULT_GOAL = (1.6, 0.55, 0.0)
@@ -210,9 +211,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         names = [s.name for s in profile.services]
         deadline = time.monotonic() + 150
         while True:
-            alive = {str(r.ok.key_expr).rsplit("/", 1)[-1]
-                     for r in session.liveliness().get(keys.alive_all, timeout=0.5)
-                     if r.ok is not None}
+            alive = alive_services(session, keys.ns, 0.5)
             if set(names) <= alive:
                 break
             if stack.poll() is not None or time.monotonic() > deadline:

@@ -36,6 +36,7 @@ import zenoh
 
 from common import messages as m
 from common.keys import Keys
+from common.runtime import alive_services
 from common.session import open_router, open_session
 from launch.profile import Profile, ServiceEntry
 
@@ -152,11 +153,7 @@ class Launcher:
 
     def alive(self, timeout_s: float = 0.5) -> set[str]:
         assert self.session is not None
-        names = set()
-        for reply in self.session.liveliness().get(self.keys.alive_all, timeout=timeout_s):
-            if reply.ok is not None:
-                names.add(str(reply.ok.key_expr).rsplit("/", 1)[-1])
-        return names
+        return alive_services(self.session, self.keys.ns, timeout_s)
 
     def _on_pose(self, sample: zenoh.Sample) -> None:
         try:

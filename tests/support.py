@@ -22,6 +22,7 @@ from typing import Any
 import zenoh
 
 from common import messages as m
+from common.runtime import alive_services  # noqa: F401 - re-exported for the tests
 from common.session import open_router, open_session
 from common.waiting import wait_until  # noqa: F401 - re-exported for the tests
 
@@ -185,15 +186,6 @@ class Recorder:
 
     def close(self) -> None:
         self._sub.undeclare()
-
-
-def alive_services(session: zenoh.Session, ns: str, timeout_s: float = 1.0) -> set[str]:
-    """Names of the services whose liveliness token `<ns>/alive/<name>` is up."""
-    names = set()
-    for reply in session.liveliness().get(f"{ns}/alive/*", timeout=timeout_s):
-        if reply.ok is not None:
-            names.add(str(reply.ok.key_expr).rsplit("/", 1)[-1])
-    return names
 
 
 def wait_alive(session: zenoh.Session, ns: str, services: Sequence[str],
