@@ -90,6 +90,11 @@ class ControllerNode:
         log = self.log.warning if state == FAILED else self.log.info
         log("goal %s: %s after %.1f s%s", self.goal_id, state, took,
             f" ({reason})" if reason else "")
+        self.forget_goal()
+
+    def forget_goal(self) -> None:
+        """Drop the active goal (its end status is already out) and remember it has ended."""
+        assert self.goal_id is not None
         self.ended.append(self.goal_id)
         self.goal_id = None
         self.last_mode = ""
@@ -134,10 +139,7 @@ class ControllerNode:
         self.publish_zero()
         self.log.warning("goal %s: stopped: the planner says %s%s", msg.goal_id, msg.state,
                          f" ({msg.reason})" if msg.reason else "")
-        self.ended.append(msg.goal_id)
-        self.goal_id = None
-        self.last_mode = ""
-        self.follower.clear()
+        self.forget_goal()
 
     def on_path(self, msg: m.Path) -> None:
         if len(msg.poses) == 0:
