@@ -31,6 +31,10 @@ class Keys:
     @property
     def collision(self) -> str: return self._k("sim/collision")
     @property
+    def actors(self) -> str: return self._k("sim/actors")
+    @property
+    def wheels(self) -> str: return self._k("wheels")
+    @property
     def odom(self) -> str: return self._k("odom")
     @property
     def scan(self) -> str: return self._k("scan")
@@ -49,7 +53,17 @@ class Keys:
     @property
     def goal_cancel(self) -> str: return self._k("goal/cancel")
     @property
+    def plan(self) -> str: return self._k("planner/plan")
+    @property
+    def costmap(self) -> str: return self._k("costmap")
+    @property
     def path(self) -> str: return self._k("path")
+    @property
+    def controller_state(self) -> str: return self._k("controller/state")
+    @property
+    def behavior(self) -> str: return self._k("controller/behavior")
+    @property
+    def mapping_correction(self) -> str: return self._k("mapping/correction")
     @property
     def cmd_vel(self) -> str: return self._k("cmd_vel")
     @property
@@ -66,11 +80,14 @@ class Keys:
         """Which message travels on which key (for `navstack echo` and viz)."""
         return {
             self.clock: m.Clock, self.truth: m.Pose2D, self.collision: m.Collision,
+            self.actors: m.Actors, self.wheels: m.WheelState,
             self.odom: m.Odometry, self.scan: m.LaserScan, self.landmarks: m.LandmarkObservations,
             self.map: m.OccupancyGrid, self.landmark_map: m.LandmarkMap,
             self.pose: m.PoseWithCovariance, self.initialpose: m.Pose2D, self.goal: m.Goal,
             self.goal_cancel: m.Cancel, self.path: m.Path, self.cmd_vel: m.Twist,
-            self.nav_status: m.NavStatus,
+            self.costmap: m.OccupancyGrid, self.controller_state: m.FollowState,
+            self.behavior: m.Behavior, self.nav_status: m.NavStatus,
+            self.mapping_correction: m.Pose2D,
         }
 
     def message_type(self, key: str) -> type | None:

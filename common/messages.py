@@ -29,6 +29,7 @@ import dataclasses
 import json
 import math
 import typing
+from enum import StrEnum
 from dataclasses import dataclass, field
 from typing import Annotated, Any, ClassVar, TypeVar
 
@@ -57,7 +58,7 @@ class ArraySpec:
 
 
 def _choices(*values: str) -> dict[str, Any]:
-    return {"choices": frozenset(values)}
+    return {"choices": frozenset(str(v) for v in values)}
 
 
 # --------------------------------------------------------------------------------------------
@@ -71,10 +72,78 @@ F8Points = Annotated[np.ndarray, ArraySpec("<f8", (None, 2))]
 I1Grid = Annotated[np.ndarray, ArraySpec("|i1", (None, None))]
 
 PLANNERS = ("astar", "dijkstra")
+"""The planners every planner server registers; a server may register more (a Goal or
+PlanRequest naming one it lacks is rejected by the planner, not by the codec)."""
 HEURISTICS = ("manhattan", "diagonal", "euclidean")
-NAV_STATES = ("accepted", "rejected", "planned", "no_path", "following", "succeeded", "failed",
-              "canceled")
-TERMINAL_STATES = frozenset({"rejected", "no_path", "failed", "succeeded", "canceled"})
+
+
+class NavState(StrEnum):
+    """`NavStatus.state`: a goal's life as the navigator owns it (ARCHITECTURE.md)."""
+
+    ACCEPTED = "accepted"
+    REJECTED = "rejected"
+    PLANNED = "planned"
+    NO_PATH = "no_path"
+    FOLLOWING = "following"
+    RECOVERING = "recovering"
+    SUCCEEDED = "succeeded"
+    FAILED = "failed"
+    CANCELED = "canceled"
+
+    @property
+    def terminal(self) -> bool:
+        return self in TERMINAL_STATES
+
+
+class FollowPhase(StrEnum):
+    """`FollowState.state`: what the controller is doing with the path it was given."""
+
+    IDLE = "idle"
+    FOLLOWING = "following"
+    ROTATING = "rotating"
+    BLOCKED = "blocked"
+    RECOVERING = "recovering"
+    SUCCEEDED = "succeeded"
+    FAILED = "failed"
+
+
+class BehaviorKind(StrEnum):
+    """`Behavior.kind`: a recovery motion the navigator asks the controller for."""
+
+    SPIN = "spin"
+    BACKUP = "backup"
+    WAIT = "wait"
+    STOP = "stop"
+
+
+class PlanFailureState(StrEnum):
+    REJECTED = "rejected"
+    NO_PATH = "no_path"
+
+
+NAV_STATES = tuple(s.value for s in NavState)
+TERMINAL_STATES = frozenset({NavState.REJECTED, NavState.NO_PATH, NavState.FAILED,
+                             NavState.SUCCEEDED, NavState.CANCELED})
+
+
+@dataclass(frozen=True)
+class NumbersSpec:
+    """A short list of numbers on the wire (a pose ``[x, y, theta]``), decoded as a tuple.
+
+    `lengths`: the lengths allowed; `nullable`: indices that may be nil (``[x, y, null]``: any
+    heading); `nested`: the field is a list of such lists (waypoints).
+    """
+
+    lengths: tuple[int, ...]
+    nullable: frozenset[int] = frozenset()
+    nested: bool = False
+    max_items: int = 1024
+    """Most entries a nested list may hold (waypoints)."""
+
+
+PoseTriple = Annotated[tuple, NumbersSpec((3,))]
+GoalTriple = Annotated[tuple, NumbersSpec((3,), nullable=frozenset({2}))]
+Waypoints = Annotated[list, NumbersSpec((2, 3), nested=True)]
 
 
 @dataclass
@@ -154,9 +223,52 @@ class LandmarkMap:
 
 @dataclass
 class Collision:
+    """The robot touched something: the map (``with_ == "map"``) or an actor (its id).
+
+    ``with_`` travels as ``"with"`` (a Python keyword)."""
+
     stamp: float
     x: float
     y: float
+    with_: str = field(default="map", metadata={"wire": "with"})
+    robot_speed: float = 0.0
+    """The robot's speed at contact (m/s)."""
+
+
+@dataclass
+class Actor:
+    id: str
+    x: float
+    y: float
+    theta: float
+    radius: float
+    vx: float
+    vy: float
+
+
+@dataclass
+class Actors:
+    """True state of the obstacles the map does not show (tests and viz only)."""
+
+    stamp: float
+    actors: list[Actor]
+
+
+@dataclass
+class WheelSample:
+    setpoint: float
+    """rad/s"""
+    measured: float
+    """rad/s"""
+    effort: float
+    """-1..1 of the motor's torque limit"""
+
+
+@dataclass
+class WheelState:
+    stamp: float
+    left: WheelSample
+    right: WheelSample
 
 
 @dataclass
@@ -190,7 +302,9 @@ class Goal:
     y: float
     theta: float | None = None
     id: str | None = None
-    planner: str | None = field(default=None, metadata=_choices(*PLANNERS))
+    via: Waypoints | None = None
+    """Waypoints ``[x, y]`` or ``[x, y, theta]`` visited in order before (x, y)."""
+    planner: str | None = None
     heuristic: str | None = field(default=None, metadata=_choices(*HEURISTICS))
 
     ACCEPTS_JSON: ClassVar[bool] = True
@@ -204,11 +318,31 @@ class Cancel:
 
 
 @dataclass
+class PlanRequest:
+    """The query on ``<ns>/planner/plan``; answered with a Path or a PlanFailure."""
+
+    goal_id: str
+    goal: GoalTriple
+    """[x, y, theta or None]"""
+    planner: str
+    heuristic: str = field(metadata=_choices(*HEURISTICS))
+    start: PoseTriple | None = None
+    """[x, y, theta]; absent: the planner's latest pose."""
+
+
+@dataclass
+class PlanFailure:
+    goal_id: str
+    state: str = field(metadata=_choices(*PlanFailureState))
+    reason: str = ""
+
+
+@dataclass
 class Path:
     stamp: float
     goal_id: str
     poses: F8Points
-    planner: str = field(metadata=_choices(*PLANNERS))
+    planner: str
     heuristic: str
     expanded: int
     plan_ms: float
@@ -219,17 +353,37 @@ class Path:
 
 
 @dataclass
+class FollowState:
+    stamp: float
+    goal_id: str
+    state: str = field(metadata=_choices(*FollowPhase))
+    reason: str = ""
+    distance_remaining: float = 0.0
+
+
+@dataclass
+class Behavior:
+    goal_id: str
+    kind: str = field(metadata=_choices(*BehaviorKind))
+    amount: float = 0.0
+    """rad (spin), m (backup) or s (wait); ignored by stop"""
+
+
+@dataclass
 class NavStatus:
     stamp: float
     goal_id: str
     state: str = field(metadata=_choices(*NAV_STATES))
     reason: str = ""
     distance_remaining: float = 0.0
+    waypoint: int = 0
+    """Index of the leg being driven (0 without via)."""
 
 
 MESSAGE_TYPES: tuple[type, ...] = (
     Clock, Pose2D, Odometry, PoseWithCovariance, Twist, LaserScan, LandmarkObservations,
-    LandmarkMap, Collision, OccupancyGrid, Goal, Cancel, Path, NavStatus,
+    LandmarkMap, Collision, Actors, WheelState, OccupancyGrid, Goal, Cancel, PlanRequest,
+    PlanFailure, Path, FollowState, Behavior, NavStatus,
 )
 JSON_MESSAGES = frozenset({Goal, Cancel, Pose2D})
 
@@ -237,7 +391,7 @@ JSON_MESSAGES = frozenset({Goal, Cancel, Pose2D})
 # The generic codec
 # --------------------------------------------------------------------------------------------
 
-_K_FLOAT, _K_INT, _K_STR, _K_ARRAY, _K_LIST = range(5)
+_K_FLOAT, _K_INT, _K_STR, _K_ARRAY, _K_LIST, _K_MSG, _K_NUMBERS = range(7)
 
 
 @dataclass(frozen=True)
@@ -250,6 +404,9 @@ class _Field:
     spec: ArraySpec | None = None
     item: type | None = None
     choices: frozenset[str] | None = None
+    numbers: NumbersSpec | None = None
+    wire: str = ""
+    """The key on the wire (the field's name unless its metadata says "wire")."""
 
 
     @property
@@ -283,20 +440,30 @@ def _fields_of(cls: type) -> tuple[_Field, ...]:
         has_default = f.default is not dataclasses.MISSING
         arr_spec: ArraySpec | None = None
         item: type | None = None
+        numbers: NumbersSpec | None = None
         if typing.get_origin(hint) is Annotated:
-            kind = _K_ARRAY
-            arr_spec = next(a for a in typing.get_args(hint)[1:] if isinstance(a, ArraySpec))
+            extras = typing.get_args(hint)[1:]
+            numbers = next((a for a in extras if isinstance(a, NumbersSpec)), None)
+            if numbers is not None:
+                kind = _K_NUMBERS
+            else:
+                kind = _K_ARRAY
+                arr_spec = next(a for a in extras if isinstance(a, ArraySpec))
         elif typing.get_origin(hint) is list:
             kind = _K_LIST
             item = typing.get_args(hint)[0]
         elif hint in _SCALAR_KINDS:
             kind = _SCALAR_KINDS[hint]
+        elif dataclasses.is_dataclass(hint):
+            kind = _K_MSG
+            item = typing.cast(type, hint)
         else:  # pragma: no cover - a programming error in this module
             raise TypeError(f"{cls.__name__}.{f.name}: unsupported field type {hint!r}")
         out.append(_Field(name=f.name, kind=kind, optional=optional,
                           required=not (optional or has_default),
                           default=f.default if has_default else None, spec=arr_spec, item=item,
-                          choices=f.metadata.get("choices")))
+                          choices=f.metadata.get("choices"), numbers=numbers,
+                          wire=f.metadata.get("wire", f.name)))
     _SPECS[cls] = spec = tuple(out)
     return spec
 
@@ -326,10 +493,24 @@ def _to_plain(msg: Any) -> dict[str, Any]:
             value = {"dtype": f.array.dtype, "shape": list(arr.shape), "data": arr.tobytes()}
         elif f.kind == _K_LIST:
             value = [_to_plain(item) for item in value]
+        elif f.kind == _K_MSG:
+            value = _to_plain(value)
+        elif f.kind == _K_NUMBERS:
+            value = _numbers_to_plain(f, value)
         elif f.kind == _K_FLOAT:
             value = float(value)
-        out[f.name] = value
+        elif isinstance(value, StrEnum):
+            value = value.value
+        out[f.wire] = value
     return out
+
+
+def _numbers_to_plain(f: _Field, value: Any) -> list[Any]:
+    def one(seq: Any) -> list[float | None]:
+        return [None if v is None else float(v) for v in seq]
+
+    assert f.numbers is not None
+    return [one(p) for p in value] if f.numbers.nested else one(value)
 
 
 def encode(msg: Any) -> bytes:
@@ -359,7 +540,11 @@ def to_dict(msg: Any) -> dict[str, Any]:
             value = _jsonable(np.asarray(value).tolist())
         elif f.kind == _K_LIST:
             value = [to_dict(item) for item in value]
-        out[f.name] = value
+        elif f.kind == _K_MSG and value is not None:
+            value = to_dict(value)
+        elif f.kind == _K_NUMBERS and value is not None:
+            value = _numbers_to_plain(f, value)
+        out[f.wire] = value
     return out
 
 
@@ -409,8 +594,8 @@ def _from_plain(cls: type, obj: Any, where: str) -> Any:
         raise MessageError(f"{where}: expected a map, got {_type_name(obj)}")
     kwargs: dict[str, Any] = {}
     for f in _fields_of(cls):
-        fw = f"{where}.{f.name}"
-        value = obj.get(f.name)
+        fw = f"{where}.{f.wire}"
+        value = obj.get(f.wire)
         if value is None:
             if f.required:
                 raise MessageError(f"{fw}: missing")
@@ -435,6 +620,10 @@ def _from_plain(cls: type, obj: Any, where: str) -> Any:
                 raise MessageError(f"{fw}: expected one of {sorted(f.choices)}, got {value!r}")
         elif kind == _K_ARRAY:
             value = _check_array(fw, f.array, value)
+        elif kind == _K_MSG:
+            value = _from_plain(f.item_type, value, fw)
+        elif kind == _K_NUMBERS:
+            value = _check_numbers(fw, f, value)
         else:
             if not isinstance(value, list):
                 raise MessageError(f"{fw}: expected array of {f.item_type.__name__}, "
@@ -443,6 +632,36 @@ def _from_plain(cls: type, obj: Any, where: str) -> Any:
         kwargs[f.name] = value
     return cls(**kwargs)
 
+
+def _check_numbers(where: str, f: _Field, value: Any) -> Any:
+    spec = f.numbers
+    assert spec is not None
+
+    def one(w: str, seq: Any) -> tuple[float | None, ...]:
+        if not isinstance(seq, list) or len(seq) not in spec.lengths:
+            want = " or ".join(str(n) for n in spec.lengths)
+            raise MessageError(f"{w}: expected a list of {want} numbers, got {_type_name(seq)}"
+                               + (f" of {len(seq)}" if isinstance(seq, list) else ""))
+        out: list[float | None] = []
+        for i, v in enumerate(seq):
+            if v is None and i in spec.nullable:
+                out.append(None)
+            elif type(v) in (int, float):
+                fv = float(v)
+                if not math.isfinite(fv):
+                    raise MessageError(f"{w}[{i}]: {v} is not valid (must be finite)")
+                out.append(fv)
+            else:
+                raise MessageError(f"{w}[{i}]: expected a number, got {_type_name(v)}")
+        return tuple(out)
+
+    if not spec.nested:
+        return one(where, value)
+    if not isinstance(value, list):
+        raise MessageError(f"{where}: expected a list of points, got {_type_name(value)}")
+    if len(value) > spec.max_items:
+        raise MessageError(f"{where}: {len(value)} entries exceed the limit of {spec.max_items}")
+    return [one(f"{where}[{i}]", p) for i, p in enumerate(value)]
 
 
 # --------------------------------------------------------------------------------------------
@@ -485,7 +704,9 @@ def _compile_fast(cls: type) -> tuple[Any, Any]:
     enc = ["def fast_encode(msg):", "    out = {}"]
     for i, f in enumerate(fields):
         v = f"v{i}"
-        dec.append(f"    {v} = g({f.name!r})")
+        if f.kind in (_K_LIST, _K_MSG, _K_NUMBERS):
+            return _compile_generic(cls)
+        dec.append(f"    {v} = g({f.wire!r})")
         enc.append(f"    x = msg.{f.name}")
         if f.optional or not f.required:
             dec.append(f"    if {v} is None:")
@@ -500,14 +721,15 @@ def _compile_fast(cls: type) -> tuple[Any, Any]:
             enc.append("    if x is None: return None")
         if f.kind == _K_FLOAT:
             dec.append(f"{ind}if type({v}) is not float or {v} - {v} != 0.0: return _SLOW")
-            enc.append(f"{eind}out[{f.name!r}] = float(x)")
+            enc.append(f"{eind}out[{f.wire!r}] = float(x)")
         elif f.kind in (_K_INT, _K_STR):
             t = "int" if f.kind == _K_INT else "str"
             dec.append(f"{ind}if type({v}) is not {t}: return _SLOW")
             if f.choices is not None:
                 env[f"C{i}"] = f.choices
                 dec.append(f"{ind}if {v} not in C{i}: return _SLOW")
-            enc.append(f"{eind}out[{f.name!r}] = x")
+            # a vocabulary field may hold a StrEnum member: it travels as its plain value
+            enc.append(f"{eind}out[{f.wire!r}] = " + ("str(x)" if f.choices else "x"))
         elif f.kind == _K_LIST:
             return _compile_generic(cls)
         else:
@@ -540,7 +762,7 @@ def _compile_fast(cls: type) -> tuple[Any, Any]:
                 dec.append(f"{ind}if not {check}({v}): return _SLOW")
             enc += [f"{eind}if type(x) is not ndarray or x.dtype != DT{i} "
                     f"or not x.flags.c_contiguous: return None",
-                    f"{eind}out[{f.name!r}] = {{'dtype': {spec.dtype!r}, 'shape': list(x.shape), "
+                    f"{eind}out[{f.wire!r}] = {{'dtype': {spec.dtype!r}, 'shape': list(x.shape), "
                     f"'data': x.tobytes()}}"]
     dec.append("    return cls(" + ", ".join(f"v{i}" for i in range(len(fields))) + ")")
     enc.append("    return out")

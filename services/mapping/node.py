@@ -42,10 +42,6 @@ from services.planner.search import distance_transform
 PoseTuple = tuple[float, float, float]
 
 
-def correction_key(ns: str) -> str:
-    return f"{ns}/mapping/correction"
-
-
 def interpolate_pose(stamps: list[float], poses: list[PoseTuple], stamp: float,
                      max_gap_s: float) -> PoseTuple | None:
     """The pose at `stamp` from time-sorted samples: linear between the two around it (angle
@@ -97,7 +93,7 @@ class MappingNode:
         distance_transform(np.zeros((4, 4), bool))  # load the compiled EDT before going alive
         self.mapper = Mapper(cfg)
         self.map_pub = svc.publisher(keys.map, reliable=True)
-        self.correction_pub = svc.publisher(correction_key(svc.ns))
+        self.correction_pub = svc.publisher(svc.keys.mapping_correction)
         # shared with the worker, under svc.lock
         self.stamps: deque[float] = deque()
         self.poses: deque[PoseTuple] = deque()

@@ -35,12 +35,25 @@ def sample_messages() -> list:
         m.LandmarkObservations(stamp=6.5, observations=[]),
         m.LandmarkMap(stamp=0.0, landmarks=[m.Landmark(id=1, x=1.0, y=2.0)]),
         m.Collision(stamp=7.0, x=0.5, y=0.5),
+        m.Collision(stamp=7.5, x=0.5, y=0.5, with_="ped-1", robot_speed=0.12),
+        m.Actors(stamp=7.0, actors=[m.Actor(id="ped-1", x=1.0, y=-1.0, theta=0.5, radius=0.25,
+                                            vx=0.8, vy=-0.1)]),
+        m.WheelState(stamp=7.0, left=m.WheelSample(setpoint=6.6, measured=6.5, effort=0.4),
+                     right=m.WheelSample(setpoint=-6.6, measured=-6.4, effort=-0.4)),
         m.OccupancyGrid(stamp=0.0, resolution=0.05, origin_x=-10.0, origin_y=-10.0, width=40,
                         height=30, data=grid),
         m.Goal(x=1.5, y=-0.5),
         m.Goal(x=1.5, y=-0.5, theta=0.0, id="g1", planner="dijkstra", heuristic="euclidean"),
+        m.Goal(x=1.5, y=-0.5, id="g3", via=[(0.5, 0.5), (1.0, 0.0, 1.57)], planner="jps"),
         m.Cancel(),
         m.Cancel(id="g1"),
+        m.PlanRequest(goal_id="g1", goal=(1.0, 2.0, None), planner="astar", heuristic="diagonal"),
+        m.PlanRequest(goal_id="g1", goal=(1.0, 2.0, 0.5), planner="dijkstra",
+                      heuristic="manhattan", start=(0.0, 0.0, -3.0)),
+        m.PlanFailure(goal_id="g1", state="no_path", reason="the goal is walled off"),
+        m.FollowState(stamp=8.5, goal_id="g1", state="blocked", reason="obstacle ahead",
+                      distance_remaining=1.2),
+        m.Behavior(goal_id="g1", kind="spin", amount=1.57),
         m.Path(stamp=8.0, goal_id="g1", poses=RNG.normal(size=(5, 2)), planner="astar",
                heuristic="diagonal", expanded=120, plan_ms=1.5, length=3.2, cost=64.0),
         m.Path(stamp=8.0, goal_id="g2", poses=np.zeros((0, 2)), planner="astar",
@@ -48,6 +61,8 @@ def sample_messages() -> list:
                goal_theta=1.0),
         m.NavStatus(stamp=9.0, goal_id="g1", state="following", reason="",
                     distance_remaining=2.5),
+        m.NavStatus(stamp=9.0, goal_id="g1", state=m.NavState.RECOVERING, reason="spin",
+                    distance_remaining=2.5, waypoint=1),
     ]
 
 
@@ -61,7 +76,12 @@ def assert_same(a, b) -> None:
         elif isinstance(va, list):
             assert len(va) == len(vb)
             for x, y in zip(va, vb):
-                assert_same(x, y)
+                if dataclasses.is_dataclass(x):
+                    assert_same(x, y)
+                else:
+                    assert tuple(x) == tuple(y)
+        elif dataclasses.is_dataclass(va):
+            assert_same(va, vb)
         else:
             assert va == vb, f.name
 
@@ -74,7 +94,42 @@ def test_every_message_round_trips(msg):
 def test_every_message_type_is_covered_and_has_a_key():
     covered = {type(x) for x in sample_messages()}
     assert covered >= set(m.MESSAGE_TYPES)
-    assert set(Keys("tb3").message_types().values()) == set(m.MESSAGE_TYPES)
+    # PlanRequest and PlanFailure travel as the query and reply of <ns>/planner/plan, not as puts.
+    query_messages = {m.PlanRequest, m.PlanFailure}
+    assert set(Keys("tb3").message_types().values()) == set(m.MESSAGE_TYPES) - query_messages
+
+
+def test_collision_with_travels_as_with():
+    raw = msgpack.unpackb(m.encode(m.Collision(stamp=1.0, x=0.0, y=0.0, with_="ped-2",
+                                               robot_speed=0.2)))
+    assert raw["with"] == "ped-2" and "with_" not in raw
+
+
+@pytest.mark.parametrize("payload, problem", [
+    (b'{"x": 1, "y": 2, "via": [[1]]}', "Goal.via[0]: expected a list of 2 or 3 numbers"),
+    (b'{"x": 1, "y": 2, "via": [[1, "a"]]}', "Goal.via[0][1]: expected a number"),
+    (b'{"x": 1, "y": 2, "via": [[1, true]]}', "Goal.via[0][1]: expected a number"),
+    (b'{"x": 1, "y": 2, "via": 3}', "Goal.via: expected a list of points"),
+])
+def test_bad_waypoints_name_the_entry(payload, problem):
+    with pytest.raises(m.MessageError, match=problem.replace("[", r"\[").replace("]", r"\]")):
+        m.decode(m.Goal, payload)
+
+
+def test_plan_request_goal_heading_may_be_null_but_start_may_not():
+    ok = msgpack.packb({"goal_id": "g", "goal": [1.0, 2.0, None], "planner": "astar",
+                        "heuristic": "diagonal"})
+    assert m.decode(m.PlanRequest, ok).goal == (1.0, 2.0, None)
+    bad = msgpack.packb({"goal_id": "g", "goal": [1.0, 2.0, 0.0], "planner": "astar",
+                         "heuristic": "diagonal", "start": [0.0, None, 0.0]})
+    with pytest.raises(m.MessageError, match="PlanRequest.start"):
+        m.decode(m.PlanRequest, bad)
+
+
+def test_nav_states_are_one_enum():
+    assert set(m.NAV_STATES) == {s.value for s in m.NavState}
+    assert {s for s in m.NavState if s.terminal} == set(m.TERMINAL_STATES)
+    assert m.NavState.CANCELED.terminal and not m.NavState.RECOVERING.terminal
 
 
 def test_arrays_travel_as_dtype_shape_data_maps():
@@ -149,8 +204,9 @@ BAD = [
      msgpack.packb({"stamp": 1.0, "observations": [{"id": 1, "range": 1.0, "bearing": 0.0},
                                                    {"id": "two", "range": 1.0, "bearing": 0.0}]}),
      "LandmarkObservations.observations[1].id: expected int, got str"),
-    ("unknown planner", m.Goal, msgpack.packb({"x": 1.0, "y": 2.0, "planner": "rrt"}),
-     "Goal.planner: expected one of ['astar', 'dijkstra'], got 'rrt'"),
+    # (an unknown planner name decodes: the planner server's registry rejects it)
+    ("unknown heuristic", m.Goal, msgpack.packb({"x": 1.0, "y": 2.0, "heuristic": "l3"}),
+     "Goal.heuristic: expected one of ['diagonal', 'euclidean', 'manhattan'], got 'l3'"),
     ("unknown state", m.NavStatus, msgpack.packb({"stamp": 1.0, "goal_id": "g", "state": "lost"}),
      "NavStatus.state: expected one of"),
     ("bad JSON goal", m.Goal, b'{"x": 1.0, "y":', "Goal: payload is not valid JSON"),
