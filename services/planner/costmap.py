@@ -1,0 +1,314 @@
+"""A layered costmap: static + obstacle + inflation, updated incrementally per lidar scan.
+
+Pure: numpy and numba kernels; no Zenoh, no threads, no clock. The planner node feeds it
+(`Costmap.on_scan(scan, pose)`), publishes `Costmap.grid()` on ``<ns>/costmap``, and hands
+`passable()` / `costs()` / `clearance_m` to the search. The layering follows Nav2's
+``nav2_costmap_2d`` (Lu, Hershberger & Smart, "Layered costmaps for context-sensitive
+navigation", IROS 2014):
+
+1. **Static layer.** The map's cells: lethal where value >= 50; unknown where -1.
+2. **Obstacle layer.** Lidar returns marked lethal, in the map frame at the scan's pose. Every
+   beam first *clears* the cells it crossed (Bresenham's line from the robot's cell to the
+   return's cell, the return's own cell excluded; a no-return beam clears to
+   ``raytrace_max_range_m``), then every return within ``obstacle_max_range_m`` is *marked*:
+   so a person who walked away stops blocking once a beam passes where they stood.
+   `clear()` empties the layer (the navigator's "clear costmap" recovery).
+3. **Inflation layer.** With d(v) the distance from cell v's centre to the nearest lethal cell
+   centre (static or obstacle), clipped at ``inflation_radius_m``, the cost is Nav2's::
+
+       cost(v) = 100                                          d = 0        (lethal)
+                 99                                           0 < d <= r_i (inscribed)
+                 round(98 exp(-s (d - r_i)))                  r_i < d <= r_inf
+                 0                                            d > r_inf
+
+   with r_i = ``inscribed_radius_m`` (robot radius + safety margin: the configuration space,
+   the same radius the planner inflates by), r_inf = ``inflation_radius_m`` and
+   s = ``cost_scaling_per_m``. Unknown static cells not marked by the obstacle layer stay -1.
+
+**Incremental update.** d(v) is exact when it is at most r_inf, and it depends only on the
+lethal cells within r_inf of v. When a scan flips cells of the combined lethal mask inside the
+window W (their bounding box), only the cells within r_inf of W can change: the update runs the
+exact Euclidean distance transform (Felzenszwalb & Huttenlocher 2012, the planner's kernel) on
+W grown by 2 r_inf and writes back W grown by r_inf. A scan that changes nothing costs the ray
+tracing only. The window is bounded by the lidar's reach (2 x 3.5 m + 4 r_inf across), not by
+the map: bench/bench_costmap.py measures it on 400 x 400 and 2000 x 2000 maps.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from common.config import require
+from common.grid import OCCUPIED_THRESHOLD, make_grid
+from common.messages import LaserScan, OccupancyGrid
+from services.planner.search import distance_transform
+
+LETHAL = 100
+INSCRIBED = 99
+UNKNOWN = -1
+
+Window = tuple[int, int, int, int]
+"""(row0, col0, row1, col1), half-open: the cells of the cost grid that changed."""
+
+
+@dataclass(frozen=True)
+class CostmapConfig:
+    """The layers' parameters; validated once (a profile's ``[planner.costmap]``)."""
+
+    inscribed_radius_m: float = 0.155
+    """Cells within this distance of a lethal cell are not passable (robot radius 0.105 m +
+    safety margin 0.05 m: the planner's ``inflation_radius_m``)."""
+    inflation_radius_m: float = 0.5
+    """Reach of the decaying cost around lethal cells."""
+    cost_scaling_per_m: float = 5.0
+    """Decay rate s of the cost beyond the inscribed radius: 98 exp(-s (d - r_i))."""
+    obstacle_max_range_m: float = 3.5
+    """Returns farther than this are not marked (the LDS-01's range_max)."""
+    raytrace_max_range_m: float = 3.5
+    """Beams clear free space up to this far (no-return beams: this far exactly)."""
+    unknown_is_free: bool = False
+    """Whether unknown static cells are passable (the planner's ``unknown_is_free``)."""
+
+    def __post_init__(self) -> None:
+        require(self.inscribed_radius_m >= 0.0, "costmap.inscribed_radius_m",
+                f"must be >= 0, got {self.inscribed_radius_m}")
+        require(self.inflation_radius_m >= self.inscribed_radius_m,
+                "costmap.inflation_radius_m",
+                f"must be >= inscribed_radius_m ({self.inscribed_radius_m}), got "
+                f"{self.inflation_radius_m}")
+        require(self.cost_scaling_per_m > 0.0, "costmap.cost_scaling_per_m",
+                f"must be > 0, got {self.cost_scaling_per_m}")
+        require(self.obstacle_max_range_m > 0.0, "costmap.obstacle_max_range_m",
+                f"must be > 0, got {self.obstacle_max_range_m}")
+        require(self.raytrace_max_range_m > 0.0, "costmap.raytrace_max_range_m",
+                f"must be > 0, got {self.raytrace_max_range_m}")
+
+
+# --------------------------------------------------------------------------------------------
+# Kernels
+# --------------------------------------------------------------------------------------------
+
+@njit(cache=True, nogil=True)
+def _touch(bbox, r, c):
+    if r < bbox[0]:
+        bbox[0] = r
+    if c < bbox[1]:
+        bbox[1] = c
+    if r + 1 > bbox[2]:
+        bbox[2] = r + 1
+    if c + 1 > bbox[3]:
+        bbox[3] = c + 1
+
+
+@njit(cache=True, nogil=True)
+def _walk(obstacle, static_lethal, r, c, r1, c1, final, bbox):
+    """Bresenham's line (all octants) from cell (r, c) to (r1, c1), the end cell excluded.
+
+    First pass (``final`` False): obstacle cells on it become 2, "cleared by this scan".
+    Final pass: the 2s left (not re-marked by a return) become 0; returns how many of them
+    flipped the combined lethal mask (static cells never count) and grows ``bbox``."""
+    h, w = obstacle.shape
+    dr, dc = abs(r1 - r), abs(c1 - c)
+    sr = 1 if r1 > r else -1
+    sc = 1 if c1 > c else -1
+    err = dc - dr
+    changed = 0
+    while r != r1 or c != c1:
+        if 0 <= r < h and 0 <= c < w:
+            v = obstacle[r, c]
+            if not final and v == 1:
+                obstacle[r, c] = 2
+            elif final and v == 2:
+                obstacle[r, c] = 0
+                if static_lethal[r, c] == 0:
+                    changed += 1
+                    _touch(bbox, r, c)
+        e2 = 2 * err
+        if e2 > -dr:
+            err -= dr
+            c += sc
+        if e2 < dc:
+            err += dc
+            r += sr
+    return changed
+
+
+@njit(cache=True, nogil=True)
+def trace_scan(obstacle, static_lethal, r0, c0, end_r, end_c, mark, bbox):
+    """Clear along every beam, then mark its return; returns how many lethal cells flipped.
+
+    ``obstacle`` (uint8 [h, w], 0 or 1) is updated in place; ``(r0, c0)`` is the robot's cell;
+    ``end_r/end_c`` the cell each beam ends in; ``mark[i]`` whether beam i ended on a return.
+    A cell is cleared when a beam crosses it (its end cell excluded) and no return of the same
+    scan lands in it: neighbouring beams cross a return's cell near their ends (1 degree apart
+    is 1.7 cm at 1 m, cells are 5 cm), so clearing is provisional until marking is done.
+    ``bbox`` [r0, c0, r1, c1] grows to the cells whose combined lethal value (static or
+    obstacle) changed. Cells off the grid are skipped.
+    """
+    h, w = obstacle.shape
+    changed = 0
+    n = end_r.shape[0]
+    for i in range(n):
+        _walk(obstacle, static_lethal, r0, c0, end_r[i], end_c[i], False, bbox)
+    for i in range(n):
+        if mark[i]:
+            r, c = end_r[i], end_c[i]
+            if 0 <= r < h and 0 <= c < w:
+                v = obstacle[r, c]
+                obstacle[r, c] = 1
+                if v == 0 and static_lethal[r, c] == 0:
+                    changed += 1
+                    _touch(bbox, r, c)
+    for i in range(n):
+        changed += _walk(obstacle, static_lethal, r0, c0, end_r[i], end_c[i], True, bbox)
+    return changed
+
+
+def _costs_from_distance(d_cells: np.ndarray, res: float, cfg: CostmapConfig) -> np.ndarray:
+    """The inflation cost (module docstring) of distances in cells; int8."""
+    d_m = d_cells * res
+    decay = np.rint(98.0 * np.exp(-cfg.cost_scaling_per_m * (d_m - cfg.inscribed_radius_m)))
+    out = np.where(d_m <= cfg.inflation_radius_m, decay, 0.0)
+    out = np.where(d_m <= cfg.inscribed_radius_m, INSCRIBED, out)
+    out = np.where(d_cells == 0.0, LETHAL, out)
+    return out.astype(np.int8)
+
+
+# --------------------------------------------------------------------------------------------
+# The costmap
+# --------------------------------------------------------------------------------------------
+
+class Costmap:
+    """Static + obstacle + inflation layers over one static map; see the module docstring.
+
+    Views for the search (valid until the next update; do not write to them):
+    `costs()` the published cost grid (int8), `passable()` where the robot's centre may stand,
+    `clearance_m` the distance to the nearest lethal cell, clipped at ``inflation_radius_m``.
+    """
+
+    def __init__(self, static: OccupancyGrid, config: CostmapConfig | None = None) -> None:
+        self.config = cfg = config or CostmapConfig()
+        self.static = static
+        self.resolution = res = static.resolution
+        data = np.asarray(static.data)
+        self.height, self.width = data.shape
+        self.static_lethal = (data >= OCCUPIED_THRESHOLD).astype(np.uint8)
+        self.unknown = data < 0
+        self.obstacle = np.zeros(data.shape, np.uint8)
+        self.reach_cells = int(math.ceil(cfg.inflation_radius_m / res)) + 1
+        """How far (cells) a lethal cell's cost reaches: the incremental window's margin."""
+        self._cap_cells = cfg.inflation_radius_m / res + 1.0
+        self._clearance = np.empty(data.shape, np.float64)
+        self._cost = np.empty(data.shape, np.int8)
+        self._passable = np.empty(data.shape, bool)
+        self.last_window: Window | None = None
+        self._rebuild((0, 0, self.height, self.width))
+
+    # -- views -----------------------------------------------------------------------------
+
+    def costs(self) -> np.ndarray:
+        """[h, w] int8: 0 free .. 99 inscribed, 100 lethal, -1 unknown."""
+        return self._cost
+
+    def passable(self) -> np.ndarray:
+        """[h, w] bool: cost below inscribed, and known (unless ``unknown_is_free``)."""
+        return self._passable
+
+    @property
+    def clearance_m(self) -> np.ndarray:
+        """[h, w] m to the nearest lethal cell centre, clipped just above inflation_radius_m."""
+        return self._clearance * self.resolution
+
+    def lethal(self) -> np.ndarray:
+        """[h, w] bool: static or obstacle lethal."""
+        return (self.static_lethal | self.obstacle).astype(bool)
+
+    def grid(self, stamp: float = 0.0) -> OccupancyGrid:
+        """The cost grid as an OccupancyGrid (a copy) for ``<ns>/costmap``."""
+        s = self.static
+        return make_grid(self._cost.copy(), s.resolution, s.origin_x, s.origin_y, stamp)
+
+    # -- updates ---------------------------------------------------------------------------
+
+    def on_scan(self, scan: LaserScan, pose: tuple[float, float, float]) -> Window | None:
+        """Mark and clear with one scan taken at `pose` (map frame x, y, theta); returns the
+        window of the cost grid that changed (None: nothing did)."""
+        x, y, theta = float(pose[0]), float(pose[1]), float(pose[2])
+        ranges = np.asarray(scan.ranges, dtype=np.float64)
+        n = len(ranges)
+        angles = theta + scan.angle_min + scan.angle_increment * np.arange(n)
+        cfg = self.config
+        finite = np.isfinite(ranges) & (ranges >= scan.range_min)
+        hit = finite & (ranges <= min(scan.range_max, cfg.obstacle_max_range_m))
+        reach = np.where(finite, np.minimum(ranges, cfg.raytrace_max_range_m),
+                         cfg.raytrace_max_range_m)
+        # a beam longer than the raytrace range clears only that far and marks nothing
+        hit &= ranges <= cfg.raytrace_max_range_m
+        return self.update(x, y, x + reach * np.cos(angles), y + reach * np.sin(angles), hit)
+
+    def update(self, x: float, y: float, end_x: np.ndarray, end_y: np.ndarray,
+               mark: np.ndarray) -> Window | None:
+        """Clear from (x, y) to each end point, mark the ends where `mark`; the changed window."""
+        s, res = self.static, self.resolution
+        c0 = math.floor((x - s.origin_x) / res)
+        r0 = math.floor((y - s.origin_y) / res)
+        end_c = np.floor((np.asarray(end_x) - s.origin_x) / res).astype(np.int64)
+        end_r = np.floor((np.asarray(end_y) - s.origin_y) / res).astype(np.int64)
+        bbox = np.array([self.height, self.width, 0, 0], np.int64)
+        changed = trace_scan(self.obstacle, self.static_lethal, r0, c0, end_r, end_c,
+                             np.asarray(mark, dtype=np.bool_), bbox)
+        if changed == 0:
+            self.last_window = None
+            return None
+        m = self.reach_cells
+        window = (max(0, int(bbox[0]) - m), max(0, int(bbox[1]) - m),
+                  min(self.height, int(bbox[2]) + m), min(self.width, int(bbox[3]) + m))
+        self._rebuild(window)
+        self.last_window = window
+        return window
+
+    def clear(self) -> Window | None:
+        """Empty the obstacle layer; the changed window (None when it was empty)."""
+        rows, cols = np.nonzero(self.obstacle & (1 - self.static_lethal))
+        self.obstacle[:] = 0
+        if len(rows) == 0:
+            return None
+        m = self.reach_cells
+        window = (max(0, int(rows.min()) - m), max(0, int(cols.min()) - m),
+                  min(self.height, int(rows.max()) + 1 + m),
+                  min(self.width, int(cols.max()) + 1 + m))
+        self._rebuild(window)
+        self.last_window = window
+        return window
+
+    def _rebuild(self, window: Window) -> None:
+        """Recompute distances, costs and passability inside `window` (module docstring)."""
+        r0, c0, r1, c1 = window
+        m = self.reach_cells
+        a0, b0 = max(0, r0 - m), max(0, c0 - m)
+        a1, b1 = min(self.height, r1 + m), min(self.width, c1 + m)
+        lethal = (self.static_lethal[a0:a1, b0:b1] | self.obstacle[a0:a1, b0:b1]).astype(bool)
+        d = distance_transform(lethal)[r0 - a0:r1 - a0, c0 - b0:c1 - b0]
+        d = np.minimum(d, self._cap_cells)
+        self._clearance[r0:r1, c0:c1] = d
+        cost = _costs_from_distance(d, self.resolution, self.config)
+        unknown = self.unknown[r0:r1, c0:c1] & (cost < LETHAL)
+        cost[unknown] = UNKNOWN
+        self._cost[r0:r1, c0:c1] = cost
+        ok = (cost >= 0) & (cost < INSCRIBED)
+        if self.config.unknown_is_free:
+            ok |= unknown & (d * self.resolution > self.config.inscribed_radius_m)
+        self._passable[r0:r1, c0:c1] = ok
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the kernels on a tiny grid."""
+    data = np.zeros((20, 20), np.int8)
+    data[0, :] = 100
+    cm = Costmap(make_grid(data, 0.05, 0.0, 0.0))
+    cm.update(0.5, 0.5, np.array([0.9, 0.1]), np.array([0.5, 0.9]), np.array([True, False]))
+    cm.clear()
