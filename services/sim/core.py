@@ -25,6 +25,7 @@ import pymunk
 
 from common.geometry import wrap_angle
 from common.messages import OccupancyGrid
+from services.sim.actors import CAT_ACTOR, ActorBodies, ActorCaster, ActorState, Crowd
 from services.sim.config import SimConfig
 from services.sim.drive import DiffDrive, EncoderOdometry
 from services.sim.sensors import (CAT_OBSTACLE, CAT_ROBOT, Caster, Lidar, LandmarkSensor,
@@ -38,7 +39,7 @@ before every step and pymunk moves the body before it solves contacts, so each s
 sinks v dt (1.1 mm at full speed) into a wall it pushes against; pymunk's default (about 3 %
 per step at 200 Hz) would settle at 35 mm deep, half per step settles at about 2 mm."""
 SOLVER_ITERATIONS = 20
-_TYPE_OBSTACLE, _TYPE_ROBOT = 1, 2
+_TYPE_OBSTACLE, _TYPE_ROBOT, _TYPE_ACTOR = 1, 2, 3
 NUMPY_CASTER_MAX_EDGES = 300
 """Above this many edges (+ circles) the per-beam pymunk cast is faster (bench/bench_sim.py)."""
 
@@ -52,6 +53,10 @@ class CollisionEvent:
     stamp: float
     x: float
     y: float
+    with_: str = "map"
+    """What was hit: "map" (any static obstacle, mapped or not) or an actor's id."""
+    robot_speed_mps: float = 0.0
+    """The robot's speed as driven into the step of the contact."""
 
 
 @dataclass(frozen=True)
@@ -83,9 +88,9 @@ class SimCore:
         space.collision_bias = (1.0 - OVERLAP_CORRECTION_PER_STEP) ** cfg.physics_rate_hz
         obstacle_filter = pymunk.ShapeFilter(categories=CAT_OBSTACLE)
         statics: list[pymunk.Shape] = []
-        for poly in world.polygons:
+        for poly in world.polygons + world.unmapped_polygons:
             statics.append(pymunk.Poly(space.static_body, poly.points.tolist()))
-        for c in world.circles:
+        for c in world.circles + world.unmapped_circles:
             statics.append(pymunk.Circle(space.static_body, c.radius_m, offset=(c.x, c.y)))
         for s in statics:
             s.filter = obstacle_filter
@@ -99,7 +104,7 @@ class SimCore:
         self.body.position = (self.spawn[0], self.spawn[1])
         self.body.angle = self.spawn[2]
         self.robot_shape = pymunk.Circle(self.body, r.radius_m)
-        self.robot_shape.filter = pymunk.ShapeFilter(categories=CAT_ROBOT, mask=CAT_OBSTACLE)
+        self.robot_shape.filter = pymunk.ShapeFilter(categories=CAT_ROBOT, mask=CAT_OBSTACLE | CAT_ACTOR)
         self.robot_shape.collision_type = _TYPE_ROBOT
         self.robot_shape.friction = 0.0
         self.robot_shape.elasticity = 0.0
@@ -113,6 +118,12 @@ class SimCore:
         self._last_contact_s = -math.inf
         space.on_collision(_TYPE_ROBOT, _TYPE_OBSTACLE, begin=self._on_begin,
                            separate=self._on_separate)
+        self.crowd = Crowd(world.actors)
+        self.actor_bodies = ActorBodies(space, self.crowd, _TYPE_ACTOR)
+        self._actor_contacts: dict[str, int] = {}
+        self._actor_last_contact_s: dict[str, float] = {}
+        space.on_collision(_TYPE_ROBOT, _TYPE_ACTOR, begin=self._on_actor_begin,
+                           separate=self._on_actor_separate)
 
         self.drive = DiffDrive(r)
         self.odom = EncoderOdometry(r, cfg.odom, rng_odom)
@@ -128,9 +139,11 @@ class SimCore:
         if choice == "auto":
             edges = sum(len(p.points) for p in self.world.polygons) + len(self.world.circles)
             choice = "numpy" if edges <= NUMPY_CASTER_MAX_EDGES else "pymunk"
+        caster: Caster = self.pymunk_caster
         if choice == "numpy":
-            return NumpyCaster(self.world.polygons, self.world.circles)
-        return self.pymunk_caster
+            w = self.world
+            caster = NumpyCaster(w.polygons + w.unmapped_polygons, w.circles + w.unmapped_circles)
+        return ActorCaster(caster, self.crowd) if len(self.crowd) else caster
 
     # -- contacts ------------------------------------------------------------------------------
 
@@ -139,6 +152,35 @@ class SimCore:
 
     def _on_separate(self, _arbiter: pymunk.Arbiter, _space: pymunk.Space, _data: object) -> None:
         self._contacts = max(0, self._contacts - 1)
+
+    def _on_actor_begin(self, arbiter: pymunk.Arbiter, _space: pymunk.Space, _data: object
+                        ) -> None:
+        aid = self.actor_bodies.actor_of(arbiter)
+        if aid is not None:
+            self._actor_contacts[aid] = self._actor_contacts.get(aid, 0) + 1
+
+    def _on_actor_separate(self, arbiter: pymunk.Arbiter, _space: pymunk.Space, _data: object
+                           ) -> None:
+        aid = self.actor_bodies.actor_of(arbiter)
+        if aid is not None:
+            self._actor_contacts[aid] = max(0, self._actor_contacts.get(aid, 0) - 1)
+
+    def _actor_collision(self, t: float, x: float, y: float, speed_mps: float
+                         ) -> CollisionEvent | None:
+        """A new contact with an actor (rearmed per actor, as the map's)."""
+        event = None
+        for aid, n in self._actor_contacts.items():
+            if n > 0:
+                new = t - self._actor_last_contact_s.get(aid, -math.inf) > \
+                    self.cfg.collision_rearm_s
+                self._actor_last_contact_s[aid] = t
+                if new and event is None:
+                    event = CollisionEvent(t, x, y, aid, speed_mps)
+        return event
+
+    def actors(self) -> list[ActorState]:
+        """The actors' true state now."""
+        return self.crowd.states()
 
     @property
     def in_contact(self) -> bool:
@@ -165,6 +207,9 @@ class SimCore:
         heading = theta0 + state.w_radps * self.dt_s / 2  # midpoint: straight chords of the arc
         body.velocity = (state.v_mps * math.cos(heading), state.v_mps * math.sin(heading))
         body.angular_velocity = state.w_radps
+        speed_mps = math.hypot(*body.velocity)
+        if len(self.crowd):
+            self.actor_bodies.before_step(self.dt_s, (x0, y0), self.cfg.robot.radius_m)
         self.space.step(self.dt_s)
         self.steps += 1
         x1, y1 = body.position
@@ -177,7 +222,9 @@ class SimCore:
             new = t - self._last_contact_s > self.cfg.collision_rearm_s
             self._last_contact_s = t
             if new:
-                return CollisionEvent(t, x1, y1)
+                return CollisionEvent(t, x1, y1, "map", speed_mps)
+        if self._actor_contacts:
+            return self._actor_collision(self.time_s, x1, y1, speed_mps)
         return None
 
     def is_due(self, rate_hz: float) -> bool:

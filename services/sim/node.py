@@ -2,7 +2,8 @@
 
 Listens to ``<ns>/cmd_vel`` (Twist). Publishes ``<ns>/clock`` (100 Hz), ``<ns>/sim/truth`` and
 ``<ns>/odom`` (50 Hz), ``<ns>/scan`` (5 Hz), ``<ns>/landmarks`` (10 Hz), ``<ns>/sim/collision``
-(on each new contact), and the latched ``<ns>/map`` and ``<ns>/landmark_map`` (once at start,
+(on each new contact: what was hit and the robot's speed), ``<ns>/sim/actors`` (10 Hz, for a
+world with actors), and the latched ``<ns>/map`` and ``<ns>/landmark_map`` (once at start,
 and answered by queryables on the same keys). Rates are in sim time: each output falls on a
 whole number of 200 Hz physics steps.
 
@@ -21,6 +22,7 @@ from typing import Any
 
 from common import messages as m
 from common.runtime import Service, ServiceSpec, pose_triple
+from services.sim.actors import ACTORS_RATE_HZ, ActorState
 from services.sim.config import SimConfig
 from services.sim.core import SimCore, SpawnBlocked
 from services.sim.worlds import WorldError, select_world
@@ -70,6 +72,8 @@ class SimNode:
         self.pub_scan = svc.publisher(k.scan)
         self.pub_landmarks = svc.publisher(k.landmarks)
         self.pub_collision = svc.publisher(k.collision)
+        # <ns>/sim/actors only for a world with actors
+        self.pub_actors = svc.publisher(k.actors) if len(world.actors) else None
         # the map is the sim's unless a mapping service owns <ns>/map (publish_map = false)
         self.pub_map = svc.publisher(k.map) if cfg.publish_map else None
         self.pub_landmark_map = svc.publisher(k.landmark_map)
@@ -85,9 +89,11 @@ class SimNode:
         self._pending_cmd: tuple[float, float] | None = None
         svc.subscribe(k.cmd_vel, m.Twist, self._on_cmd)
         x, y, th = self.core.spawn
-        svc.log.info("world %s (%s): %d shapes, %d landmarks, map %dx%d at %.3f m; spawn "
+        svc.log.info("world %s (%s): %d shapes (+%d unmapped, %d actors), %d landmarks, map %dx%d at %.3f m; spawn "
                      "(%.2f, %.2f, %.2f); rtf %.2f, seed %d", world.name, world.source or "-",
-                     len(world.polygons) + len(world.circles), len(world.landmarks), grid.width,
+                     len(world.polygons) + len(world.circles),
+                     len(world.unmapped_polygons) + len(world.unmapped_circles), len(world.actors),
+                     len(world.landmarks), grid.width,
                      grid.height, grid.resolution, x, y, th, cfg.rtf, cfg.seed)
 
     # -- input ---------------------------------------------------------------------------------
@@ -104,7 +110,10 @@ class SimNode:
         t = core.time_s
         if collision is not None:
             self.pub_collision.put(m.Collision(stamp=collision.stamp, x=collision.x,
-                                               y=collision.y))
+                                               y=collision.y, with_=collision.with_,
+                                               robot_speed=collision.robot_speed_mps))
+        if self.pub_actors is not None and core.is_due(ACTORS_RATE_HZ):
+            self.pub_actors.put(actors_message(t, core.actors()))
         if core.is_due(cfg.clock_rate_hz):
             self.pub_clock.put(m.Clock(stamp=t))
         if core.is_due(cfg.truth_rate_hz):
@@ -163,6 +172,12 @@ class SimNode:
                 wait_s = wall0 + (core.time_s + dt - sim0) / rtf - time.monotonic()
                 if wait_s > 0:
                     svc.stopping.wait(max(wait_s, MIN_SLEEP_S))
+
+
+def actors_message(stamp: float, states: list[ActorState]) -> m.Actors:
+    return m.Actors(stamp=stamp, actors=[m.Actor(id=a.id, x=a.x, y=a.y, theta=a.theta,
+                                                 radius=a.radius_m, vx=a.vx, vy=a.vy)
+                                         for a in states])
 
 
 SPEC = ServiceSpec("sim", SimConfig, SimNode, add_arguments=add_arguments, overrides=overrides,

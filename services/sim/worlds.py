@@ -44,6 +44,8 @@ import numpy as np
 from common.grid import OCCUPIED_THRESHOLD, cell_center
 from common.map_io import MapFormatError, load_map_yaml
 from common.messages import OccupancyGrid
+from services.sim.actors import (DEFAULT_YIELD_DISTANCE_M, MODES, RADIUS_RANGE_M,
+                                 SPEED_RANGE_MPS, ActorSpec)
 from services.sim.shapes import (Circle, GeometryError, Polygon, box, dilate,
                                  empty_grid, grid_boxes, make_polygon, rasterise, wall_segment)
 
@@ -92,6 +94,12 @@ class World:
     source: str = ""
     map_box_count: int = 0
     """How many of the leading polygons are the base map's occupied cells merged into boxes."""
+    unmapped_polygons: tuple[Polygon, ...] = ()
+    """Static obstacles the published map does not show (``[[unmapped]]``); physics and lidar
+    see them."""
+    unmapped_circles: tuple[Circle, ...] = ()
+    actors: tuple[ActorSpec, ...] = ()
+    """Moving discs (``[[actors]]``, services/sim/actors.py)."""
 
     def bounds(self) -> tuple[float, float, float, float]:
         """(xmin, ymin, xmax, ymax) over every shape."""
@@ -264,9 +272,14 @@ def _list_of_tables(data: dict[str, Any], key: str, where: str) -> list[dict[str
 
 def parse_world(data: dict[str, Any], source: str, base_dir: Path) -> World:
     """Build a World from a parsed TOML table (see the module docstring)."""
+    return add_unmapped_and_actors(_parse_static(data, source, base_dir), data, source)
+
+
+def _parse_static(data: dict[str, Any], source: str, base_dir: Path) -> World:
+    """The world's mapped geometry, landmarks, spawn and grid."""
     where = source
     _take(data, {"name", "description", "spawn", "map", "grid", "walls", "boxes", "circles",
-                 "polygons", "landmarks"}, where)
+                 "polygons", "landmarks", "unmapped", "actors"}, where)
     name = data.get("name", Path(source).stem)
     if not isinstance(name, str):
         raise WorldError(f"{where}: name must be a string")
@@ -389,3 +402,140 @@ def resolve_spawn(world: str | None, map_yaml: str | None,
             raise WorldError(f"spawn must be three finite numbers x, y, theta; got {spawn!r}")
         return float(spawn[0]), float(spawn[1]), float(spawn[2])
     return select_world(world, map_yaml).spawn
+
+
+# --------------------------------------------------------------------------------------------
+# What the map does not show: [[unmapped]] obstacles and [[actors]]
+# --------------------------------------------------------------------------------------------
+
+UNMAPPED_SHAPES = ("box", "cylinder")
+SPAWN_KEEP_OUT_M = 0.105
+"""An unmapped obstacle or an actor's start may not come closer to the spawn than this (the
+robot's radius): the robot would start inside it."""
+
+
+def _in_grid(grid: OccupancyGrid, x: float, y: float) -> bool:
+    return (grid.origin_x <= x < grid.origin_x + grid.width * grid.resolution
+            and grid.origin_y <= y < grid.origin_y + grid.height * grid.resolution)
+
+
+def _extent_text(grid: OccupancyGrid) -> str:
+    x1 = grid.origin_x + grid.width * grid.resolution
+    y1 = grid.origin_y + grid.height * grid.resolution
+    return f"x in [{grid.origin_x:.2f}, {x1:.2f}], y in [{grid.origin_y:.2f}, {y1:.2f}] m"
+
+
+def _parse_unmapped(data: dict[str, Any], where: str, grid: OccupancyGrid, spawn: Pose
+                    ) -> tuple[list[Polygon], list[Circle]]:
+    """``[[unmapped]]``: ``shape = "box"`` (center, size, yaw_rad) or ``"cylinder"`` (center,
+    radius_m); the centre must lie on the map and the shape keep off the spawn."""
+    polygons: list[Polygon] = []
+    circles: list[Circle] = []
+    for i, t in enumerate(_list_of_tables(data, "unmapped", where)):
+        w = f"{where}: unmapped[{i}]"
+        shape = t.get("shape")
+        if shape not in UNMAPPED_SHAPES:
+            raise WorldError(f"{w}.shape: expected one of {', '.join(UNMAPPED_SHAPES)}, "
+                             f"got {shape!r}")
+        cx, cy = _vec(t.get("center"), 2, f"{w}.center")
+        if not _in_grid(grid, cx, cy):
+            raise WorldError(f"{w}.center: ({cx}, {cy}) is off the map ({_extent_text(grid)})")
+        if shape == "box":
+            _take(t, {"shape", "center", "size", "yaw_rad"}, w)
+            sw, sh = _vec(t.get("size"), 2, f"{w}.size")
+            if sw <= 0 or sh <= 0:
+                raise WorldError(f"{w}.size: must be > 0, got {[sw, sh]}")
+            poly = box(cx, cy, sw, sh, _num(t.get("yaw_rad", 0.0), f"{w}.yaw_rad"))
+            reach = math.hypot(sw, sh) / 2
+            polygons.append(poly)
+        else:
+            _take(t, {"shape", "center", "radius_m"}, w)
+            reach = _num(t.get("radius_m"), f"{w}.radius_m", positive=True)
+            circles.append(Circle(cx, cy, reach))
+        if math.hypot(cx - spawn[0], cy - spawn[1]) < reach + SPAWN_KEEP_OUT_M:
+            raise WorldError(f"{w}.center: ({cx}, {cy}) puts the obstacle on the robot's spawn "
+                             f"({spawn[0]:.2f}, {spawn[1]:.2f})")
+    return polygons, circles
+
+
+def _parse_actors(data: dict[str, Any], where: str, grid: OccupancyGrid, spawn: Pose
+                  ) -> list[ActorSpec]:
+    """``[[actors]]`` (services/sim/actors.py): every waypoint on the map with the actor's disc
+    clear of the obstacles (mapped and unmapped), and the legs between them too."""
+    blocked = np.asarray(grid.data) >= OCCUPIED_THRESHOLD
+    res = grid.resolution
+    grown: dict[float, np.ndarray] = {}
+    actors: list[ActorSpec] = []
+    seen: set[str] = set()
+    lo_r, hi_r = RADIUS_RANGE_M
+    lo_v, hi_v = SPEED_RANGE_MPS
+    for i, t in enumerate(_list_of_tables(data, "actors", where)):
+        w = f"{where}: actors[{i}]"
+        _take(t, {"id", "radius_m", "speed_mps", "waypoints", "mode", "yields",
+                  "yield_distance_m", "start_delay_s"}, w)
+        aid = t.get("id", f"actor{i}")
+        if not isinstance(aid, str) or not aid or aid == "map" or aid in seen:
+            raise WorldError(f"{w}.id: must be a unique non-empty string other than 'map', "
+                             f"got {aid!r}")
+        seen.add(aid)
+        radius = _num(t.get("radius_m", 0.25), f"{w}.radius_m")
+        if not lo_r <= radius <= hi_r:
+            raise WorldError(f"{w}.radius_m: must be in [{lo_r}, {hi_r}] m (a pedestrian), "
+                             f"got {radius}")
+        speed = _num(t.get("speed_mps"), f"{w}.speed_mps")
+        if not lo_v <= speed <= hi_v:
+            raise WorldError(f"{w}.speed_mps: must be in [{lo_v}, {hi_v}] m/s (walking), "
+                             f"got {speed}")
+        mode = t.get("mode", "loop")
+        if mode not in MODES:
+            raise WorldError(f"{w}.mode: expected one of {', '.join(MODES)}, got {mode!r}")
+        yields = t.get("yields", False)
+        if not isinstance(yields, bool):
+            raise WorldError(f"{w}.yields: expected true or false, got {yields!r}")
+        yield_m = _num(t.get("yield_distance_m", DEFAULT_YIELD_DISTANCE_M),
+                       f"{w}.yield_distance_m", positive=True)
+        delay = _num(t.get("start_delay_s", 0.0), f"{w}.start_delay_s")
+        if delay < 0:
+            raise WorldError(f"{w}.start_delay_s: must be >= 0, got {delay}")
+        pts = _points(t.get("waypoints"), f"{w}.waypoints", 2)
+        if radius not in grown:
+            # cell centres within the disc (less half a cell: rasterised walls overhang)
+            grown[radius] = dilate(blocked, max(0.0, radius / res - 0.5))
+        near = grown[radius]
+        legs = list(zip(pts, pts[1:] + ([pts[0]] if mode == "loop" else [])))
+        for j, (px, py) in enumerate(pts):
+            if not _in_grid(grid, px, py):
+                raise WorldError(f"{w}.waypoints[{j}]: ({px}, {py}) is off the map "
+                                 f"({_extent_text(grid)})")
+            if near[math.floor((py - grid.origin_y) / res), math.floor((px - grid.origin_x) / res)]:
+                raise WorldError(f"{w}.waypoints[{j}]: ({px}, {py}) puts the actor's disc "
+                                 f"(radius {radius} m) in an obstacle")
+        for j, ((ax, ay), (bx, by)) in enumerate(legs):
+            n = max(2, int(math.ceil(math.hypot(bx - ax, by - ay) / (res / 2))) + 1)
+            xs, ys = np.linspace(ax, bx, n), np.linspace(ay, by, n)
+            cols = np.floor((xs - grid.origin_x) / res).astype(int)
+            rows = np.floor((ys - grid.origin_y) / res).astype(int)
+            bad = np.flatnonzero(near[rows, cols])
+            if len(bad):
+                k = int(bad[0])
+                raise WorldError(f"{w}.waypoints[{j}] -> [{(j + 1) % len(pts)}]: the actor's "
+                                 f"disc (radius {radius} m) would walk through an obstacle at "
+                                 f"({xs[k]:.2f}, {ys[k]:.2f})")
+        x0, y0 = pts[0]
+        if math.hypot(x0 - spawn[0], y0 - spawn[1]) < radius + SPAWN_KEEP_OUT_M:
+            raise WorldError(f"{w}.waypoints[0]: ({x0}, {y0}) starts the actor on the robot's "
+                             f"spawn ({spawn[0]:.2f}, {spawn[1]:.2f})")
+        actors.append(ActorSpec(aid, radius, speed, tuple(pts), mode, yields, yield_m, delay))
+    return actors
+
+
+def add_unmapped_and_actors(world: World, data: dict[str, Any], where: str) -> World:
+    """The world with its ``[[unmapped]]`` obstacles and ``[[actors]]`` (validated)."""
+    if "unmapped" not in data and "actors" not in data:
+        return world
+    grid = world.occupancy_grid()
+    polygons, circles = _parse_unmapped(data, where, grid, world.spawn)
+    with_unmapped = rasterise(grid, polygons, circles)
+    actors = _parse_actors(data, where, with_unmapped, world.spawn)
+    return replace(world, unmapped_polygons=tuple(polygons), unmapped_circles=tuple(circles),
+                   actors=tuple(actors))

@@ -1,0 +1,310 @@
+"""Live obstacles (issue 13): the sim's speed with actors, and navigation among them.
+
+    .venv/bin/python bench/bench_dynamic.py sim [--actors 10] [--seconds 6]
+    .venv/bin/python bench/bench_dynamic.py nav [--runs 20] [--rtf 6] [--scenarios ...]
+
+``sim``: the real-time factor of the sim with N actors walking in the house, against the same
+world with none, measured in the same run: the pure core (physics, lidar, landmarks, odometry,
+flat out, no Zenoh) and the real process (``python -m services.sim --rtf 1000`` over a router,
+a clock-only subscriber; achieved = clock stamps over their arrival time). Target: at least 20x
+real time headless with 10 actors.
+
+``nav``: per scenario (`SCENARIOS`: a world with [[unmapped]] / [[actors]] and a round of
+goals), `--runs` seeded runs through the whole stack (the launcher's headless profile; run i
+uses sim seed i and the goals rotated by i), each run's goals sent one after the other over
+``<ns>/goal`` and followed to their end on ``<ns>/nav/status``. An arena-rosnav style table per
+scenario: success rate, collisions (and at fault: the robot was moving, > 0.02 m/s, toward the
+contact: for an actor, its velocity has a positive component along robot -> actor), time and
+driven path length per goal (medians over succeeded goals), the minimum clearance to any actor
+(disc to disc, from ``<ns>/sim/truth`` and ``<ns>/sim/actors``), and the RMS jerk of the
+robot's speed (m/s^3, from truth at 50 Hz smoothed over 0.1 s). Next to it, the same runs with
+the obstacle layer and the collision monitor off (today's behaviour: the planner sees only the
+map). Targets: unmapped static 100 % success and 0 collisions; pedestrians >= 95 % success
+and 0 at-fault collisions.
+
+The nav part needs the navigator (branch ``navigator``) and the planner / controller servers
+with the obstacle layer wired (branch ``servers``); until they land it reports what is missing.
+The switches it sets are `LAYER_OFF` (profile keys the planner and controller nodes are to read).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import statistics
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from common import messages as m  # noqa: E402
+from services.sim.actors import ActorSpec  # noqa: E402
+from services.sim.worlds import WORLDS_DIR, load_world  # noqa: E402
+
+ROBOT_RADIUS_M = 0.105
+PROFILES_DIR = Path(__file__).resolve().parents[1] / "launch" / "profiles"
+LAYER_OFF = {"planner": "obstacle_layer = false", "controller": "collision_monitor = false"}
+"""Profile lines that turn the live-obstacle handling off (the nodes' keys, once wired)."""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    world: str
+    goals: tuple[tuple[float, float], ...]
+    kind: str
+    """"static" or "pedestrians": which targets apply."""
+
+
+SCENARIOS = {
+    "house_boxes": Scenario("house_boxes", "house_boxes",
+                            ((3.6, -1.6), (3.5, 1.8), (-1.2, 2.0), (-4.0, -3.0)), "static"),
+    "corridor": Scenario("corridor", "corridor_crowd", ((4.3, 0.0), (-4.3, 0.0)), "pedestrians"),
+    "doorway": Scenario("doorway", "doorway_crossing", ((3.0, 0.0), (-3.0, 0.0)), "pedestrians"),
+    "pillars": Scenario("pillars", "pillars_wanderers",
+                        ((2.0, 0.5), (0.55, 2.0), (-2.0, -0.5)), "pedestrians"),
+}
+
+
+# --------------------------------------------------------------------------------------------
+# sim: real-time factor with actors
+# --------------------------------------------------------------------------------------------
+
+def house_with_actors(n: int) -> tuple[object, Path]:
+    """The house with `n` actors looping through its rooms: the World, and the same as a TOML
+    file (for the real process)."""
+    base = load_world("house")
+    loops = [((-3.5, -1.5), (-1.0, -1.5), (-1.0, -3.3), (-3.5, -3.3)),
+             ((1.0, -1.2), (4.3, -1.2), (4.3, -2.8), (1.0, -2.8)),
+             ((1.0, 1.0), (4.0, 1.0), (4.0, 2.0), (1.0, 2.0)),
+             ((-4.5, 1.0), (-3.0, 1.0), (-3.0, 1.5), (-4.5, 1.5)),
+             ((-2.0, 1.0), (-0.5, 1.0), (-0.5, 2.3), (-2.0, 2.3))]
+    specs = []
+    for i in range(n):
+        pts = loops[i % len(loops)]
+        k = (i // len(loops)) % len(pts)
+        pts = pts[k:] + pts[:k]  # a second actor on a loop starts at another corner
+        specs.append(ActorSpec(f"a{i}", 0.22, 0.4 + 0.08 * i, pts, "loop", i % 2 == 0, 0.5))
+    text = (WORLDS_DIR / "house.toml").read_text().replace('name = "house"',
+                                                          'name = "house_actors"')
+    for s in specs:
+        text += (f'\n[[actors]]\nid = "{s.id}"\nradius_m = {s.radius_m}\nspeed_mps = '
+                 f'{s.speed_mps}\nwaypoints = {[list(p) for p in s.waypoints]}\n'
+                 f'yields = {"true" if s.yields else "false"}\n')
+    path = Path(tempfile.mkdtemp(prefix="bench_dynamic_")) / "house_actors.toml"
+    path.write_text(text)
+    return replace(base, actors=tuple(specs)), path  # type: ignore[arg-type]
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    from bench.bench_sim import core_rtf, process_rtf
+
+    print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores\n")
+    world0 = load_world("house")
+    world_n, path = house_with_actors(args.actors)
+    print(f"1. core only (no Zenoh), 30 s of sim time, all sensors, house world")
+    print(f"{'actors':>7}{'caster':>9}{'rtf':>9}{'ms/scan':>10}{'vs no actors':>14}")
+    for caster in ("numpy", "pymunk"):
+        r0, ms0 = core_rtf(world0, caster, 30.0)
+        rn, msn = core_rtf(world_n, caster, 30.0)
+        print(f"{0:>7}{caster:>9}{r0:>9.1f}{ms0:>10.3f}{1.0:>14.2f}")
+        print(f"{args.actors:>7}{caster:>9}{rn:>9.1f}{msn:>10.3f}{rn / r0:>14.2f}")
+    print(f"\n2. the real process over a router (requested rtf 1000: flat out), clock subscriber")
+    print(f"{'actors':>7}{'achieved rtf':>14}{'sim CPU':>9}{'vs no actors':>14}")
+    a0, c0, _ = process_rtf("house", 1000.0, args.seconds, False)
+    an, cn, _ = process_rtf(str(path), 1000.0, args.seconds, False)
+    print(f"{0:>7}{a0:>14.1f}{c0:>9.0%}{1.0:>14.2f}")
+    print(f"{args.actors:>7}{an:>14.1f}{cn:>9.0%}{an / a0:>14.2f}")
+    print(f"\ntarget: >= 20x real time with {args.actors} actors: "
+          f"{'met' if min(an, rn) >= 20 else 'NOT met'}")
+    print(f"load average after: {os.getloadavg()[0]:.2f}")
+    return 0
+
+
+# --------------------------------------------------------------------------------------------
+# nav: scenarios through the whole stack
+# --------------------------------------------------------------------------------------------
+
+@dataclass
+class Trace:
+    """What one run saw: truth, actors, collisions (sim time)."""
+
+    truth: list[tuple[float, float, float]] = field(default_factory=list)
+    actors: list[m.Actors] = field(default_factory=list)
+    collisions: list[m.Collision] = field(default_factory=list)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+
+def at_fault(c: m.Collision, trace: Trace) -> bool:
+    """The robot was moving toward the contact (module docstring)."""
+    if c.robot_speed <= 0.02:
+        return False
+    if c.with_ == "map":
+        return True
+    with trace.lock:
+        truth = [t for t in trace.truth if abs(t[0] - c.stamp) < 0.1]
+        actors = min(trace.actors, key=lambda a: abs(a.stamp - c.stamp), default=None)
+    if len(truth) < 2 or actors is None:
+        return True
+    (t0, x0, y0), (t1, x1, y1) = truth[0], truth[-1]
+    if t1 <= t0:
+        return True
+    vx, vy = (x1 - x0) / (t1 - t0), (y1 - y0) / (t1 - t0)
+    for a in actors.actors:
+        if a.id == c.with_:
+            return vx * (a.x - c.x) + vy * (a.y - c.y) > 0.0
+    return True
+
+
+def min_clearance(trace: Trace) -> float:
+    with trace.lock:
+        truth = np.array([t for t in trace.truth]).reshape(-1, 3)
+        actors = list(trace.actors)
+    best = math.inf
+    if len(truth) == 0:
+        return best
+    for a in actors:
+        i = int(np.clip(np.searchsorted(truth[:, 0], a.stamp), 0, len(truth) - 1))
+        x, y = truth[i, 1], truth[i, 2]
+        for act in a.actors:
+            best = min(best, math.hypot(act.x - x, act.y - y) - act.radius - ROBOT_RADIUS_M)
+    return best
+
+
+def rms_jerk(truth: np.ndarray) -> float:
+    """RMS of d^2 v / dt^2 of the speed along the path, smoothed over 0.1 s (5 samples)."""
+    if len(truth) < 20:
+        return math.nan
+    t, x, y = truth[:, 0], truth[:, 1], truth[:, 2]
+    dt = np.diff(t)
+    ok = dt > 0
+    v = np.hypot(np.diff(x), np.diff(y))[ok] / dt[ok]
+    tv = t[1:][ok]
+    kernel = np.ones(5) / 5
+    v = np.convolve(v, kernel, mode="valid")
+    tv = np.convolve(tv, kernel, mode="valid")
+    a = np.diff(v) / np.diff(tv)
+    ta = (tv[1:] + tv[:-1]) / 2
+    a = np.convolve(a, kernel, mode="valid")
+    ta = np.convolve(ta, kernel, mode="valid")
+    j = np.diff(a) / np.diff(ta)
+    return float(np.sqrt(np.mean(j * j))) if len(j) else math.nan
+
+
+def profile_with(layer_on: bool) -> str:
+    text = (PROFILES_DIR / "headless.toml").read_text()
+    if not layer_on:
+        for table, line in LAYER_OFF.items():
+            text = text.replace(f"[{table}]\n", f"[{table}]\n{line}\n", 1)
+    path = Path(tempfile.mkdtemp(prefix="bench_dynamic_")) / "profile.toml"
+    path.write_text(text)
+    return str(path)
+
+
+def run_scenario(sc: Scenario, runs: int, rtf: float, layer_on: bool) -> dict:
+    from launch.demo import summarise
+    from tests.support import Stack
+
+    rows, collisions, fault, clearances, jerks = [], 0, 0, [], []
+    for i in range(runs):
+        stack = Stack(world=sc.world, rtf=rtf, profile=profile_with(layer_on),
+                      extra=["--seed", str(i)])
+        trace = Trace()
+        assert stack.session is not None
+        k = stack.keys
+
+        def on_truth(s, trace=trace):
+            p = m.decode(m.Pose2D, bytes(s.payload))
+            with trace.lock:
+                trace.truth.append((p.stamp, p.x, p.y))
+
+        def on_actors(s, trace=trace):
+            a = m.decode(m.Actors, bytes(s.payload))
+            with trace.lock:
+                trace.actors.append(a)
+
+        subs = [stack.session.declare_subscriber(k.truth, on_truth),
+                stack.session.declare_subscriber(k.actors, on_actors)]
+        try:
+            goals = sc.goals[i % len(sc.goals):] + sc.goals[:i % len(sc.goals)]
+            for j, (x, y) in enumerate(goals):
+                goal = m.Goal(x=x, y=y, id=f"{sc.name}-{i}-{j}")
+                start = stack.put_goal(goal)
+                stack.wait_end(goal.id, 300.0)
+                time.sleep(0.2)
+                rows.append(summarise(stack.run, goal, start))
+        finally:
+            for s in subs:
+                s.undeclare()
+            trace.collisions = list(stack.run.collisions)
+            stack.close()
+        collisions += len(trace.collisions)
+        fault += sum(at_fault(c, trace) for c in trace.collisions)
+        clearances.append(min_clearance(trace))
+        jerks.append(rms_jerk(np.array(trace.truth).reshape(-1, 3)))
+        print(f"  {sc.name} layer {'on ' if layer_on else 'off'} run {i + 1}/{runs}: "
+              f"{sum(r.state == 'succeeded' for r in rows)}/{len(rows)} goals so far, "
+              f"{collisions} collisions", flush=True)
+    ok = [r for r in rows if r.state == "succeeded"]
+    med = lambda v: statistics.median(v) if v else math.nan  # noqa: E731
+    return {"goals": len(rows), "ok": len(ok), "collisions": collisions, "fault": fault,
+            "time": med([r.time_to_goal_s for r in ok]),
+            "length": med([r.driven_length_m for r in ok]),
+            "clearance": min(clearances, default=math.nan),
+            "jerk": med([j for j in jerks if math.isfinite(j)])}
+
+
+def cmd_nav(args: argparse.Namespace) -> int:
+    from common.runtime import ServiceSpec  # noqa: F401  (the stack must import)
+
+    if not (Path(__file__).resolve().parents[1] / "services" / "navigator").is_dir():
+        print("the navigator (services/navigator) is not on this branch yet: the scenarios "
+              "need it (goal ledger, replanning, recoveries). Nothing run.")
+        return 2
+    print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    results = []
+    for name in args.scenarios:
+        sc = SCENARIOS[name]
+        on = run_scenario(sc, args.runs, args.rtf, True)
+        off = run_scenario(sc, args.runs, args.rtf, False)
+        results.append((sc, on, off))
+    print(f"\n{'scenario':<13}{'layer':>6}{'success':>10}{'coll.':>7}{'at fault':>9}"
+          f"{'time s':>8}{'path m':>8}{'min clr m':>10}{'jerk':>7}  target")
+    for sc, on, off in results:
+        target = ("100 %, 0 collisions" if sc.kind == "static"
+                  else ">= 95 %, 0 at fault")
+        for label, r in (("on", on), ("off", off)):
+            rate = r["ok"] / r["goals"] if r["goals"] else math.nan
+            print(f"{sc.name:<13}{label:>6}{rate:>10.0%}{r['collisions']:>7}{r['fault']:>9}"
+                  f"{r['time']:>8.1f}{r['length']:>8.2f}{r['clearance']:>10.2f}"
+                  f"{r['jerk']:>7.2f}  {target if label == 'on' else ''}")
+    print(f"\n{args.runs} seeded runs per scenario and setting at rtf {args.rtf}; time and path: "
+          "medians per succeeded goal; min clr: smallest disc-to-disc gap to an actor; jerk: "
+          "median over runs of the RMS jerk (m/s^3)")
+    print(f"load average after: {os.getloadavg()[0]:.2f}")
+    return 0
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    s = sub.add_parser("sim", help="sim real-time factor with actors")
+    s.add_argument("--actors", type=int, default=10)
+    s.add_argument("--seconds", type=float, default=6.0, help="wall seconds per process run")
+    n = sub.add_parser("nav", help="navigation scenarios (needs the navigator)")
+    n.add_argument("--runs", type=int, default=20)
+    n.add_argument("--rtf", type=float, default=6.0)
+    n.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), choices=list(SCENARIOS))
+    args = ap.parse_args()
+    return cmd_sim(args) if args.cmd == "sim" else cmd_nav(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
