@@ -1,0 +1,191 @@
+"""Collision monitor: a stop zone and a slow-down zone ahead of the footprint, along the path.
+
+Pure numpy; no Zenoh, no clock. The controller calls `CollisionMonitor.check(points, v_mps,
+path_ahead)` on every scan (and between scans with the latest points) and multiplies its
+linear speed by the returned scale; scale 0 is "stop", which the controller reports as
+``blocked`` to the navigator. After Nav2's ``nav2_collision_monitor`` (its Stop / Slowdown
+polygons, and the "approach" model's time to collision), with the zones laid along the path
+the robot is about to drive rather than straight ahead, so a turn does not hide an obstacle
+and a wall beside a straight corridor does not count.
+
+Zones. The robot, a disc of radius r, will sweep the band of half-width
+``r + lateral_margin_m`` around the path ahead (its own centre first, in the robot frame). A
+lidar return at arc length s along that band is reached after s of travel, in
+``ttc = s / |v|``. With ``L_stop = stop_margin_m + |v| stop_time_s`` and
+``L_slow = slow_margin_m + |v| slow_time_s`` (the zones grow with speed):
+
+* stop zone: at least ``min_points`` returns with s <= L_stop (or inside the footprint):
+  scale 0;
+* slow-down zone: the nearest such return at L_stop < s <= L_slow:
+  ``scale = min_scale + (1 - min_scale) (s - L_stop) / (L_slow - L_stop)``, so the robot
+  arrives at the stop zone's edge slowly instead of braking hard there;
+* else scale 1.
+
+``min_points`` (2) ignores a single stray return (the LDS-01's range noise). Without a path
+(a recovery motion) the band is the straight line in the direction of travel.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from common.config import require
+
+SAMPLE_STEP_M = 0.02
+"""Spacing of the band's centre-line samples (the footprint is 0.21 m across)."""
+
+
+@dataclass(frozen=True)
+class CollisionMonitorConfig:
+    """The zones' parameters (a profile's ``[controller.collision_monitor]``)."""
+
+    footprint_radius_m: float = 0.105
+    lateral_margin_m: float = 0.02
+    """Added to the footprint radius across the path: how close beside it a return counts."""
+    stop_margin_m: float = 0.05
+    """Stop zone length at standstill, beyond the footprint."""
+    stop_time_s: float = 0.4
+    """Stop zone growth with speed: time to collision at which the robot stops."""
+    slow_margin_m: float = 0.25
+    slow_time_s: float = 2.0
+    """Slow-down zone growth with speed."""
+    min_scale: float = 0.25
+    """Speed scale at the stop zone's edge (the slow-down zone ramps from it to 1)."""
+    min_points: int = 2
+
+    def __post_init__(self) -> None:
+        p = "controller.collision_monitor"
+        for name in ("footprint_radius_m", "lateral_margin_m", "stop_margin_m", "stop_time_s",
+                     "slow_margin_m", "slow_time_s"):
+            v = getattr(self, name)
+            require(math.isfinite(v) and v >= 0.0, f"{p}.{name}", f"must be >= 0, got {v}")
+        require(self.footprint_radius_m > 0.0, f"{p}.footprint_radius_m",
+                f"must be > 0, got {self.footprint_radius_m}")
+        require(self.slow_margin_m >= self.stop_margin_m, f"{p}.slow_margin_m",
+                f"must be >= stop_margin_m ({self.stop_margin_m}), got {self.slow_margin_m}")
+        require(self.slow_time_s >= self.stop_time_s, f"{p}.slow_time_s",
+                f"must be >= stop_time_s ({self.stop_time_s}), got {self.slow_time_s}")
+        require(0.0 < self.min_scale <= 1.0, f"{p}.min_scale",
+                f"must be in (0, 1], got {self.min_scale}")
+        require(self.min_points >= 1, f"{p}.min_points", f"must be >= 1, got {self.min_points}")
+
+
+@dataclass(frozen=True)
+class MonitorResult:
+    scale: float
+    """Multiply the linear speed by this (0: stop)."""
+    zone: str
+    """"stop", "slow" or "clear"."""
+    reason: str
+    """Empty when clear; else what is where, for FollowState.reason and the logs."""
+    distance_m: float
+    """Travel along the path to the nearest return in the band (inf: none within L_slow)."""
+    stop_length_m: float
+    slow_length_m: float
+
+
+def zone_lengths(v_mps: float, cfg: CollisionMonitorConfig) -> tuple[float, float]:
+    """(L_stop, L_slow) at speed v (module docstring)."""
+    speed = abs(v_mps)
+    return cfg.stop_margin_m + speed * cfg.stop_time_s, cfg.slow_margin_m + speed * cfg.slow_time_s
+
+
+def band_centreline(path_ahead: np.ndarray | None, length_m: float, direction: float
+                    ) -> np.ndarray:
+    """[k, 2] samples every SAMPLE_STEP_M from the robot's centre along `path_ahead` (robot
+    frame, starting at or near the robot) for `length_m`; straight in `direction` (+-1) when
+    there is no path, and straight on past the path's end."""
+    n = max(2, int(math.ceil(length_m / SAMPLE_STEP_M)) + 1)
+    s = np.linspace(0.0, length_m, n)
+    if path_ahead is None or len(path_ahead) < 1:
+        return np.column_stack((direction * s, np.zeros(n)))
+    pts = np.vstack(([0.0, 0.0], np.asarray(path_ahead, dtype=float).reshape(-1, 2)))
+    seg = np.hypot(*np.diff(pts, axis=0).T)
+    keep = np.concatenate(([True], seg > 1e-9))
+    pts = pts[keep]
+    if len(pts) < 2:
+        return np.column_stack((direction * s, np.zeros(n)))
+    seg = np.hypot(*np.diff(pts, axis=0).T)
+    cum = np.concatenate(([0.0], np.cumsum(seg)))
+    # past the path's end: on along its last segment
+    last = (pts[-1] - pts[-2]) / seg[-1]
+    xs = np.interp(s, cum, pts[:, 0]) + np.maximum(s - cum[-1], 0.0) * last[0]
+    ys = np.interp(s, cum, pts[:, 1]) + np.maximum(s - cum[-1], 0.0) * last[1]
+    return np.column_stack((xs, ys))
+
+
+def path_ahead_in_robot_frame(path_xy: np.ndarray, pose: tuple[float, float, float]
+                              ) -> np.ndarray:
+    """The part of a map-frame path from the point nearest the robot on, in the robot frame."""
+    p = np.asarray(path_xy, dtype=float).reshape(-1, 2)
+    x, y, th = pose
+    if len(p) == 0:
+        return p
+    if len(p) >= 2:
+        a, b = p[:-1], p[1:]
+        ab = b - a
+        den = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12)
+        t = np.clip(np.einsum("ij,ij->i", np.array([x, y]) - a, ab) / den, 0.0, 1.0)
+        near = a + t[:, None] * ab
+        i = int(np.argmin(np.hypot(near[:, 0] - x, near[:, 1] - y)))
+        p = np.vstack((near[i], p[i + 1:]))
+    c, s = math.cos(th), math.sin(th)
+    dx, dy = p[:, 0] - x, p[:, 1] - y
+    return np.column_stack((c * dx + s * dy, -s * dx + c * dy))
+
+
+class CollisionMonitor:
+    """See the module docstring; stateless apart from its config."""
+
+    def __init__(self, config: CollisionMonitorConfig | None = None) -> None:
+        self.config = config or CollisionMonitorConfig()
+
+    def check(self, points: np.ndarray | None, v_mps: float,
+              path_ahead: np.ndarray | None = None) -> MonitorResult:
+        """Scale for linear speed `v_mps` (signed; its sign is the direction of travel) given
+        lidar returns `points` ([k, 2], robot frame) and the path ahead (robot frame)."""
+        cfg = self.config
+        stop_len, slow_len = zone_lengths(v_mps, cfg)
+        clear = MonitorResult(1.0, "clear", "", math.inf, stop_len, slow_len)
+        if points is None or len(points) == 0:
+            return clear
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        direction = -1.0 if v_mps < 0 else 1.0
+        path = path_ahead if direction > 0 else None  # backing up: straight behind
+        centre = band_centreline(path, slow_len, direction)
+        half = cfg.footprint_radius_m + cfg.lateral_margin_m
+        # only returns that can be within the band at all
+        reach = slow_len + half
+        pts = pts[np.hypot(pts[:, 0], pts[:, 1]) <= reach]
+        if len(pts) == 0:
+            return clear
+        d = np.hypot(centre[:, None, 0] - pts[None, :, 0], centre[:, None, 1] - pts[None, :, 1])
+        inside = d <= half
+        touched = inside.any(axis=0)
+        if touched.sum() < cfg.min_points:
+            return clear
+        first = np.argmax(inside, axis=0)[touched]           # first sample that touches each
+        s = np.sort(first.astype(float) * (slow_len / (len(centre) - 1)))
+        dist = float(s[cfg.min_points - 1])                 # the min_points-th nearest
+        if dist <= stop_len:
+            return MonitorResult(0.0, "stop", f"obstacle {dist:.2f} m ahead on the path "
+                                 f"(stop zone {stop_len:.2f} m at {abs(v_mps):.2f} m/s)",
+                                 dist, stop_len, slow_len)
+        ramp = (dist - stop_len) / max(slow_len - stop_len, 1e-9)
+        scale = cfg.min_scale + (1.0 - cfg.min_scale) * min(1.0, ramp)
+        return MonitorResult(scale, "slow", f"obstacle {dist:.2f} m ahead on the path: "
+                             f"slowing to {scale:.0%}", dist, stop_len, slow_len)
+
+    def zone_outlines(self, v_mps: float, path_ahead: np.ndarray | None = None
+                      ) -> dict[str, np.ndarray]:
+        """For viz: the stop and slow-down zones' centre lines (robot frame) and half-width."""
+        stop_len, slow_len = zone_lengths(v_mps, self.config)
+        direction = -1.0 if v_mps < 0 else 1.0
+        path = path_ahead if direction > 0 else None
+        return {"stop": band_centreline(path, stop_len, direction),
+                "slow": band_centreline(path, slow_len, direction),
+                "half_width": np.array([self.config.footprint_radius_m
+                                        + self.config.lateral_margin_m])}

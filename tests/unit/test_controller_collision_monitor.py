@@ -1,0 +1,103 @@
+"""Collision monitor: stop and slow-down zones along the path, scaled with speed."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from services.controller.collision_monitor import (CollisionMonitor, CollisionMonitorConfig,
+                                                   band_centreline, path_ahead_in_robot_frame,
+                                                   zone_lengths)
+
+CFG = CollisionMonitorConfig()
+MON = CollisionMonitor(CFG)
+
+
+def blob(x: float, y: float, n: int = 5, spread: float = 0.01) -> np.ndarray:
+    """A small obstacle seen as n returns around (x, y) (robot frame)."""
+    return np.column_stack((x + spread * np.arange(n) / n, np.full(n, y)))
+
+
+def test_zones_grow_with_speed():
+    assert zone_lengths(0.0, CFG) == (CFG.stop_margin_m, CFG.slow_margin_m)
+    stop, slow = zone_lengths(0.2, CFG)
+    assert stop == pytest.approx(0.05 + 0.2 * 0.4) and slow == pytest.approx(0.25 + 0.2 * 2.0)
+    assert zone_lengths(-0.2, CFG) == (stop, slow)
+
+
+def test_stop_slow_clear_straight_ahead():
+    v = 0.2
+    stop, slow = zone_lengths(v, CFG)
+    r = CFG.footprint_radius_m
+    near = MON.check(blob(r + stop - 0.03, 0.0), v)
+    assert near.scale == 0.0 and near.zone == "stop" and "ahead" in near.reason
+    mid = MON.check(blob(r + (stop + slow) / 2, 0.0), v)
+    assert mid.zone == "slow" and CFG.min_scale < mid.scale < 1.0
+    far = MON.check(blob(r + slow + 0.1, 0.0), v)
+    assert far.scale == 1.0 and far.zone == "clear" and far.reason == ""
+    # at a crawl the stop zone shrinks: the robot may creep closer
+    assert MON.check(blob(r + stop - 0.03, 0.0), 0.02).zone != "stop"
+
+
+def test_slow_scale_ramps_monotonically():
+    v = 0.22
+    xs = np.linspace(0.3, 0.8, 11)
+    scales = [MON.check(blob(x, 0.0), v).scale for x in xs]
+    assert all(a <= b for a, b in zip(scales, scales[1:]))
+    assert scales[0] < scales[-1]
+
+
+def test_returns_beside_the_band_do_not_count_however_close():
+    half = CFG.footprint_radius_m + CFG.lateral_margin_m
+    beside = blob(0.2, half + 0.01)
+    assert MON.check(beside, 0.22).zone == "clear"
+    assert MON.check(blob(0.15, half - 0.01), 0.22).zone == "stop"
+    assert MON.check(blob(0.15, half + 0.01), 0.22).zone == "clear"
+
+
+def test_one_stray_return_is_noise():
+    assert MON.check(np.array([[0.15, 0.0]]), 0.2).zone == "clear"
+    assert CollisionMonitor(CollisionMonitorConfig(min_points=1)).check(
+        np.array([[0.15, 0.0]]), 0.2).zone == "stop"
+
+
+def test_the_band_follows_a_turning_path():
+    # the path turns left 90 degrees 0.2 m ahead; an obstacle straight ahead at 0.5 m is off
+    # it, one on the turned leg is on it
+    path = np.array([[0.2, 0.0], [0.2, 2.0]])
+    straight_ahead = blob(0.5, 0.0)
+    on_turn = blob(0.2, 0.35)
+    assert MON.check(straight_ahead, 0.2, path).zone == "clear"
+    assert MON.check(straight_ahead, 0.2).zone != "clear"      # without the path it would count
+    res = MON.check(on_turn, 0.2, path)
+    assert res.zone in ("stop", "slow") and res.distance_m == pytest.approx(
+        0.2 + 0.35 - CFG.footprint_radius_m - CFG.lateral_margin_m, abs=0.03)
+
+
+def test_backing_up_looks_behind():
+    behind = blob(-0.2, 0.0)
+    assert MON.check(behind, -0.1).zone == "stop"
+    assert MON.check(behind, 0.1).zone == "clear"
+
+
+def test_band_centreline_extends_past_the_path_end():
+    c = band_centreline(np.array([[0.1, 0.0]]), 0.5, 1.0)
+    assert c[-1] == pytest.approx([0.5, 0.0])
+    assert np.all(np.diff(c[:, 0]) > 0)
+
+
+def test_path_ahead_in_robot_frame_starts_at_the_nearest_point():
+    path = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0]])
+    ahead = path_ahead_in_robot_frame(path, (1.0, 0.1, math.pi / 2))
+    # nearest point (1, 0) is 0.1 m to the robot's right; (2, 0) is 1 m right, 0.1 behind
+    assert ahead[0] == pytest.approx([-0.1, 0.0])
+    assert ahead[1] == pytest.approx([-0.1, -1.0])
+
+
+@pytest.mark.parametrize("field, value", [("stop_time_s", -1.0), ("min_scale", 0.0),
+                                          ("min_points", 0), ("slow_margin_m", 0.01)])
+def test_bad_config_names_the_key(field, value):
+    with pytest.raises(ValueError, match=f"collision_monitor.{field}"):
+        CollisionMonitorConfig(**{field: value})
