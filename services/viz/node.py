@@ -25,9 +25,10 @@ from typing import Any
 from common import messages as m
 from common.runtime import Service
 from services.viz.config import VizConfig
+from services.viz.dynamic import DynamicLayers
 from services.viz.scene import Scene, open_recording
 
-HEAVY_SLOTS = {"map": 1, "landmark_map": 1, "scan": 32}
+HEAVY_SLOTS = {"map": 1, "landmark_map": 1, "scan": 32, "costmap": 1}
 """Large messages wait in a short per-key line of their own, the newest kept: one map (only the
 newest matters), and enough scans for a batch at any rtf the stack reaches (5 Hz scans at rtf
 60 are 15 per 50 ms batch, 30 when a batch takes as long again to log)."""
@@ -56,6 +57,9 @@ class VizNode:
             "path": s.on_path, "goal": s.on_goal, "goal/cancel": s.on_cancel,
             "nav/status": s.on_nav_status, "sim/collision": s.on_collision,
         }
+        self.dynamic = DynamicLayers(self.rec)
+        self._handlers.update({"sim/actors": self.dynamic.on_actors,
+                               "costmap": self.dynamic.on_costmap})
         self._queue: deque[tuple[str, Any, float]] = deque()
         self._heavy: dict[str, deque[tuple[Any, float]]] = {
             k: deque(maxlen=n) for k, n in HEAVY_SLOTS.items()}
