@@ -104,7 +104,8 @@ class SimCore:
         self.body.position = (self.spawn[0], self.spawn[1])
         self.body.angle = self.spawn[2]
         self.robot_shape = pymunk.Circle(self.body, r.radius_m)
-        self.robot_shape.filter = pymunk.ShapeFilter(categories=CAT_ROBOT, mask=CAT_OBSTACLE | CAT_ACTOR)
+        self.robot_shape.filter = pymunk.ShapeFilter(categories=CAT_ROBOT,
+                                                     mask=CAT_OBSTACLE | CAT_ACTOR)
         self.robot_shape.collision_type = _TYPE_ROBOT
         self.robot_shape.friction = 0.0
         self.robot_shape.elasticity = 0.0
@@ -198,7 +199,22 @@ class SimCore:
         self.drive.command(v_mps, w_radps, self.time_s)
 
     def step(self) -> CollisionEvent | None:
-        """Advance by one physics step; the collision that began in it, if any."""
+        """Advance by one physics step (the actors first); the collision that began in it, if
+        any, with what was hit and the robot's speed going into the step."""
+        speed_mps = math.hypot(*self.body.velocity)
+        if len(self.crowd):
+            x, y = self.body.position
+            self.actor_bodies.before_step(self.dt_s, (x, y), self.cfg.robot.radius_m)
+        event = self._step_robot()
+        if event is not None:
+            return CollisionEvent(event.stamp, event.x, event.y, "map", speed_mps)
+        if self._actor_contacts:
+            x, y = self.body.position
+            return self._actor_collision(self.time_s, float(x), float(y), speed_mps)
+        return None
+
+    def _step_robot(self) -> CollisionEvent | None:
+        """Drive and physics for one step; a new contact with the static world, if any."""
         now = self.time_s
         state = self.drive.step(now, self.dt_s)
         body = self.body
@@ -207,9 +223,6 @@ class SimCore:
         heading = theta0 + state.w_radps * self.dt_s / 2  # midpoint: straight chords of the arc
         body.velocity = (state.v_mps * math.cos(heading), state.v_mps * math.sin(heading))
         body.angular_velocity = state.w_radps
-        speed_mps = math.hypot(*body.velocity)
-        if len(self.crowd):
-            self.actor_bodies.before_step(self.dt_s, (x0, y0), self.cfg.robot.radius_m)
         self.space.step(self.dt_s)
         self.steps += 1
         x1, y1 = body.position
@@ -222,9 +235,7 @@ class SimCore:
             new = t - self._last_contact_s > self.cfg.collision_rearm_s
             self._last_contact_s = t
             if new:
-                return CollisionEvent(t, x1, y1, "map", speed_mps)
-        if self._actor_contacts:
-            return self._actor_collision(self.time_s, x1, y1, speed_mps)
+                return CollisionEvent(t, x1, y1)
         return None
 
     def is_due(self, rate_hz: float) -> bool:

@@ -2,8 +2,7 @@
 
 Listens to ``<ns>/cmd_vel`` (Twist). Publishes ``<ns>/clock`` (100 Hz), ``<ns>/sim/truth`` and
 ``<ns>/odom`` (50 Hz), ``<ns>/scan`` (5 Hz), ``<ns>/landmarks`` (10 Hz), ``<ns>/sim/collision``
-(on each new contact: what was hit and the robot's speed), ``<ns>/sim/actors`` (10 Hz, for a
-world with actors), and the latched ``<ns>/map`` and ``<ns>/landmark_map`` (once at start,
+(on each new contact), and the latched ``<ns>/map`` and ``<ns>/landmark_map`` (once at start,
 and answered by queryables on the same keys). Rates are in sim time: each output falls on a
 whole number of 200 Hz physics steps.
 
@@ -11,6 +10,11 @@ Pacing: sim time follows ``wall time x rtf`` from the start; between steps the l
 (at least `MIN_SLEEP_S`, so at high rtf it wakes for a few steps at a time rather than spin).
 When it cannot keep up it runs flat out, logs the factor it achieves (at most every
 `lag_log_period_s`), and never bursts to repay more than `MAX_DEBT_WALL_S` of lag.
+
+What the map does not show: a world's ``[[unmapped]]`` obstacles and ``[[actors]]`` are in the
+physics and the lidar, not in ``<ns>/map``; a Collision says what was hit (``with`` = "map" or
+the actor's id) and the robot's speed; a world with actors publishes their true state on
+``<ns>/sim/actors`` (10 Hz; services/sim/actors.py).
 """
 
 from __future__ import annotations
@@ -72,11 +76,11 @@ class SimNode:
         self.pub_scan = svc.publisher(k.scan)
         self.pub_landmarks = svc.publisher(k.landmarks)
         self.pub_collision = svc.publisher(k.collision)
-        # <ns>/sim/actors only for a world with actors
-        self.pub_actors = svc.publisher(k.actors) if len(world.actors) else None
         # the map is the sim's unless a mapping service owns <ns>/map (publish_map = false)
         self.pub_map = svc.publisher(k.map) if cfg.publish_map else None
         self.pub_landmark_map = svc.publisher(k.landmark_map)
+        # <ns>/sim/actors only for a world with actors
+        self.pub_actors = svc.publisher(k.actors) if len(world.actors) else None
 
         grid = self.core.occupancy_grid()
         self.map_msg = grid
@@ -86,14 +90,16 @@ class SimNode:
             svc.queryable(k.map, lambda: self.map_msg)
         svc.queryable(k.landmark_map, lambda: self.landmark_map_msg)
 
+        if world.actors or world.unmapped_polygons or world.unmapped_circles:
+            svc.log.info("not on the map: %d unmapped obstacles, %d actors (%s)",
+                         len(world.unmapped_polygons) + len(world.unmapped_circles),
+                         len(world.actors), ", ".join(a.id for a in world.actors) or "-")
         self._pending_cmd: tuple[float, float] | None = None
         svc.subscribe(k.cmd_vel, m.Twist, self._on_cmd)
         x, y, th = self.core.spawn
-        svc.log.info("world %s (%s): %d shapes (+%d unmapped, %d actors), %d landmarks, map %dx%d at %.3f m; spawn "
+        svc.log.info("world %s (%s): %d shapes, %d landmarks, map %dx%d at %.3f m; spawn "
                      "(%.2f, %.2f, %.2f); rtf %.2f, seed %d", world.name, world.source or "-",
-                     len(world.polygons) + len(world.circles),
-                     len(world.unmapped_polygons) + len(world.unmapped_circles), len(world.actors),
-                     len(world.landmarks), grid.width,
+                     len(world.polygons) + len(world.circles), len(world.landmarks), grid.width,
                      grid.height, grid.resolution, x, y, th, cfg.rtf, cfg.seed)
 
     # -- input ---------------------------------------------------------------------------------

@@ -9,9 +9,10 @@ from common.config import require
 LOGGABLE_KEYS: tuple[str, ...] = (
     "clock", "sim/truth", "sim/collision", "odom", "scan", "landmarks", "map", "landmark_map",
     "pose", "initialpose", "goal", "goal/cancel", "path", "cmd_vel", "nav/status",
-    "sim/actors", "costmap",
 )
 """Every contract key viz understands, as the suffix after ``<ns>/`` (ARCHITECTURE.md)."""
+LOGGABLE_KEYS = LOGGABLE_KEYS + ("sim/actors", "costmap")
+"""... and what the map does not show (services.viz.dynamic)."""
 
 SCAN_POSE_SOURCES = ("estimate", "truth")
 
