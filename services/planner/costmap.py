@@ -6,7 +6,9 @@ Pure: numpy and numba kernels; no Zenoh, no threads, no clock. The planner node 
 ``nav2_costmap_2d`` (Lu, Hershberger & Smart, "Layered costmaps for context-sensitive
 navigation", IROS 2014):
 
-1. **Static layer.** The map's cells: lethal where value >= 50; unknown where -1.
+1. **Static layer.** The map's cells: lethal where value >= 50, and where unknown (-1) unless
+   ``unknown_is_free``: the planner's rule, so the planner's configuration space and this
+   costmap's `passable` agree cell for cell.
 2. **Obstacle layer.** Lidar returns marked lethal, in the map frame at the scan's pose. Every
    beam first *clears* the cells it crossed (Bresenham's line from the robot's cell to the
    return's cell, the return's own cell excluded; a no-return beam clears to
@@ -18,12 +20,14 @@ navigation", IROS 2014):
 
        cost(v) = 100                                          d = 0        (lethal)
                  99                                           0 < d <= r_i (inscribed)
-                 round(98 exp(-s (d - r_i)))                  r_i < d <= r_inf
+                 round(98 exp(-(d - r_i) / lambda))           r_i < d <= r_inf
                  0                                            d > r_inf
 
    with r_i = ``inscribed_radius_m`` (robot radius + safety margin: the configuration space,
-   the same radius the planner inflates by), r_inf = ``inflation_radius_m`` and
-   s = ``cost_scaling_per_m``. Unknown static cells not marked by the obstacle layer stay -1.
+   the planner's ``inflation_radius_m``), lambda = ``cost_decay_m`` (the planner's) and the
+   reach r_inf = ``inflation_radius_m``. Unknown static cells not marked by the obstacle layer
+   are published -1 (unless ``unknown_is_free``). `CostmapConfig.for_planner` takes r_i,
+   lambda and the unknown rule from the planner's config, so the two agree.
 
 **Incremental update.** d(v) is exact when it is at most r_inf, and it depends only on the
 lethal cells within r_inf of v. When a scan flips cells of the combined lethal mask inside the
@@ -45,6 +49,7 @@ from numba import njit
 from common.config import require
 from common.grid import OCCUPIED_THRESHOLD, make_grid
 from common.messages import LaserScan, OccupancyGrid
+from services.planner.config import PlannerConfig
 from services.planner.search import distance_transform
 
 LETHAL = 100
@@ -62,10 +67,10 @@ class CostmapConfig:
     inscribed_radius_m: float = 0.155
     """Cells within this distance of a lethal cell are not passable (robot radius 0.105 m +
     safety margin 0.05 m: the planner's ``inflation_radius_m``)."""
-    inflation_radius_m: float = 0.5
-    """Reach of the decaying cost around lethal cells."""
-    cost_scaling_per_m: float = 5.0
-    """Decay rate s of the cost beyond the inscribed radius: 98 exp(-s (d - r_i))."""
+    inflation_radius_m: float = 0.6
+    """Reach of the decaying cost around lethal cells (beyond it the cost is 0)."""
+    cost_decay_m: float = 0.2
+    """Decay length of the cost beyond the inscribed radius: 98 exp(-(d - r_i) / decay)."""
     obstacle_max_range_m: float = 3.5
     """Returns farther than this are not marked (the LDS-01's range_max)."""
     raytrace_max_range_m: float = 3.5
@@ -80,12 +85,24 @@ class CostmapConfig:
                 "costmap.inflation_radius_m",
                 f"must be >= inscribed_radius_m ({self.inscribed_radius_m}), got "
                 f"{self.inflation_radius_m}")
-        require(self.cost_scaling_per_m > 0.0, "costmap.cost_scaling_per_m",
-                f"must be > 0, got {self.cost_scaling_per_m}")
+        require(self.cost_decay_m > 0.0, "costmap.cost_decay_m",
+                f"must be > 0, got {self.cost_decay_m}")
         require(self.obstacle_max_range_m > 0.0, "costmap.obstacle_max_range_m",
                 f"must be > 0, got {self.obstacle_max_range_m}")
         require(self.raytrace_max_range_m > 0.0, "costmap.raytrace_max_range_m",
                 f"must be > 0, got {self.raytrace_max_range_m}")
+
+    @classmethod
+    def for_planner(cls, planner: PlannerConfig, inflation_radius_m: float = 0.6,
+                    obstacle_max_range_m: float = 3.5, raytrace_max_range_m: float = 3.5
+                    ) -> CostmapConfig:
+        """The costmap matching a PlannerConfig: its inflation radius as the inscribed radius,
+        its cost decay and its unknown rule; the reach is at least the inscribed radius."""
+        return cls(inscribed_radius_m=planner.inflation_radius_m,
+                   inflation_radius_m=max(inflation_radius_m, planner.inflation_radius_m),
+                   cost_decay_m=planner.cost_decay_m, obstacle_max_range_m=obstacle_max_range_m,
+                   raytrace_max_range_m=raytrace_max_range_m,
+                   unknown_is_free=planner.unknown_is_free)
 
 
 # --------------------------------------------------------------------------------------------
@@ -171,7 +188,7 @@ def trace_scan(obstacle, static_lethal, r0, c0, end_r, end_c, mark, bbox):
 def _costs_from_distance(d_cells: np.ndarray, res: float, cfg: CostmapConfig) -> np.ndarray:
     """The inflation cost (module docstring) of distances in cells; int8."""
     d_m = d_cells * res
-    decay = np.rint(98.0 * np.exp(-cfg.cost_scaling_per_m * (d_m - cfg.inscribed_radius_m)))
+    decay = np.rint(98.0 * np.exp(-(d_m - cfg.inscribed_radius_m) / cfg.cost_decay_m))
     out = np.where(d_m <= cfg.inflation_radius_m, decay, 0.0)
     out = np.where(d_m <= cfg.inscribed_radius_m, INSCRIBED, out)
     out = np.where(d_cells == 0.0, LETHAL, out)
@@ -196,8 +213,14 @@ class Costmap:
         self.resolution = res = static.resolution
         data = np.asarray(static.data)
         self.height, self.width = data.shape
-        self.static_lethal = (data >= OCCUPIED_THRESHOLD).astype(np.uint8)
         self.unknown = data < 0
+        lethal = data >= OCCUPIED_THRESHOLD
+        if not cfg.unknown_is_free:
+            lethal = lethal | self.unknown
+        self.static_lethal = lethal.astype(np.uint8)
+        """Static layer: what counts as an obstacle on the map (the planner's rule)."""
+        self._static_occupied = (data >= OCCUPIED_THRESHOLD).astype(np.uint8)
+        """Cells whose published cost a mark cannot change (an unknown one it can: -1 -> 100)."""
         self.obstacle = np.zeros(data.shape, np.uint8)
         self.reach_cells = int(math.ceil(cfg.inflation_radius_m / res)) + 1
         """How far (cells) a lethal cell's cost reaches: the incremental window's margin."""
@@ -215,7 +238,8 @@ class Costmap:
         return self._cost
 
     def passable(self) -> np.ndarray:
-        """[h, w] bool: cost below inscribed, and known (unless ``unknown_is_free``)."""
+        """[h, w] bool: farther than the inscribed radius from every lethal cell (unknown cells
+        are lethal unless ``unknown_is_free``): the planner's configuration space."""
         return self._passable
 
     @property
@@ -226,6 +250,11 @@ class Costmap:
     def lethal(self) -> np.ndarray:
         """[h, w] bool: static or obstacle lethal."""
         return (self.static_lethal | self.obstacle).astype(bool)
+
+    def obstacle_mask(self) -> np.ndarray:
+        """[h, w] bool: the obstacle layer alone (live returns), e.g. for a planner that
+        builds its configuration space from the map plus an obstacle mask."""
+        return self.obstacle.astype(bool)
 
     def grid(self, stamp: float = 0.0) -> OccupancyGrid:
         """The cost grid as an OccupancyGrid (a copy) for ``<ns>/costmap``."""
@@ -259,7 +288,7 @@ class Costmap:
         end_c = np.floor((np.asarray(end_x) - s.origin_x) / res).astype(np.int64)
         end_r = np.floor((np.asarray(end_y) - s.origin_y) / res).astype(np.int64)
         bbox = np.array([self.height, self.width, 0, 0], np.int64)
-        changed = trace_scan(self.obstacle, self.static_lethal, r0, c0, end_r, end_c,
+        changed = trace_scan(self.obstacle, self._static_occupied, r0, c0, end_r, end_c,
                              np.asarray(mark, dtype=np.bool_), bbox)
         if changed == 0:
             self.last_window = None
@@ -273,7 +302,7 @@ class Costmap:
 
     def clear(self) -> Window | None:
         """Empty the obstacle layer; the changed window (None when it was empty)."""
-        rows, cols = np.nonzero(self.obstacle & (1 - self.static_lethal))
+        rows, cols = np.nonzero(self.obstacle & (1 - self._static_occupied))
         self.obstacle[:] = 0
         if len(rows) == 0:
             return None
@@ -296,13 +325,11 @@ class Costmap:
         d = np.minimum(d, self._cap_cells)
         self._clearance[r0:r1, c0:c1] = d
         cost = _costs_from_distance(d, self.resolution, self.config)
-        unknown = self.unknown[r0:r1, c0:c1] & (cost < LETHAL)
-        cost[unknown] = UNKNOWN
+        self._passable[r0:r1, c0:c1] = cost < INSCRIBED
+        if not self.config.unknown_is_free:
+            # unknown cells are lethal for the search, published unknown unless marked live
+            cost[self.unknown[r0:r1, c0:c1] & (self.obstacle[r0:r1, c0:c1] == 0)] = UNKNOWN
         self._cost[r0:r1, c0:c1] = cost
-        ok = (cost >= 0) & (cost < INSCRIBED)
-        if self.config.unknown_is_free:
-            ok |= unknown & (d * self.resolution > self.config.inscribed_radius_m)
-        self._passable[r0:r1, c0:c1] = ok
 
 
 def warm_up() -> None:

@@ -11,6 +11,8 @@ from common.grid import make_grid, world_to_cell
 from common.messages import LaserScan
 from services.planner.costmap import (INSCRIBED, LETHAL, UNKNOWN, Costmap, CostmapConfig,
                                       _costs_from_distance)
+from services.planner.config import PlannerConfig
+from services.planner.core import Planner
 from services.sim.config import LidarConfig
 from services.sim.sensors import Lidar, NumpyCaster
 from services.sim.shapes import Circle, box
@@ -43,7 +45,7 @@ def brute_costs(lethal: np.ndarray, unknown: np.ndarray, cfg: CostmapConfig) -> 
         d = np.minimum(d, np.hypot(gr - r, gc - c))
     d = np.minimum(d, cfg.inflation_radius_m / RES + 1.0)
     cost = _costs_from_distance(d, RES, cfg)
-    cost[unknown & (cost < LETHAL)] = UNKNOWN
+    cost[unknown] = UNKNOWN                               # no live marks here
     return cost
 
 
@@ -53,13 +55,13 @@ def test_static_costs_follow_the_formula():
     data[70:75, 5:10] = -1
     cm = Costmap(grid_of(data))
     cfg = cm.config
-    assert np.array_equal(cm.costs(), brute_costs(data >= 50, data < 0, cfg))
+    assert np.array_equal(cm.costs(), brute_costs((data >= 50) | (data < 0), data < 0, cfg))
     c = cm.costs()
     assert c[40, 60] == LETHAL
     assert c[40, 62] == INSCRIBED                         # 0.10 m <= 0.155 m
     assert 0 < c[40, 64] < INSCRIBED                      # 0.20 m: decaying
-    assert c[40, 64] == round(98 * math.exp(-cfg.cost_scaling_per_m * (0.20 - 0.155)))
-    assert c[40, 72] == 0                                 # 0.60 m > 0.5 m
+    assert c[40, 64] == round(98 * math.exp(-(0.20 - 0.155) / cfg.cost_decay_m))
+    assert c[40, 73] == 0                                 # 0.65 m > 0.6 m
     assert c[72, 7] == UNKNOWN
     assert not cm.passable()[72, 7] and not cm.passable()[40, 62] and cm.passable()[40, 64]
 
@@ -165,6 +167,24 @@ def test_unknown_marked_by_a_return_becomes_lethal():
     assert cm.costs()[40, 75] == UNKNOWN
 
 
+@pytest.mark.parametrize("unknown_is_free", [False, True])
+def test_passable_is_the_planners_configuration_space(unknown_is_free):
+    """With the live marks burned into the map, the planner's C-space (blocked) is exactly
+    the costmap's not-passable, for the planner's config turned into the costmap's."""
+    rng = np.random.default_rng(7)
+    data = room()
+    data[rng.integers(0, 80, 40), rng.integers(0, 120, 40)] = 100
+    data[50:60, 20:35] = -1
+    pcfg = PlannerConfig(unknown_is_free=unknown_is_free)
+    cm = Costmap(grid_of(data), CostmapConfig.for_planner(pcfg))
+    ranges = np.where(rng.random(360) < 0.5, rng.uniform(0.3, 3.0, 360), np.inf)
+    cm.on_scan(scan_of(ranges), (3.0, 2.0, 0.3))
+    burned = data.copy()
+    burned[cm.obstacle_mask()] = 100
+    planner = Planner(grid_of(burned), pcfg)
+    assert np.array_equal(planner.blocked, ~cm.passable())
+
+
 def test_grid_message_has_the_static_layout():
     static = make_grid(room(), RES, -1.0, 2.0, stamp=4.0)
     g = Costmap(static).grid(stamp=7.5)
@@ -174,7 +194,7 @@ def test_grid_message_has_the_static_layout():
 
 @pytest.mark.parametrize("field, value", [("inscribed_radius_m", -0.1),
                                           ("inflation_radius_m", 0.1),
-                                          ("cost_scaling_per_m", 0.0),
+                                          ("cost_decay_m", 0.0),
                                           ("obstacle_max_range_m", 0.0)])
 def test_bad_config_names_the_key(field, value):
     with pytest.raises(ValueError, match=f"costmap.{field}"):
