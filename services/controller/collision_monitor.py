@@ -1,8 +1,9 @@
 """Collision monitor: a stop zone and a slow-down zone ahead of the footprint, along the path.
 
 Pure numpy; no Zenoh, no clock. The controller calls `CollisionMonitor.check(points, v_mps,
-path_ahead)` on every scan (and between scans with the latest points) and multiplies its
-linear speed by the returned scale; scale 0 is "stop", which the controller reports as
+path_ahead)` on every tick with the latest scan's points and caps its linear speed at the
+returned scale times its maximum speed (a cap, not a factor, so it does not compound with the
+path follower's own regulation); scale 0 is "stop", which the controller reports as
 ``blocked`` to the navigator. After Nav2's ``nav2_collision_monitor`` (its Stop / Slowdown
 polygons, and the "approach" model's time to collision), with the zones laid along the path
 the robot is about to drive rather than straight ahead, so a turn does not hide an obstacle
@@ -21,8 +22,10 @@ lidar return at arc length s along that band is reached after s of travel, in
   arrives at the stop zone's edge slowly instead of braking hard there;
 * else scale 1.
 
-``min_points`` (2) ignores a single stray return (the LDS-01's range noise). Without a path
-(a recovery motion) the band is the straight line in the direction of travel.
+``min_points`` (2) ignores a single stray return (the LDS-01's range noise). The band follows
+the path to its end and no farther (the robot stops there: a goal 2 cm from a wall is not
+"blocked"; at the end sample the half-width is the footprint's alone); without a path (a recovery motion, or backing up) it is the straight line in the
+direction of travel.
 """
 
 from __future__ import annotations
@@ -76,7 +79,7 @@ class CollisionMonitorConfig:
 @dataclass(frozen=True)
 class MonitorResult:
     scale: float
-    """Multiply the linear speed by this (0: stop)."""
+    """Cap the linear speed at this times the maximum speed (0: stop)."""
     zone: str
     """"stop", "slow" or "clear"."""
     reason: str
@@ -95,9 +98,10 @@ def zone_lengths(v_mps: float, cfg: CollisionMonitorConfig) -> tuple[float, floa
 
 def band_centreline(path_ahead: np.ndarray | None, length_m: float, direction: float
                     ) -> np.ndarray:
-    """[k, 2] samples every SAMPLE_STEP_M from the robot's centre along `path_ahead` (robot
-    frame, starting at or near the robot) for `length_m`; straight in `direction` (+-1) when
-    there is no path, and straight on past the path's end."""
+    """[k, 2] samples about SAMPLE_STEP_M apart from the robot's centre along `path_ahead`
+    (robot frame, starting at or near the robot) for `length_m` or to the path's end if that
+    comes first; straight in `direction` (+-1) for `length_m` when there is no path. The
+    samples are evenly spaced: sample i lies at arc length i * length_m / (k - 1)."""
     n = max(2, int(math.ceil(length_m / SAMPLE_STEP_M)) + 1)
     s = np.linspace(0.0, length_m, n)
     if path_ahead is None or len(path_ahead) < 1:
@@ -107,14 +111,11 @@ def band_centreline(path_ahead: np.ndarray | None, length_m: float, direction: f
     keep = np.concatenate(([True], seg > 1e-9))
     pts = pts[keep]
     if len(pts) < 2:
-        return np.column_stack((direction * s, np.zeros(n)))
+        return np.zeros((1, 2))                               # at the path's end already
     seg = np.hypot(*np.diff(pts, axis=0).T)
     cum = np.concatenate(([0.0], np.cumsum(seg)))
-    # past the path's end: on along its last segment
-    last = (pts[-1] - pts[-2]) / seg[-1]
-    xs = np.interp(s, cum, pts[:, 0]) + np.maximum(s - cum[-1], 0.0) * last[0]
-    ys = np.interp(s, cum, pts[:, 1]) + np.maximum(s - cum[-1], 0.0) * last[1]
-    return np.column_stack((xs, ys))
+    s = s[s <= cum[-1] + 1e-9]
+    return np.column_stack((np.interp(s, cum, pts[:, 0]), np.interp(s, cum, pts[:, 1])))
 
 
 def path_ahead_in_robot_frame(path_xy: np.ndarray, pose: tuple[float, float, float]
@@ -156,19 +157,22 @@ class CollisionMonitor:
         direction = -1.0 if v_mps < 0 else 1.0
         path = path_ahead if direction > 0 else None  # backing up: straight behind
         centre = band_centreline(path, slow_len, direction)
-        half = cfg.footprint_radius_m + cfg.lateral_margin_m
+        half = np.full(len(centre), cfg.footprint_radius_m + cfg.lateral_margin_m)
+        step = slow_len / max(1, int(math.ceil(slow_len / SAMPLE_STEP_M)))
+        if path is not None and (len(centre) - 1) * step < slow_len - 1e-9:
+            half[-1] = cfg.footprint_radius_m  # where the robot stops: its footprint alone
         # only returns that can be within the band at all
-        reach = slow_len + half
+        reach = slow_len + float(half.max())
         pts = pts[np.hypot(pts[:, 0], pts[:, 1]) <= reach]
         if len(pts) == 0:
             return clear
         d = np.hypot(centre[:, None, 0] - pts[None, :, 0], centre[:, None, 1] - pts[None, :, 1])
-        inside = d <= half
+        inside = d <= half[:, None]
         touched = inside.any(axis=0)
         if touched.sum() < cfg.min_points:
             return clear
         first = np.argmax(inside, axis=0)[touched]           # first sample that touches each
-        s = np.sort(first.astype(float) * (slow_len / (len(centre) - 1)))
+        s = np.sort(first.astype(float) * step)
         dist = float(s[cfg.min_points - 1])                 # the min_points-th nearest
         if dist <= stop_len:
             return MonitorResult(0.0, "stop", f"obstacle {dist:.2f} m ahead on the path "

@@ -82,10 +82,15 @@ def test_backing_up_looks_behind():
     assert MON.check(behind, 0.1).zone == "clear"
 
 
-def test_band_centreline_extends_past_the_path_end():
+def test_band_stops_at_the_path_end():
     c = band_centreline(np.array([[0.1, 0.0]]), 0.5, 1.0)
-    assert c[-1] == pytest.approx([0.5, 0.0])
+    assert c[-1] == pytest.approx([0.1, 0.0], abs=0.021)
     assert np.all(np.diff(c[:, 0]) > 0)
+    assert len(band_centreline(np.array([[0.0, 0.0]]), 0.5, 1.0)) == 1
+    # a goal 0.12 m before a wall: the wall is not in the way of the path's last 0.1 m
+    wall = np.column_stack((np.full(20, 0.22), np.linspace(-0.1, 0.1, 20)))
+    assert MON.check(wall, 0.1, np.array([[0.1, 0.0]])).zone == "clear"
+    assert MON.check(wall, 0.1).zone != "clear"
 
 
 def test_path_ahead_in_robot_frame_starts_at_the_nearest_point():
