@@ -17,7 +17,10 @@ lidar return at arc length s along that band is reached after s of travel, in
 
 * stop zone: at least ``min_points`` returns with s <= L_stop (or inside the footprint):
   scale 0;
-* slow-down zone: the nearest such return at L_stop < s <= L_slow:
+* slow-down zone: the nearest return at s <= L_slow beyond the stop zone, in the band or
+  abreast of the path ahead within ``r + slow_lateral_margin_m`` of it (someone about to step
+  in front, a door frame; such a return counts at the travel s that brings the footprint's
+  front level with it):
   ``scale = min_scale + (1 - min_scale) (s - L_stop) / (L_slow - L_stop)``, so the robot
   arrives at the stop zone's edge slowly instead of braking hard there;
 * else scale 1.
@@ -47,7 +50,9 @@ class CollisionMonitorConfig:
 
     footprint_radius_m: float = 0.105
     lateral_margin_m: float = 0.02
-    """Added to the footprint radius across the path: how close beside it a return counts."""
+    """Added to the footprint radius across the path: how close beside it a return stops."""
+    slow_lateral_margin_m: float = 0.25
+    """Added to the footprint radius across the path: how close beside it a return slows."""
     stop_margin_m: float = 0.05
     """Stop zone length at standstill, beyond the footprint."""
     stop_time_s: float = 0.4
@@ -61,12 +66,15 @@ class CollisionMonitorConfig:
 
     def __post_init__(self) -> None:
         p = "controller.collision_monitor"
-        for name in ("footprint_radius_m", "lateral_margin_m", "stop_margin_m", "stop_time_s",
-                     "slow_margin_m", "slow_time_s"):
+        for name in ("footprint_radius_m", "lateral_margin_m", "slow_lateral_margin_m",
+                     "stop_margin_m", "stop_time_s", "slow_margin_m", "slow_time_s"):
             v = getattr(self, name)
             require(math.isfinite(v) and v >= 0.0, f"{p}.{name}", f"must be >= 0, got {v}")
         require(self.footprint_radius_m > 0.0, f"{p}.footprint_radius_m",
                 f"must be > 0, got {self.footprint_radius_m}")
+        require(self.slow_lateral_margin_m >= self.lateral_margin_m,
+                f"{p}.slow_lateral_margin_m", f"must be >= lateral_margin_m "
+                f"({self.lateral_margin_m}), got {self.slow_lateral_margin_m}")
         require(self.slow_margin_m >= self.stop_margin_m, f"{p}.slow_margin_m",
                 f"must be >= stop_margin_m ({self.stop_margin_m}), got {self.slow_margin_m}")
         require(self.slow_time_s >= self.stop_time_s, f"{p}.slow_time_s",
@@ -157,31 +165,46 @@ class CollisionMonitor:
         direction = -1.0 if v_mps < 0 else 1.0
         path = path_ahead if direction > 0 else None  # backing up: straight behind
         centre = band_centreline(path, slow_len, direction)
-        half = np.full(len(centre), cfg.footprint_radius_m + cfg.lateral_margin_m)
         step = slow_len / max(1, int(math.ceil(slow_len / SAMPLE_STEP_M)))
-        if path is not None and (len(centre) - 1) * step < slow_len - 1e-9:
-            half[-1] = cfg.footprint_radius_m  # where the robot stops: its footprint alone
-        # only returns that can be within the band at all
-        reach = slow_len + float(half.max())
-        pts = pts[np.hypot(pts[:, 0], pts[:, 1]) <= reach]
+        at_end = path is not None and (len(centre) - 1) * step < slow_len - 1e-9
+        half_stop = np.full(len(centre), cfg.footprint_radius_m + cfg.lateral_margin_m)
+        half_slow = np.full(len(centre), cfg.footprint_radius_m + cfg.slow_lateral_margin_m)
+        if at_end:  # where the robot stops: its footprint alone
+            half_stop[-1] = half_slow[-1] = cfg.footprint_radius_m
+        # only returns that can be within the wide band at all
+        pts = pts[np.hypot(pts[:, 0], pts[:, 1]) <= slow_len + float(half_slow.max())]
         if len(pts) == 0:
             return clear
         d = np.hypot(centre[:, None, 0] - pts[None, :, 0], centre[:, None, 1] - pts[None, :, 1])
-        inside = d <= half[:, None]
-        touched = inside.any(axis=0)
-        if touched.sum() < cfg.min_points:
-            return clear
-        first = np.argmax(inside, axis=0)[touched]           # first sample that touches each
-        s = np.sort(first.astype(float) * step)
-        dist = float(s[cfg.min_points - 1])                 # the min_points-th nearest
-        if dist <= stop_len:
-            return MonitorResult(0.0, "stop", f"obstacle {dist:.2f} m ahead on the path "
+        stop_d = self._nearest(d <= half_stop[:, None], step)
+        if stop_d <= stop_len:
+            return MonitorResult(0.0, "stop", f"obstacle {stop_d:.2f} m ahead on the path "
                                  f"(stop zone {stop_len:.2f} m at {abs(v_mps):.2f} m/s)",
-                                 dist, stop_len, slow_len)
-        ramp = (dist - stop_len) / max(slow_len - stop_len, 1e-9)
+                                 stop_d, stop_len, slow_len)
+        # the wide band: returns abreast of the path ahead (their nearest centre-line sample
+        # neither the robot's own nor the last: not behind, not beyond the zone or the path's
+        # end), reached when the footprint's front comes level with them
+        idx = np.argmin(d, axis=0)
+        lateral = d[idx, np.arange(d.shape[1])]
+        abreast = (lateral <= half_slow[idx]) & (idx > 0) & (idx < len(centre) - 1)
+        s_wide = np.sort(np.maximum(idx[abreast] * step - cfg.footprint_radius_m, 0.0))
+        wide_d = float(s_wide[cfg.min_points - 1]) if len(s_wide) >= cfg.min_points else math.inf
+        slow_d = min(stop_d, wide_d)
+        if not math.isfinite(slow_d):
+            return clear
+        ramp = max(0.0, slow_d - stop_len) / max(slow_len - stop_len, 1e-9)
         scale = cfg.min_scale + (1.0 - cfg.min_scale) * min(1.0, ramp)
-        return MonitorResult(scale, "slow", f"obstacle {dist:.2f} m ahead on the path: "
-                             f"slowing to {scale:.0%}", dist, stop_len, slow_len)
+        return MonitorResult(scale, "slow", f"obstacle {slow_d:.2f} m ahead near the path: "
+                             f"slowing to {scale:.0%}", slow_d, stop_len, slow_len)
+
+    def _nearest(self, inside: np.ndarray, step: float) -> float:
+        """Travel to the `min_points`-th nearest return touched ([samples, points] mask)."""
+        touched = inside.any(axis=0)
+        k = self.config.min_points
+        if touched.sum() < k:
+            return math.inf
+        first = np.argmax(inside, axis=0)[touched]
+        return float(np.sort(first.astype(float) * step)[k - 1])
 
     def zone_outlines(self, v_mps: float, path_ahead: np.ndarray | None = None
                       ) -> dict[str, np.ndarray]:

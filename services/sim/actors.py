@@ -9,7 +9,9 @@ waypoints; no pymunk, no clock. An actor is a disc of radius r walking at consta
   crossing a corridor or a doorway again and again).
 
 Each step it covers ``speed_mps * dt_s`` of the polyline (carrying the remainder past a
-waypoint), after ``start_delay_s`` of standing at w0. An actor with ``yields = true`` stands
+waypoint), after ``start_delay_s`` of standing at w0, and, when ``start_within_m`` is set,
+not before the robot first comes within that distance of w0 (a person stepping out as the
+robot approaches: a scenario that happens whenever the robot gets there). An actor with ``yields = true`` stands
 still while the gap between its disc and the robot's, ``|p - p_robot| - r - r_robot``, is at most
 ``yield_distance_m`` (a polite pedestrian stops for the robot); one with ``yields = false``
 ignores the robot and walks on, into it if the robot stays in the way. Its heading is that of
@@ -58,6 +60,8 @@ class ActorSpec:
     yields: bool = False
     yield_distance_m: float = DEFAULT_YIELD_DISTANCE_M
     start_delay_s: float = 0.0
+    start_within_m: float | None = None
+    """Stand at w0 until the robot's centre first comes this close to it (None: no wait)."""
 
 
 @dataclass(frozen=True)
@@ -91,14 +95,19 @@ class Actor:
         self.theta = math.atan2(dy, dx)
         self.vx = self.vy = 0.0
         self.elapsed_s = 0.0
-        self.waiting = spec.start_delay_s > 0
+        self.triggered = spec.start_within_m is None
+        self.waiting = spec.start_delay_s > 0 or not self.triggered
 
     def step(self, dt_s: float, robot_xy: tuple[float, float] | None = None,
              robot_radius_m: float = 0.0) -> None:
         spec = self.spec
         self.elapsed_s += dt_s
         x0, y0 = self.x, self.y
-        self.waiting = self.elapsed_s < spec.start_delay_s
+        if not self.triggered and robot_xy is not None and spec.start_within_m is not None:
+            w0 = spec.waypoints[0]
+            self.triggered = math.hypot(robot_xy[0] - w0[0],
+                                        robot_xy[1] - w0[1]) <= spec.start_within_m
+        self.waiting = self.elapsed_s < spec.start_delay_s or not self.triggered
         if not self.waiting and spec.yields and robot_xy is not None:
             gap = math.hypot(robot_xy[0] - x0, robot_xy[1] - y0) - spec.radius_m - robot_radius_m
             self.waiting = gap <= spec.yield_distance_m

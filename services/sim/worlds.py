@@ -472,7 +472,7 @@ def _parse_actors(data: dict[str, Any], where: str, grid: OccupancyGrid, spawn: 
     for i, t in enumerate(_list_of_tables(data, "actors", where)):
         w = f"{where}: actors[{i}]"
         _take(t, {"id", "radius_m", "speed_mps", "waypoints", "mode", "yields",
-                  "yield_distance_m", "start_delay_s"}, w)
+                  "yield_distance_m", "start_delay_s", "start_within_m"}, w)
         aid = t.get("id", f"actor{i}")
         if not isinstance(aid, str) or not aid or aid == "map" or aid in seen:
             raise WorldError(f"{w}.id: must be a unique non-empty string other than 'map', "
@@ -497,6 +497,8 @@ def _parse_actors(data: dict[str, Any], where: str, grid: OccupancyGrid, spawn: 
         delay = _num(t.get("start_delay_s", 0.0), f"{w}.start_delay_s")
         if delay < 0:
             raise WorldError(f"{w}.start_delay_s: must be >= 0, got {delay}")
+        within = (None if "start_within_m" not in t else
+                  _num(t["start_within_m"], f"{w}.start_within_m", positive=True))
         pts = _points(t.get("waypoints"), f"{w}.waypoints", 2)
         if radius not in grown:
             # cell centres within the disc (less half a cell: rasterised walls overhang)
@@ -525,7 +527,8 @@ def _parse_actors(data: dict[str, Any], where: str, grid: OccupancyGrid, spawn: 
         if math.hypot(x0 - spawn[0], y0 - spawn[1]) < radius + SPAWN_KEEP_OUT_M:
             raise WorldError(f"{w}.waypoints[0]: ({x0}, {y0}) starts the actor on the robot's "
                              f"spawn ({spawn[0]:.2f}, {spawn[1]:.2f})")
-        actors.append(ActorSpec(aid, radius, speed, tuple(pts), mode, yields, yield_m, delay))
+        actors.append(ActorSpec(aid, radius, speed, tuple(pts), mode, yields, yield_m, delay,
+                                within))
     return actors
 
 

@@ -49,12 +49,16 @@ def test_slow_scale_ramps_monotonically():
     assert scales[0] < scales[-1]
 
 
-def test_returns_beside_the_band_do_not_count_however_close():
+def test_returns_beside_the_band_slow_but_never_stop():
     half = CFG.footprint_radius_m + CFG.lateral_margin_m
+    wide = CFG.footprint_radius_m + CFG.slow_lateral_margin_m
     beside = blob(0.2, half + 0.01)
-    assert MON.check(beside, 0.22).zone == "clear"
+    assert MON.check(beside, 0.22).zone == "slow"
+    assert MON.check(blob(0.05, half + 0.01), 0.22).zone == "slow"
+    assert MON.check(blob(0.2, wide + 0.01), 0.22).zone == "clear"
+    assert MON.check(blob(-0.1, half + 0.01), 0.22).zone == "clear"        # abreast, behind
     assert MON.check(blob(0.15, half - 0.01), 0.22).zone == "stop"
-    assert MON.check(blob(0.15, half + 0.01), 0.22).zone == "clear"
+    assert MON.check(blob(0.15, half + 0.01), 0.22).zone == "slow"
 
 
 def test_one_stray_return_is_noise():
@@ -67,7 +71,7 @@ def test_the_band_follows_a_turning_path():
     # the path turns left 90 degrees 0.2 m ahead; an obstacle straight ahead at 0.5 m is off
     # it, one on the turned leg is on it
     path = np.array([[0.2, 0.0], [0.2, 2.0]])
-    straight_ahead = blob(0.5, 0.0)
+    straight_ahead = blob(0.75, 0.0)
     on_turn = blob(0.2, 0.35)
     assert MON.check(straight_ahead, 0.2, path).zone == "clear"
     assert MON.check(straight_ahead, 0.2).zone != "clear"      # without the path it would count

@@ -92,6 +92,17 @@ def test_start_delay_keeps_it_at_the_first_waypoint():
     assert a.x == pytest.approx(0.1, abs=0.0101)
 
 
+def test_start_within_waits_for_the_robot_to_come_near():
+    a = Actor(ActorSpec("a", 0.25, 1.0, ((0.0, 0.0), (1.0, 0.0)), start_within_m=2.0))
+    for _ in range(100):
+        a.step(0.01, (-3.0, 0.0), 0.105)
+    assert a.x == 0.0 and a.waiting
+    a.step(0.01, (-1.9, 0.0), 0.105)
+    for _ in range(10):
+        a.step(0.01, (-5.0, 0.0), 0.105)                      # once started, it walks on
+    assert a.x == pytest.approx(0.11, abs=1e-9) and not a.waiting
+
+
 def test_cast_discs_hits_the_near_face():
     d = cast_discs(0.0, 0.0, np.array([0.0, math.pi / 2, math.pi]),
                    np.array([[2.0, 0.0]]), np.array([0.25]), 3.5)
@@ -131,6 +142,7 @@ BAD = [
     ({"actors": [walker(), walker()]}, "actors[1].id"),
     ({"actors": [walker(waypoints=[[-2.0, 0.2], [0, 0]])]}, "actors[0].waypoints[0]"),
     ({"actors": [walker(colour="red")]}, "actors[0]: unknown key"),
+    ({"actors": [walker(start_within_m=-1.0)]}, "actors[0].start_within_m"),
     ({"unmapped": [{"shape": "box", "center": [0, 0], "size": [1, 1]}],
       "actors": [walker(waypoints=[[0, -2], [0, 2]])]}, "actors[0].waypoints[0] -> [1]"),
 ]
