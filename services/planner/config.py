@@ -5,7 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from common.config import require
-from common.messages import HEURISTICS, PLANNERS
+from common.messages import HEURISTICS
+from services.planner import registry
 
 ROBOT_RADIUS_M = 0.105
 """TurtleBot3 Burger footprint radius (ARCHITECTURE.md, "The robot")."""
@@ -14,10 +15,11 @@ SAFETY_MARGIN_M = 0.05
 
 @dataclass(frozen=True)
 class PlannerConfig:
-    """Search, configuration space, goals and replanning; validated once at start-up."""
+    """Search, configuration space, costmap and snapping; validated once at start-up."""
 
     planner: str = "astar"
-    """Default algorithm when a goal names none: "astar" or "dijkstra"."""
+    """Default algorithm when a request names none: a registered name
+    (`services.planner.registry`: "astar", "dijkstra", ...)."""
     heuristic: str = "diagonal"
     """Default A* heuristic: "manhattan", "diagonal" (octile) or "euclidean"."""
     connectivity: int = 8
@@ -34,17 +36,22 @@ class PlannerConfig:
     goal_tolerance_m: float = 0.2
     """A goal (or start) in a blocked cell snaps to the nearest free cell within this range."""
     time_limit_s: float = 1.0
-    """Compute-time budget of one plan; beyond it the goal ends as no_path (PlanTimeout)."""
+    """Compute-time budget of one plan; beyond it the answer is no_path (PlanTimeout)."""
     shortcut: bool = True
     """Line-of-sight shortcutting of the grid path (never through a blocked cell)."""
-    replan_distance_m: float = 0.5
-    """Replan when the robot is farther than this from its path while the goal is active."""
+    costmap_period_s: float = 0.5
+    """Publish ``<ns>/costmap`` at most this often (sim time) while it changes (2 Hz)."""
     map_wait_log_s: float = 5.0
     """While no map has arrived, log that the planner waits at most this often (wall time)."""
 
     def __post_init__(self) -> None:
-        require(self.planner in PLANNERS, "planner.planner",
-                f"expected one of {', '.join(PLANNERS)}, got {self.planner!r}")
+        known = registry.names()
+        require(self.planner in known, "planner.planner",
+                f"expected one of the registered planners {', '.join(known)}, got "
+                f"{self.planner!r}")
+        if self.planner in known:
+            why = registry.get(self.planner).unsupported(self.cost_weight, self.connectivity)
+            require(why is None, "planner.planner", why or "")
         require(self.heuristic in HEURISTICS, "planner.heuristic",
                 f"expected one of {', '.join(HEURISTICS)}, got {self.heuristic!r}")
         require(self.connectivity in (4, 8), "planner.connectivity",
@@ -59,7 +66,7 @@ class PlannerConfig:
                 f"must be >= 0, got {self.goal_tolerance_m}")
         require(self.time_limit_s > 0.0, "planner.time_limit_s",
                 f"must be > 0, got {self.time_limit_s}")
-        require(self.replan_distance_m > 0.0, "planner.replan_distance_m",
-                f"must be > 0, got {self.replan_distance_m}")
+        require(self.costmap_period_s > 0.0, "planner.costmap_period_s",
+                f"must be > 0, got {self.costmap_period_s}")
         require(self.map_wait_log_s > 0.0, "planner.map_wait_log_s",
                 f"must be > 0, got {self.map_wait_log_s}")

@@ -1,13 +1,15 @@
 """The planner's core: occupancy grid -> configuration space -> A*/Dijkstra -> world path.
 
-Pure: numpy and the compiled kernels of `services.planner.search`; no Zenoh, no threads, no
+Pure: numpy and the compiled kernels of the registered algorithms; no Zenoh, no threads, no
 clock. Time enters only through the caller's stopwatch (``elapsed_s``) and cancel check, the
 way Nav2's ``createPlan(start, goal, cancel_checker)`` gets them.
 
 Pipeline (`Planner`, built once per map):
 
-1. **Obstacles.** Cells with value >= 50 are obstacles; unknown cells (-1) are obstacles too
-   unless ``unknown_is_free``.
+1. **Obstacles** (the costmap's layers). Static layer: cells of the map with value >= 50 are
+   obstacles; unknown cells (-1) are obstacles too unless ``unknown_is_free``. Obstacle layer
+   (optional, ``obstacles``): cells marked from live sensing, OR-ed in. `costmap_grid` renders
+   the result, inflation included, as the OccupancyGrid of costs on ``<ns>/costmap``.
 2. **Configuration space.** For a disc robot, the robot's centre may stand in a cell only if the
    cell centre is farther than ``inflation_radius_m`` (robot radius + safety margin, 0.105 +
    0.05 m by default) from every obstacle cell centre. The clearance d(v) of each cell is an
@@ -21,8 +23,10 @@ Pipeline (`Planner`, built once per map):
    ``goal_tolerance_m``, as in the paper; farther than that it is rejected with the reason (outside
    the map, inside an obstacle / the inflated zone / unknown space, and how far the nearest free
    cell is). The start (the robot) snaps likewise.
-5. **Search.** A* or Dijkstra (`services.planner.search`), after a constant-time check that both
-   cells lie in the same connected component (else `NoPath` at once).
+5. **Search.** The algorithm the request names, from the registry (`services.planner.registry`:
+   "astar", "dijkstra", and whatever other modules register), after a constant-time check that
+   both cells lie in the same connected component (else `NoPath` at once). The time limit and
+   the cancel check run here, between slices of the search, so every algorithm obeys them.
 6. **Path.** Cell centres in world coordinates, the last one replaced by the goal itself (when it
    was not snapped), then greedy line-of-sight shortcutting that never touches a blocked cell.
 """
@@ -36,10 +40,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from common import grid as gridlib
-from common.messages import OccupancyGrid
+from common.messages import HEURISTICS, OccupancyGrid
+from services.planner import registry
 from services.planner import search as k
 from services.planner.config import PlannerConfig
 
+MAX_COORDINATE_M = 1e6
+"""Start or goal farther than this from the origin (1000 km) is refused before any grid maths."""
 SLICE_EXPANSIONS = 1 << 14
 """Nodes expanded between two checks of the time limit and the cancel request."""
 
@@ -69,6 +76,18 @@ class StartOutsideMap(PlanningError):
 
 class StartInObstacle(PlanningError):
     pass
+
+
+class UnknownPlanner(PlanningError):
+    """The request names an algorithm no module registered, or one the settings exclude."""
+
+
+class UnknownHeuristic(PlanningError):
+    pass
+
+
+class BadCoordinates(PlanningError):
+    """Start or goal not finite, or too far from the map to mean anything."""
 
 
 class NoPath(PlanningError):
@@ -152,13 +171,23 @@ class Planner:
     here), then call `plan` per goal. Not thread-safe: one plan at a time per instance.
     """
 
-    def __init__(self, grid: OccupancyGrid, config: PlannerConfig | None = None) -> None:
+    def __init__(self, grid: OccupancyGrid, config: PlannerConfig | None = None,
+                 obstacles: np.ndarray | None = None) -> None:
         self.grid = grid
         self.config = cfg = config or PlannerConfig()
         res = grid.resolution
         data = np.asarray(grid.data)
         self.height, self.width = h, w = data.shape
-        self.obstacle = gridlib.occupied_mask(grid, unknown_is_occupied=not cfg.unknown_is_free)
+        self.static = gridlib.occupied_mask(grid, unknown_is_occupied=not cfg.unknown_is_free)
+        """Static layer: the map's obstacles (and unknown cells unless unknown_is_free)."""
+        if obstacles is not None and obstacles.shape != (h, w):
+            raise ValueError(f"obstacle layer of shape {obstacles.shape}: expected the map's "
+                             f"{(h, w)}")
+        self.live = (np.zeros((h, w), bool) if obstacles is None
+                     else np.asarray(obstacles, bool))
+        """Obstacle layer: cells marked from live sensing (none until that layer exists)."""
+        self.obstacle = self.static | self.live
+        """Every obstacle cell: the static layer OR the obstacle layer (live sensing)."""
         self.clearance_m = k.distance_transform(self.obstacle) * res
         """Distance from each cell centre to the nearest obstacle cell centre (m)."""
         self.blocked = self.clearance_m <= cfg.inflation_radius_m
@@ -189,10 +218,53 @@ class Planner:
                                           cfg.connectivity == 8)
         self._ws = k.make_workspace(self._blocked_flat.size)
 
+    def costmap_grid(self, stamp: float = 0.0) -> OccupancyGrid:
+        """The costmap as an OccupancyGrid of costs, as Nav2 publishes its own.
+
+        100 lethal (an obstacle cell of any layer), 99 inscribed (within the inflation radius:
+        the robot's centre may not stand there), 98 .. 1 decaying with the clearance beyond it,
+        ``round(98 * exp(-(d - inflation_radius_m) / cost_decay_m))``, 0 free, and -1 where the
+        map is unknown (when unknown cells count as obstacles they are -1, not 100).
+        """
+        cfg = self.config
+        excess_m = np.maximum(self.clearance_m - cfg.inflation_radius_m, 0.0)
+        cost = np.rint(98.0 * np.exp(-excess_m / cfg.cost_decay_m))
+        data = np.where(self.blocked, 99, cost).astype(np.int8)
+        data[self.obstacle] = 100
+        unknown = np.asarray(self.grid.data) < 0
+        if not cfg.unknown_is_free:
+            data[unknown & ~self.live] = -1
+        return OccupancyGrid(stamp=stamp, resolution=self.grid.resolution,
+                             origin_x=self.grid.origin_x, origin_y=self.grid.origin_y,
+                             width=self.width, height=self.height, data=data)
+
     # -- cells ---------------------------------------------------------------------------------
 
     def _node(self, row: int, col: int) -> int:
         return (row + 1) * self._w2 + col + 1
+
+    def algorithm(self, name: str) -> registry.Algorithm:
+        """The registered algorithm `name`, if these settings allow it (`UnknownPlanner`)."""
+        try:
+            algorithm = registry.get(name)
+        except registry.UnknownPlanner as exc:
+            raise UnknownPlanner(f"{exc}: name one of those in the goal, or leave it out for "
+                                 f"the default ({self.config.planner})") from None
+        why = algorithm.unsupported(self.config.cost_weight, self.config.connectivity)
+        if why is not None:
+            raise UnknownPlanner(why)
+        return algorithm
+
+    @staticmethod
+    def heuristic_code(algorithm: registry.Algorithm, heuristic: str | None) -> int:
+        """The kernel's heuristic code; h = 0 for an uninformed algorithm (`UnknownHeuristic`)."""
+        if not algorithm.informed:
+            return k.H_ZERO
+        kind = k.HEURISTIC_CODES.get(heuristic or "", -1)
+        if kind <= k.H_ZERO:
+            raise UnknownHeuristic(f"unknown heuristic {heuristic!r} for {algorithm.name}: "
+                                   f"expected one of {', '.join(HEURISTICS)}")
+        return kind
 
     def search_cells(self, start_rc: tuple[int, int], goal_rc: tuple[int, int],
                      planner: str = "astar", heuristic: str = "diagonal", *,
@@ -210,12 +282,8 @@ class Planner:
                                  f"{self.width} grid")
             if self.blocked[r, c]:
                 raise ValueError(f"{name} cell {(r, c)} is blocked")
-        if planner not in ("astar", "dijkstra"):
-            raise ValueError(f"planner {planner!r}: expected 'astar' or 'dijkstra'")
-        kind = k.H_ZERO if planner == "dijkstra" else k.HEURISTIC_CODES.get(heuristic, -1)
-        if kind < 0 or (planner == "astar" and heuristic == "none"):
-            raise ValueError(f"heuristic {heuristic!r}: expected manhattan, diagonal or "
-                             "euclidean")
+        algorithm = self.algorithm(planner)
+        kind = self.heuristic_code(algorithm, heuristic)
         s, g = self._node(*start_rc), self._node(*goal_rc)
         if self._labels[s] != self._labels[g]:
             raise NoPath("the goal lies in a region of free space not connected to the start "
@@ -224,10 +292,10 @@ class Planner:
         conn8 = self.config.connectivity == 8
         resume = False
         while True:
-            status, cells = k.astar_query(self._blocked_flat, self._penalty_flat,
-                                          self.use_penalty, self._w2, s, g, kind, conn8,
-                                          ws["g"], ws["ints"], ws["heap_k"], ws["state"],
-                                          SLICE_EXPANSIONS, resume)
+            status, cells = algorithm.kernel(self._blocked_flat, self._penalty_flat,
+                                             self.use_penalty, self._w2, s, g, kind, conn8,
+                                             ws["g"], ws["ints"], ws["heap_k"], ws["state"],
+                                             SLICE_EXPANSIONS, resume)
             if status != k.RUNNING:
                 break
             resume = True
@@ -305,13 +373,24 @@ class Planner:
 
         ``elapsed_s`` is the caller's stopwatch (seconds since planning began): with it the
         plan obeys ``time_limit_s`` (PlanTimeout) and reports ``plan_ms``. ``cancelled`` is
-        polled between search slices (PlanCanceled). Other failures: GoalOutsideMap,
-        GoalInObstacle, StartOutsideMap, StartInObstacle, NoPath; all are PlanningError.
+        polled between search slices (PlanCanceled). Other failures: UnknownPlanner,
+        UnknownHeuristic, BadCoordinates, GoalOutsideMap, GoalInObstacle, StartOutsideMap,
+        StartInObstacle, NoPath; all are PlanningError.
         """
         planner = planner or self.config.planner
-        heuristic = "none" if planner == "dijkstra" else (heuristic or self.config.heuristic)
+        algorithm = self.algorithm(planner)
+        heuristic = heuristic or self.config.heuristic
+        self.heuristic_code(algorithm, heuristic)
+        heuristic = heuristic if algorithm.informed else "none"
         gx, gy = float(goal_xy[0]), float(goal_xy[1])
         sx, sy = float(start_xy[0]), float(start_xy[1])
+        for what, x, y in (("goal", gx, gy), ("start", sx, sy)):
+            if not (math.isfinite(x) and math.isfinite(y)):
+                raise BadCoordinates(f"the {what} ({x}, {y}) is not finite: send numbers")
+            if max(abs(x), abs(y)) > MAX_COORDINATE_M:
+                raise BadCoordinates(f"the {what} ({x:.3g}, {y:.3g}) is more than "
+                                     f"{MAX_COORDINATE_M:.0e} m from the origin: not a place "
+                                     f"on any map ({self._bounds_text()})")
         goal_r, goal_c, goal_snap = self.snap(gx, gy, "goal")
         start_r, start_c, start_snap = self.snap(sx, sy, "start")
         found = self.search_cells((start_r, start_c), (goal_r, goal_c), planner, heuristic,

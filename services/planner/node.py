@@ -1,67 +1,62 @@
-"""The planner node: goals in, paths and NavStatus out, over Zenoh.
+"""The planner server: a queryable that answers PlanRequests with Paths, and the costmap.
 
-Listens to ``<ns>/map`` (and `get`s it at start), ``<ns>/pose``, ``<ns>/goal``,
-``<ns>/goal/cancel``, ``<ns>/nav/status`` and ``<ns>/clock``; publishes ``<ns>/path`` and
-``<ns>/nav/status``.
+Listens to ``<ns>/map`` (and `get`s it at start), ``<ns>/pose`` and ``<ns>/clock``; answers
+``<ns>/planner/plan`` and ``<ns>/planner/clear`` (queryables) and publishes ``<ns>/costmap``
+(also answered to a `get`, so a late joiner has it at once).
 
-Goal life cycle, as the planner sees it:
+The planner holds no goal state: the navigator owns every goal and asks for a plan when it wants
+one (first plan, replanning, next leg of a via goal). A `get` on ``<ns>/planner/plan`` carries an
+encoded PlanRequest and gets exactly one reply:
 
-* a goal arrives: ``accepted`` at once, and it becomes *the* goal; an older goal that has no
-  path yet is ``canceled`` ("preempted"), one whose path is out is left to the controller;
-* one worker thread plans, always for the newest request only (a flood of goals leaves it
-  planning the last one; a plan in progress is abandoned when a newer goal arrives);
-* it ends with ``planned`` (and the Path) or ``rejected`` / ``no_path`` with the reason;
-* while the goal is active (until a terminal NavStatus for it appears on ``<ns>/nav/status``
-  or a cancel arrives) the planner replans, same goal id, when the map changes or the robot is
-  farther than ``replan_distance_m`` from its path;
-* a cancel before any path is out is answered ``canceled`` here; after that the controller,
-  which owns the motion, publishes it.
+* ok: an encoded Path (goal_id echoed, goal_theta from the request, planner, heuristic, cells
+  expanded, plan_ms, length, cost);
+* error (``query.reply_err``): an encoded PlanFailure, ``rejected`` for a request that cannot be
+  used (undecodable, non-finite or huge coordinates, start or goal outside the map or inside an
+  obstacle beyond the snap tolerance, an unknown planner or heuristic, no map or no pose yet) or
+  ``no_path`` (none exists, or the time limit passed); the reason says which and what to do.
 
-Callbacks run under ``svc.lock`` and only record requests; the worker does the slow work
-(building the configuration space, searching) outside the lock. Messages are published under
-the lock, so they go out in the order the state changed. That is safe although this node
-subscribes to ``<ns>/nav/status``, which it also publishes: the runtime's Zenoh threads only
-enqueue samples for its executor and never wait for the lock.
+Threads: Zenoh's threads only enqueue a query (a `zenoh.Query` may be answered from any thread,
+and is finalised when dropped, which the worker does after replying); one worker thread builds
+the configuration space when the map changes and answers the queries in arrival order, so a
+plan always runs on the newest map and never on a Zenoh thread. Any exception while answering
+is logged with the goal id and answered as a PlanFailure; the worker goes on with the next.
 """
 
 from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass
+from collections import deque
 
+import msgpack
 import numpy as np
+import zenoh
 
 from common import messages as m
 from common.runtime import Service, ServiceSpec
 from services.planner.config import PlannerConfig
-from services.planner.core import (PlanCanceled, Planner, PlanningError, StartInObstacle,
-                                   StartOutsideMap, distance_to_polyline, warm_up)
+from services.planner.core import PlanCanceled, Planner, PlanningError, PlanResult, warm_up
 
 MAP_GET_TIMEOUT_S = 1.0
-
-
-@dataclass
-class _Goal:
-    goal_id: str
-    goal: m.Goal
-    generation: int
-    poses: np.ndarray | None = None
-    """The published path, once there is one."""
-    replan_requested: bool = False
-
-
-@dataclass(frozen=True)
-class _Request:
-    generation: int
-    why: str
-    """"" for a new goal; otherwise why it is replanned."""
+MAX_PENDING_QUERIES = 64
+"""Queries waiting for the worker beyond this are refused at once ("busy")."""
+CLEAR_NOTHING = "obstacle layer: nothing to clear (the planner has no obstacle layer yet)"
 
 
 def _same_grid(a: m.OccupancyGrid, b: m.OccupancyGrid) -> bool:
     return (a.resolution == b.resolution and a.origin_x == b.origin_x
             and a.origin_y == b.origin_y and a.data.shape == b.data.shape
             and np.array_equal(a.data, b.data))
+
+
+def _goal_id_of(payload: bytes) -> str:
+    """Best effort: the goal_id of a PlanRequest that did not decode ("" when none)."""
+    try:
+        obj = msgpack.unpackb(payload, raw=False, strict_map_key=False)
+    except Exception:
+        return ""
+    goal_id = obj.get("goal_id") if isinstance(obj, dict) else None
+    return goal_id[:200] if isinstance(goal_id, str) else ""
 
 
 class PlannerNode:
@@ -73,53 +68,56 @@ class PlannerNode:
         warm_up()  # compile (or load the numba cache) before the service says it is alive
         svc.log.info("search kernels ready in %.2f s", time.perf_counter() - started)
 
-        self.path_pub = svc.publisher(keys.path, reliable=True)
-        self.status_pub = svc.publisher(keys.nav_status, reliable=True)
-        # State shared with the worker; guarded by svc.lock.
+        self.costmap_pub = svc.publisher(keys.costmap, reliable=True)
+        # Shared with the worker; guarded by svc.lock.
         self.planner: Planner | None = None
         self.new_map: m.OccupancyGrid | None = None
+        self.obstacles: np.ndarray | None = None
+        """The obstacle layer (cells marked from live sensing); none yet."""
         self.pose: m.PoseWithCovariance | None = None
-        self.goal: _Goal | None = None
-        self.request: _Request | None = None
-        self.generation = 0
-        self.goal_count = 0
+        self.costmap: m.OccupancyGrid | None = None
+        self.costmap_dirty = False
+        self.costmap_sent_at: float | None = None
+        # Queries handed over by Zenoh's threads; guarded by self.pending_lock.
+        self.pending: deque[tuple[str, zenoh.Query]] = deque()
+        self.pending_lock = threading.Lock()
         self.wake = threading.Event()
 
-        svc.on_clock(lambda _stamp: None)  # keeps svc.sim_time current for output stamps
+        svc.on_clock(self._on_clock)
         svc.subscribe(keys.map, m.OccupancyGrid, self._on_map)
         svc.subscribe(keys.pose, m.PoseWithCovariance, self._on_pose)
-        svc.subscribe(keys.goal, m.Goal, self._on_goal)
-        svc.subscribe(keys.goal_cancel, m.Cancel, self._on_cancel)
-        svc.subscribe(keys.nav_status, m.NavStatus, self._on_status)
+        svc.queryable(keys.costmap, lambda: self.costmap)
+        self.queryables = [
+            svc.session.declare_queryable(keys.plan, lambda q: self._enqueue("plan", q)),
+            svc.session.declare_queryable(keys.planner_clear, lambda q: self._enqueue("clear", q)),
+        ]
+        svc.listens += [f"{keys.plan} (queryable)", f"{keys.planner_clear} (queryable)"]
+        svc.spawn(self._fetch_map, name="planner-map")
         svc.spawn(self._worker, name="planner-worker")
 
-    # -- helpers (call under svc.lock) ---------------------------------------------------------
+    # -- Zenoh threads ---------------------------------------------------------------------------
 
-    def _stamp(self) -> float:
-        stamps = [s for s in (self.svc.sim_time, self.pose.stamp if self.pose else None)
-                  if s is not None]
-        return max(stamps) if stamps else 0.0
+    def _enqueue(self, kind: str, query: zenoh.Query) -> None:
+        try:
+            if self.svc.stopping.is_set():
+                query.drop()
+                return
+            with self.pending_lock:
+                busy = len(self.pending) >= MAX_PENDING_QUERIES
+                if not busy:
+                    self.pending.append((kind, query))
+            if busy:
+                self.svc.log.warning("%s: %d queries waiting; refusing one", query.key_expr,
+                                     MAX_PENDING_QUERIES)
+                self._fail(query, _goal_id_of(self._payload(query)), m.PlanFailureState.NO_PATH,
+                           f"planner busy: {MAX_PENDING_QUERIES} requests already waiting; "
+                           "ask again later")
+                return
+            self.wake.set()
+        except Exception:
+            self.svc.log.exception("%s: could not take a query", self.svc.keys.plan)
 
-    def _status(self, goal_id: str, state: str, reason: str = "",
-                distance_m: float = 0.0) -> None:
-        self.status_pub.put(m.NavStatus(
-            stamp=self._stamp(), goal_id=goal_id, state=state, reason=reason,
-            distance_remaining=distance_m))
-
-    def _end(self, state: str, reason: str) -> None:
-        """End the current goal with a terminal state of the planner's own."""
-        assert self.goal is not None
-        self._status(self.goal.goal_id, state, reason)
-        self.goal = None
-        self.request = None
-        self.generation += 1
-
-    def _ask(self, why: str) -> None:
-        assert self.goal is not None
-        self.request = _Request(self.goal.generation, why)
-        self.wake.set()
-
-    # -- callbacks -----------------------------------------------------------------------------
+    # -- callbacks (executor thread, under svc.lock) ---------------------------------------------
 
     def _on_map(self, grid: m.OccupancyGrid) -> None:
         current = self.planner.grid if self.planner is not None else None
@@ -130,162 +128,207 @@ class PlannerNode:
 
     def _on_pose(self, pose: m.PoseWithCovariance) -> None:
         self.pose = pose
-        g = self.goal
-        if g is None or g.poses is None or g.replan_requested or self.request is not None:
+
+    def _on_clock(self, stamp: float) -> None:
+        self._publish_costmap(stamp)
+
+    def _publish_costmap(self, stamp: float | None) -> None:
+        """Publish a changed costmap: the first at once, then at most every costmap_period_s."""
+        if self.costmap is None or not self.costmap_dirty:
             return
-        off_m = distance_to_polyline(g.poses, pose.x, pose.y)
-        if off_m > self.cfg.replan_distance_m:
-            g.replan_requested = True
-            self._ask(f"the robot is {off_m:.2f} m from its path")
-
-    def _on_goal(self, goal: m.Goal) -> None:
-        self.goal_count += 1
-        goal_id = goal.id or f"g{self.goal_count}"
-        old = self.goal
-        self._status(goal_id, "accepted")
-        if old is not None and old.poses is None:
-            self._status(old.goal_id, "canceled", f"preempted by goal {goal_id}")
-        self.generation += 1
-        self.goal = _Goal(goal_id, goal, self.generation)
-        self._ask("")
-
-    def _on_cancel(self, cancel: m.Cancel) -> None:
-        g = self.goal
-        if g is None or (cancel.id is not None and cancel.id != g.goal_id):
-            self.svc.log.info("%s: no active goal%s to cancel", self.svc.keys.goal_cancel,
-                              f" with id {cancel.id!r}" if cancel.id is not None else "")
+        sent = self.costmap_sent_at
+        if sent is not None and (stamp is None or stamp < sent + self.cfg.costmap_period_s):
             return
-        if g.poses is None:
-            self._end("canceled", "canceled before a path was planned")
-        else:  # the controller follows this path and reports the cancel itself
-            self.goal = None
-            self.request = None
-            self.generation += 1
-        self.svc.log.info("goal %s canceled", g.goal_id)
+        self.costmap.stamp = stamp if stamp is not None else 0.0
+        self.costmap_pub.put(self.costmap)
+        self.costmap_dirty = False
+        self.costmap_sent_at = stamp if stamp is not None else -1e9
 
-    def _on_status(self, status: m.NavStatus) -> None:
-        g = self.goal
-        if g is not None and status.goal_id == g.goal_id and status.state in m.TERMINAL_STATES:
-            self.goal = None
-            self.request = None
-            self.generation += 1
+    # -- threads ---------------------------------------------------------------------------------
 
-    # -- threads -------------------------------------------------------------------------------
+    def _fetch_map(self) -> None:
+        """`get` the map until one arrives (a map published before the planner started)."""
+        svc = self.svc
+        waiting_since = time.monotonic()
+        last_log = -1e9
+        while not svc.stopping.is_set():
+            with svc.lock:
+                if self.planner is not None or self.new_map is not None:
+                    return
+            grid = svc.get(svc.keys.map, m.OccupancyGrid, timeout_s=MAP_GET_TIMEOUT_S)
+            with svc.lock:
+                if grid is not None:
+                    if self.new_map is None and self.planner is None:
+                        self.new_map = grid
+                        self.wake.set()
+                    return
+            now = time.monotonic()
+            if now - last_log >= self.cfg.map_wait_log_s:
+                svc.log.info("waiting for a map on %s (%.0f s so far)", svc.keys.map,
+                             now - waiting_since)
+                last_log = now
+            svc.stopping.wait(0.2)
 
     def _worker(self) -> None:
         svc = self.svc
-        waiting_since: float | None = None
-        last_wait_log = -1e9
         while not svc.stopping.is_set():
-            with svc.lock:
-                have_map = self.planner is not None or self.new_map is not None
-            if not have_map:
-                grid = svc.get(svc.keys.map, m.OccupancyGrid, timeout_s=MAP_GET_TIMEOUT_S)
-                with svc.lock:
-                    if grid is not None and self.new_map is None and self.planner is None:
-                        self.new_map = grid
-                    have_map = self.new_map is not None
-                if not have_map:
-                    now = time.monotonic()
-                    waiting_since = waiting_since or now
-                    if now - last_wait_log >= self.cfg.map_wait_log_s:
-                        svc.log.info("waiting for a map on %s (%.0f s so far)", svc.keys.map,
-                                     now - waiting_since)
-                        last_wait_log = now
-            else:
-                self.wake.wait(0.2)
+            self.wake.wait(0.2)
             self.wake.clear()
-            if svc.stopping.is_set():
-                break
-            self._take_map()
-            self._serve()
+            try:
+                self._take_map()
+            except Exception:
+                svc.log.exception("%s: building the configuration space failed", svc.keys.map)
+            while not svc.stopping.is_set():
+                with self.pending_lock:
+                    if not self.pending:
+                        break
+                    kind, query = self.pending.popleft()
+                try:
+                    if kind == "plan":
+                        self._answer_plan(query)
+                    else:
+                        self._answer_clear(query)
+                except Exception:  # _answer_* answer their own failures; this is the last net
+                    svc.log.exception("%s: answering a query failed", query.key_expr)
+                finally:
+                    query.drop()
+                if self.new_map is not None:
+                    self._take_map()  # later queries plan on the newest map
 
     def _take_map(self) -> None:
         svc = self.svc
         with svc.lock:
             grid, self.new_map = self.new_map, None
+            obstacles = self.obstacles
         if grid is None:
             return
         started = time.perf_counter()
         try:
-            planner = Planner(grid, self.cfg)
+            planner = Planner(grid, self.cfg, obstacles)
         except ValueError as exc:
             svc.log.warning("%s: map dropped: %s", svc.keys.map, exc)
             return
+        costmap = planner.costmap_grid()
         svc.log.info("map %d x %d at %.3f m/cell: configuration space ready in %.0f ms "
                      "(%d of %d cells traversable)", grid.width, grid.height, grid.resolution,
                      (time.perf_counter() - started) * 1e3, int((~planner.blocked).sum()),
                      planner.blocked.size)
         with svc.lock:
-            replace = self.planner is not None
             self.planner = planner
-            g = self.goal
-            if replace and g is not None and g.poses is not None:
-                self._ask("the map changed")
+            self.costmap = costmap
+            self.costmap_dirty = True
+            self._publish_costmap(svc.sim_time)
 
-    def _serve(self) -> None:
+    # -- answers (worker thread) -----------------------------------------------------------------
+
+    @staticmethod
+    def _payload(query: zenoh.Query) -> bytes:
+        return query.payload.to_bytes() if query.payload is not None else b""
+
+    def _fail(self, query: zenoh.Query, goal_id: str, state: str, reason: str) -> None:
+        query.reply_err(m.encode(m.PlanFailure(goal_id=goal_id, state=str(state),
+                                               reason=reason)))
+
+    def _stamp(self) -> float:
+        stamps = [s for s in (self.svc.sim_time, self.pose.stamp if self.pose else None)
+                  if s is not None]
+        return max(stamps) if stamps else 0.0
+
+    def _answer_plan(self, query: zenoh.Query) -> None:
+        svc = self.svc
+        payload = self._payload(query)
+        goal_id = _goal_id_of(payload)
+        try:
+            try:
+                req = m.decode(m.PlanRequest, payload)
+            except m.MessageError as exc:
+                reason = f"undecodable PlanRequest on {svc.keys.plan}: {exc}"
+                svc.log.info("goal %s rejected: %s", goal_id or "?", reason)
+                self._fail(query, goal_id, m.PlanFailureState.REJECTED, reason)
+                return
+            goal_id = req.goal_id
+            with svc.lock:
+                planner, pose = self.planner, self.pose
+            if planner is None:
+                self._reject(query, goal_id, f"no map yet: nothing answered on {svc.keys.map}; "
+                                             "start the sim (or mapping), then ask again")
+                return
+            if req.start is not None:
+                start = (req.start[0], req.start[1])
+            elif pose is not None:
+                start = (pose.x, pose.y)
+            else:
+                self._reject(query, goal_id, f"no pose yet on {svc.keys.pose}: start "
+                                             "localization, or send the start in the request")
+                return
+            began = time.perf_counter()
+            result = planner.plan(start, (req.goal[0], req.goal[1]), req.planner, req.heuristic,
+                                  elapsed_s=lambda: time.perf_counter() - began,
+                                  cancelled=svc.stopping.is_set)
+        except PlanCanceled:
+            self._fail(query, goal_id, m.PlanFailureState.NO_PATH, "the planner is stopping")
+            return
+        except PlanningError as exc:
+            svc.log.info("goal %s %s: %s", goal_id, exc.state, exc)
+            self._fail(query, goal_id, exc.state, str(exc))
+            return
+        except Exception as exc:
+            svc.log.exception("goal %s: planning failed", goal_id or "?")
+            self._fail(query, goal_id, m.PlanFailureState.NO_PATH,
+                       f"the planner failed on this request ({type(exc).__name__}: {exc}); "
+                       "it is logged, and the planner goes on serving")
+            return
+        query.reply(query.key_expr, m.encode(self._path(goal_id, req.goal[2], result)))
+        notes = []
+        if result.goal_snap_m > 0:
+            notes.append(f"goal snapped {result.goal_snap_m:.2f} m to free space")
+        if result.start_snap_m > 0:
+            notes.append(f"start snapped {result.start_snap_m:.2f} m to free space")
+        svc.log.info("goal %s planned: %s/%s, %.2f m, %d cells expanded in %.1f ms%s",
+                     goal_id, result.planner, result.heuristic, result.length_m,
+                     result.expanded, result.plan_ms, f" ({'; '.join(notes)})" if notes else "")
+
+    def _path(self, goal_id: str, goal_theta: float | None, result: PlanResult) -> m.Path:
+        with self.svc.lock:
+            stamp = self._stamp()
+        return m.Path(stamp=stamp, goal_id=goal_id, poses=result.poses, planner=result.planner,
+                      heuristic=result.heuristic, expanded=result.expanded,
+                      plan_ms=result.plan_ms, length=result.length_m, cost=result.cost_m,
+                      goal_theta=goal_theta)
+
+    def _reject(self, query: zenoh.Query, goal_id: str, reason: str) -> None:
+        self.svc.log.info("goal %s rejected: %s", goal_id, reason)
+        self._fail(query, goal_id, m.PlanFailureState.REJECTED, reason)
+
+    def _answer_clear(self, query: zenoh.Query) -> None:
         svc = self.svc
         with svc.lock:
-            req, self.request = self.request, None
-            g, planner, pose = self.goal, self.planner, self.pose
-            if req is None or g is None or g.generation != req.generation:
-                return
-            if planner is None:
-                self._reject(g, "no map yet: nothing answered on "
-                                f"{svc.keys.map}; start the sim (or mapping), then resend the goal")
-                return
-            if pose is None:
-                self._reject(g, f"no robot pose yet on {svc.keys.pose}: start localization "
-                                "(or publish a pose), then resend the goal")
-                return
-        generation = req.generation
-        started = time.perf_counter()
-        try:
-            result = planner.plan((pose.x, pose.y), (g.goal.x, g.goal.y), g.goal.planner,
-                                  g.goal.heuristic,
-                                  elapsed_s=lambda: time.perf_counter() - started,
-                                  cancelled=lambda: self.generation != generation)
-        except PlanCanceled:
-            return  # a newer goal or a cancel took over; it has been answered already
-        except PlanningError as exc:
-            with svc.lock:
-                if self.goal is g and self.generation == generation:
-                    replan = bool(req.why)
-                    if replan and isinstance(exc, (StartOutsideMap, StartInObstacle)):
-                        state = "no_path"
-                    else:
-                        state = exc.state
-                    reason = f"replanning ({req.why}) failed: {exc}" if replan else str(exc)
-                    svc.log.info("%s: goal %s %s: %s", svc.keys.goal, g.goal_id, state, reason)
-                    self._end(state, reason)
-            return
-        with svc.lock:
-            if self.goal is not g or self.generation != generation:
-                return
-            self.path_pub.put(m.Path(
-                stamp=self._stamp(), goal_id=g.goal_id, poses=result.poses,
-                planner=result.planner, heuristic=result.heuristic, expanded=result.expanded,
-                plan_ms=result.plan_ms, length=result.length_m, cost=result.cost_m,
-                goal_theta=g.goal.theta))
-            g.poses = result.poses
-            g.replan_requested = False
-            notes = []
-            if result.goal_snap_m > 0:
-                notes.append(f"goal snapped {result.goal_snap_m:.2f} m to free space")
-            if result.start_snap_m > 0:
-                notes.append(f"start snapped {result.start_snap_m:.2f} m to free space")
-            if req.why:
-                notes.insert(0, f"replanned: {req.why}")
-            self._status(g.goal_id, "planned", "; ".join(notes), result.length_m)
-            svc.log.info("goal %s planned: %s/%s, %.2f m, %d cells expanded in %.1f ms%s",
-                         g.goal_id, result.planner, result.heuristic, result.length_m,
-                         result.expanded, result.plan_ms,
-                         f" ({'; '.join(notes)})" if notes else "")
+            had = self.obstacles is not None and bool(self.obstacles.any())
+            if had:
+                assert self.obstacles is not None
+                self.obstacles = np.zeros_like(self.obstacles)
+                if self.planner is not None and self.new_map is None:
+                    self.new_map = self.planner.grid  # rebuild without the cleared cells
+        if had:
+            self._take_map()
+            text = "obstacle layer cleared"
+        else:
+            text = CLEAR_NOTHING
+        svc.log.info("%s: %s", svc.keys.planner_clear, text)
+        query.reply(query.key_expr, text.encode())
 
-    def _reject(self, g: _Goal, reason: str) -> None:
-        self.svc.log.info("%s: goal %s rejected: %s", self.svc.keys.goal, g.goal_id, reason)
-        self._end("rejected", reason)
+    def close(self) -> None:
+        for q in self.queryables:
+            try:
+                q.undeclare()
+            except Exception:
+                pass
+        with self.pending_lock:
+            pending, self.pending = list(self.pending), deque()
+        for _, query in pending:
+            query.drop()
 
 
 SPEC = ServiceSpec("planner", PlannerConfig, PlannerNode,
-                   description="A*/Dijkstra global planner: goals in, paths and NavStatus out.")
+                   description="Planner server: PlanRequests in (a queryable), Paths and the "
+                               "costmap out; A*, Dijkstra and any registered algorithm.")

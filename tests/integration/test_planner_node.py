@@ -1,17 +1,18 @@
-"""The planner node as a real process over a real Zenoh router.
+"""The planner server as a real process over a real Zenoh router.
 
 The test process plays the sim and localization: it answers `get` on `<ns>/map` with the
-turtlebot3_world map (../shared/data; skipped when absent), publishes `<ns>/clock` and a
-`<ns>/pose`, then sends goals and checks what comes back on `<ns>/path` and `<ns>/nav/status`.
+turtlebot3_world map (../shared/data; skipped when absent) or a synthetic grid, publishes
+`<ns>/clock` and a `<ns>/pose`, then plays the navigator: it `get`s `<ns>/planner/plan` with
+PlanRequests (well formed, or raw MessagePack that is not) and decodes the Path or PlanFailure.
 """
 
 from __future__ import annotations
 
-import json
 import math
 import threading
 import time
 
+import msgpack
 import numpy as np
 import pytest
 import zenoh
@@ -51,9 +52,6 @@ class FakeWorld:
         self._clock = session.declare_publisher(KEYS.clock)
         self._pose = session.declare_publisher(KEYS.pose)
         self._map = session.declare_publisher(KEYS.map)
-        # Blocking, not dropping, under congestion: the flood test counts every goal.
-        self._goal = session.declare_publisher(
-            KEYS.goal, congestion_control=zenoh.CongestionControl.BLOCK)
         self._queryable = session.declare_queryable(KEYS.map, self._on_query)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -75,9 +73,6 @@ class FakeWorld:
     def put_map(self, grid: m.OccupancyGrid) -> None:
         self.grid = grid
         self._map.put(m.encode(grid))
-
-    def goal(self, x: float, y: float, **kw) -> None:
-        self._goal.put(m.encode(m.Goal(x=x, y=y, **kw)))
 
     def close(self) -> None:
         self._stop.set()
@@ -106,14 +101,6 @@ def start_planner(start_service, zsession, config_path=None):
     return proc
 
 
-def statuses_for(rec: Recorder, goal_id: str) -> list[m.NavStatus]:
-    return [s for s in rec.messages if s.goal_id == goal_id]
-
-
-def wait_state(rec: Recorder, goal_id: str, states: set[str], timeout_s: float = 10.0):
-    return rec.wait_for(lambda s: s.goal_id == goal_id and s.state in states, timeout_s)
-
-
 def obstacle_centres(grid: m.OccupancyGrid) -> np.ndarray:
     data = np.asarray(grid.data)
     rows, cols = np.nonzero((data >= 50) | (data < 0))
@@ -137,139 +124,6 @@ def clearance_m(points: np.ndarray, obstacles: np.ndarray) -> np.ndarray:
     return d
 
 
-@pytest.mark.timeout(90)
-def test_path_keeps_clear_of_the_pillars_and_bad_goals_are_rejected(router, zsession,
-                                                                    start_service, world):
-    grid = load_world()
-    w = world(grid)
-    paths = Recorder(zsession, KEYS.path, m.Path)
-    status = Recorder(zsession, KEYS.nav_status, m.NavStatus)
-    start_planner(start_service, zsession)
-
-    w.goal(*ACROSS, theta=1.0, id="across", heuristic="euclidean")
-    planned = wait_state(status, "across", {"planned", "rejected", "no_path"})
-    assert planned is not None and planned.state == "planned", status.messages
-    assert [s.state for s in statuses_for(status, "across")][:2] == ["accepted", "planned"]
-    path = paths.wait_for(lambda p: p.goal_id == "across", 5)
-    assert path is not None
-    assert path.planner == "astar" and path.heuristic == "euclidean" and path.goal_theta == 1.0
-    assert tuple(path.poses[-1]) == ACROSS
-    assert math.dist(path.poses[0], START) <= grid.resolution
-    assert path.expanded > 0 and path.plan_ms > 0 and path.cost >= math.dist(START, ACROSS)
-    pts = sample(path.poses)
-    assert path.length == pytest.approx(np.hypot(*np.diff(path.poses, axis=0).T).sum())
-    assert planned.distance_remaining == pytest.approx(path.length)
-    # Every point keeps the inflation clearance from every obstacle cell (walls, pillars),
-    # up to the half diagonal of a cell (the C-space is made of whole cells).
-    clear = clearance_m(pts, obstacle_centres(grid))
-    assert clear.min() >= INFLATION_M - grid.resolution / math.sqrt(2), clear.min()
-    # ...and it does pass between pillars, so the check means something.
-    nearest_pillar = min(clearance_m(pts, np.array([p])).min() for p in PILLARS)
-    assert nearest_pillar < 0.5
-
-    # A goal inside a pillar (its interior is unknown in the SLAM map, its rim occupied).
-    w.goal(0.0, 0.0, id="pillar")
-    rejected = wait_state(status, "pillar", {"rejected", "planned", "no_path"})
-    assert rejected is not None and rejected.state == "rejected"
-    assert "the goal (0.00, 0.00) is" in rejected.reason
-    assert "nearest free cell is" in rejected.reason and "tolerance" in rejected.reason
-
-    # Outside the map, as JSON from any Zenoh client; no id: the planner assigns one.
-    zsession.put(KEYS.goal, json.dumps({"x": 50.0, "y": 0.0}).encode())
-    out = status.wait_for(lambda s: s.state == "rejected" and "outside the map" in s.reason, 5)
-    assert out is not None and out.goal_id.startswith("g")
-
-    # Garbage on the goal key: dropped with a log line; the node keeps working.
-    zsession.put(KEYS.goal, b"\x00not a goal")
-    w.goal(0.55, 0.55, id="after-garbage", planner="dijkstra")
-    ok = wait_state(status, "after-garbage", {"planned", "rejected", "no_path"})
-    assert ok is not None and ok.state == "planned"
-    p = paths.wait_for(lambda p: p.goal_id == "after-garbage", 5)
-    assert p.planner == "dijkstra" and p.heuristic == "none"
-    assert len(paths.messages) == 2  # nothing was planned for the rejected goals
-
-
-@pytest.mark.timeout(90)
-def test_replans_when_the_robot_strays_or_the_map_changes(router, zsession, start_service,
-                                                          world):
-    grid = load_world()
-    w = world(grid)
-    paths = Recorder(zsession, KEYS.path, m.Path)
-    status = Recorder(zsession, KEYS.nav_status, m.NavStatus)
-    start_planner(start_service, zsession)
-
-    w.goal(*ACROSS, id="g-replan")
-    first = paths.wait_for(lambda p: p.goal_id == "g-replan", 10)
-    assert first is not None
-
-    # The robot is pushed 0.8 m off its path: a new path from where it is now.
-    w.pose = (-2.0, 0.3)
-    second = paths.wait_for(lambda p: p.goal_id == "g-replan" and p is not first, 10)
-    assert second is not None
-    assert math.dist(second.poses[0], w.pose) <= grid.resolution
-    replanned = status.wait_for(lambda s: s.state == "planned" and "replanned" in s.reason, 5)
-    assert replanned is not None and "from its path" in replanned.reason
-
-    # A new obstacle across the current path: the map changes, a path around it follows.
-    data = np.array(grid.data)
-    mid = sample(second.poses)[len(sample(second.poses)) // 2]
-    r, c = gridlib.world_to_cell(grid, *mid)
-    data[r - 6:r + 7, c - 6:c + 7] = 100
-    changed = gridlib.make_grid(data, grid.resolution, grid.origin_x, grid.origin_y)
-    n_before = len(paths.messages)
-    w.put_map(changed)
-    third = paths.wait_for(lambda p: p.goal_id == "g-replan" and len(paths.messages) > n_before,
-                           10)
-    assert third is not None
-    clear = clearance_m(sample(third.poses), obstacle_centres(changed))
-    assert clear.min() >= INFLATION_M - grid.resolution / math.sqrt(2)
-    assert status.wait_for(lambda s: "the map changed" in s.reason, 5) is not None
-
-    # The controller reports the goal done: no more replans for it, even if the robot strays.
-    zsession.put(KEYS.nav_status, m.encode(m.NavStatus(stamp=w.t, goal_id="g-replan",
-                                                       state="succeeded")))
-    time.sleep(0.3)
-    n_before = len(paths.messages)
-    w.pose = (-2.0, -0.9)
-    time.sleep(1.0)
-    assert len(paths.messages) == n_before
-
-    # A cancel with no active goal is only logged; a new goal still plans.
-    zsession.put(KEYS.goal_cancel, m.encode(m.Cancel(id="nope")))
-    w.goal(0.55, 0.55, id="g-next")
-    assert wait_state(status, "g-next", {"planned"}) is not None
-
-
-@pytest.mark.timeout(90)
-def test_flood_of_goals_plans_only_the_newest(router, zsession, start_service, world):
-    grid = load_world()
-    w = world(grid)
-    paths = Recorder(zsession, KEYS.path, m.Path)
-    status = Recorder(zsession, KEYS.nav_status, m.NavStatus)
-    start_planner(start_service, zsession)
-    targets = [ACROSS, (0.55, 0.55), (1.6, -0.55), (-0.55, 1.6), (0.55, -1.6)]
-
-    t0 = time.monotonic()
-    for i in range(1000):
-        w.goal(*targets[i % len(targets)], id=f"f{i}")
-    sent_s = time.monotonic() - t0
-    assert sent_s < 1.0
-    last = wait_state(status, "f999", {"planned", "rejected", "no_path"}, timeout_s=20)
-    assert last is not None and last.state == "planned", last
-    assert wait_until(lambda: len([s for s in status.messages if s.state == "accepted"]) == 1000,
-                      10)
-    time.sleep(0.5)
-    planned = {p.goal_id for p in paths.messages}
-    assert "f999" in planned
-    assert paths.messages[-1].goal_id == "f999"
-    # It planned only a handful of them (whatever was newest each time it looked), not 1000.
-    assert len(planned) <= 100, len(planned)
-    # Every goal it skipped was told so: preempted, never left hanging.
-    ended = {s.goal_id for s in status.messages if s.state == "canceled"}
-    assert ended | planned == {f"f{i}" for i in range(1000)}
-    assert all("preempted" in s.reason for s in status.messages if s.state == "canceled")
-
-
 def serpentine(n: int) -> np.ndarray:
     """An n x n maze of one corridor folded back and forth: a search must visit most of it."""
     data = np.zeros((n, n), np.int8)
@@ -280,55 +134,190 @@ def serpentine(n: int) -> np.ndarray:
     return data
 
 
+def ask(session: zenoh.Session, request: m.PlanRequest | bytes | None,
+        timeout_s: float = 10.0) -> m.Path | m.PlanFailure:
+    """One `get` on <ns>/planner/plan, as the navigator does: the Path or the PlanFailure."""
+    payload = m.encode(request) if isinstance(request, m.PlanRequest) else request
+    replies = list(session.get(KEYS.plan, payload=payload, timeout=timeout_s))
+    assert len(replies) == 1, f"expected exactly one reply, got {len(replies)}"
+    reply = replies[0]
+    if reply.ok is not None:
+        return m.decode(m.Path, reply.ok.payload.to_bytes())
+    return m.decode(m.PlanFailure, reply.err.payload.to_bytes())
+
+
+def request(goal_id: str, x: float, y: float, theta: float | None = None, *,
+            planner: str = "astar", heuristic: str = "diagonal",
+            start: tuple[float, float, float] | None = None) -> m.PlanRequest:
+    return m.PlanRequest(goal_id=goal_id, goal=(x, y, theta), planner=planner,
+                         heuristic=heuristic, start=start)
+
+
+def raw(**fields) -> bytes:
+    """A PlanRequest as raw MessagePack, so it can carry what the codec would refuse to send."""
+    base = {"goal_id": "raw", "goal": [0.55, 0.55, None], "planner": "astar",
+            "heuristic": "diagonal"}
+    base.update(fields)
+    return msgpack.packb(base)
+
+
+def failure(answer, goal_id: str, state: str, *needles: str) -> m.PlanFailure:
+    assert isinstance(answer, m.PlanFailure), answer
+    assert answer.goal_id == goal_id and answer.state == state, answer
+    for needle in needles:
+        assert needle in answer.reason, answer.reason
+    return answer
+
+
 @pytest.mark.timeout(90)
-def test_without_map_or_pose_goals_are_rejected_saying_what_to_do(router, zsession,
-                                                                 start_service, world, tmp_path):
+def test_plans_and_rejects_and_answers_after_every_bad_request(router, zsession, start_service,
+                                                               world):
+    grid = load_world()
+    world(grid)
+    costmaps = Recorder(zsession, KEYS.costmap, m.OccupancyGrid)
+    proc = start_planner(start_service, zsession)
+
+    # A plan from the latest pose: goal_id and goal_theta echoed, collision-free.
+    path = None
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:  # until the planner has the map and a pose
+        path = ask(zsession, request("across", *ACROSS, 1.0, heuristic="euclidean"))
+        if isinstance(path, m.Path):
+            break
+        assert path.state == "rejected" and "yet" in path.reason, path
+        time.sleep(0.2)
+    assert isinstance(path, m.Path), path
+    assert path.goal_id == "across" and path.goal_theta == 1.0
+    assert path.planner == "astar" and path.heuristic == "euclidean"
+    assert tuple(path.poses[-1]) == ACROSS
+    assert math.dist(path.poses[0], START) <= grid.resolution
+    assert path.expanded > 0 and path.plan_ms > 0 and path.cost >= math.dist(START, ACROSS)
+    assert path.length == pytest.approx(np.hypot(*np.diff(path.poses, axis=0).T).sum())
+    pts = sample(path.poses)
+    clear = clearance_m(pts, obstacle_centres(grid))
+    assert clear.min() >= INFLATION_M - grid.resolution / math.sqrt(2), clear.min()
+    nearest_pillar = min(clearance_m(pts, np.array([p])).min() for p in PILLARS)
+    assert nearest_pillar < 0.5  # it does pass between pillars, so the check means something
+
+    # The costmap came out once the map was in: lethal, inscribed and free cells, same frame.
+    cm = costmaps.wait_for(timeout_s=5)
+    assert cm is not None and cm.data.shape == np.asarray(grid.data).shape
+    assert cm.origin_x == grid.origin_x and cm.resolution == grid.resolution
+    values = set(np.unique(cm.data).tolist())
+    assert {100, 99} <= values and any(0 <= v < 99 for v in values), values
+    assert (cm.data[np.asarray(grid.data) >= 50] == 100).all()
+
+    def still_plans(tag: str) -> None:
+        ok = ask(zsession, request(f"after-{tag}", 0.55, 0.55, planner="dijkstra"))
+        assert isinstance(ok, m.Path) and ok.goal_id == f"after-{tag}", (tag, ok)
+        assert ok.planner == "dijkstra" and ok.heuristic == "none"
+
+    cases = [
+        ("outside", request("outside", 50.0, 0.0), "outside", "rejected",
+         ("the goal (50.00, 0.00) is outside the map",)),
+        ("pillar", request("pillar", 0.0, 0.0), "pillar", "rejected",
+         ("the goal (0.00, 0.00) is", "nearest free cell is", "tolerance")),
+        ("start-outside", request("start-outside", 0.55, 0.55, start=(-40.0, 0.0, 0.0)),
+         "start-outside", "rejected", ("the robot (-40.00, 0.00) is outside the map",)),
+        ("planner", request("planner", 0.55, 0.55, planner="bogo"), "planner", "rejected",
+         ("unknown planner 'bogo'", "registered: astar, dijkstra")),
+        ("heuristic", raw(goal_id="heuristic", heuristic="zigzag"), "heuristic", "rejected",
+         ("PlanRequest.heuristic", "zigzag")),
+        ("nan", raw(goal_id="nan", goal=[float("nan"), 0.0, None]), "nan", "rejected",
+         ("undecodable", "PlanRequest.goal")),
+        ("huge", raw(goal_id="huge", goal=[1e300, 0.5, None]), "huge", "rejected",
+         ("more than 1e+06 m",)),
+        ("huge-start", raw(goal_id="huge-start", start=[0.0, -1e12, 0.0]), "huge-start",
+         "rejected", ("the start", "more than 1e+06 m")),
+        ("garbage", b"\x00not a plan request", "", "rejected", ("undecodable",)),
+        ("empty", None, "", "rejected", ("undecodable",)),
+        ("missing", raw(goal_id="missing", planner=None), "missing", "rejected",
+         ("PlanRequest.planner",)),
+    ]
+    for tag, req, goal_id, state, needles in cases:
+        failure(ask(zsession, req), goal_id, state, *needles)
+        still_plans(tag)
+
+    # Many requests at once: every one answered, in order, none lost.
+    import concurrent.futures as cf
+    with cf.ThreadPoolExecutor(8) as pool:
+        answers = list(pool.map(lambda i: ask(zsession, request(f"burst{i}", 0.55, 0.55)),
+                                range(24)))
+    assert [a.goal_id for a in answers] == [f"burst{i}" for i in range(24)]
+    assert all(isinstance(a, m.Path) for a in answers)
+
+    # The clear queryable answers (no obstacle layer yet: nothing to clear).
+    replies = list(zsession.get(KEYS.planner_clear, timeout=5))
+    assert len(replies) == 1 and replies[0].ok is not None
+    assert "nothing to clear" in replies[0].ok.payload.to_bytes().decode()
+    still_plans("clear")
+    assert proc.alive()
+    assert "goal nan rejected" in proc.text() or "goal nan" in proc.text()
+
+
+def walled(n: int = 60) -> m.OccupancyGrid:
+    """An empty 3 m square with a closed box around (2.25, 2.25): the goal inside is free space
+    the robot can never reach."""
+    data = np.zeros((n, n), np.int8)
+    data[0, :] = data[-1, :] = data[:, 0] = data[:, -1] = 100
+    data[38:53, 38] = data[38:53, 52] = 100
+    data[38, 38:53] = data[52, 38:53] = 100
+    return gridlib.make_grid(data, 0.05, 0.0, 0.0)
+
+
+@pytest.mark.timeout(90)
+def test_no_map_no_pose_no_path_and_time_limit(router, zsession, start_service, world,
+                                               tmp_path):
     profile = tmp_path / "profile.toml"
     profile.write_text("[planner]\nmap_wait_log_s = 0.5\ninflation_radius_m = 0.0\n"
-                       "time_limit_s = 20.0\n")
+                       "time_limit_s = 0.05\n")
     w = world(None, pose=None)
-    status = Recorder(zsession, KEYS.nav_status, m.NavStatus)
-    paths = Recorder(zsession, KEYS.path, m.Path)
+    costmaps = Recorder(zsession, KEYS.costmap, m.OccupancyGrid)
     proc = start_planner(start_service, zsession, profile)
     assert proc.wait_for_output("waiting for a map on plantest/map", 10), proc.text()
 
-    w.goal(0.5, 0.5, id="no-map")
-    r = wait_state(status, "no-map", {"rejected"})
-    assert r is not None and "no map yet" in r.reason and "start the sim" in r.reason
+    failure(ask(zsession, request("no-map", 0.5, 0.5)), "no-map", "rejected", "no map yet",
+            "start the sim")
 
-    n = 1201
-    grid = gridlib.make_grid(serpentine(n), 0.05, 0.0, 0.0)
+    grid = walled()
     w.put_map(grid)
     assert proc.wait_for_output("configuration space ready", 20), proc.text()
-    far = gridlib.cell_center(grid, n - 3, n // 2)
-    w.goal(*far, id="no-pose")
-    r = wait_state(status, "no-pose", {"rejected"})
-    assert r is not None and "no robot pose yet" in r.reason and "localization" in r.reason
+    assert costmaps.wait_for(timeout_s=5) is not None
+    failure(ask(zsession, request("no-pose", 0.5, 0.5)), "no-pose", "rejected",
+            "no pose yet", "localization")
+    # A start in the request needs no pose.
+    ok = ask(zsession, request("given-start", 1.0, 1.0, start=(0.5, 0.5, 0.0)))
+    assert isinstance(ok, m.Path) and math.dist(ok.poses[0], (0.5, 0.5)) <= 0.05
 
-    # A long Dijkstra (about a million cells) canceled before it finishes: the planner
-    # answers the cancel itself and never publishes a path for that goal.
-    w.pose = gridlib.cell_center(grid, 2, 2)
+    w.pose = (0.5, 0.5)
     time.sleep(0.3)
-    w.goal(*far, id="to-cancel", planner="dijkstra")
-    # Each subscription has its own callback thread, so a cancel sent in the same instant
-    # could overtake the goal; a moment later the search (~0.1-1 s) is under way.
-    time.sleep(0.05)
-    zsession.put(KEYS.goal_cancel, json.dumps({"id": "to-cancel"}).encode())
-    end = wait_state(status, "to-cancel", {"canceled", "planned", "no_path"})
-    assert end is not None and end.state == "canceled" and "before a path" in end.reason
-    w.goal(*far, id="completes", planner="astar")
-    done = wait_state(status, "completes", {"planned", "no_path"}, timeout_s=20)
-    assert done is not None and done.state == "planned", done
-    assert [p.goal_id for p in paths.messages] == ["completes"]
-    assert paths.messages[0].length > 0.9 * 0.05 * n * (n // 4)  # it went all the way round
+    failure(ask(zsession, request("boxed", 2.25, 2.25)), "boxed", "no_path", "not connected")
+    ok = ask(zsession, request("after-boxed", 1.5, 0.5))
+    assert isinstance(ok, m.Path) and ok.goal_id == "after-boxed"
+
+    # A search that cannot finish within 50 ms on a big serpentine: no_path, time limit.
+    n = 1201
+    big = gridlib.make_grid(serpentine(n), 0.05, 0.0, 0.0)
+    w.put_map(big)
+    w.pose = gridlib.cell_center(big, 2, 2)
+    time.sleep(0.5)
+    far = gridlib.cell_center(big, n - 3, n // 2)
+    answer = ask(zsession, request("slow", *far, planner="dijkstra"), timeout_s=20)
+    failure(answer, "slow", "no_path", "time limit of 0.05 s")
+    near = gridlib.cell_center(big, 2, 40)
+    ok = ask(zsession, request("after-slow", *near))
+    assert isinstance(ok, m.Path) and ok.goal_id == "after-slow"
     assert proc.alive()
 
 
 @pytest.mark.timeout(60)
 def test_bad_configuration_stops_the_planner_naming_the_key(router, start_service, tmp_path):
-    profile = tmp_path / "bad.toml"
-    profile.write_text("[planner]\ninflation_radius_m = -1.0\n")
-    proc = start_service("services.planner", args=["--config", str(profile)], ns=NS)
-    assert wait_until(lambda: not proc.alive(), 30), proc.text()
-    assert proc.proc.returncode == 2
-    assert "planner.inflation_radius_m: must be >= 0" in proc.text()
+    for text, needle in (("inflation_radius_m = -1.0", "planner.inflation_radius_m: must be >= 0"),
+                         ('planner = "bogo"', "planner.planner: expected one of the registered "
+                                              "planners astar, dijkstra")):
+        profile = tmp_path / "bad.toml"
+        profile.write_text(f"[planner]\n{text}\n")
+        proc = start_service("services.planner", args=["--config", str(profile)], ns=NS)
+        assert wait_until(lambda: not proc.alive(), 30), proc.text()
+        assert proc.proc.returncode == 2
+        assert needle in proc.text()

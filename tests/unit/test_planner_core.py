@@ -11,11 +11,12 @@ import pytest
 
 from common import grid as gridlib
 from common.config import ConfigError, load_config
-from services.planner import search
+from services.planner import registry, search
 from services.planner.config import PlannerConfig
-from services.planner.core import (GoalInObstacle, GoalOutsideMap, NoPath, PlanCanceled,
-                                   Planner, PlanningError, PlanTimeout, StartInObstacle,
-                                   StartOutsideMap, distance_to_polyline, polyline_length)
+from services.planner.core import (BadCoordinates, GoalInObstacle, GoalOutsideMap, NoPath,
+                                   PlanCanceled, Planner, PlanningError, PlanTimeout,
+                                   StartInObstacle, StartOutsideMap, UnknownHeuristic,
+                                   UnknownPlanner, distance_to_polyline, polyline_length)
 
 RES = 0.05
 
@@ -326,9 +327,104 @@ def test_planner_and_heuristic_are_reported():
     ({"inflation_radius_m": -0.1}, "planner.inflation_radius_m"),
     ({"goal_tolerance_m": float("nan")}, "planner.goal_tolerance_m"),
     ({"time_limit_s": 0}, "planner.time_limit_s"),
+    ({"costmap_period_s": 0}, "planner.costmap_period_s"),
     ({"cost_decay_m": 0.0}, "planner.cost_decay_m"),
     ({"warp": 9}, "planner"),
 ])
 def test_bad_config_is_an_error_naming_the_key(table, key):
     with pytest.raises(ConfigError, match=key):
         load_config(PlannerConfig, table, "planner")
+
+
+# -- the registry and the checks outside the search ------------------------------------------
+
+def test_registry_holds_astar_and_dijkstra_on_one_kernel():
+    assert {"astar", "dijkstra"} <= set(registry.names())
+    a, d = registry.get("astar"), registry.get("dijkstra")
+    assert a.kernel is d.kernel is search.astar_query
+    assert a.informed and not d.informed
+    with pytest.raises(registry.UnknownPlanner, match=r"unknown planner 'rrt' \(registered: "):
+        registry.get("rrt")
+    with pytest.raises(ValueError, match="twice"):
+        registry.register("astar")(lambda *a: None)
+
+
+def test_a_registered_planner_reuses_snapping_time_limit_and_shortcutting():
+    """A new algorithm (a breadth-first search, in plain Python) registered by name gets the
+    C-space, snapping, component check and shortcutting of the core without any of its own."""
+    calls = []
+
+    def bfs(blocked, penalty, use_penalty, w2, start, goal, heuristic, conn8, g, ints,
+            heap_k, state, budget, resume):
+        calls.append((heuristic, conn8))
+        parent = {start: -1}
+        frontier = [start]
+        while frontier and goal not in parent:
+            nxt = []
+            for n in frontier:
+                for dn in (1, -1, w2, -w2):
+                    if blocked[n + dn] == 0 and n + dn not in parent:
+                        parent[n + dn] = n
+                        nxt.append(n + dn)
+            frontier = nxt
+        if goal not in parent:
+            return search.EXHAUSTED, np.empty((0, 2), np.int64)
+        nodes = [goal]
+        while parent[nodes[-1]] >= 0:
+            nodes.append(parent[nodes[-1]])
+        nodes.reverse()
+        state[search.S_EXPANDED] = len(parent)
+        g[goal] = len(nodes) - 1
+        return search.FOUND, np.array([[n // w2 - 1, n % w2 - 1] for n in nodes], np.int64)
+
+    registry.register("bfs_test", informed=False, conn8_only=True)(bfs)
+    try:
+        data = room()
+        data[10:30, 30] = 100
+        p = Planner(grid_of(data), PlannerConfig())
+        r = p.plan((-0.7, -0.2), (1.2, 0.8), "bfs_test")
+        assert calls == [(search.H_ZERO, True)]
+        assert (r.planner, r.heuristic) == ("bfs_test", "none")
+        assert r.poses[-1].tolist() == [1.2, 0.8]
+        assert len(r.poses) < len(r.cells)  # shortcut by the core, not by the algorithm
+        assert not p.blocked[tuple(r.cells.T)].any()
+        with pytest.raises(GoalOutsideMap):  # the checks and their reasons are the core's
+            p.plan((-0.7, -0.2), (5.0, 0.0), "bfs_test")
+        snapped = p.plan((-0.7, -0.2), (0.45, 0.5), "bfs_test")  # inflated zone: snapped
+        assert 0 < snapped.goal_snap_m <= 0.2
+        with pytest.raises(UnknownPlanner, match="connectivity = 8"):
+            Planner(grid_of(data), PlannerConfig(connectivity=4)).plan(
+                (-0.7, -0.2), (1.2, 0.8), "bfs_test")
+    finally:
+        registry._REGISTRY.pop("bfs_test")
+
+
+@pytest.mark.parametrize("start, goal, error, needle", [
+    ((-0.7, -0.2), (1.2, 0.8, "bogo", None), UnknownPlanner, "unknown planner 'bogo'"),
+    ((-0.7, -0.2), (1.2, 0.8, "astar", "zigzag"), UnknownHeuristic, "unknown heuristic"),
+    ((-0.7, -0.2), (float("nan"), 0.8, None, None), BadCoordinates, "not finite"),
+    ((float("inf"), -0.2), (1.2, 0.8, None, None), BadCoordinates, "the start (inf"),
+    ((-0.7, -0.2), (1e300, 0.8, None, None), BadCoordinates, "more than 1e+06 m"),
+])
+def test_bad_requests_are_rejected_before_the_search(start, goal, error, needle):
+    p = Planner(grid_of(room()), PlannerConfig())
+    with pytest.raises(error, match=__import__("re").escape(needle)) as err:
+        p.plan(start, goal[:2], goal[2], goal[3])
+    assert err.value.state == "rejected"
+
+
+def test_costmap_layers_lethal_inscribed_decay_and_unknown():
+    data = room()
+    data[20, 30] = 100
+    data[1:4, 1:4] = -1
+    cfg = PlannerConfig(inflation_radius_m=0.1, cost_decay_m=0.1)
+    p = Planner(grid_of(data), cfg)
+    cm = p.costmap_grid(stamp=3.0).data
+    assert cm[20, 30] == 100 and cm[20, 31] == 99 and cm[20, 32] == 99  # 0.1 m: inscribed
+    assert 0 < cm[20, 33] < 99 and cm[20, 33] > cm[20, 34] >= cm[20, 36]  # decaying
+    assert cm[2, 2] == -1 and cm[20, 45] == 0
+    live = np.zeros_like(data, dtype=bool)
+    live[10, 10] = True
+    q = Planner(grid_of(data), cfg, obstacles=live)
+    assert q.costmap_grid().data[10, 10] == 100 and q.blocked[10, 11]
+    assert not p.blocked[10, 10]
