@@ -28,20 +28,20 @@ compiled search plugs in as it is::
   start first and goal last, every step one legal move; ``EXHAUSTED`` (no path); ``RUNNING``.
 
 Adding a planner (docs/planner.md, "Adding a planner"): one module in ``services/planner/``
-that calls `register` at import, plus its tests. `load` imports every module of the package, so
-nothing else changes; the profile's ``[planner] planner`` and a PlanRequest's ``planner`` may
+that calls `register` at import, plus its tests. The registry imports every module of the package, so
+nothing else changes (`common.plugins`); the profile's ``[planner] planner`` and a PlanRequest's ``planner`` may
 then name it.
 """
 
 from __future__ import annotations
 
-import importlib
-import pkgutil
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol, TypeVar
 
 import numpy as np
+
+from common.plugins import Registry, UnknownName
 
 
 class SearchKernel(Protocol):
@@ -83,19 +83,11 @@ class Algorithm:
         return None
 
 
-class UnknownPlanner(KeyError):
-    """A name no module registered; ``str(err)`` lists those that are."""
+UnknownPlanner = UnknownName
+"""Raised by `get` for a name no module registered; ``str(err)`` lists those that are."""
 
-    def __str__(self) -> str:
-        return str(self.args[0]) if self.args else "unknown planner"
-
-
-_REGISTRY: dict[str, Algorithm] = {}
-_loaded = False
+_REGISTRY: Registry[Algorithm] = Registry("planner", "services.planner")
 K = TypeVar("K")
-
-_NOT_PLUGINS = frozenset({"__main__", "node"})
-"""Modules of the package `load` does not import: the entry point and the Zenoh node."""
 
 
 def register(name: str, *, informed: bool = True, uniform_costs_only: bool = False,
@@ -110,48 +102,28 @@ def register(name: str, *, informed: bool = True, uniform_costs_only: bool = Fal
 
     Registering a name twice is an error (two modules claiming one planner).
     """
-    if not name or not name.isidentifier():
-        raise ValueError(f"planner name {name!r}: expected a short identifier")
-
     def add(kernel: K) -> K:
-        if name in _REGISTRY and _REGISTRY[name].kernel is not kernel:
-            raise ValueError(f"planner {name!r} is registered twice")
-        _REGISTRY[name] = Algorithm(name, kernel, informed, uniform_costs_only,  # type: ignore[arg-type]
-                                    conn8_only, description)
+        _REGISTRY.add(name, Algorithm(name, kernel, informed,  # type: ignore[arg-type]
+                                      uniform_costs_only, conn8_only, description))
         return kernel
 
     return add
 
 
-def load() -> None:
-    """Import every algorithm module of `services.planner` once (each registers itself)."""
-    global _loaded
-    if _loaded:
-        return
-    _loaded = True
-    import services.planner as package
-
-    for info in pkgutil.iter_modules(package.__path__):
-        if info.name not in _NOT_PLUGINS and not info.name.startswith("_"):
-            importlib.import_module(f"{package.__name__}.{info.name}")
+def unregister(name: str) -> None:
+    """Remove `name` (for tests that register a throw-away algorithm)."""
+    _REGISTRY.remove(name)
 
 
 def names() -> tuple[str, ...]:
-    """The registered planner names, sorted."""
-    load()
-    return tuple(sorted(_REGISTRY))
+    """The registered planner names, sorted (importing every algorithm module first)."""
+    return _REGISTRY.names()
 
 
 def get(name: str) -> Algorithm:
     """The algorithm registered as `name`; `UnknownPlanner` (with the list) otherwise."""
-    load()
-    try:
-        return _REGISTRY[name]
-    except KeyError:
-        raise UnknownPlanner(f"unknown planner {name!r} (registered: "
-                             f"{', '.join(sorted(_REGISTRY))})") from None
+    return _REGISTRY.get(name)
 
 
 def algorithms() -> dict[str, Algorithm]:
-    load()
-    return dict(_REGISTRY)
+    return _REGISTRY.entries()

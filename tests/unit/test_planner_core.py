@@ -396,7 +396,7 @@ def test_a_registered_planner_reuses_snapping_time_limit_and_shortcutting():
             Planner(grid_of(data), PlannerConfig(connectivity=4)).plan(
                 (-0.7, -0.2), (1.2, 0.8), "bfs_test")
     finally:
-        registry._REGISTRY.pop("bfs_test")
+        registry.unregister("bfs_test")
 
 
 @pytest.mark.parametrize("start, goal, error, needle", [
