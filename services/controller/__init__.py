@@ -1,6 +1,9 @@
-"""The controller service: a regulated pure-pursuit path follower (after Nav2's RPP).
+"""The controller server: follows the navigator's path, runs its recovery behaviors (issue 12).
 
-`core.py` holds the algorithm (pure, numpy only), `node.py` wires it to `<ns>/path`,
-`<ns>/pose`, `<ns>/scan`, `<ns>/goal`, `<ns>/goal/cancel` and `<ns>/clock`, and publishes
-`<ns>/cmd_vel` and `<ns>/nav/status`. See docs/controller.md.
+`registry.py` holds the path-following algorithms by name (`rpp.py` registers "rpp", regulated
+pure pursuit after Nav2's RPP), `core.py` the `PathFollower` that wraps the registered
+algorithm in the checks every controller needs (stale pose, progress, goal and final heading,
+collision stop, acceleration limits), `behaviors.py` spin / backup / wait, `node.py` the server
+on `<ns>/path`, `<ns>/controller/behavior`, `<ns>/pose`, `<ns>/scan` and `<ns>/clock`,
+publishing `<ns>/cmd_vel` and `<ns>/controller/state`. See docs/controller.md.
 """

@@ -14,10 +14,12 @@ from common.config import require
 
 @dataclass(frozen=True)
 class ControllerConfig:
+    algorithm: str = "rpp"
+    """The path-following algorithm: a registered name (`services.controller.registry`)."""
     rate_hz: float = 20.0
-    """Control rate in sim time: one Twist on `<ns>/cmd_vel` per period while a path is active."""
-    status_rate_hz: float = 2.0
-    """NavStatus `following` rate while a goal is active (sim time)."""
+    """Control rate in sim time: one Twist on `<ns>/cmd_vel` per period while active."""
+    state_rate_hz: float = 10.0
+    """FollowState rate on `<ns>/controller/state` while not idle (sim time)."""
 
     # -- lookahead ---------------------------------------------------------------------------
     lookahead_m: float = 0.3
@@ -88,8 +90,6 @@ class ControllerConfig:
     """Returns needed to call the way blocked (and to slow down for): fewer is lidar noise."""
     scan_median_window: int = 3
     """Median filter over this many neighbouring beams before anything else (1: off)."""
-    blocked_timeout_s: float = 5.0
-    """`failed` when the way ahead stays blocked this long (sim time)."""
     pose_timeout_s: float = 0.25
     """Zero Twist while the pose is older than this (sim time)."""
     pose_outage_timeout_s: float = 30.0
@@ -101,12 +101,32 @@ class ControllerConfig:
     progress_timeout_s: float = 10.0
     """`failed` unless the robot moves progress_distance_m within progress_timeout_s."""
 
+    # -- behaviors (<ns>/controller/behavior) ---------------------------------------------------
+    backup_speed_mps: float = 0.1
+    """Speed of a backup behavior (backwards)."""
+    spin_speed_rps: float = 1.0
+    """Top angular speed of a spin behavior."""
+    behavior_time_factor: float = 3.0
+    behavior_time_margin_s: float = 5.0
+    """A spin or backup `failed` unless done within factor * (amount / speed) + margin s."""
+    spin_tolerance_rad: float = 0.05
+    """A spin is done when it has turned its amount to within this."""
+    spin_clearance_m: float = 0.01
+    """A spin is refused (failed) while scan returns lie within this of the footprint."""
+    max_behavior_amount: float = 100.0
+    """Largest |amount| a Behavior may ask (rad, m or s); more is refused (failed)."""
+
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
             if isinstance(value, (int, float)):
                 require(math.isfinite(value), f"controller.{f.name}",
                         f"must be finite, got {value}")
+        from services.controller import registry  # the registry imports this module
+        known = registry.names()
+        require(self.algorithm in known, "controller.algorithm",
+                f"expected one of the registered controllers {', '.join(known)}, got "
+                f"{self.algorithm!r}")
         require(self.approach_profile in ("sqrt", "linear"), "controller.approach_profile",
                 f'must be "sqrt" or "linear", got {self.approach_profile!r}')
         require(self.obstacle_min_returns >= 1, "controller.obstacle_min_returns",
@@ -114,7 +134,8 @@ class ControllerConfig:
         require(self.scan_median_window >= 1 and self.scan_median_window % 2 == 1,
                 "controller.scan_median_window",
                 f"must be an odd number >= 1, got {self.scan_median_window}")
-        positive = ("rate_hz", "status_rate_hz", "lookahead_m", "min_lookahead_m",
+        positive = ("rate_hz", "state_rate_hz", "backup_speed_mps", "spin_speed_rps",
+                    "behavior_time_factor", "spin_tolerance_rad", "max_behavior_amount", "lookahead_m", "min_lookahead_m",
                     "max_lookahead_m", "max_speed_mps", "max_angular_rps", "max_accel_mps2",
                     "max_angular_accel_rps2", "corner_decel_mps2", "rotate_gain_per_s",
                     "min_turning_radius_m",
@@ -122,7 +143,7 @@ class ControllerConfig:
                     "yaw_tolerance_rad", "goal_stop_distance_m",
                     "yaw_stop_tolerance_rad", "footprint_radius_m", "pose_timeout_s",
                     "pose_outage_timeout_s", "scan_timeout_s", "progress_distance_m",
-                    "progress_timeout_s", "blocked_timeout_s")
+                    "progress_timeout_s")
         for name in positive:
             value = getattr(self, name)
             require(value > 0.0, f"controller.{name}", f"must be > 0, got {value}")
@@ -130,7 +151,8 @@ class ControllerConfig:
                         "min_approach_speed_mps", "corner_release_m",
                         "min_corner_speed_mps",
                         "obstacle_slowdown_distance_m",
-                        "min_obstacle_speed_mps", "stop_margin_m")
+                        "min_obstacle_speed_mps", "stop_margin_m", "behavior_time_margin_s",
+                        "spin_clearance_m")
         for name in non_negative:
             value = getattr(self, name)
             require(value >= 0.0, f"controller.{name}", f"must be >= 0, got {value}")
@@ -148,10 +170,13 @@ class ControllerConfig:
                 "must lie in (0, rotate_to_heading_threshold_rad], got "
                 f"{self.rotate_to_heading_exit_rad}")
         for name in ("min_regulated_speed_mps", "min_approach_speed_mps",
-                     "min_corner_speed_mps", "min_obstacle_speed_mps"):
+                     "min_corner_speed_mps", "min_obstacle_speed_mps", "backup_speed_mps"):
             value = getattr(self, name)
             require(value <= self.max_speed_mps, f"controller.{name}",
                     f"must be <= max_speed_mps ({self.max_speed_mps}), got {value}")
+        require(self.spin_speed_rps <= self.max_angular_rps, "controller.spin_speed_rps",
+                f"must be <= max_angular_rps ({self.max_angular_rps}), got "
+                f"{self.spin_speed_rps}")
         require(self.goal_stop_distance_m <= self.goal_tolerance_m,
                 "controller.goal_stop_distance_m",
                 f"must be <= goal_tolerance_m ({self.goal_tolerance_m}), got "

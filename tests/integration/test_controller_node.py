@@ -1,8 +1,10 @@
-"""The controller node as a real process over a real Zenoh router.
+"""The controller server as a real process over a real Zenoh router.
 
 The test process plays the sim and localization: it owns `<ns>/clock` (100 Hz of sim time, run
 at 5x real time), integrates the controller's `<ns>/cmd_vel` into a unicycle pose and publishes it
-on `<ns>/pose` (50 Hz), and optionally a lidar scan of a wall on `<ns>/scan` (5 Hz).
+on `<ns>/pose` (50 Hz), and optionally a lidar scan of walls on `<ns>/scan` (5 Hz). It plays the
+navigator too: it publishes Paths and Behaviors and watches FollowState on
+`<ns>/controller/state`.
 """
 
 from __future__ import annotations
@@ -32,11 +34,12 @@ class FakeRobot:
     """Sim + localization stand-in: clock, unicycle integration of cmd_vel, pose, scan."""
 
     def __init__(self, session: zenoh.Session, x: float = 0.0, y: float = 0.0,
-                 theta: float = 0.0, wall_x: float | None = None) -> None:
+                 theta: float = 0.0, walls: tuple[float, ...] = ()) -> None:
         self.x, self.y, self.theta = x, y, theta
         self.t = 0.0
         self.v = self.w = 0.0
-        self.wall_x = wall_x
+        self.walls = walls
+        """Infinite walls x = value, seen by the lidar."""
         self.publish_pose = True
         self.last_pose_t = 0.0
         self.lock = threading.Lock()
@@ -76,12 +79,15 @@ class FakeRobot:
             return self.v, self.w
 
     def _scan_msg(self) -> m.LaserScan:
-        """A 360-beam scan of the infinite wall x = wall_x, seen from the current pose."""
+        """A 360-beam scan of the infinite walls x = value, seen from the current pose."""
         angles = -math.pi + np.arange(360) * (2 * math.pi / 360)
         world = self.theta + angles
         c = np.cos(world)
-        with np.errstate(divide="ignore"):
-            r = np.where(c > 1e-6, (self.wall_x - self.x) / c, np.inf)
+        r = np.full(360, np.inf)
+        for wall_x in self.walls:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                hit = (wall_x - self.x) / c
+            r = np.where((np.abs(c) > 1e-6) & (hit > 0), np.minimum(r, hit), r)
         r = np.where((r >= 0.12) & (r <= 3.5), r, np.inf).astype("<f4")
         return m.LaserScan(stamp=self.t, angle_min=-math.pi, angle_increment=2 * math.pi / 360,
                            range_min=0.12, range_max=3.5, ranges=r)
@@ -104,7 +110,7 @@ class FakeRobot:
                 self._pose.put(m.encode(m.PoseWithCovariance(
                     stamp=t, x=x, y=y, theta=th, cov=np.eye(3) * 1e-4)))
                 self.last_pose_t = t
-            if self.wall_x is not None and step % 20 == 0:
+            if step % 20 == 0:
                 self._scan.put(m.encode(self._scan_msg()))
             delay = wall0 + t / RTF - time.monotonic()
             if delay > 0:
@@ -154,45 +160,61 @@ def put(session: zenoh.Session, key: str, msg) -> None:
     session.put(key, m.encode(msg))
 
 
-def _status(session: zenoh.Session) -> Recorder:
-    return Recorder(session, KEYS.nav_status, m.NavStatus)
+def states(session: zenoh.Session) -> Recorder:
+    return Recorder(session, KEYS.controller_state, m.FollowState)
 
 
-def terminal(goal_id: str):
-    return lambda s: s.goal_id == goal_id and s.state in m.TERMINAL_STATES
+def ended(goal_id: str):
+    return lambda s: s.goal_id == goal_id and s.state in ("succeeded", "failed")
+
+
+def of(rec: Recorder, goal_id: str) -> list[m.FollowState]:
+    return [s for s in rec.messages if s.goal_id == goal_id]
+
+
+def wrap(a: float) -> float:
+    return math.atan2(math.sin(a), math.cos(a))
 
 
 @pytest.mark.timeout(60)
-def test_follows_an_l_shaped_path_to_the_goal_and_heading(controller, robot_factory, zsession):
+def test_follows_a_path_to_succeeded_then_idle(controller, robot_factory, zsession):
     proc = controller()
-    status = _status(zsession)
+    rec = states(zsession)
     robot = robot_factory()
     assert wait_until(lambda: robot.t > 0.5, 5)
     path = make_path([(0.0, 0.0), (1.0, 0.0), (1.0, 0.6)], "g1", goal_theta=math.pi)
     t0 = robot.t
     put(zsession, KEYS.path, path)
-    end = status.wait_for(terminal("g1"), timeout_s=30)
+    end = rec.wait_for(ended("g1"), timeout_s=30)
     assert end is not None, proc.text()
     assert end.state == "succeeded", end
+    idle = rec.wait_for(lambda s: s.goal_id == "g1" and s.state == "idle", 5)
+    assert idle is not None
     x, y, th = robot.pose()
     assert math.hypot(x - 1.0, y - 0.6) <= 0.10
-    assert abs(math.atan2(math.sin(th - math.pi), math.cos(th - math.pi))) <= 0.10
+    assert abs(wrap(th - math.pi)) <= 0.10
     elapsed = end.stamp - t0
     assert elapsed <= 1.5 * path.length / 0.22 + 10.0
 
-    following = [s for s in status.messages if s.goal_id == "g1" and s.state == "following"]
-    # 2 Hz of sim time while active (plus the one on acceptance), distance decreasing overall.
-    assert abs(len(following) - (1 + 2.0 * elapsed)) <= 3, (len(following), elapsed)
-    assert following[0].distance_remaining == pytest.approx(path.length, abs=0.05)
-    assert following[-1].distance_remaining < 0.5
-    assert len([s for s in status.messages if s.goal_id == "g1" and s.state != "following"]) == 1
+    mine = of(rec, "g1")
+    seq = [s.state for s in mine]
+    assert seq[0] == "following" and seq[-2:] == ["succeeded", "idle"]
+    assert seq.count("succeeded") == 1 and "failed" not in seq and "blocked" not in seq
+    assert "rotating" in seq  # the corner and the final alignment are turns in place
+    driving = [s for s in mine if s.state in ("following", "rotating")]
+    # 10 Hz of sim time while active (plus one per change of state).
+    assert abs(len(driving) - 10.0 * elapsed) <= 0.15 * 10.0 * elapsed + 5, (len(driving),
+                                                                             elapsed)
+    assert driving[0].distance_remaining == pytest.approx(path.length, abs=0.05)
+    assert driving[-1].distance_remaining < 0.5
+    # Idle: nothing more is reported.
+    time.sleep(0.5)
+    assert of(rec, "g1")[-1].state == "idle" and len(of(rec, "g1")) == len(mine)
 
     twists = [tw for _, tw in robot.twists]
     assert max(abs(tw.v) for tw in twists) <= 0.22 + 1e-9
     assert max(abs(tw.w) for tw in twists) <= 2.84 + 1e-9
     assert twists[-1].v == 0.0 and twists[-1].w == 0.0
-    # 20 Hz of sim time while active (an extra zero Twist between ticks is allowed: the watchdog
-    # stops at once on a stale pose; a longer gap only if a clock message was lost under load).
     stamps = [tw.stamp for tw in twists]
     gaps = np.diff(stamps)
     assert gaps.max() <= 0.10 + 1e-6 and gaps.min() >= 0.0
@@ -201,52 +223,146 @@ def test_follows_an_l_shaped_path_to_the_goal_and_heading(controller, robot_fact
 
 
 @pytest.mark.timeout(60)
-def test_cancel_stops_at_once_and_reports_canceled(controller, robot_factory, zsession):
+def test_empty_path_stops_at_once_and_same_goal_replaces_without_stop(controller,
+                                                                       robot_factory, zsession):
     controller()
-    status = _status(zsession)
+    rec = states(zsession)
     robot = robot_factory()
     assert wait_until(lambda: robot.t > 0.5, 5)
-    put(zsession, KEYS.path, make_path([(0.0, 0.0), (4.0, 0.0)], "long"))
-    assert wait_until(lambda: robot.speed()[0] > 0.15, 15), "never got up to speed"
-    t_cancel = robot.t
-    zsession.put(KEYS.goal_cancel, b'{}')  # JSON, as a user would send it
-    end = status.wait_for(terminal("long"), timeout_s=10)
-    assert end is not None and end.state == "canceled"
+    put(zsession, KEYS.path, make_path([(0.0, 0.0), (3.0, 0.0)], "a"))
+    assert wait_until(lambda: robot.pose()[0] > 0.3, 15)
+    # A new path for the same goal (from where the robot is): no stop, no new start.
+    x, y, _ = robot.pose()
+    n_before = len(robot.speeds)
+    put(zsession, KEYS.path, make_path([(x, y), (3.0, 0.2)], "a"))
+    assert wait_until(lambda: robot.pose()[0] > x + 0.3, 15)
+    with robot.lock:
+        since = [v for _, v, _ in robot.speeds[n_before:]]
+    assert min(since) > 0.1  # it never stopped
+    assert [s.state for s in of(rec, "a")].count("following") >= 2
+    assert {s.state for s in of(rec, "a")} <= {"following", "rotating"}
+
+    # An empty path: a zero Twist within 0.5 s of sim time, then idle and silence.
+    t_stop = robot.t
+    put(zsession, KEYS.path, m.Path(stamp=0.0, goal_id="a", poses=np.zeros((0, 2)),
+                                    planner="astar", heuristic="diagonal", expanded=0,
+                                    plan_ms=0.0, length=0.0, cost=0.0))
     assert wait_until(lambda: robot.speed() == (0.0, 0.0), 5)
     with robot.lock:
-        k = next(i for i, (t, tw) in enumerate(robot.twists) if t >= t_cancel and tw.v == 0.0)
-    zero = robot.twists[k][1]
-    # "At once": the zero Twist went out with the `canceled` status, in the cancel's callback
-    # (not at the next tick), and nothing but zeros after it.
-    assert zero.stamp == end.stamp
+        zero_t = next(t for t, tw in robot.twists if t >= t_stop and tw.v == 0.0 and tw.w == 0.0)
+    assert zero_t - t_stop <= 0.5
+    idle = rec.wait_for(lambda s: s.goal_id == "a" and s.state == "idle", 5)
+    assert idle is not None
     time.sleep(0.5)
     with robot.lock:
-        after = [tw for _, tw in robot.twists[k:]]
-    assert len(after) == 1  # and nothing after it: the goal is over
+        after = [tw for t, tw in robot.twists if t > zero_t]
+    assert all(tw.v == 0.0 and tw.w == 0.0 for tw in after) and len(after) <= 1
+
+    # A different goal starts over.
+    x, y, _ = robot.pose()
+    put(zsession, KEYS.path, make_path([(x, y), (x + 0.5, y)], "b"))
+    end = rec.wait_for(ended("b"), timeout_s=30)
+    assert end is not None and end.state == "succeeded"
+
+
+@pytest.mark.timeout(90)
+def test_spin_and_backup_behaviors_preempt_the_path_and_check_the_scan(controller,
+                                                                     robot_factory, zsession):
+    proc = controller()
+    rec = states(zsession)
+    robot = robot_factory(walls=(-0.6,))  # a wall 0.6 m behind the start
+    assert wait_until(lambda: robot.t > 0.5, 5)
+    put(zsession, KEYS.path, make_path([(0.0, 0.0), (3.0, 0.0)], "p"))
+    assert wait_until(lambda: robot.speed()[0] > 0.1, 15)
+
+    # Spin a quarter turn counter-clockwise (preempting the path), then three quarters back.
+    _, _, th0 = robot.pose()
+    put(zsession, KEYS.behavior, m.Behavior(goal_id="p", kind="spin", amount=math.pi / 2))
+    assert rec.wait_for(lambda s: s.goal_id == "p" and s.state == "recovering", 5) is not None
+    end = rec.wait_for(ended("p"), timeout_s=20)
+    assert end is not None and end.state == "succeeded", (end, proc.text())
+    assert wait_until(lambda: robot.speed() == (0.0, 0.0), 5)
+    x1, y1, th1 = robot.pose()
+    assert abs(wrap(th1 - th0 - math.pi / 2)) <= 0.1, (th0, th1)
+    rec.clear()
+    put(zsession, KEYS.behavior, m.Behavior(goal_id="s2", kind="spin", amount=-1.5 * math.pi))
+    end = rec.wait_for(ended("s2"), timeout_s=30)
+    assert end is not None and end.state == "succeeded", end
+    assert wait_until(lambda: robot.speed() == (0.0, 0.0), 5)
+    _, _, th2 = robot.pose()
+    assert abs(wrap(th2 - (th1 - 1.5 * math.pi))) <= 0.1, (th1, th2)
+    assert rec.wait_for(lambda s: s.goal_id == "s2" and s.state == "idle", 5) is not None
+
+    # Face +x again (a spin), then back up 0.2 m: about that far, straight back.
+    put(zsession, KEYS.behavior, m.Behavior(goal_id="s3", kind="spin", amount=wrap(-th2)))
+    assert rec.wait_for(ended("s3"), timeout_s=20).state == "succeeded"
+    assert wait_until(lambda: robot.speed() == (0.0, 0.0), 5)
+    xb, yb, thb = robot.pose()
+    put(zsession, KEYS.behavior, m.Behavior(goal_id="b1", kind="backup", amount=0.2))
+    end = rec.wait_for(ended("b1"), timeout_s=20)
+    assert end is not None and end.state == "succeeded", end
+    assert wait_until(lambda: robot.speed() == (0.0, 0.0), 5)
+    xa, ya, tha = robot.pose()
+    assert math.hypot(xa - xb, ya - yb) == pytest.approx(0.2, abs=0.03)
+    assert xa < xb and abs(wrap(tha - thb)) < 0.05  # backwards, not turning
+
+    # Backing up into the wall behind: it stops before touching it and fails, saying why.
+    put(zsession, KEYS.behavior, m.Behavior(goal_id="b2", kind="backup", amount=2.0))
+    end = rec.wait_for(ended("b2"), timeout_s=30)
+    assert end is not None and end.state == "failed" and "behind" in end.reason, end
+    assert wait_until(lambda: robot.speed() == (0.0, 0.0), 5)
+    assert robot.pose()[0] - 0.105 > -0.6  # the footprint never reached the wall
+
+    # Wait: zero Twist for its sim time, then succeeded; a bad amount fails at once.
+    t_wait = robot.t
+    put(zsession, KEYS.behavior, m.Behavior(goal_id="w", kind="wait", amount=1.0))
+    end = rec.wait_for(ended("w"), timeout_s=10)
+    assert end is not None and end.state == "succeeded" and end.stamp - t_wait >= 1.0 - 0.1
+    put(zsession, KEYS.behavior, m.Behavior(goal_id="bad", kind="backup", amount=-1.0))
+    end = rec.wait_for(ended("bad"), timeout_s=5)
+    assert end is not None and end.state == "failed" and ">= 0" in end.reason
+
+    # Stop drops everything: a path being followed stops at once, idle.
+    put(zsession, KEYS.path, make_path([robot.pose()[:2], (2.0, 0.0)], "q"))
+    assert wait_until(lambda: robot.speed()[0] > 0.1, 15)
+    put(zsession, KEYS.behavior, m.Behavior(goal_id="q", kind="stop"))
+    assert wait_until(lambda: robot.speed() == (0.0, 0.0), 5)
+    idle = rec.wait_for(lambda s: s.goal_id == "q" and s.state == "idle", 5)
+    assert idle is not None
+    assert proc.alive()
 
 
 @pytest.mark.timeout(60)
-def test_a_failed_replan_from_the_planner_stops_the_robot(controller, robot_factory, zsession):
-    proc = controller()
-    status = _status(zsession)
-    robot = robot_factory()
+def test_blocked_path_stops_and_reports_blocked_until_the_way_clears(controller,
+                                                                     robot_factory, zsession):
+    controller()
+    rec = states(zsession)
+    robot = robot_factory(walls=(1.0,))
     assert wait_until(lambda: robot.t > 0.5, 5)
-    put(zsession, KEYS.path, make_path([(0.0, 0.0), (4.0, 0.0)], "replan"))
-    assert wait_until(lambda: robot.speed()[0] > 0.15, 15), "never got up to speed"
-    # What the planner says when a replan finds no path: the goal is over.
-    put(zsession, KEYS.nav_status, m.NavStatus(stamp=robot.t, goal_id="replan", state="no_path",
-                                               reason="the map changed: no path"))
-    assert wait_until(lambda: robot.speed() == (0.0, 0.0), 5)
-    assert proc.wait_for_output("the planner says no_path", 5)
-    time.sleep(0.5)
-    ends = [s for s in status.messages if s.goal_id == "replan" and s.state in m.TERMINAL_STATES]
-    assert [s.state for s in ends] == ["no_path"]  # the controller adds no second end state
+    put(zsession, KEYS.path, make_path([(0.0, 0.0), (2.0, 0.0)], "wall"))
+    first = rec.wait_for(lambda s: s.goal_id == "wall" and s.state == "blocked", 30)
+    assert first is not None and "blocked" in first.reason
+    # It stays blocked (stopped, reporting at 10 Hz) well past the old 5 s give-up and the
+    # 10 s no-progress window: the navigator decides, not the controller.
+    assert wait_until(lambda: robot.t > first.stamp + 12.0, 30)
+    x, _, _ = robot.pose()
+    assert x + 0.105 < 1.0 and x > 0.6  # drove up to the wall, never into it
+    assert robot.speed() == (0.0, 0.0)
+    blocked = [s for s in of(rec, "wall") if s.state == "blocked"]
+    assert blocked[-1].stamp - blocked[0].stamp >= 11.0
+    assert len(blocked) >= 0.8 * 10 * (blocked[-1].stamp - blocked[0].stamp)
+    assert not [s for s in of(rec, "wall") if s.state in ("failed", "succeeded")]
+    # The obstacle goes away: it drives on to the goal.
+    robot.walls = ()
+    end = rec.wait_for(ended("wall"), timeout_s=30)
+    assert end is not None and end.state == "succeeded", end
+    assert abs(robot.pose()[0] - 2.0) <= 0.10
 
 
 @pytest.mark.timeout(60)
 def test_stale_pose_gives_zero_twists_and_resumes(controller, robot_factory, zsession):
     controller()
-    status = _status(zsession)
+    rec = states(zsession)
     robot = robot_factory()
     assert wait_until(lambda: robot.t > 0.5, 5)
     put(zsession, KEYS.path, make_path([(0.0, 0.0), (2.5, 0.0)], "stale"))
@@ -263,94 +379,54 @@ def test_stale_pose_gives_zero_twists_and_resumes(controller, robot_factory, zse
     # clock message, not only on ticks) ...
     first_zero = next(tw for _, tw in twists if tw.v == 0.0 and tw.w == 0.0)
     assert 0.25 < first_zero.stamp - last_pose <= 0.25 + 0.011 + 1e-6
-    # ... the robot stopped (how soon in sim time also depends on transport and CPU load: the
-    # end-to-end tests judge that) ...
     assert any(v == 0.0 for _, v in speeds)
     # ... and every tick since was a zero Twist, at 20 Hz of sim time.
     zeros = [tw.stamp for _, tw in twists if tw.stamp >= first_zero.stamp]
     assert all(tw.v == 0.0 and tw.w == 0.0 for _, tw in twists if tw.stamp >= first_zero.stamp)
     assert zeros[-1] - zeros[0] > 1.5 and np.diff(zeros).max() <= 0.10 + 1e-6
     assert len(zeros) >= 0.9 * 20 * (zeros[-1] - zeros[0])
-    waiting = status.wait_for(lambda s: s.goal_id == "stale" and "pose" in s.reason, 5)
+    waiting = rec.wait_for(lambda s: s.goal_id == "stale" and "pose" in s.reason, 5)
     assert waiting is not None and waiting.state == "following"
     robot.publish_pose = True
-    end = status.wait_for(terminal("stale"), timeout_s=30)
+    end = rec.wait_for(ended("stale"), timeout_s=30)
     assert end is not None and end.state == "succeeded", end
     assert abs(robot.pose()[0] - 2.5) <= 0.10
 
 
 @pytest.mark.timeout(60)
-def test_wall_ahead_stops_the_robot_then_fails_blocked(controller, robot_factory, zsession):
-    controller(blocked_timeout_s=1.5)
-    status = _status(zsession)
-    robot = robot_factory(wall_x=1.0)
-    assert wait_until(lambda: robot.t > 0.5, 5)
-    put(zsession, KEYS.path, make_path([(0.0, 0.0), (2.0, 0.0)], "wall"))
-    end = status.wait_for(terminal("wall"), timeout_s=30)
-    assert end is not None and end.state == "failed", end
-    assert "blocked" in end.reason
-    x, _, _ = robot.pose()
-    # Stopped short of the wall: the footprint (0.105 m) never reached it.
-    assert x + 0.105 < 1.0
-    assert x > 0.6  # ... but it did drive up to it
-    assert robot.speed() == (0.0, 0.0)
-
-
-@pytest.mark.timeout(60)
-def test_new_goal_preempts_and_replan_keeps_the_goal(controller, robot_factory, zsession):
-    controller()
-    status = _status(zsession)
-    robot = robot_factory()
-    assert wait_until(lambda: robot.t > 0.5, 5)
-    put(zsession, KEYS.path, make_path([(0.0, 0.0), (3.0, 0.0)], "a"))
-    assert wait_until(lambda: robot.pose()[0] > 0.3, 15)
-    x, y, _ = robot.pose()
-    # A replan of the same goal (from the current position) does not restart the goal.
-    put(zsession, KEYS.path, make_path([(x, y), (3.0, 0.0)], "a"))
-    assert wait_until(lambda: robot.pose()[0] > 0.6, 15)
-    assert not [s for s in status.messages if s.goal_id == "a" and s.state != "following"]
-    # A new goal preempts: zero velocity and `canceled` for the old goal at once.
-    put(zsession, KEYS.goal, m.Goal(x=0.0, y=0.0))
-    end = status.wait_for(terminal("a"), timeout_s=10)
-    assert end is not None and end.state == "canceled" and "preempted" in end.reason
-    assert wait_until(lambda: robot.speed() == (0.0, 0.0), 5)
-    x, y, _ = robot.pose()
-    # A late path for the old goal is ignored; the new goal's path is followed.
-    put(zsession, KEYS.path, make_path([(x, y), (3.0, 0.0)], "a"))
-    time.sleep(0.5)
-    assert robot.speed() == (0.0, 0.0)
-    put(zsession, KEYS.path, make_path([(x, y), (0.0, 0.0)], "b"))
-    end = status.wait_for(terminal("b"), timeout_s=30)
-    assert end is not None and end.state == "succeeded", end
-    assert math.hypot(*robot.pose()[:2]) <= 0.10
-
-
-@pytest.mark.timeout(60)
-def test_garbage_on_every_input_leaves_it_running(controller, robot_factory, zsession):
-    proc = controller()
-    status = _status(zsession)
-    # Well-formed but meaningless: an empty path, a scan without angular spacing (sent first:
-    # the drop log is rate-limited per key).
-    put(zsession, KEYS.path, m.Path(stamp=0.0, goal_id="empty", poses=np.zeros((0, 2)),
-                                    planner="astar", heuristic="euclidean", expanded=0,
-                                    plan_ms=0.0, length=0.0, cost=0.0))
-    put(zsession, KEYS.scan, m.LaserScan(stamp=0.0, angle_min=0.0, angle_increment=0.0,
-                                         range_min=0.12, range_max=3.5,
-                                         ranges=np.ones(4, dtype="<f4")))
+def test_pose_outage_fails_and_garbage_leaves_it_running(controller, robot_factory, zsession):
+    proc = controller(pose_outage_timeout_s=1.5)
+    rec = states(zsession)
     garbage = [b"\xc1", b"not msgpack at all", m.encode(m.Clock(stamp=1.0)), b"{\"x\": 1}",
                m.encode(m.Twist(stamp=0.0, v=math.nan, w=0.0))]
-    for key in (KEYS.path, KEYS.pose, KEYS.scan, KEYS.goal, KEYS.goal_cancel, KEYS.clock):
+    for key in (KEYS.path, KEYS.pose, KEYS.scan, KEYS.behavior, KEYS.clock):
         for payload in garbage:
             zsession.put(key, payload)
-    assert proc.wait_for_output("no poses", 5)
-    assert proc.wait_for_output("do not describe a scan", 5)
     assert proc.wait_for_output("not MessagePack", 5)
     assert proc.alive()
     robot = robot_factory()
     assert wait_until(lambda: robot.t > 0.5, 5)
-    put(zsession, KEYS.path, make_path([(0.0, 0.0), (0.8, 0.3)], "after"))
-    end = status.wait_for(terminal("after"), timeout_s=30)
+    put(zsession, KEYS.path, make_path([(0.0, 0.0), (2.5, 0.0)], "outage"))
+    assert wait_until(lambda: robot.speed()[0] > 0.1, 15)
+    robot.publish_pose = False
+    end = rec.wait_for(ended("outage"), timeout_s=20)
+    assert end is not None and end.state == "failed" and "no pose" in end.reason, end
+    assert robot.speed() == (0.0, 0.0)
+    assert rec.wait_for(lambda s: s.goal_id == "outage" and s.state == "idle", 5) is not None
+    robot.publish_pose = True
+    x, y, _ = robot.pose()
+    put(zsession, KEYS.path, make_path([(x, y), (x + 0.6, y + 0.2)], "after"))
+    end = rec.wait_for(ended("after"), timeout_s=30)
     assert end is not None and end.state == "succeeded", (end, proc.text())
-    assert not [s for s in status.messages if s.goal_id == "empty"]
     assert "Traceback" not in proc.text()
     assert proc.alive()
+
+
+@pytest.mark.timeout(60)
+def test_unknown_algorithm_stops_the_controller_naming_the_key(start_service, tmp_path):
+    toml = tmp_path / "bad.toml"
+    toml.write_text('[controller]\nalgorithm = "dwa"\n')
+    proc = start_service("services.controller", args=["--config", str(toml)], ns=NS)
+    assert wait_until(lambda: not proc.alive(), 30), proc.text()
+    assert proc.proc.returncode == 2
+    assert "controller.algorithm: expected one of the registered controllers rpp" in proc.text()

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from common.geometry import wrap_angle
-from services.controller import core
+from services.controller import core, rpp
 from services.controller.config import ControllerConfig
 from services.controller.core import Command, PathFollower, PolylinePath
 
@@ -83,7 +83,7 @@ def drive(path, pose0=(0.0, 0.0, 0.0), cfg: ControllerConfig = CFG, goal_theta=N
             run.commands.append((t, cmd))
             run.truth.append((t, x, y, th))
             v_cmd, w_cmd = cmd.v, cmd.w
-            if cmd.state != core.FOLLOWING:
+            if cmd.state in (core.SUCCEEDED, core.FAILED, core.IDLE):
                 break
         if lag_s > 0:
             v += (v_cmd - v) * min(phys / lag_s, 1.0)
@@ -126,13 +126,13 @@ STAIRS = [(0.05 * ((i + 1) // 2), 0.05 * (i // 2)) for i in range(61)]
 
 
 def test_lookahead_scales_with_speed_and_is_clamped():
-    assert core.lookahead_distance(0.0, CFG) == CFG.min_lookahead_m
-    assert core.lookahead_distance(0.22, CFG) == pytest.approx(0.22 * CFG.lookahead_time_s)
-    assert 0.25 <= core.lookahead_distance(0.22, CFG) <= 0.35  # "about 0.3 m" at full speed
-    assert core.lookahead_distance(5.0, CFG) == CFG.max_lookahead_m
-    assert core.lookahead_distance(-0.22, CFG) == core.lookahead_distance(0.22, CFG)
+    assert rpp.lookahead_distance(0.0, CFG) == CFG.min_lookahead_m
+    assert rpp.lookahead_distance(0.22, CFG) == pytest.approx(0.22 * CFG.lookahead_time_s)
+    assert 0.25 <= rpp.lookahead_distance(0.22, CFG) <= 0.35  # "about 0.3 m" at full speed
+    assert rpp.lookahead_distance(5.0, CFG) == CFG.max_lookahead_m
+    assert rpp.lookahead_distance(-0.22, CFG) == rpp.lookahead_distance(0.22, CFG)
     fixed = replace(CFG, lookahead_time_s=0.0)
-    assert core.lookahead_distance(0.1, fixed) == fixed.lookahead_m
+    assert rpp.lookahead_distance(0.1, fixed) == fixed.lookahead_m
 
 
 def test_curvature_is_that_of_the_arc_through_the_carrot():
@@ -142,36 +142,36 @@ def test_curvature_is_that_of_the_arc_through_the_carrot():
         a = rng.uniform(0.05, 1.5)
         # A point on the circle of radius r tangent to the x axis at the origin.
         carrot = np.array([abs(r) * math.sin(a), r * (1.0 - math.cos(a))])
-        assert core.curvature(carrot) == pytest.approx(1.0 / r, rel=1e-9)
-    assert core.curvature(np.array([1.0, 0.0])) == 0.0
-    assert core.curvature(np.array([0.0, 0.0])) == 0.0
+        assert rpp.curvature(carrot) == pytest.approx(1.0 / r, rel=1e-9)
+    assert rpp.curvature(np.array([1.0, 0.0])) == 0.0
+    assert rpp.curvature(np.array([0.0, 0.0])) == 0.0
 
 
 def test_regulation_caps_curvature_obstacles_corners_and_approach():
     v_max = CFG.max_speed_mps
-    assert core.regulated_linear_velocity(0.0, 10.0, math.inf, CFG) == v_max
+    assert rpp.regulated_linear_velocity(0.0, 10.0, math.inf, CFG) == v_max
     # Curvature: radius 0.2 m below r_min = 0.4 m halves the speed.
-    assert core.regulated_linear_velocity(5.0, 10.0, math.inf, CFG) == pytest.approx(v_max / 2)
-    assert core.regulated_linear_velocity(1e6, 10.0, math.inf, CFG) == CFG.min_regulated_speed_mps
+    assert rpp.regulated_linear_velocity(5.0, 10.0, math.inf, CFG) == pytest.approx(v_max / 2)
+    assert rpp.regulated_linear_velocity(1e6, 10.0, math.inf, CFG) == CFG.min_regulated_speed_mps
     # Approach: constant deceleration, v_max sqrt(d / d_a); never below the floor.
-    quarter = core.regulated_linear_velocity(0.0, CFG.approach_distance_m / 4, math.inf, CFG)
+    quarter = rpp.regulated_linear_velocity(0.0, CFG.approach_distance_m / 4, math.inf, CFG)
     assert quarter == pytest.approx(v_max / 2)
-    assert core.regulated_linear_velocity(0.0, 1e-4, math.inf, CFG) == CFG.min_approach_speed_mps
+    assert rpp.regulated_linear_velocity(0.0, 1e-4, math.inf, CFG) == CFG.min_approach_speed_mps
     linear = replace(CFG, approach_profile="linear")
-    assert core.regulated_linear_velocity(0.0, CFG.approach_distance_m / 4, math.inf,
+    assert rpp.regulated_linear_velocity(0.0, CFG.approach_distance_m / 4, math.inf,
                                           linear) == pytest.approx(v_max / 4)
     # Obstacles: slower as the clearance shrinks, full speed beyond the slow-down distance.
-    speeds = [core.obstacle_speed(c, CFG) for c in (0.06, 0.15, 0.3, 0.39, 0.5)]
+    speeds = [rpp.obstacle_speed(c, CFG) for c in (0.06, 0.15, 0.3, 0.39, 0.5)]
     assert speeds == sorted(speeds) and speeds[-1] == v_max
     assert speeds[0] >= CFG.min_obstacle_speed_mps
-    assert core.regulated_linear_velocity(0.0, 10.0, 0.15, CFG) == pytest.approx(speeds[1])
+    assert rpp.regulated_linear_velocity(0.0, 10.0, 0.15, CFG) == pytest.approx(speeds[1])
     # Corners: a constant-deceleration profile that stops at the corner (down to the floor).
     a = CFG.corner_decel_mps2
-    assert core.regulated_linear_velocity(0.0, 10.0, math.inf, CFG, 0.02) == pytest.approx(
+    assert rpp.regulated_linear_velocity(0.0, 10.0, math.inf, CFG, 0.02) == pytest.approx(
         math.sqrt(2 * a * 0.02))
-    assert core.regulated_linear_velocity(0.0, 10.0, math.inf, CFG, 0.2) == v_max
-    assert core.corner_speed(0.0, CFG) == CFG.min_corner_speed_mps
-    assert core.corner_speed(math.inf, CFG) == v_max
+    assert rpp.regulated_linear_velocity(0.0, 10.0, math.inf, CFG, 0.2) == v_max
+    assert rpp.corner_speed(0.0, CFG) == CFG.min_corner_speed_mps
+    assert rpp.corner_speed(math.inf, CFG) == v_max
 
 
 def test_rotate_to_heading_never_overshoots_under_the_acceleration_limit():
@@ -454,15 +454,19 @@ def wall(x_m: float, y0: float = -2.0, y1: float = 2.0) -> np.ndarray:
     return np.column_stack((np.full_like(ys, x_m), ys))
 
 
-def test_stops_for_an_obstacle_ahead_and_fails_when_blocked():
-    run = drive([(0.0, 0.0), (2.0, 0.0)], obstacles=wall(1.0))
-    assert run.last.state == core.FAILED and run.last.failure == core.BLOCKED
-    assert "blocked" in run.last.reason
+def test_stops_for_an_obstacle_ahead_and_stays_blocked_without_giving_up():
+    # 60 s of sim time in front of a wall: well past the no-progress window. The follower
+    # stops, reports blocked on every tick and never ends on its own: the navigator decides.
+    run = drive([(0.0, 0.0), (2.0, 0.0)], obstacles=wall(1.0), t_max_s=60.0)
+    assert run.last.state == core.BLOCKED_STATE and run.last.mode == core.BLOCKED
+    assert "blocked" in run.last.reason and (run.last.v, run.last.w) == (0.0, 0.0)
+    assert not any(c.state in (core.FAILED, core.SUCCEEDED) for _, c in run.commands)
     x, _, _ = run.pose
     gap = 1.0 - x - CFG.footprint_radius_m
     assert 0.0 < gap <= CFG.stop_margin_m + 0.01  # stopped at the margin, never touched
-    blocked = [t for t, c in run.commands if c.mode == "blocked"]
-    assert blocked[-1] - blocked[0] == pytest.approx(CFG.blocked_timeout_s, abs=0.06)
+    blocked = [t for t, c in run.commands if c.state == core.BLOCKED_STATE]
+    assert blocked[-1] - blocked[0] > 50.0
+    assert all(c.v == 0.0 and c.w == 0.0 for t, c in run.commands if t >= blocked[0])
     # Slowed down on the way in.
     v_near = [c.v for (t, c), (_, xt, _, _) in zip(run.commands, run.truth)
               if 1.0 - xt - 0.105 < 0.2 and c.v > 0]
@@ -522,7 +526,7 @@ def test_blocked_on_its_heading_but_clear_along_the_path_it_turns_clear():
     f = PathFollower(CFG)
     f.set_path(np.array(STRAIGHT))
     cmd = f.compute((0.5, 0.0, 0.7), 0.0, np.vstack((ahead, along)))
-    assert (cmd.mode, cmd.v, cmd.w) == ("blocked", 0.0, 0.0)
+    assert (cmd.mode, cmd.v, cmd.w, cmd.state) == ("blocked", 0.0, 0.0, core.BLOCKED_STATE)
 
 
 def test_resumes_when_the_obstacle_goes_away():
@@ -611,3 +615,55 @@ def test_single_pose_path_and_goal_at_the_start():
     assert math.hypot(run.pose[0] - 0.5, run.pose[1] - 0.3) <= CFG.goal_tolerance_m
     run = drive([(0.0, 0.0), (0.01, 0.0)], (0.0, 0.0, 0.0), goal_theta=1.0)
     assert run.last.state == core.SUCCEEDED and abs(wrap_angle(run.pose[2] - 1.0)) <= 0.1
+
+
+# --------------------------------------------------------------------------------------------
+# The registry: the checks stay outside the algorithm
+# --------------------------------------------------------------------------------------------
+
+
+def test_rpp_is_registered_and_the_default():
+    from services.controller import registry
+    assert "rpp" in registry.names() and CFG.algorithm == "rpp"
+    assert isinstance(PathFollower(CFG).algorithm, rpp.RegulatedPurePursuit)
+    with pytest.raises(registry.UnknownController, match=r"unknown controller 'dwa' \(registered"):
+        registry.create("dwa", CFG)
+
+
+class StraightAhead:
+    """A deliberately naive controller: full speed straight ahead, whatever the path."""
+
+    def __init__(self, config):
+        self.calls = 0
+
+    def set_path(self, path, same_goal):
+        pass
+
+    def reset(self):
+        pass
+
+    def compute(self, tick):
+        from services.controller.registry import Proposal
+        self.calls += 1
+        return Proposal(0.2, 0.0)
+
+
+def test_a_new_controller_gets_the_goal_collision_and_pose_checks_for_free():
+    algo = StraightAhead(CFG)
+    f = PathFollower(CFG, algo)
+    f.set_path(np.array(STRAIGHT))
+    # Collision: a wall 0.12 m ahead of the footprint's centre stops it, reported blocked.
+    cmd = f.compute((0.0, 0.0, 0.0), 0.0, wall(0.14)[np.abs(wall(0.14)[:, 1]) < 0.3])
+    assert (cmd.v, cmd.state) == (0.0, core.BLOCKED_STATE)
+    # Stale pose: zero, without asking the algorithm.
+    calls = algo.calls
+    cmd = f.compute((0.0, 0.0, 0.0), 1.0, None, pose_stamp=0.0)
+    assert (cmd.v, cmd.mode) == (0.0, core.NO_POSE) and algo.calls == calls
+    # Goal: at the end of the path it succeeds, whatever the algorithm would do.
+    f.set_path(np.array(STRAIGHT))
+    cmd = f.compute((2.0, 0.0, 0.0), 2.0)
+    assert cmd.state == core.SUCCEEDED
+    # Limits: its 0.2 m/s from rest is acceleration-limited.
+    f.set_path(np.array(STRAIGHT))
+    cmd = f.compute((0.0, 0.0, 0.0), 3.0)
+    assert 0.0 < cmd.v <= CFG.max_accel_mps2 * CFG.period_s + 1e-12
