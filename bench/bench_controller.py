@@ -68,7 +68,7 @@ def drive(cfg: ControllerConfig, path: list[tuple[float, float]], t_max_s: float
         if k % per_tick == 0:
             cmd = f.compute((x, y, th), t)
             state = cmd.state
-            if state != "following":
+            if state in ("succeeded", "failed", "idle"):
                 break
             pending.append((cmd.v, cmd.w))
         v_tgt, w_tgt = pending[0] if len(pending) == 1 else pending.pop(0)

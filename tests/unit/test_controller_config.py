@@ -20,6 +20,7 @@ def test_defaults_are_the_turtlebot3_burger():
     assert c.pose_timeout_s == 0.25 and c.rate_hz == 20.0 and c.period_s == 0.05
     assert (c.progress_distance_m, c.progress_timeout_s) == (0.2, 10.0)
     assert c.lookahead_m == 0.3
+    assert c.algorithm == "rpp" and c.state_rate_hz == 10.0
 
 
 @pytest.mark.parametrize("table,key", [
@@ -39,6 +40,12 @@ def test_defaults_are_the_turtlebot3_burger():
     ({"stop_margin_m": float("nan")}, "controller.stop_margin_m"),
     ({"max_speed": 0.2}, "controller"),  # unknown key
     ({"max_speed_mps": "fast"}, "controller.max_speed_mps"),
+    ({"algorithm": "dwa"}, "controller.algorithm"),
+    ({"state_rate_hz": 0.0}, "controller.state_rate_hz"),
+    ({"spin_speed_rps": 3.0}, "controller.spin_speed_rps"),
+    ({"backup_speed_mps": 0.5}, "controller.backup_speed_mps"),
+    ({"behavior_time_margin_s": -1.0}, "controller.behavior_time_margin_s"),
+    ({"blocked_timeout_s": 5.0}, "controller"),  # gone: the navigator decides when to give up
 ])
 def test_bad_values_are_errors_naming_the_key(table, key):
     with pytest.raises(ConfigError) as err:

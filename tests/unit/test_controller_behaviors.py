@@ -1,0 +1,108 @@
+"""Unit tests of the recovery behaviors (spin, backup, wait) on a unicycle the test integrates
+itself (sim time only)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from common.geometry import wrap_angle
+from services.controller.behaviors import BehaviorRunner
+from services.controller.config import ControllerConfig
+
+CFG = ControllerConfig()
+
+
+def run(kind: str, amount: float, pose0=(0.0, 0.0, 0.0), walls_x: tuple[float, ...] = (),
+        stuck: bool = False, t_max_s: float = 60.0, pose_until_s: float = math.inf,
+        cfg: ControllerConfig = CFG):
+    """Run one behavior to its end; returns (last command, final pose, commands)."""
+    b = BehaviorRunner(cfg)
+    assert b.start(kind, amount) is None
+    x, y, th = pose0
+    t, dt = 0.0, CFG.period_s
+    cmds = []
+    while t <= t_max_s:
+        pts = None
+        if walls_x:
+            ys = np.arange(-1.0, 1.0, 0.01)
+            world = np.vstack([np.column_stack((np.full_like(ys, wx), ys)) for wx in walls_x])
+            c, s = math.cos(th), math.sin(th)
+            d = world - (x, y)
+            pts = np.column_stack((c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]))
+        pose = (x, y, th) if t <= pose_until_s else None
+        cmd = b.compute(pose, t, pts)
+        cmds.append((t, cmd))
+        if cmd.state != "recovering":
+            break
+        if not stuck:
+            x += cmd.v * math.cos(th) * dt
+            y += cmd.v * math.sin(th) * dt
+            th = wrap_angle(th + cmd.w * dt)
+        t = round(t + dt, 9)
+    return cmds[-1][1], (x, y, th), cmds
+
+
+@pytest.mark.parametrize("amount", [math.pi / 2, -math.pi / 2, 2 * math.pi, -3.5, 0.01])
+def test_spin_turns_the_amount_unwrapped_and_stops(amount):
+    last, (x, y, th), cmds = run("spin", amount, (1.0, 2.0, 3.0))
+    assert last.state == "succeeded" and "spun" in last.reason
+    turned = sum(c.w * CFG.period_s for _, c in cmds)
+    assert turned == pytest.approx(amount, abs=CFG.spin_tolerance_rad + 0.01)
+    assert abs(wrap_angle(th - (3.0 + amount))) <= CFG.spin_tolerance_rad + 0.01
+    assert (x, y) == (1.0, 2.0)
+    assert max(abs(c.w) for _, c in cmds) <= CFG.spin_speed_rps + 1e-9
+    assert all(c.v == 0.0 for _, c in cmds)
+
+
+def test_spin_is_refused_with_something_against_the_footprint():
+    last, _, _ = run("spin", 1.0, walls_x=(0.11,))
+    assert last.state == "failed" and "cannot spin" in last.reason
+    # ... but an obstacle a few centimetres off is no reason not to turn in place.
+    last, _, _ = run("spin", 1.0, walls_x=(0.14,))
+    assert last.state == "succeeded"
+
+
+def test_backup_drives_the_amount_straight_back():
+    last, (x, y, th), cmds = run("backup", 0.3, (0.0, 0.0, 0.5))
+    assert last.state == "succeeded"
+    assert math.hypot(x, y) == pytest.approx(0.3, abs=0.01)
+    assert x < 0 and y < 0 and th == 0.5  # backwards along the heading, no turn
+    assert all(-CFG.backup_speed_mps - 1e-9 <= c.v <= 0.0 for _, c in cmds)
+
+
+def test_backup_never_drives_into_what_is_behind():
+    last, (x, _, _), _ = run("backup", 1.0, walls_x=(-0.5,))
+    assert last.state == "failed" and "behind the footprint" in last.reason
+    assert x - CFG.footprint_radius_m > -0.5  # stopped before touching
+    assert (last.v, last.w) == (0.0, 0.0)
+
+
+def test_wait_holds_still_for_its_sim_time():
+    last, pose, cmds = run("wait", 1.5)
+    assert last.state == "succeeded" and cmds[-1][0] == pytest.approx(1.5, abs=CFG.period_s)
+    assert all((c.v, c.w) == (0.0, 0.0) for _, c in cmds) and pose == (0.0, 0.0, 0.0)
+
+
+def test_stuck_wheels_and_pose_outage_fail_with_a_reason():
+    last, _, cmds = run("spin", 1.0, stuck=True)
+    assert last.state == "failed" and "did not finish within" in last.reason
+    limit = CFG.behavior_time_factor * 1.0 / CFG.spin_speed_rps + CFG.behavior_time_margin_s
+    assert cmds[-1][0] == pytest.approx(limit, abs=2 * CFG.period_s)
+    short = ControllerConfig(pose_outage_timeout_s=2.0)
+    last, _, cmds = run("backup", 0.5, pose_until_s=0.5, cfg=short)
+    assert last.state == "failed" and "no pose from localization for 2.0 s" in last.reason
+    stale = [c for t, c in cmds if t > 0.5]
+    assert all((c.v, c.w) == (0.0, 0.0) for c in stale)
+
+
+@pytest.mark.parametrize("kind, amount, needle", [
+    ("backup", -0.2, ">= 0 m"), ("wait", -1.0, ">= 0 s"), ("spin", 1e9, "max_behavior_amount"),
+    ("dance", 1.0, "unknown behavior"),
+])
+def test_impossible_behaviors_are_refused(kind, amount, needle):
+    b = BehaviorRunner(CFG)
+    reason = b.start(kind, amount)
+    assert reason is not None and needle in reason and not b.active
