@@ -19,7 +19,9 @@ Threads: Zenoh's threads only enqueue a query (a `zenoh.Query` may be answered f
 and is finalised when dropped, which the worker does after replying); one worker thread builds
 the configuration space when the map changes and answers the queries in arrival order, so a
 plan always runs on the newest map and never on a Zenoh thread. Any exception while answering
-is logged with the goal id and answered as a PlanFailure; the worker goes on with the next.
+is logged with the goal id and answered as a PlanFailure; the worker goes on with the next. The
+worker is the node's `run()`: if it ever ended on its own, the service would exit non-zero (and
+be restarted by the launcher) rather than stay alive without answering.
 """
 
 from __future__ import annotations
@@ -93,7 +95,11 @@ class PlannerNode:
         ]
         svc.listens += [f"{keys.plan} (queryable)", f"{keys.planner_clear} (queryable)"]
         svc.spawn(self._fetch_map, name="planner-map")
-        svc.spawn(self._worker, name="planner-worker")
+
+    def run(self) -> None:
+        """The worker (the runtime's main loop: should it ever end while the service is not
+        stopping, the process exits non-zero and the launcher restarts it, never deaf)."""
+        self._worker()
 
     # -- Zenoh threads ---------------------------------------------------------------------------
 
