@@ -283,9 +283,7 @@ def build_parser() -> argparse.ArgumentParser:
     go.add_argument("y", type=float, help="goal y in the map frame (m)")
     go.add_argument("--theta", type=float, default=None, help="goal heading (rad); default any")
     go.add_argument("--id", default=None, help="goal id (default: a fresh one)")
-    go.add_argument("--planner", default=None, metavar="NAME",
-                    help=f"a planner the planner server registers ({', '.join(m.PLANNERS)}, "
-                         "and any added; an unknown one is rejected with the list)")
+    go.add_argument("--planner", choices=m.PLANNERS, default=None)
     go.add_argument("--heuristic", choices=m.HEURISTICS, default=None)
     go.add_argument("--wait", action="store_true", help="follow the goal's status to its end")
     go.add_argument("--timeout", type=float, default=300.0,
