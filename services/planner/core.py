@@ -217,6 +217,10 @@ class Planner:
         self._labels = k.label_components(self._blocked_flat, self._w2,
                                           cfg.connectivity == 8)
         self._ws = k.make_workspace(self._blocked_flat.size)
+        self.space = registry.SearchSpace(self._blocked_flat, self._penalty_flat,
+                                          self.use_penalty, self._w2, cfg.connectivity == 8,
+                                          self._ws)
+        """What every registered search gets (its `cache` lives as long as this map)."""
 
     def costmap_grid(self, stamp: float = 0.0) -> OccupancyGrid:
         """The costmap as an OccupancyGrid of costs, as Nav2 publishes its own.
@@ -250,7 +254,8 @@ class Planner:
         except registry.UnknownPlanner as exc:
             raise UnknownPlanner(f"{exc}: name one of those in the goal, or leave it out for "
                                  f"the default ({self.config.planner})") from None
-        why = algorithm.unsupported(self.config.cost_weight, self.config.connectivity)
+        why = algorithm.unsupported(self.config.cost_weight, self.config.connectivity,
+                                    self.space.n_cells)
         if why is not None:
             raise UnknownPlanner(why)
         return algorithm
@@ -289,22 +294,22 @@ class Planner:
             raise NoPath("the goal lies in a region of free space not connected to the start "
                          "(walls or the inflated zone separate them)")
         ws = self._ws
-        conn8 = self.config.connectivity == 8
+        search = algorithm.planner
         resume = False
-        while True:
-            status, cells = algorithm.kernel(self._blocked_flat, self._penalty_flat,
-                                             self.use_penalty, self._w2, s, g, kind, conn8,
-                                             ws["g"], ws["ints"], ws["heap_k"], ws["state"],
-                                             SLICE_EXPANSIONS, resume)
-            if status != k.RUNNING:
-                break
-            resume = True
-            if elapsed_s is not None and elapsed_s() > self.config.time_limit_s:
-                raise PlanTimeout(f"planning exceeded its time limit of "
-                                  f"{self.config.time_limit_s:g} s after expanding "
-                                  f"{int(ws['state'][k.S_EXPANDED])} cells")
-            if cancelled is not None and cancelled():
-                raise PlanCanceled("planning was canceled")
+        try:
+            while True:
+                status, cells = search.search(self.space, s, g, kind, SLICE_EXPANSIONS, resume)
+                if status != k.RUNNING:
+                    break
+                resume = True
+                if elapsed_s is not None and elapsed_s() > self.config.time_limit_s:
+                    raise PlanTimeout(f"planning exceeded its time limit of "
+                                      f"{self.config.time_limit_s:g} s after expanding "
+                                      f"{int(ws['state'][k.S_EXPANDED])} cells")
+                if cancelled is not None and cancelled():
+                    raise PlanCanceled("planning was canceled")
+        finally:
+            search.finish(self.space)
         expanded = int(ws["state"][k.S_EXPANDED])
         if status == k.EXHAUSTED:  # cannot happen when the labels agree; kept as a guard
             raise NoPath(f"no path: the search exhausted {expanded} reachable cells")

@@ -6,8 +6,10 @@ built from the costmap, the connected-component check, snapping start and goal t
 the time limit and cancel check between slices, world coordinates, shortcutting) sits in
 `services.planner.core.Planner`, outside the search, so every algorithm reuses it.
 
-The interface is the resumable kernel of `services.planner.search` (`search.astar_query`), so a
-compiled search plugs in as it is::
+Two ways to plug in, both through `register`:
+
+**A kernel** with the signature of `services.planner.search.astar_query` (a compiled search
+plugs in as it is)::
 
     status, cells = kernel(blocked, penalty, use_penalty, w2, start, goal, heuristic, conn8,
                            g, ints, heap_k, state, budget, resume)
@@ -27,17 +29,23 @@ compiled search plugs in as it is::
 * returns ``(status, cells)``: ``FOUND`` with ``cells`` [m, 2] (row, col) of the unpadded grid,
   start first and goal last, every step one legal move; ``EXHAUSTED`` (no path); ``RUNNING``.
 
+**A `Planner` object** (anything with ``search`` and ``finish``), for an algorithm that keeps
+per-map precomputation (a jump table, a hierarchy): ``search(space, start, goal, heuristic,
+budget, resume)`` gets the same arguments gathered in a `SearchSpace`, whose ``cache`` dict
+lives as long as the map (key it by the algorithm's name), and ``finish(space)`` is called once
+after each query however it ended (found, no path, time limit, stop).
+
 Adding a planner (docs/planner.md, "Adding a planner"): one module in ``services/planner/``
-that calls `register` at import, plus its tests. The registry imports every module of the package, so
-nothing else changes (`common.plugins`); the profile's ``[planner] planner`` and a PlanRequest's ``planner`` may
-then name it.
+that calls `register` at import, plus its tests. The registry imports every module of the
+package (`common.plugins`), so nothing else changes; the profile's ``[planner] planner`` and a
+PlanRequest's ``planner`` may then name it.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Protocol, TypeVar
+from dataclasses import dataclass, field
+from typing import Any, Protocol, TypeVar
 
 import numpy as np
 
@@ -53,8 +61,52 @@ class SearchKernel(Protocol):
                  resume: bool) -> tuple[int, np.ndarray]: ...
 
 
-Planner = SearchKernel
-"""The interface an algorithm implements (the name the docs use)."""
+@dataclass
+class SearchSpace:
+    """What one map gives every search; built once per map by `core.Planner`."""
+
+    blocked: np.ndarray
+    """Padded, flattened C-space: 1 blocked, 0 free (uint8)."""
+    penalty: np.ndarray
+    """Padded, flattened clearance penalty p(v) >= 0 (float64)."""
+    use_penalty: bool
+    w2: int
+    """Padded row width (grid width + 2)."""
+    conn8: bool
+    workspace: dict[str, np.ndarray]
+    """`search.make_workspace` arrays: g, ints, heap_k, state."""
+    cache: dict[str, Any] = field(default_factory=dict)
+    """Per-map precomputation an algorithm keeps between queries, keyed by its name."""
+
+    @property
+    def n_cells(self) -> int:
+        return int(self.blocked.size)
+
+
+class Planner(Protocol):
+    """The interface an algorithm implements (a kernel is wrapped into one by `register`)."""
+
+    def search(self, space: SearchSpace, start: int, goal: int, heuristic: int, budget: int,
+               resume: bool) -> tuple[int, np.ndarray]: ...
+
+    def finish(self, space: SearchSpace) -> None: ...
+
+
+@dataclass(frozen=True)
+class KernelPlanner:
+    """A `SearchKernel` as a `Planner` (no per-map state)."""
+
+    kernel: SearchKernel
+
+    def search(self, space: SearchSpace, start: int, goal: int, heuristic: int, budget: int,
+               resume: bool) -> tuple[int, np.ndarray]:
+        ws = space.workspace
+        return self.kernel(space.blocked, space.penalty, space.use_penalty, space.w2, start,
+                           goal, heuristic, space.conn8, ws["g"], ws["ints"], ws["heap_k"],
+                           ws["state"], budget, resume)
+
+    def finish(self, space: SearchSpace) -> None:
+        pass
 
 
 @dataclass(frozen=True)
@@ -62,16 +114,19 @@ class Algorithm:
     """A registered search and what it can honour."""
 
     name: str
-    kernel: SearchKernel
+    planner: Planner
     informed: bool = True
     """Whether it uses the request's heuristic (A*); False: h = 0 (Dijkstra), heuristic "none"."""
     uniform_costs_only: bool = False
     """It assumes every move costs its length: refuses ``cost_weight > 0`` (JPS)."""
     conn8_only: bool = False
     """It needs 8-connected moves: refuses ``connectivity = 4`` (JPS)."""
+    max_cells: int | None = None
+    """Largest padded grid it handles (None: any)."""
     description: str = ""
 
-    def unsupported(self, cost_weight: float, connectivity: int) -> str | None:
+    def unsupported(self, cost_weight: float, connectivity: int,
+                    n_cells: int | None = None) -> str | None:
         """Why this algorithm cannot run with these settings, or None when it can."""
         if self.uniform_costs_only and cost_weight > 0.0:
             return (f"planner {self.name!r} assumes uniform move costs and cannot honour "
@@ -80,6 +135,9 @@ class Algorithm:
         if self.conn8_only and connectivity != 8:
             return (f"planner {self.name!r} needs planner.connectivity = 8 (got "
                     f"{connectivity}): choose another planner")
+        if self.max_cells is not None and n_cells is not None and n_cells > self.max_cells:
+            return (f"planner {self.name!r} handles grids of at most {self.max_cells} cells, "
+                    f"this one has {n_cells}: choose another planner")
         return None
 
 
@@ -91,21 +149,26 @@ K = TypeVar("K")
 
 
 def register(name: str, *, informed: bool = True, uniform_costs_only: bool = False,
-             conn8_only: bool = False, description: str = "") -> Callable[[K], K]:
-    """Register a search kernel under `name`; use as a decorator or call on a kernel::
+             conn8_only: bool = False, max_cells: int | None = None,
+             description: str = "") -> Callable[[K], K]:
+    """Register a kernel or a `Planner` under `name`; use as a decorator or call it::
 
         @register("greedy", description="...")
         @njit(cache=True, nogil=True)
         def greedy_query(blocked, penalty, ...): ...
 
         register("dijkstra", informed=False)(search.astar_query)
+        register("jps+", uniform_costs_only=True, conn8_only=True)(JumpTablePlanner())
 
-    Registering a name twice is an error (two modules claiming one planner).
+    A class is instantiated once (no arguments). Registering a different entry under a name
+    already taken is an error (two modules claiming one planner).
     """
-    def add(kernel: K) -> K:
-        _REGISTRY.add(name, Algorithm(name, kernel, informed,  # type: ignore[arg-type]
-                                      uniform_costs_only, conn8_only, description))
-        return kernel
+    def add(entry: K) -> K:
+        obj: Any = entry() if isinstance(entry, type) else entry
+        planner: Planner = obj if hasattr(obj, "search") else KernelPlanner(obj)
+        _REGISTRY.add(name, Algorithm(name, planner, informed, uniform_costs_only, conn8_only,
+                                      max_cells, description))
+        return entry
 
     return add
 

@@ -341,7 +341,7 @@ def test_bad_config_is_an_error_naming_the_key(table, key):
 def test_registry_holds_astar_and_dijkstra_on_one_kernel():
     assert {"astar", "dijkstra"} <= set(registry.names())
     a, d = registry.get("astar"), registry.get("dijkstra")
-    assert a.kernel is d.kernel is search.astar_query
+    assert a.planner == d.planner == registry.KernelPlanner(search.astar_query)
     assert a.informed and not d.informed
     with pytest.raises(registry.UnknownPlanner, match=r"unknown planner 'rrt' \(registered: "):
         registry.get("rrt")
@@ -397,6 +397,40 @@ def test_a_registered_planner_reuses_snapping_time_limit_and_shortcutting():
                 (-0.7, -0.2), (1.2, 0.8), "bfs_test")
     finally:
         registry.unregister("bfs_test")
+
+
+def test_a_planner_object_keeps_per_map_state_and_is_always_finished():
+    """The second way to plug in: an object with search/finish and a per-map cache."""
+
+    class Counting:
+        def __init__(self):
+            self.finished = 0
+
+        def search(self, space, start, goal, heuristic, budget, resume):
+            space.cache["built"] = space.cache.get("built", 0) + (0 if resume else 1)
+            return search.astar_query(space.blocked, space.penalty, space.use_penalty, space.w2,
+                                      start, goal, heuristic, space.conn8,
+                                      space.workspace["g"], space.workspace["ints"],
+                                      space.workspace["heap_k"], space.workspace["state"],
+                                      64, resume)
+
+        def finish(self, space):
+            self.finished += 1
+
+    algo = Counting()
+    registry.register("counting_test", informed=False, max_cells=10_000)(algo)
+    try:
+        p = Planner(grid_of(room()), PlannerConfig(time_limit_s=1e-9))
+        r = p.plan((-0.7, -0.2), (-0.6, -0.2), "counting_test")  # a few cells: one slice
+        assert r.planner == "counting_test" and algo.finished == 1
+        with pytest.raises(PlanTimeout):  # many slices, the time limit between them
+            p.plan((-0.7, -0.2), (1.2, 0.8), "counting_test", elapsed_s=lambda: 1.0)
+        assert algo.finished == 2 and p.space.cache["built"] == 2
+        big = Planner(grid_of(room(120, 120)), PlannerConfig())
+        with pytest.raises(UnknownPlanner, match="at most 10000 cells"):
+            big.plan((-0.7, -0.2), (1.2, 0.8), "counting_test")
+    finally:
+        registry.unregister("counting_test")
 
 
 @pytest.mark.parametrize("start, goal, error, needle", [
