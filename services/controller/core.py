@@ -213,6 +213,8 @@ class PathFollower:
         self._progress_ref: tuple[float, float] | None = None
         self._progress_t = 0.0
         self._outage_since: float | None = None
+        self._started_s: float | None = None
+        """Stamp of the first compute for this goal's path: an outage counts from then at most."""
         self._remaining = math.inf
 
     # -- helpers ---------------------------------------------------------------------------------
@@ -278,14 +280,19 @@ class PathFollower:
         if self.path is None:
             return Command(0.0, 0.0, IDLE)
         dt = self._dt(stamp)
+        if self._started_s is None or stamp < self._started_s:
+            self._started_s = stamp
 
         # Pose watchdog (sim time).
         age = math.inf if pose_xytheta is None else (
             0.0 if pose_stamp is None else stamp - pose_stamp)
         if pose_xytheta is None or not (-POSE_AHEAD_LIMIT_S <= age <= cfg.pose_timeout_s):
             if self._outage_since is None:
-                self._outage_since = (pose_stamp if pose_stamp is not None and 0.0 <= age
-                                      < math.inf else stamp)
+                # Since the last pose, but never before this path began: a path that arrives
+                # during an outage gets the whole pose_outage_timeout_s.
+                since = (pose_stamp if pose_stamp is not None and 0.0 <= age < math.inf
+                         else stamp)
+                self._outage_since = max(since, self._started_s)
             outage = stamp - self._outage_since
             self._progress_ref = None  # an outage is not a stall: restart the progress window
             if outage >= cfg.pose_outage_timeout_s:

@@ -284,7 +284,7 @@ class PlannerNode:
                        f"the planner failed on this request ({type(exc).__name__}: {exc}); "
                        "it is logged, and the planner goes on serving")
             return
-        query.reply(query.key_expr, m.encode(self._path(goal_id, req.goal[2], result)))
+        query.reply(svc.keys.plan, m.encode(self._path(goal_id, req.goal[2], result)))
         notes = []
         if result.goal_snap_m > 0:
             notes.append(f"goal snapped {result.goal_snap_m:.2f} m to free space")
@@ -321,7 +321,7 @@ class PlannerNode:
         else:
             text = CLEAR_NOTHING
         svc.log.info("%s: %s", svc.keys.planner_clear, text)
-        query.reply(query.key_expr, text.encode())
+        query.reply(svc.keys.planner_clear, text.encode())
 
     def close(self) -> None:
         for q in self.queryables:

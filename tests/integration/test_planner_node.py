@@ -321,3 +321,18 @@ def test_bad_configuration_stops_the_planner_naming_the_key(router, start_servic
         assert wait_until(lambda: not proc.alive(), 30), proc.text()
         assert proc.proc.returncode == 2
         assert needle in proc.text()
+
+
+@pytest.mark.timeout(60)
+def test_a_wildcard_get_reaches_both_queryables(router, zsession, start_service, world):
+    """A client that asks `<ns>/planner/*` gets concrete keys back: the plan and the clear."""
+    world(walled(), pose=(0.5, 0.5))
+    proc = start_planner(start_service, zsession)
+    assert proc.wait_for_output("configuration space ready", 20), proc.text()
+    time.sleep(0.3)
+    t0 = time.monotonic()
+    replies = list(zsession.get(f"{NS}/planner/*", payload=m.encode(request("w", 1.0, 1.0)),
+                                timeout=10))
+    assert time.monotonic() - t0 < 5  # each query finalised once answered, not at the timeout
+    keys = sorted(str(r.ok.key_expr) if r.ok is not None else "err" for r in replies)
+    assert keys == sorted([KEYS.plan, KEYS.planner_clear]), keys

@@ -667,3 +667,16 @@ def test_a_new_controller_gets_the_goal_collision_and_pose_checks_for_free():
     f.set_path(np.array(STRAIGHT))
     cmd = f.compute((0.0, 0.0, 0.0), 3.0)
     assert 0.0 < cmd.v <= CFG.max_accel_mps2 * CFG.period_s + 1e-12
+
+
+def test_a_path_sent_during_an_outage_gets_the_whole_outage_time():
+    cfg = ControllerConfig(pose_outage_timeout_s=1.5)
+    f = PathFollower(cfg)
+    f.set_path(np.array(STRAIGHT))
+    # The last pose is 5 s old when the path arrives: zero Twist, but not failed at once.
+    cmd = f.compute((0.0, 0.0, 0.0), 10.0, None, pose_stamp=5.0)
+    assert (cmd.v, cmd.state, cmd.mode) == (0.0, core.FOLLOWING, core.NO_POSE)
+    cmd = f.compute((0.0, 0.0, 0.0), 11.4, None, pose_stamp=5.0)
+    assert cmd.state == core.FOLLOWING
+    cmd = f.compute((0.0, 0.0, 0.0), 11.5, None, pose_stamp=5.0)
+    assert cmd.state == core.FAILED and "1.5 s" in cmd.reason
