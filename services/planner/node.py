@@ -306,15 +306,22 @@ class PlannerNode:
         self.svc.log.info("goal %s rejected: %s", goal_id, reason)
         self._fail(query, goal_id, m.PlanFailureState.REJECTED, reason)
 
+    def set_obstacle_layer(self, mask: np.ndarray | None) -> None:
+        """Replace the obstacle layer (cells marked from live sensing; None: no layer). Call
+        under svc.lock; the worker rebuilds the configuration space and the costmap from it
+        before it answers the next request. The one entry point for the obstacle layer."""
+        self.obstacles = mask
+        if self.planner is not None and self.new_map is None:
+            self.new_map = self.planner.grid
+        self.wake.set()
+
     def _answer_clear(self, query: zenoh.Query) -> None:
         svc = self.svc
         with svc.lock:
             had = self.obstacles is not None and bool(self.obstacles.any())
             if had:
                 assert self.obstacles is not None
-                self.obstacles = np.zeros_like(self.obstacles)
-                if self.planner is not None and self.new_map is None:
-                    self.new_map = self.planner.grid  # rebuild without the cleared cells
+                self.set_obstacle_layer(np.zeros_like(self.obstacles))
         if had:
             self._take_map()
             text = "obstacle layer cleared"
