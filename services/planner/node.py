@@ -29,6 +29,7 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
+from dataclasses import replace
 
 import msgpack
 import numpy as np
@@ -88,8 +89,8 @@ class PlannerNode:
         svc.on_clock(self._on_clock)
         svc.subscribe(keys.map, m.OccupancyGrid, self._on_map)
         svc.subscribe(keys.pose, m.PoseWithCovariance, self._on_pose)
-        svc.queryable(keys.costmap, lambda: self.costmap)
         self.queryables = [
+            svc.session.declare_queryable(keys.costmap, self._answer_costmap),
             svc.session.declare_queryable(keys.plan, lambda q: self._enqueue("plan", q)),
             svc.session.declare_queryable(keys.planner_clear, lambda q: self._enqueue("clear", q)),
         ]
@@ -123,6 +124,17 @@ class PlannerNode:
         except Exception:
             self.svc.log.exception("%s: could not take a query", self.svc.keys.plan)
 
+    def _answer_costmap(self, query: zenoh.Query) -> None:
+        """The latest costmap to a late joiner, straight from Zenoh's thread: it reads one
+        reference (replaced, never mutated) and takes no lock, so it can never wait on a
+        worker that publishes under svc.lock."""
+        try:
+            costmap = self.costmap
+            if costmap is not None:
+                query.reply(self.svc.keys.costmap, m.encode(costmap))
+        except Exception:
+            self.svc.log.exception("%s: answering a get failed", self.svc.keys.costmap)
+
     # -- callbacks (executor thread, under svc.lock) ---------------------------------------------
 
     def _on_map(self, grid: m.OccupancyGrid) -> None:
@@ -145,7 +157,7 @@ class PlannerNode:
         sent = self.costmap_sent_at
         if sent is not None and (stamp is None or stamp < sent + self.cfg.costmap_period_s):
             return
-        self.costmap.stamp = stamp if stamp is not None else 0.0
+        self.costmap = replace(self.costmap, stamp=stamp if stamp is not None else 0.0)
         self.costmap_pub.put(self.costmap)
         self.costmap_dirty = False
         self.costmap_sent_at = stamp if stamp is not None else -1e9

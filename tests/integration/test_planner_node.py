@@ -206,6 +206,10 @@ def test_plans_and_rejects_and_answers_after_every_bad_request(router, zsession,
     values = set(np.unique(cm.data).tolist())
     assert {100, 99} <= values and any(0 <= v < 99 for v in values), values
     assert (cm.data[np.asarray(grid.data) >= 50] == 100).all()
+    got = [r.ok for r in zsession.get(KEYS.costmap, timeout=5) if r.ok is not None]
+    assert len(got) == 1  # a late joiner `get`s it
+    late = m.decode(m.OccupancyGrid, got[0].payload.to_bytes())
+    assert np.array_equal(late.data, cm.data)
 
     def still_plans(tag: str) -> None:
         ok = ask(zsession, request(f"after-{tag}", 0.55, 0.55, planner="dijkstra"))
