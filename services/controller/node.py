@@ -218,7 +218,8 @@ class ControllerNode:
                 None if pose is None else _pose_tuple(pose), stamp,
                 self.scan_points(stamp, pose), None if pose is None else pose.stamp)
         except Exception as exc:  # never drive on with the last command after a bug
-            self.log.exception("%s for goal %s: the %s failed", self.activity, self.goal_id,
+            key = self.svc.keys.path if runner is self.follower else self.svc.keys.behavior
+            self.log.exception("%s: goal %s: the %s failed", key, self.goal_id,
                                "path follower" if runner is self.follower else "behavior")
             self.end(FollowPhase.FAILED, f"controller error: {type(exc).__name__}: {exc}",
                      stamp=stamp)
