@@ -680,3 +680,15 @@ def test_a_path_sent_during_an_outage_gets_the_whole_outage_time():
     assert cmd.state == core.FOLLOWING
     cmd = f.compute((0.0, 0.0, 0.0), 11.5, None, pose_stamp=5.0)
     assert cmd.state == core.FAILED and "1.5 s" in cmd.reason
+
+
+def test_a_non_finite_proposal_is_an_error_not_a_command():
+    class Broken(StraightAhead):
+        def compute(self, tick):
+            from services.controller.registry import Proposal
+            return Proposal(math.nan, 0.0)
+
+    f = PathFollower(CFG, Broken(CFG))
+    f.set_path(np.array(STRAIGHT))
+    with pytest.raises(ValueError, match="proposed v=nan"):
+        f.compute((0.0, 0.0, 0.0), 0.0)
