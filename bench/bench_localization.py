@@ -51,10 +51,10 @@ class NumpyEKF:
         c = self.cfg
         g = self.x[2]
         models.motion_jacobian(g, v, dt, out=self.A)
-        var_r, var_l = models.wheel_travel_variances(v, w, dt, c.wheel_separation_m,
+        var_r, var_l = models.wheel_travel_variances(v, w, dt, c.robot.wheel_separation_m,
                                                      c.wheel_noise_m2_per_m,
                                                      c.wheel_noise_floor_m2_per_s)
-        models.process_noise(g, var_r, var_l, c.wheel_separation_m, out=self.Q)
+        models.process_noise(g, var_r, var_l, c.robot.wheel_separation_m, out=self.Q)
         self.x[:] = models.motion(self.x[0], self.x[1], g, v, w, dt)
         self.P = self.A @ self.P @ self.A.T + self.Q
 

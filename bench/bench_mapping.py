@@ -41,7 +41,7 @@ from services.mapping.core import (LogOddsMap, Mapper, _transform, match,  # noq
                                    scan_points)
 from services.mapping import quality  # noqa: E402
 from services.mapping.offline import explore_offline  # noqa: E402
-from services.sim.config import LidarConfig  # noqa: E402
+from common.robot import LidarModel  # noqa: E402
 from services.sim.sensors import Lidar, NumpyCaster  # noqa: E402
 from services.sim.worlds import load_world  # noqa: E402
 
@@ -51,7 +51,7 @@ NOISE = (0.05, math.radians(3.0))
 
 def explore(world_name: str, seed: int = 3) -> dict:
     world = load_world(world_name)
-    lidar = Lidar(LidarConfig(), NumpyCaster(world.polygons, world.circles),
+    lidar = Lidar(LidarModel(), NumpyCaster(world.polygons, world.circles),
                   np.random.default_rng(seed))
     mapper = Mapper(MappingConfig(match_enabled=False))
     run = explore_offline(world.spawn, mapper, lidar, max_goals=60,

@@ -51,7 +51,7 @@ def core_rtf(world, caster: str, sim_seconds: float) -> tuple[float, float]:
             core.truth()
         if core.is_due(cfg.odom.rate_hz):
             core.odometry()
-        if core.is_due(cfg.lidar.rate_hz):
+        if core.is_due(cfg.robot.lidar.rate_hz):
             core.scan()
         if core.is_due(cfg.landmarks.rate_hz):
             core.observe_landmarks()

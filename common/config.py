@@ -4,7 +4,9 @@ A service declares ``@dataclass(frozen=True) class PlannerConfig`` with typed, u
 fields and defaults. `load_config(PlannerConfig, table, "planner")` checks every key (unknown
 keys and wrong types are errors naming ``planner.key``), builds nested dataclasses from
 sub-tables, then runs the class's ``__post_init__``, where range checks raise `ConfigError`
-(use `require`). A bad value is an error at start-up, never a strange run.
+(use the checkers below: `require_positive(self, "planner", "time_limit_s", ...)`,
+`require_non_negative`, `require_negative`, `require_finite`, `require_one_of`, and `require` for anything else). A
+bad value is an error at start-up, never a strange run.
 
 ``--config FILE`` on any service names a TOML file; the service reads the table named after
 itself (``[planner]``), so one stack profile carries every service's settings.
@@ -13,8 +15,10 @@ itself (``[planner]``), so one stack profile carries every service's settings.
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 import typing
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -29,6 +33,48 @@ def require(condition: bool, key: str, message: str) -> None:
     """Raise ConfigError(f"{key}: {message}") unless condition holds (for __post_init__)."""
     if not condition:
         raise ConfigError(f"{key}: {message}")
+
+
+def _number(cfg: Any, where: str, name: str) -> float:
+    value = getattr(cfg, name)
+    require(isinstance(value, int | float) and math.isfinite(value), f"{where}.{name}",
+            f"must be finite, got {value!r}")
+    return float(value)
+
+
+def require_finite(cfg: Any, where: str, *names: str) -> None:
+    """Each field `names` of dataclass `cfg` is a finite number (errors name ``where.name``)."""
+    for name in names:
+        _number(cfg, where, name)
+
+
+def require_positive(cfg: Any, where: str, *names: str) -> None:
+    """Each field `names` of dataclass `cfg` is a finite number > 0."""
+    for name in names:
+        value = _number(cfg, where, name)
+        require(value > 0, f"{where}.{name}", f"must be > 0, got {getattr(cfg, name)}")
+
+
+def require_non_negative(cfg: Any, where: str, *names: str) -> None:
+    """Each field `names` of dataclass `cfg` is a finite number >= 0."""
+    for name in names:
+        value = _number(cfg, where, name)
+        require(value >= 0, f"{where}.{name}", f"must be >= 0, got {getattr(cfg, name)}")
+
+
+def require_negative(cfg: Any, where: str, *names: str) -> None:
+    """Each field `names` of dataclass `cfg` is a finite number < 0."""
+    for name in names:
+        value = _number(cfg, where, name)
+        require(value < 0, f"{where}.{name}", f"must be < 0, got {getattr(cfg, name)}")
+
+
+def require_one_of(cfg: Any, where: str, name: str, choices: Iterable[Any]) -> None:
+    """Field `name` of dataclass `cfg` is one of `choices`."""
+    options = tuple(choices)
+    value = getattr(cfg, name)
+    require(value in options, f"{where}.{name}",
+            f"must be one of {', '.join(repr(c) for c in options)}, got {value!r}")
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:
@@ -92,19 +138,29 @@ def _coerce(key: str, hint: Any, value: Any) -> Any:
     return value
 
 
-def load_config(cls: type[C], table: dict[str, Any] | None, where: str) -> C:
-    """Build dataclass `cls` from a TOML table; errors name ``where.key``."""
+def load_config(cls: type[C], table: dict[str, Any] | None, where: str,
+                injected: dict[str, Any] | None = None) -> C:
+    """Build dataclass `cls` from a TOML table; errors name ``where.key``.
+
+    `injected` holds values the loader sets itself for fields of those names (the robot model,
+    which lives in its own ``[robot]`` table); the table may not set them.
+    """
     table = dict(table or {})
     hints = typing.get_type_hints(cls)
     if not dataclasses.is_dataclass(cls):
         raise TypeError(f"{cls!r} is not a dataclass")
     names = {f.name for f in dataclasses.fields(cls)}
+    given = {k: v for k, v in (injected or {}).items() if k in names}
+    for key in sorted(set(table) & set(given)):
+        raise ConfigError(f"{where}.{key}: not configurable here; it comes from the [{key}] "
+                          "table of the profile")
     unknown = sorted(set(table) - names)
     if unknown:
         raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)}; "
-                          f"known: {', '.join(sorted(names))}")
+                          f"known: {', '.join(sorted(names - set(given)))}")
     kwargs = {name: _coerce(f"{where}.{name}", hints[name], value)
               for name, value in table.items()}
+    kwargs.update(given)
     try:
         return cls(**kwargs)
     except ConfigError:
@@ -114,8 +170,10 @@ def load_config(cls: type[C], table: dict[str, Any] | None, where: str) -> C:
 
 
 def load_service_config(cls: type[C], service: str, path: str | Path | None,
-                        overrides: dict[str, Any] | None = None) -> C:
-    """The `[service]` table of TOML file `path` (empty when absent), with overrides on top."""
+                        overrides: dict[str, Any] | None = None,
+                        injected: dict[str, Any] | None = None) -> C:
+    """The `[service]` table of TOML file `path` (empty when absent), with overrides on top;
+    `injected` as in `load_config`."""
     table: dict[str, Any] = {}
     if path:
         data = read_toml(path)
@@ -126,4 +184,4 @@ def load_service_config(cls: type[C], service: str, path: str | Path | None,
     for key, value in (overrides or {}).items():
         if value is not None:
             table[key] = value
-    return load_config(cls, table, service)
+    return load_config(cls, table, service, injected)

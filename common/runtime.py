@@ -9,7 +9,8 @@ the sim's stepping loop) and ``close()`` (called once on stop). `run_service` do
   ``--config FILE`` (the TOML file whose ``[<service>]`` table configures it), plus any the
   service adds;
 * the config dataclass loaded and validated once (``svc.config``); a bad value exits 2 with a
-  message naming the key;
+  message naming the key; the robot model of the same file's ``[robot]`` table
+  (common/robot.py) as ``svc.robot``, also set as the config's ``robot`` field when it has one;
 * the Zenoh session and the liveliness token ``<ns>/alive/<service>``;
 * subscriptions whose callbacks decode and validate; a bad payload is dropped with one log line
   naming the key and the problem (rate-limited per key); a callback may raise `MessageError` for a
@@ -43,8 +44,9 @@ from typing import Any, Generic, TypeVar
 import zenoh
 
 from common import messages as m
-from common.config import ConfigError, load_service_config
+from common.config import ConfigError
 from common.keys import DEFAULT_NS, Keys
+from common.robot import RobotModel, load_with_robot
 from common.session import DEFAULT_ENDPOINT, open_session
 
 LOG_FORMAT = "%(asctime)s.%(msecs)03d %(levelname)-5s %(name)s: %(message)s"
@@ -168,8 +170,9 @@ class Service(Generic[C]):
     """What a node sees of the runtime: session, keys, config, logging and declarations."""
 
     def __init__(self, name: str, session: zenoh.Session, keys: Keys, config: C,
-                 args: argparse.Namespace) -> None:
+                 args: argparse.Namespace, robot: RobotModel | None = None) -> None:
         self.name = name
+        self.robot = robot if robot is not None else RobotModel()
         self.session = session
         self.keys = keys
         self.ns = keys.ns
@@ -405,8 +408,8 @@ def run_service(spec: ServiceSpec[Any], argv: list[str] | None = None) -> int:
     setup_logging(args.log_level)
     log = logging.getLogger(spec.name)
     try:
-        config = load_service_config(spec.config_cls, spec.name, args.config,
-                                     spec.overrides(args) if spec.overrides else None)
+        config, robot = load_with_robot(spec.config_cls, spec.name, args.config,
+                                        spec.overrides(args) if spec.overrides else None)
         keys = Keys(args.ns)
     except (ConfigError, ValueError) as exc:
         log.error("bad configuration: %s", exc)
@@ -425,7 +428,7 @@ def run_service(spec: ServiceSpec[Any], argv: list[str] | None = None) -> int:
     except Exception as exc:
         log.error("cannot open the Zenoh session: %s", exc)
         return 1
-    svc: Service[Any] = Service(spec.name, session, keys, config, args)
+    svc: Service[Any] = Service(spec.name, session, keys, config, args, robot)
     svc.stopping = stop
     try:
         node = spec.node_cls(svc)

@@ -34,9 +34,10 @@ import zenoh
 
 from common import messages as m
 from common.waiting import wait_until
-from common.config import ConfigError, load_service_config
+from common.config import ConfigError
 from common.keys import Keys
 from common.map_io import save_map_yaml
+from common.robot import load_with_robot
 from common.session import open_session
 
 MAP_WAIT_S = 30.0
@@ -232,9 +233,7 @@ class _Watch:
 def _planner_config(path: str | None) -> Any:
     from services.planner.config import PlannerConfig
 
-    if path is None:
-        return PlannerConfig()
-    return load_service_config(PlannerConfig, "planner", path)
+    return load_with_robot(PlannerConfig, "planner", path)[0]
 
 
 def cmd_explore(args: argparse.Namespace) -> int:

@@ -1,15 +1,18 @@
 """Controller configuration: one frozen dataclass, read from the `[controller]` profile table.
 
-Defaults suit a TurtleBot3 Burger (ARCHITECTURE.md, "The robot"): 0.22 m/s, 2.84 rad/s,
-footprint radius 0.105 m. Every value is validated once, at start-up, with the key's name.
+The robot's footprint and its speed and acceleration limits are the profile's ``[robot]`` table
+(common/robot.py), set as ``ControllerConfig.robot`` by the runtime. Every value is validated
+once, at start-up, with the key's name.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 
-from common.config import require
+from common.config import require, require_finite, require_non_negative, require_one_of, \
+    require_positive
+from common.robot import RobotModel
 
 
 @dataclass(frozen=True)
@@ -27,12 +30,6 @@ class ControllerConfig:
     [min_lookahead_m, max_lookahead_m]; 0 disables scaling."""
     min_lookahead_m: float = 0.15
     max_lookahead_m: float = 0.35
-
-    # -- limits --------------------------------------------------------------------------------
-    max_speed_mps: float = 0.22
-    max_angular_rps: float = 2.84
-    max_accel_mps2: float = 2.5
-    max_angular_accel_rps2: float = 3.2
 
     # -- regulation ----------------------------------------------------------------------------
     rotate_to_heading_threshold_rad: float = math.pi / 4.0
@@ -80,7 +77,6 @@ class ControllerConfig:
     """Final alignment aims at this, tighter than yaw_tolerance_rad, for the same reason."""
 
     # -- safety --------------------------------------------------------------------------------
-    footprint_radius_m: float = 0.105
     stop_margin_m: float = 0.05
     """Stop when a scan return lies inside the footprint extended by this margin in the
     direction of motion (the disc would touch it within this much travel)."""
@@ -101,39 +97,31 @@ class ControllerConfig:
     progress_timeout_s: float = 10.0
     """`failed` unless the robot moves progress_distance_m within progress_timeout_s."""
 
+    robot: RobotModel = field(default_factory=RobotModel)
+    """The profile's ``[robot]`` table: footprint and limits (set by the runtime; not
+    configurable under [controller])."""
+
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, (int, float)):
-                require(math.isfinite(value), f"controller.{f.name}",
-                        f"must be finite, got {value}")
-        require(self.approach_profile in ("sqrt", "linear"), "controller.approach_profile",
-                f'must be "sqrt" or "linear", got {self.approach_profile!r}')
+        w = "controller"
+        require_finite(self, w, *(f.name for f in fields(self)
+                                  if isinstance(getattr(self, f.name), (int, float))))
+        require_one_of(self, w, "approach_profile", ("sqrt", "linear"))
         require(self.obstacle_min_returns >= 1, "controller.obstacle_min_returns",
                 f"must be >= 1, got {self.obstacle_min_returns}")
         require(self.scan_median_window >= 1 and self.scan_median_window % 2 == 1,
                 "controller.scan_median_window",
                 f"must be an odd number >= 1, got {self.scan_median_window}")
-        positive = ("rate_hz", "status_rate_hz", "lookahead_m", "min_lookahead_m",
-                    "max_lookahead_m", "max_speed_mps", "max_angular_rps", "max_accel_mps2",
-                    "max_angular_accel_rps2", "corner_decel_mps2", "rotate_gain_per_s",
-                    "min_turning_radius_m",
-                    "corner_angle_rad", "corner_simplify_m", "goal_tolerance_m",
-                    "yaw_tolerance_rad", "goal_stop_distance_m",
-                    "yaw_stop_tolerance_rad", "footprint_radius_m", "pose_timeout_s",
-                    "pose_outage_timeout_s", "scan_timeout_s", "progress_distance_m",
-                    "progress_timeout_s", "blocked_timeout_s")
-        for name in positive:
-            value = getattr(self, name)
-            require(value > 0.0, f"controller.{name}", f"must be > 0, got {value}")
-        non_negative = ("lookahead_time_s", "min_regulated_speed_mps", "approach_distance_m",
-                        "min_approach_speed_mps", "corner_release_m",
-                        "min_corner_speed_mps",
-                        "obstacle_slowdown_distance_m",
-                        "min_obstacle_speed_mps", "stop_margin_m")
-        for name in non_negative:
-            value = getattr(self, name)
-            require(value >= 0.0, f"controller.{name}", f"must be >= 0, got {value}")
+        require_positive(self, w, "rate_hz", "status_rate_hz", "lookahead_m", "min_lookahead_m",
+                         "max_lookahead_m", "corner_decel_mps2", "rotate_gain_per_s",
+                         "min_turning_radius_m", "corner_angle_rad", "corner_simplify_m",
+                         "goal_tolerance_m", "yaw_tolerance_rad", "goal_stop_distance_m",
+                         "yaw_stop_tolerance_rad", "pose_timeout_s", "pose_outage_timeout_s",
+                         "scan_timeout_s", "progress_distance_m", "progress_timeout_s",
+                         "blocked_timeout_s")
+        require_non_negative(self, w, "lookahead_time_s", "min_regulated_speed_mps",
+                             "approach_distance_m", "min_approach_speed_mps", "corner_release_m",
+                             "min_corner_speed_mps", "obstacle_slowdown_distance_m",
+                             "min_obstacle_speed_mps", "stop_margin_m")
         require(self.min_lookahead_m <= self.max_lookahead_m, "controller.min_lookahead_m",
                 f"must be <= max_lookahead_m ({self.max_lookahead_m}), got {self.min_lookahead_m}")
         require(self.min_lookahead_m <= self.lookahead_m <= self.max_lookahead_m,
@@ -150,8 +138,9 @@ class ControllerConfig:
         for name in ("min_regulated_speed_mps", "min_approach_speed_mps",
                      "min_corner_speed_mps", "min_obstacle_speed_mps"):
             value = getattr(self, name)
-            require(value <= self.max_speed_mps, f"controller.{name}",
-                    f"must be <= max_speed_mps ({self.max_speed_mps}), got {value}")
+            require(value <= self.robot.max_linear_mps, f"controller.{name}",
+                    f"must be <= robot.max_linear_mps ({self.robot.max_linear_mps}), got "
+                    f"{value}")
         require(self.goal_stop_distance_m <= self.goal_tolerance_m,
                 "controller.goal_stop_distance_m",
                 f"must be <= goal_tolerance_m ({self.goal_tolerance_m}), got "

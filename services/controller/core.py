@@ -164,9 +164,9 @@ def obstacle_speed(clearance_m: float, cfg: ControllerConfig) -> float:
     """
     d_o, margin = cfg.obstacle_slowdown_distance_m, cfg.stop_margin_m
     if not math.isfinite(clearance_m) or clearance_m >= d_o or d_o <= margin:
-        return cfg.max_speed_mps
+        return cfg.robot.max_linear_mps
     ratio = (clearance_m - margin) / (d_o - margin)
-    return max(cfg.max_speed_mps * ratio, cfg.min_obstacle_speed_mps)
+    return max(cfg.robot.max_linear_mps * ratio, cfg.min_obstacle_speed_mps)
 
 
 def corner_speed(distance_to_corner_m: float, cfg: ControllerConfig) -> float:
@@ -177,9 +177,9 @@ def corner_speed(distance_to_corner_m: float, cfg: ControllerConfig) -> float:
     centimetres (0.05 m at 0.22 m/s and 0.5 m/s^2).
     """
     if not math.isfinite(distance_to_corner_m):
-        return cfg.max_speed_mps
+        return cfg.robot.max_linear_mps
     v = math.sqrt(2.0 * cfg.corner_decel_mps2 * max(distance_to_corner_m, 0.0))
-    return min(cfg.max_speed_mps, max(v, cfg.min_corner_speed_mps))
+    return min(cfg.robot.max_linear_mps, max(v, cfg.min_corner_speed_mps))
 
 
 def regulated_linear_velocity(kappa: float, distance_remaining_m: float, clearance_m: float,
@@ -187,7 +187,7 @@ def regulated_linear_velocity(kappa: float, distance_remaining_m: float, clearan
                               ) -> float:
     """The regulated forward speed: v_max under the curvature, proximity, corner and approach
     rules (each a cap; the tightest wins)."""
-    v = cfg.max_speed_mps
+    v = cfg.robot.max_linear_mps
     v_curv = v * curvature_scale(kappa, cfg)
     v = min(v, max(v_curv, cfg.min_regulated_speed_mps))
     v = min(v, obstacle_speed(clearance_m, cfg), corner_speed(distance_to_corner_m, cfg))
@@ -202,7 +202,7 @@ def rotate_to_heading(angle_error_rad: float, cfg: ControllerConfig) -> float:
     turn at e = 0; the proportional term settles the last few degrees.
     """
     e = abs(angle_error_rad)
-    w = min(cfg.max_angular_rps, math.sqrt(2.0 * 0.8 * cfg.max_angular_accel_rps2 * e),
+    w = min(cfg.robot.max_angular_radps, math.sqrt(2.0 * 0.8 * cfg.robot.max_angular_accel_radps2 * e),
             cfg.rotate_gain_per_s * e)
     return math.copysign(w, angle_error_rad)
 
@@ -210,8 +210,8 @@ def rotate_to_heading(angle_error_rad: float, cfg: ControllerConfig) -> float:
 def limit_acceleration(v: float, w: float, v_prev: float, w_prev: float, dt_s: float,
                        cfg: ControllerConfig) -> tuple[float, float]:
     """Clamp (v, w) to within a_max * dt and alpha_max * dt of the previous command."""
-    dv = cfg.max_accel_mps2 * dt_s
-    dw = cfg.max_angular_accel_rps2 * dt_s
+    dv = cfg.robot.max_linear_accel_mps2 * dt_s
+    dw = cfg.robot.max_angular_accel_radps2 * dt_s
     return (min(max(v, v_prev - dv), v_prev + dv), min(max(w, w_prev - dw), w_prev + dw))
 
 
@@ -401,7 +401,7 @@ class PathFollower:
         goal = path.goal
 
         # Where are we on the path?
-        window = 2.0 * cfg.max_lookahead_m + cfg.max_speed_mps * 2.0
+        window = 2.0 * cfg.max_lookahead_m + cfg.robot.max_linear_mps * 2.0
         self._s, _ = path.project(p, self._s, window)
         d_goal = float(np.hypot(*(goal - p)))
         self._remaining = max(path.length - self._s, d_goal)
@@ -483,7 +483,7 @@ class PathFollower:
         to_corner = s_corner - self._s if len(ahead) else math.inf
         v = regulated_linear_velocity(kappa, self._remaining, clearance, cfg, to_corner)
         w = v * kappa
-        if abs(w) > cfg.max_angular_rps:  # keep the arc: slow down rather than turn wider
-            v = cfg.max_angular_rps / abs(kappa)
-            w = math.copysign(cfg.max_angular_rps, w)
+        if abs(w) > cfg.robot.max_angular_radps:  # keep the arc: slow down rather than turn wider
+            v = cfg.robot.max_angular_radps / abs(kappa)
+            w = math.copysign(cfg.robot.max_angular_radps, w)
         return self._command(v, w, dt, "track")

@@ -53,7 +53,7 @@ def forward_clearance(points: np.ndarray | None, direction: float, cfg: Controll
     if points is None or len(points) == 0:
         return math.inf
     pts = np.asarray(points, dtype=float).reshape(-1, 2)
-    r = cfg.footprint_radius_m
+    r = cfg.robot.footprint_radius_m
     ahead = pts[(pts[:, 0] * direction > 0.0) & (np.abs(pts[:, 1]) < r)]
     k = cfg.obstacle_min_returns
     if len(ahead) < k:

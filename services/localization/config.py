@@ -1,11 +1,14 @@
-"""The `[localization]` table: initial pose, noise model, gate, timing. Validated once."""
+"""The `[localization]` table: initial pose, noise model, gate, timing. Validated once.
+
+The wheel separation of the motion model is the robot's ([robot] wheel_separation_m,
+common/robot.py), set as ``LocalizationConfig.robot`` by the runtime."""
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
-from common.config import require
+from common.config import require, require_finite, require_non_negative, require_positive
+from common.robot import RobotModel
 
 _W = "localization"
 
@@ -22,7 +25,6 @@ class LocalizationConfig:
     # Process noise (models.process_noise): each wheel's measured travel over a step has variance
     # wheel_noise_m2_per_m * |travel| + wheel_noise_floor_m2_per_s * dt. The default matches the
     # sim's encoders (sim.odom.wheel_noise_m2_per_m); the floor only matters at rest.
-    wheel_separation_m: float = 0.160
     wheel_noise_m2_per_m: float = 2e-5
     wheel_noise_floor_m2_per_s: float = 1e-8
 
@@ -44,22 +46,16 @@ class LocalizationConfig:
     restart_backjump_s: float = 1.0
     # How long the start-up `get` of the landmark map waits (wall time, I/O only).
     landmark_map_timeout_s: float = 2.0
+    # The profile's [robot] table (set by the runtime; not configurable under [localization]).
+    robot: RobotModel = field(default_factory=RobotModel)
 
     def __post_init__(self) -> None:
-        for name in ("initial_x_m", "initial_y_m", "initial_theta_rad"):
-            value = getattr(self, name)
-            require(math.isfinite(value), f"{_W}.{name}", f"must be finite, got {value}")
-        for name in ("initial_sigma_xy_m", "initial_sigma_theta_rad", "wheel_separation_m",
-                     "range_sigma_m", "bearing_sigma_rad", "max_dt_s", "restart_backjump_s",
-                     "landmark_map_timeout_s"):
-            value = getattr(self, name)
-            require(math.isfinite(value) and value > 0, f"{_W}.{name}",
-                    f"must be > 0, got {value}")
-        for name in ("wheel_noise_m2_per_m", "wheel_noise_floor_m2_per_s",
-                     "max_observation_age_s"):
-            value = getattr(self, name)
-            require(math.isfinite(value) and value >= 0, f"{_W}.{name}",
-                    f"must be >= 0, got {value}")
+        require_finite(self, _W, "initial_x_m", "initial_y_m", "initial_theta_rad")
+        require_positive(self, _W, "initial_sigma_xy_m", "initial_sigma_theta_rad",
+                         "range_sigma_m", "bearing_sigma_rad", "max_dt_s", "restart_backjump_s",
+                         "landmark_map_timeout_s")
+        require_non_negative(self, _W, "wheel_noise_m2_per_m", "wheel_noise_floor_m2_per_s",
+                             "max_observation_age_s")
         require(self.wheel_noise_m2_per_m > 0 or self.wheel_noise_floor_m2_per_s > 0,
                 f"{_W}.wheel_noise_m2_per_m",
                 "and wheel_noise_floor_m2_per_s cannot both be 0 (the filter would trust odometry "

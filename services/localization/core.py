@@ -113,9 +113,9 @@ class PoseFilter:
         x_before, p_before = ekf.x.copy(), ekf.P
         models.motion_jacobian(gamma, v_mps, dt_s, out=ekf.F)
         var_r, var_l = models.wheel_travel_variances(
-            v_mps, w_radps, dt_s, cfg.wheel_separation_m, cfg.wheel_noise_m2_per_m,
+            v_mps, w_radps, dt_s, cfg.robot.wheel_separation_m, cfg.wheel_noise_m2_per_m,
             cfg.wheel_noise_floor_m2_per_s)
-        models.process_noise(gamma, var_r, var_l, cfg.wheel_separation_m, out=ekf.Q)
+        models.process_noise(gamma, var_r, var_l, cfg.robot.wheel_separation_m, out=ekf.Q)
         ekf.predict(u=(v_mps, w_radps, dt_s))
         if not _finite(ekf.x, ekf.P):
             ekf.x, ekf.P = x_before, p_before

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from common.geometry import wrap_angle, wrap_angles
+from common.robot import RobotModel
 from services.localization import models
 from services.localization.core import Localizer, Observation
 
@@ -30,7 +31,7 @@ LANDMARK_HZ = 10
 class SensorNoise:
     """The noise levels the synthetic sensors apply (defaults: the filter's own defaults)."""
 
-    wheel_separation_m: float = 0.160
+    wheel_separation_m: float = RobotModel().wheel_separation_m
     wheel_noise_m2_per_m: float = 2e-5
     range_sigma_m: float = 0.05
     bearing_sigma_rad: float = 0.02

@@ -7,14 +7,9 @@ gmapping / Cartographer-style grids). docs/mapping.md explains every field.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
-from common.config import require
-
-
-def _finite(value: float) -> bool:
-    return isinstance(value, float | int) and math.isfinite(value)
+from common.config import require, require_negative, require_non_negative, require_positive
 
 
 @dataclass(frozen=True)
@@ -78,21 +73,15 @@ class MappingConfig:
     """Log the scan-matching corrections (mean, max) and timings this often (sim time)."""
 
     def __post_init__(self) -> None:
-        for name in ("resolution_m", "hit_log_odds", "max_log_odds", "occupied_log_odds",
-                     "grow_margin_m", "match_window_xy_m", "match_window_theta_rad",
-                     "match_step_xy_m", "match_step_theta_rad", "match_sigma_m",
-                     "publish_rate_hz", "pose_buffer_s", "max_pose_gap_s", "report_period_s"):
-            value = getattr(self, name)
-            require(_finite(value) and value > 0, f"mapping.{name}",
-                    f"must be a finite number > 0, got {value}")
-        for name in ("miss_log_odds", "min_log_odds", "free_log_odds"):
-            value = getattr(self, name)
-            require(_finite(value) and value < 0, f"mapping.{name}",
-                    f"must be a finite number < 0, got {value}")
-        for name in ("hit_depth_m", "free_margin_m", "match_min_score", "match_min_gain"):
-            value = getattr(self, name)
-            require(_finite(value) and value >= 0, f"mapping.{name}",
-                    f"must be a finite number >= 0, got {value}")
+        w = "mapping"
+        require_positive(self, w, "resolution_m", "hit_log_odds", "max_log_odds",
+                         "occupied_log_odds", "grow_margin_m", "match_window_xy_m",
+                         "match_window_theta_rad", "match_step_xy_m", "match_step_theta_rad",
+                         "match_sigma_m", "publish_rate_hz", "pose_buffer_s", "max_pose_gap_s",
+                         "report_period_s")
+        require_negative(self, w, "miss_log_odds", "min_log_odds", "free_log_odds")
+        require_non_negative(self, w, "hit_depth_m", "free_margin_m", "match_min_score",
+                             "match_min_gain")
         require(self.min_log_odds < self.free_log_odds, "mapping.free_log_odds",
                 f"must be above min_log_odds ({self.min_log_odds}), got {self.free_log_odds}")
         require(self.occupied_log_odds < self.max_log_odds, "mapping.occupied_log_odds",

@@ -139,9 +139,9 @@ class Explorer:
         self.params = p = params or ExploreParams()
         self.planner = Planner(grid, planner_config or PlannerConfig())
         cfg = self.planner.config
-        if p.approach_m <= cfg.inflation_radius_m:
+        if p.approach_m <= cfg.inflation_m:
             raise ValueError(f"approach_m {p.approach_m} must exceed the planner's inflation "
-                             f"radius {cfg.inflation_radius_m}")
+                             f"radius {cfg.inflation_m}")
         self.frontier = frontier_mask(grid)
         # cluster on the frontier grown by a cell and a half: at long range the beams diverge
         # (1 degree is 6 cm at 3.5 m) and the frontier between them is a dotted line

@@ -2,14 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
-from common.config import require
+from common.config import require_non_negative, require_one_of, require_positive
 from common.messages import HEURISTICS, PLANNERS
-
-ROBOT_RADIUS_M = 0.105
-"""TurtleBot3 Burger footprint radius (ARCHITECTURE.md, "The robot")."""
-SAFETY_MARGIN_M = 0.05
+from common.robot import RobotModel
 
 
 @dataclass(frozen=True)
@@ -22,9 +19,12 @@ class PlannerConfig:
     """Default A* heuristic: "manhattan", "diagonal" (octile) or "euclidean"."""
     connectivity: int = 8
     """8 (cardinal + diagonal moves, no corner cutting) or 4 (cardinal moves only)."""
-    inflation_radius_m: float = ROBOT_RADIUS_M + SAFETY_MARGIN_M
+    inflation_radius_m: float | None = None
     """Cells whose centre lies within this distance of an obstacle cell's centre are not
-    traversable (the configuration space of a disc robot)."""
+    traversable (the configuration space of a disc robot). Default (unset): the robot's
+    footprint radius ([robot] footprint_radius_m) + `safety_margin_m`; see `inflation_m`."""
+    safety_margin_m: float = 0.05
+    """Clearance kept beyond the footprint when `inflation_radius_m` is not set."""
     cost_weight: float = 0.0
     """Weight of the clearance cost added to each move (0: the pure shortest path)."""
     cost_decay_m: float = 0.2
@@ -41,25 +41,23 @@ class PlannerConfig:
     """Replan when the robot is farther than this from its path while the goal is active."""
     map_wait_log_s: float = 5.0
     """While no map has arrived, log that the planner waits at most this often (wall time)."""
+    robot: RobotModel = field(default_factory=RobotModel)
+    """The profile's ``[robot]`` table (set by the runtime; not configurable under [planner])."""
 
     def __post_init__(self) -> None:
-        require(self.planner in PLANNERS, "planner.planner",
-                f"expected one of {', '.join(PLANNERS)}, got {self.planner!r}")
-        require(self.heuristic in HEURISTICS, "planner.heuristic",
-                f"expected one of {', '.join(HEURISTICS)}, got {self.heuristic!r}")
-        require(self.connectivity in (4, 8), "planner.connectivity",
-                f"expected 4 or 8, got {self.connectivity}")
-        require(self.inflation_radius_m >= 0.0, "planner.inflation_radius_m",
-                f"must be >= 0, got {self.inflation_radius_m}")
-        require(self.cost_weight >= 0.0, "planner.cost_weight",
-                f"must be >= 0, got {self.cost_weight}")
-        require(self.cost_decay_m > 0.0, "planner.cost_decay_m",
-                f"must be > 0, got {self.cost_decay_m}")
-        require(self.goal_tolerance_m >= 0.0, "planner.goal_tolerance_m",
-                f"must be >= 0, got {self.goal_tolerance_m}")
-        require(self.time_limit_s > 0.0, "planner.time_limit_s",
-                f"must be > 0, got {self.time_limit_s}")
-        require(self.replan_distance_m > 0.0, "planner.replan_distance_m",
-                f"must be > 0, got {self.replan_distance_m}")
-        require(self.map_wait_log_s > 0.0, "planner.map_wait_log_s",
-                f"must be > 0, got {self.map_wait_log_s}")
+        w = "planner"
+        require_one_of(self, w, "planner", PLANNERS)
+        require_one_of(self, w, "heuristic", HEURISTICS)
+        require_one_of(self, w, "connectivity", (4, 8))
+        if self.inflation_radius_m is not None:
+            require_non_negative(self, w, "inflation_radius_m")
+        require_non_negative(self, w, "safety_margin_m", "cost_weight", "goal_tolerance_m")
+        require_positive(self, w, "cost_decay_m", "time_limit_s", "replan_distance_m",
+                         "map_wait_log_s")
+
+    @property
+    def inflation_m(self) -> float:
+        """The inflation radius in use: `inflation_radius_m`, else footprint + safety margin."""
+        if self.inflation_radius_m is not None:
+            return self.inflation_radius_m
+        return self.robot.footprint_radius_m + self.safety_margin_m

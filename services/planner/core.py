@@ -9,12 +9,13 @@ Pipeline (`Planner`, built once per map):
 1. **Obstacles.** Cells with value >= 50 are obstacles; unknown cells (-1) are obstacles too
    unless ``unknown_is_free``.
 2. **Configuration space.** For a disc robot, the robot's centre may stand in a cell only if the
-   cell centre is farther than ``inflation_radius_m`` (robot radius + safety margin, 0.105 +
-   0.05 m by default) from every obstacle cell centre. The clearance d(v) of each cell is an
+   cell centre is farther than the inflation radius (``inflation_radius_m``; by default the
+   robot's footprint radius + ``safety_margin_m``, 0.105 + 0.05 m) from every obstacle cell
+   centre. The clearance d(v) of each cell is an
    exact Euclidean distance transform (Felzenszwalb & Huttenlocher 2012), so inflation is
-   ``blocked = d <= inflation_radius_m``.
+   ``blocked = d <= inflation``.
 3. **Clearance cost** (optional, like Nav2's inflation layer): each move into a free cell v is
-   charged ``step * (1 + p(v))`` with ``p(v) = cost_weight * exp(-(d(v) - inflation_radius_m) /
+   charged ``step * (1 + p(v))`` with ``p(v) = cost_weight * exp(-(d(v) - inflation) /
    cost_decay_m)``, so paths keep away from walls where that is cheap. ``cost_weight = 0``
    (default) is the paper's pure shortest path.
 4. **Goals and start.** A goal in a blocked cell snaps to the nearest free cell centre within
@@ -37,7 +38,7 @@ import numpy as np
 
 from common import grid as gridlib
 from common.messages import OccupancyGrid
-from services.planner import search as k
+from services.planner import search
 from services.planner.config import PlannerConfig
 
 SLICE_EXPANSIONS = 1 << 14
@@ -159,20 +160,20 @@ class Planner:
         data = np.asarray(grid.data)
         self.height, self.width = h, w = data.shape
         self.obstacle = gridlib.occupied_mask(grid, unknown_is_occupied=not cfg.unknown_is_free)
-        self.clearance_m = k.distance_transform(self.obstacle) * res
+        self.clearance_m = search.distance_transform(self.obstacle) * res
         """Distance from each cell centre to the nearest obstacle cell centre (m)."""
-        self.blocked = self.clearance_m <= cfg.inflation_radius_m
+        self.blocked = self.clearance_m <= cfg.inflation_m
         """The configuration-space obstacles: obstacles grown by the inflation radius."""
         free = ~self.blocked
-        self.free_distance_m = k.distance_transform(free) * res
+        self.free_distance_m = search.distance_transform(free) * res
         """Distance from each cell centre to the nearest free cell centre (m), for reasons."""
         self.has_free = bool(free.any())
 
-        worst_cost = float(free.sum()) * k.SQRT2 * (1.0 + cfg.cost_weight)
-        if worst_cost >= k.F_MAX_CELLS:
+        worst_cost = float(free.sum()) * search.SQRT2 * (1.0 + cfg.cost_weight)
+        if worst_cost >= search.F_MAX_CELLS:
             raise ValueError(f"grid of {h} x {w} cells with cost_weight {cfg.cost_weight:g}: a "
                              f"path could cost up to {worst_cost:.3g} cells, more than the "
-                             f"search key holds ({k.F_MAX_CELLS:.3g})")
+                             f"search key holds ({search.F_MAX_CELLS:.3g})")
         self._w2 = w + 2
         padded = np.ones((h + 2, w + 2), np.uint8)
         padded[1:-1, 1:-1] = self.blocked
@@ -180,14 +181,14 @@ class Planner:
         self.use_penalty = cfg.cost_weight > 0.0
         penalty = np.zeros((h + 2, w + 2), np.float64)
         if self.use_penalty:
-            excess_m = np.maximum(self.clearance_m - cfg.inflation_radius_m, 0.0)
+            excess_m = np.maximum(self.clearance_m - cfg.inflation_m, 0.0)
             penalty[1:-1, 1:-1] = np.where(
                 free, cfg.cost_weight * np.exp(-excess_m / cfg.cost_decay_m), 0.0)
         self.penalty = penalty[1:-1, 1:-1]
         self._penalty_flat = penalty.ravel()
-        self._labels = k.label_components(self._blocked_flat, self._w2,
+        self._labels = search.label_components(self._blocked_flat, self._w2,
                                           cfg.connectivity == 8)
-        self._ws = k.make_workspace(self._blocked_flat.size)
+        self._ws = search.make_workspace(self._blocked_flat.size)
 
     # -- cells ---------------------------------------------------------------------------------
 
@@ -212,7 +213,7 @@ class Planner:
                 raise ValueError(f"{name} cell {(r, c)} is blocked")
         if planner not in ("astar", "dijkstra"):
             raise ValueError(f"planner {planner!r}: expected 'astar' or 'dijkstra'")
-        kind = k.H_ZERO if planner == "dijkstra" else k.HEURISTIC_CODES.get(heuristic, -1)
+        kind = search.H_ZERO if planner == "dijkstra" else search.HEURISTIC_CODES.get(heuristic, -1)
         if kind < 0 or (planner == "astar" and heuristic == "none"):
             raise ValueError(f"heuristic {heuristic!r}: expected manhattan, diagonal or "
                              "euclidean")
@@ -224,21 +225,21 @@ class Planner:
         conn8 = self.config.connectivity == 8
         resume = False
         while True:
-            status, cells = k.astar_query(self._blocked_flat, self._penalty_flat,
+            status, cells = search.astar_query(self._blocked_flat, self._penalty_flat,
                                           self.use_penalty, self._w2, s, g, kind, conn8,
                                           ws["g"], ws["ints"], ws["heap_k"], ws["state"],
                                           SLICE_EXPANSIONS, resume)
-            if status != k.RUNNING:
+            if status != search.RUNNING:
                 break
             resume = True
             if elapsed_s is not None and elapsed_s() > self.config.time_limit_s:
                 raise PlanTimeout(f"planning exceeded its time limit of "
                                   f"{self.config.time_limit_s:g} s after expanding "
-                                  f"{int(ws['state'][k.S_EXPANDED])} cells")
+                                  f"{int(ws['state'][search.S_EXPANDED])} cells")
             if cancelled is not None and cancelled():
                 raise PlanCanceled("planning was canceled")
-        expanded = int(ws["state"][k.S_EXPANDED])
-        if status == k.EXHAUSTED:  # cannot happen when the labels agree; kept as a guard
+        expanded = int(ws["state"][search.S_EXPANDED])
+        if status == search.EXHAUSTED:  # cannot happen when the labels agree; kept as a guard
             raise NoPath(f"no path: the search exhausted {expanded} reachable cells")
         return SearchResult(cells=cells, cost_cells=float(ws["g"][g]), expanded=expanded)
 
@@ -284,7 +285,7 @@ class Planner:
         else:
             why = (f"inside the inflated zone: {self.clearance_m[row, col]:.2f} m from an "
                    f"obstacle, closer than the inflation radius "
-                   f"{self.config.inflation_radius_m:.3f} m")
+                   f"{self.config.inflation_m:.3f} m")
         if not self.has_free:
             nearest = "the map has no free cell at all"
         else:
@@ -324,7 +325,7 @@ class Planner:
             px[-1] = (gx - self.grid.origin_x) / res + 1.0
             py[-1] = (gy - self.grid.origin_y) / res + 1.0
         if self.config.shortcut and len(px) > 2:
-            keep = k.shortcut(self._blocked_flat, self._penalty_flat, self.use_penalty,
+            keep = search.shortcut(self._blocked_flat, self._penalty_flat, self.use_penalty,
                               self._w2, px, py)
             px, py = px[keep], py[keep]
         poses = np.stack([self.grid.origin_x + (px - 1.0) * res,

@@ -1,8 +1,9 @@
 """Configuration of the sim (the ``[sim]`` table of a stack profile), validated once.
 
-Sub-tables configure the robot (``[sim.robot]``), the wheel encoders (``[sim.odom]``), the
-lidar (``[sim.lidar]``) and the landmark sensor (``[sim.landmarks]``). Defaults are the
-TurtleBot3 Burger with its LDS-01 and the Nav2 TurtleBot3 velocity/acceleration limits.
+The robot itself (footprint, wheels, limits, the lidar model) is the profile's ``[robot]`` table
+(common/robot.py), set as ``SimConfig.robot`` by the runtime. Sub-tables configure what only the
+sim needs: the body (``[sim.body]``), the wheel encoders (``[sim.odom]``), how the lidar is cast
+(``[sim.lidar]``) and the landmark sensor (``[sim.landmarks]``).
 """
 
 from __future__ import annotations
@@ -10,37 +11,21 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from common.config import require
-
-
-def _positive(value: float, key: str) -> None:
-    require(math.isfinite(value) and value > 0, key, f"must be a finite number > 0, got {value}")
-
-
-def _non_negative(value: float, key: str) -> None:
-    require(math.isfinite(value) and value >= 0, key, f"must be a finite number >= 0, got {value}")
+from common.config import require, require_non_negative, require_one_of, require_positive
+from common.robot import RobotModel
 
 
 @dataclass(frozen=True)
-class RobotConfig:
-    """TurtleBot3 Burger: footprint, wheels, limits (robotis e-manual; Nav2 tb3 params)."""
+class BodyConfig:
+    """What the sim needs of the robot beyond the robot model ([robot], common/robot.py): the
+    mass of its pymunk body and the drive's command watchdog."""
 
-    radius_m: float = 0.105
     mass_kg: float = 1.0
-    wheel_separation_m: float = 0.160
-    wheel_radius_m: float = 0.033
-    max_linear_mps: float = 0.22
-    max_angular_radps: float = 2.84
-    max_linear_accel_mps2: float = 2.5
-    max_angular_accel_radps2: float = 3.2
     cmd_timeout_s: float = 0.5
     """With no Twist for this long (sim time), the robot brakes to a stop by itself."""
 
     def __post_init__(self) -> None:
-        for name in ("radius_m", "mass_kg", "wheel_separation_m", "wheel_radius_m",
-                     "max_linear_mps", "max_angular_radps", "max_linear_accel_mps2",
-                     "max_angular_accel_radps2", "cmd_timeout_s"):
-            _positive(getattr(self, name), f"sim.robot.{name}")
+        require_positive(self, "sim.body", "mass_kg", "cmd_timeout_s")
 
 
 @dataclass(frozen=True)
@@ -52,36 +37,22 @@ class OdomConfig:
     wheel_noise_m2_per_m: float = 2e-5
 
     def __post_init__(self) -> None:
-        _positive(self.rate_hz, "sim.odom.rate_hz")
-        _non_negative(self.wheel_noise_m2_per_m, "sim.odom.wheel_noise_m2_per_m")
+        require_positive(self, "sim.odom", "rate_hz")
+        require_non_negative(self, "sim.odom", "wheel_noise_m2_per_m")
 
 
 @dataclass(frozen=True)
 class LidarConfig:
-    """ROBOTIS LDS-01: 360 beams counter-clockwise from angle_min_rad, 0.12 to 3.5 m, 5 Hz."""
+    """Whether and how the sim casts the lidar of the robot model (``[robot.lidar]``)."""
 
     enabled: bool = True
-    rate_hz: float = 5.0
-    beams: int = 360
-    angle_min_rad: float = 0.0
-    range_min_m: float = 0.12
-    range_max_m: float = 3.5
-    range_sigma_m: float = 0.01
     caster: str = "auto"
     """How beams are cast: "numpy" (all beams at once), "pymunk" (one query per beam) or
     "auto" (numpy for worlds of up to NUMPY_CASTER_MAX_EDGES edges, else pymunk); both
     against the same shapes (services/sim/sensors.py; bench/bench_sim.py times them)."""
 
     def __post_init__(self) -> None:
-        _positive(self.rate_hz, "sim.lidar.rate_hz")
-        require(self.caster in ("auto", "numpy", "pymunk"), "sim.lidar.caster",
-                f"must be \"auto\", \"numpy\" or \"pymunk\", got {self.caster!r}")
-        require(1 <= self.beams <= 4096, "sim.lidar.beams", f"must be 1..4096, got {self.beams}")
-        require(math.isfinite(self.angle_min_rad), "sim.lidar.angle_min_rad", "must be finite")
-        _positive(self.range_min_m, "sim.lidar.range_min_m")
-        require(math.isfinite(self.range_max_m) and self.range_max_m > self.range_min_m,
-                "sim.lidar.range_max_m", f"must be > range_min_m, got {self.range_max_m}")
-        _non_negative(self.range_sigma_m, "sim.lidar.range_sigma_m")
+        require_one_of(self, "sim.lidar", "caster", ("auto", "numpy", "pymunk"))
 
 
 @dataclass(frozen=True)
@@ -95,10 +66,8 @@ class LandmarkSensorConfig:
     bearing_sigma_rad: float = 0.02
 
     def __post_init__(self) -> None:
-        _positive(self.rate_hz, "sim.landmarks.rate_hz")
-        _positive(self.max_range_m, "sim.landmarks.max_range_m")
-        _non_negative(self.range_sigma_m, "sim.landmarks.range_sigma_m")
-        _non_negative(self.bearing_sigma_rad, "sim.landmarks.bearing_sigma_rad")
+        require_positive(self, "sim.landmarks", "rate_hz", "max_range_m")
+        require_non_negative(self, "sim.landmarks", "range_sigma_m", "bearing_sigma_rad")
 
 
 @dataclass(frozen=True)
@@ -124,31 +93,32 @@ class SimConfig:
     lag_log_period_s: float = 5.0
     """When the sim cannot keep up with `rtf`, log the achieved factor at most this often
     (wall seconds)."""
-    robot: RobotConfig = field(default_factory=RobotConfig)
+    robot: RobotModel = field(default_factory=RobotModel)
+    """The profile's ``[robot]`` table (set by the runtime; not configurable under [sim])."""
+    body: BodyConfig = field(default_factory=BodyConfig)
     odom: OdomConfig = field(default_factory=OdomConfig)
     lidar: LidarConfig = field(default_factory=LidarConfig)
     landmarks: LandmarkSensorConfig = field(default_factory=LandmarkSensorConfig)
 
     def __post_init__(self) -> None:
         require(bool(self.world), "sim.world", "must name a world")
-        require(math.isfinite(self.rtf) and 0 < self.rtf <= 1000, "sim.rtf",
+        require_positive(self, "sim", "rtf", "physics_rate_hz", "lag_log_period_s")
+        require(self.rtf <= 1000, "sim.rtf",
                 f"must be in (0, 1000], got {self.rtf}")
         require(self.seed >= 0, "sim.seed", f"must be >= 0, got {self.seed}")
         if self.spawn is not None:
             require(all(math.isfinite(v) for v in self.spawn), "sim.spawn",
                     f"must be finite, got {self.spawn}")
         if self.map_resolution_m is not None:
-            _positive(self.map_resolution_m, "sim.map_resolution_m")
-        _positive(self.physics_rate_hz, "sim.physics_rate_hz")
-        _non_negative(self.collision_rearm_s, "sim.collision_rearm_s")
-        _positive(self.lag_log_period_s, "sim.lag_log_period_s")
+            require_positive(self, "sim", "map_resolution_m")
+        require_non_negative(self, "sim", "collision_rearm_s")
+        require_positive(self, "sim", "clock_rate_hz", "truth_rate_hz")
         # Every output runs on a whole number of physics steps, so its rate is exact in sim time.
         for key, rate in (("sim.clock_rate_hz", self.clock_rate_hz),
                           ("sim.truth_rate_hz", self.truth_rate_hz),
                           ("sim.odom.rate_hz", self.odom.rate_hz),
-                          ("sim.lidar.rate_hz", self.lidar.rate_hz),
+                          ("robot.lidar.rate_hz", self.robot.lidar.rate_hz),
                           ("sim.landmarks.rate_hz", self.landmarks.rate_hz)):
-            _positive(rate, key)
             steps = self.physics_rate_hz / rate
             require(abs(steps - round(steps)) < 1e-9 and round(steps) >= 1, key,
                     f"must divide sim.physics_rate_hz ({self.physics_rate_hz}), got {rate}")

@@ -94,11 +94,12 @@ class SimCore:
             s.elasticity = 0.0
         space.add(*statics)
 
-        r = cfg.robot
-        self.body = pymunk.Body(r.mass_kg, pymunk.moment_for_circle(r.mass_kg, 0.0, r.radius_m))
+        r, mass_kg = cfg.robot, cfg.body.mass_kg
+        self.body = pymunk.Body(mass_kg, pymunk.moment_for_circle(mass_kg, 0.0,
+                                                                  r.footprint_radius_m))
         self.body.position = (self.spawn[0], self.spawn[1])
         self.body.angle = self.spawn[2]
-        self.robot_shape = pymunk.Circle(self.body, r.radius_m)
+        self.robot_shape = pymunk.Circle(self.body, r.footprint_radius_m)
         self.robot_shape.filter = pymunk.ShapeFilter(categories=CAT_ROBOT, mask=CAT_OBSTACLE)
         self.robot_shape.collision_type = _TYPE_ROBOT
         self.robot_shape.friction = 0.0
@@ -108,16 +109,16 @@ class SimCore:
                     and q.shape.body is space.static_body]
         if overlaps:
             raise SpawnBlocked(f"spawn ({self.spawn[0]:.3f}, {self.spawn[1]:.3f}) puts the "
-                               f"robot (radius {r.radius_m} m) inside an obstacle")
+                               f"robot (radius {r.footprint_radius_m} m) inside an obstacle")
         self._contacts = 0
         self._last_contact_s = -math.inf
         space.on_collision(_TYPE_ROBOT, _TYPE_OBSTACLE, begin=self._on_begin,
                            separate=self._on_separate)
 
-        self.drive = DiffDrive(r)
+        self.drive = DiffDrive(r, cfg.body.cmd_timeout_s)
         self.odom = EncoderOdometry(r, cfg.odom, rng_odom)
         self.pymunk_caster = PymunkCaster(space)
-        self.lidar = Lidar(cfg.lidar, self._lidar_caster(), rng_lidar)
+        self.lidar = Lidar(r.lidar, self._lidar_caster(), rng_lidar)
         # one line-of-sight query per landmark: pymunk's tree beats numpy's all-edges test
         self.landmark_sensor = LandmarkSensor(cfg.landmarks, world.landmarks,
                                               self.pymunk_caster, rng_landmarks)

@@ -28,7 +28,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from common.geometry import wrap_angle
-from services.sim.config import OdomConfig, RobotConfig
+from common.robot import RobotModel
+from services.sim.config import OdomConfig
 
 
 def clamp(value: float, limit: float) -> float:
@@ -49,8 +50,9 @@ class DriveState:
 class DiffDrive:
     """The base controller: the latest Twist, clamped, rate-limited, with a command watchdog."""
 
-    def __init__(self, robot: RobotConfig) -> None:
+    def __init__(self, robot: RobotModel, cmd_timeout_s: float) -> None:
         self.robot = robot
+        self.cmd_timeout_s = cmd_timeout_s
         self.state = DriveState()
         self.target_v_mps = 0.0
         self.target_w_radps = 0.0
@@ -65,7 +67,7 @@ class DiffDrive:
     def step(self, now_s: float, dt_s: float) -> DriveState:
         """Advance the wheel speeds by one step of `dt_s` under the acceleration limits;
         without a Twist for `cmd_timeout_s` the target is a stop."""
-        if self.last_cmd_s is None or now_s - self.last_cmd_s > self.robot.cmd_timeout_s:
+        if self.last_cmd_s is None or now_s - self.last_cmd_s > self.cmd_timeout_s:
             self.target_v_mps = self.target_w_radps = 0.0
         r = self.robot
         self.state.v_mps = approach(self.state.v_mps, self.target_v_mps,
@@ -84,7 +86,7 @@ class DiffDrive:
 class EncoderOdometry:
     """Integrates noisy wheel-encoder increments into an odom-frame pose (module docstring)."""
 
-    def __init__(self, robot: RobotConfig, odom: OdomConfig, rng: np.random.Generator) -> None:
+    def __init__(self, robot: RobotModel, odom: OdomConfig, rng: np.random.Generator) -> None:
         self.b = robot.wheel_separation_m
         self.k = odom.wheel_noise_m2_per_m
         self.rng = rng

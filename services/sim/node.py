@@ -114,8 +114,8 @@ class SimNode:
             o = core.odometry()
             self.pub_odom.put(m.Odometry(stamp=t, x=o.x, y=o.y, theta=o.theta, v=o.v_mps,
                                          w=o.w_radps))
-        if cfg.lidar.enabled and core.is_due(cfg.lidar.rate_hz):
-            lc = cfg.lidar
+        if cfg.lidar.enabled and core.is_due(cfg.robot.lidar.rate_hz):
+            lc = cfg.robot.lidar
             self.pub_scan.put(m.LaserScan(stamp=t, angle_min=lc.angle_min_rad,
                                           angle_increment=core.lidar.angle_increment,
                                           range_min=lc.range_min_m, range_max=lc.range_max_m,

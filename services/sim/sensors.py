@@ -29,7 +29,8 @@ import numpy as np
 import pymunk
 
 from common.geometry import wrap_angle
-from services.sim.config import LandmarkSensorConfig, LidarConfig
+from common.robot import LidarModel
+from services.sim.config import LandmarkSensorConfig
 from services.sim.shapes import Circle, Polygon
 from services.sim.worlds import LandmarkSpec
 
@@ -130,11 +131,11 @@ class NumpyCaster:
 class Lidar:
     """LDS-01: `beams` rays counter-clockwise from `angle_min_rad` in the robot frame."""
 
-    def __init__(self, cfg: LidarConfig, caster: Caster, rng: np.random.Generator) -> None:
+    def __init__(self, cfg: LidarModel, caster: Caster, rng: np.random.Generator) -> None:
         self.cfg = cfg
         self.caster = caster
         self.rng = rng
-        self.angle_increment = 2.0 * math.pi / cfg.beams
+        self.angle_increment = cfg.angle_increment_rad
         self.angles = cfg.angle_min_rad + self.angle_increment * np.arange(cfg.beams)
 
     def true_ranges(self, x: float, y: float, theta: float) -> np.ndarray:

@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from common import messages as m
-from common.config import require
+from common.config import require_positive
 from common.runtime import Service, ServiceSpec, main_for
 
 
@@ -19,9 +19,7 @@ class TickerConfig:
     sim_period_s: float = 0.5
 
     def __post_init__(self) -> None:
-        require(self.period_s > 0, "ticker.period_s", f"must be > 0, got {self.period_s}")
-        require(self.sim_period_s > 0, "ticker.sim_period_s",
-                f"must be > 0, got {self.sim_period_s}")
+        require_positive(self, "ticker", "period_s", "sim_period_s")
 
 
 class TickerNode:

@@ -1,4 +1,4 @@
 from common.runtime import main_for
-from services.viz import SPEC
+from services.viz.node import SPEC
 
 main_for(SPEC)

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
-from common.config import require
+from common.config import require, require_non_negative, require_one_of, require_positive
+from common.robot import RobotModel
 
 LOGGABLE_KEYS: tuple[str, ...] = (
     "clock", "sim/truth", "sim/collision", "odom", "scan", "landmarks", "map", "landmark_map",
@@ -60,6 +61,8 @@ class VizConfig:
     smaller file); live sinks keep rerun's default of 0.2 s."""
     flush_timeout_s: float = 1.0
     """How long stopping may wait for the recording to reach its sinks."""
+    robot: RobotModel = field(default_factory=RobotModel)
+    """The profile's ``[robot]`` table: the footprint drawn (set by the runtime)."""
 
     def __post_init__(self) -> None:
         for name in ("grpc_port", "web_port"):
@@ -71,25 +74,17 @@ class VizConfig:
                 f"unknown key(s) {', '.join(unknown)}; known: {', '.join(LOGGABLE_KEYS)}")
         require(self.max_queue_len >= 16, "viz.max_queue_len",
                 f"must be >= 16, got {self.max_queue_len}")
-        require(0.0 <= self.batch_period_s <= 1.0, "viz.batch_period_s",
-                f"must be in [0, 1] s, got {self.batch_period_s}")
-        require(self.pose_period_s >= 0.0, "viz.pose_period_s",
-                f"must be >= 0, got {self.pose_period_s}")
-        require(self.trail_min_step_m >= 0.0, "viz.trail_min_step_m",
-                f"must be >= 0, got {self.trail_min_step_m}")
         require(self.trail_max_points >= 2, "viz.trail_max_points",
                 f"must be >= 2, got {self.trail_max_points}")
-        require(self.trail_period_s >= 0.0, "viz.trail_period_s",
-                f"must be >= 0, got {self.trail_period_s}")
-        require(self.history_s > 0.0, "viz.history_s", f"must be > 0, got {self.history_s}")
-        require(self.match_max_dt_s > 0.0, "viz.match_max_dt_s",
-                f"must be > 0, got {self.match_max_dt_s}")
-        require(self.scan_pose in SCAN_POSE_SOURCES, "viz.scan_pose",
-                f"must be one of {', '.join(SCAN_POSE_SOURCES)}, got {self.scan_pose!r}")
-        require(0.0 < self.file_chunk_s <= 10.0, "viz.file_chunk_s",
+        require_non_negative(self, "viz", "batch_period_s", "pose_period_s", "trail_min_step_m",
+                             "trail_period_s")
+        require(self.batch_period_s <= 1.0, "viz.batch_period_s",
+                f"must be in [0, 1] s, got {self.batch_period_s}")
+        require_positive(self, "viz", "history_s", "match_max_dt_s", "file_chunk_s",
+                         "flush_timeout_s")
+        require(self.file_chunk_s <= 10.0, "viz.file_chunk_s",
                 f"must be in (0, 10] s, got {self.file_chunk_s}")
-        require(self.flush_timeout_s > 0.0, "viz.flush_timeout_s",
-                f"must be > 0, got {self.flush_timeout_s}")
+        require_one_of(self, "viz", "scan_pose", SCAN_POSE_SOURCES)
 
     @property
     def has_sink(self) -> bool:

@@ -17,13 +17,14 @@ docs/viz.md has the entities, the maths and the measurements.
 
 from __future__ import annotations
 
+import argparse
 import threading
 from collections import deque
 from collections.abc import Callable
 from typing import Any
 
 from common import messages as m
-from common.runtime import Service
+from common.runtime import Service, ServiceSpec
 from services.viz.config import VizConfig
 from services.viz.scene import Scene, open_recording
 
@@ -210,3 +211,24 @@ def _check(suffix: str, msg: Any) -> None:
         cov = msg.cov
         if not (cov[0, 0] >= 0.0 and cov[1, 1] >= 0.0 and cov[2, 2] >= 0.0):
             raise m.MessageError("PoseWithCovariance.cov: negative variance on the diagonal")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    g = parser.add_argument_group("rerun sinks (any combination; none: save to navstack.rrd)")
+    g.add_argument("--save", metavar="FILE.rrd", default=None,
+                   help="write the recording to this file (open it with `rerun FILE.rrd`)")
+    # `--connect` already names the Zenoh endpoint (every navstack process has it), so the
+    # viewer's URL gets its own flag.
+    g.add_argument("--viewer", "--rerun-connect", dest="viewer", metavar="URL", nargs="?",
+                   const="rerun+http://127.0.0.1:9876/proxy", default=None,
+                   help="stream to a running rerun viewer (default URL: %(const)s)")
+    g.add_argument("--serve", action="store_true", default=None,
+                   help="host a gRPC server and the rerun web viewer (ports from [viz])")
+
+
+def overrides(args: argparse.Namespace) -> dict[str, Any]:
+    return {"save_path": args.save, "viewer_url": args.viewer, "serve": args.serve}
+
+
+SPEC = ServiceSpec("viz", VizConfig, VizNode, add_arguments=add_arguments, overrides=overrides,
+                   description="Record the navstack to rerun (.rrd file, viewer or web viewer).")

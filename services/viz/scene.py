@@ -43,8 +43,6 @@ from services.viz import core
 from services.viz.config import VizConfig
 
 TIMELINE = "sim_time"
-FOOTPRINT_RADIUS_M = 0.105
-"""TurtleBot3 Burger footprint (ARCHITECTURE.md)."""
 HEADING_LENGTH_M = 0.18
 ELLIPSE_POINTS = 36
 """Vertices of the covariance ellipse (every 10 degrees): smooth on screen, small on disk."""
@@ -243,10 +241,14 @@ class Scene:
     def _count(self, what: str) -> None:
         self.counts[what] = self.counts.get(what, 0) + 1
 
+    def footprint_outline(self) -> np.ndarray:
+        """The robot's footprint ([robot] footprint_radius_m) as a closed 3D polyline."""
+        return _xyz(core.circle(self.config.robot.footprint_radius_m), 0.0)
+
     def _log_static(self) -> None:
         rec = self.rec
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        outline = _xyz(core.circle(FOOTPRINT_RADIUS_M), 0.0)
+        outline = self.footprint_outline()
         for name, color in (("truth", TRUTH_COLOR), ("estimate", ESTIMATE_COLOR)):
             rec.log(f"world/{name}/footprint", rr.LineStrips3D([outline], colors=[color],
                                                                radii=0.004), static=True)

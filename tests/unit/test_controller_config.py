@@ -7,14 +7,16 @@ import math
 import pytest
 
 from common.config import ConfigError, load_config, load_service_config
+from common.robot import RobotModel, load_with_robot
 from services.controller.config import ControllerConfig
 
 
 def test_defaults_are_the_turtlebot3_burger():
     c = ControllerConfig()
-    assert (c.max_speed_mps, c.max_angular_rps) == (0.22, 2.84)
-    assert (c.max_accel_mps2, c.max_angular_accel_rps2) == (2.5, 3.2)
-    assert c.footprint_radius_m == 0.105 and c.stop_margin_m == 0.05
+    r = c.robot
+    assert (r.max_linear_mps, r.max_angular_radps) == (0.22, 2.84)
+    assert (r.max_linear_accel_mps2, r.max_angular_accel_radps2) == (2.5, 3.2)
+    assert r.footprint_radius_m == 0.105 and c.stop_margin_m == 0.05
     assert c.rotate_to_heading_threshold_rad == pytest.approx(math.radians(45))
     assert (c.goal_tolerance_m, c.yaw_tolerance_rad) == (0.10, 0.10)
     assert c.pose_timeout_s == 0.25 and c.rate_hz == 20.0 and c.period_s == 0.05
@@ -23,7 +25,7 @@ def test_defaults_are_the_turtlebot3_burger():
 
 
 @pytest.mark.parametrize("table,key", [
-    ({"max_speed_mps": -0.1}, "controller.max_speed_mps"),
+    ({"min_turning_radius_m": -0.1}, "controller.min_turning_radius_m"),
     ({"rate_hz": 0.0}, "controller.rate_hz"),
     ({"min_lookahead_m": 0.5}, "controller.min_lookahead_m"),
     ({"lookahead_m": 1.0}, "controller.lookahead_m"),
@@ -38,21 +40,23 @@ def test_defaults_are_the_turtlebot3_burger():
     ({"approach_profile": "cubic"}, "controller.approach_profile"),
     ({"stop_margin_m": float("nan")}, "controller.stop_margin_m"),
     ({"max_speed": 0.2}, "controller"),  # unknown key
-    ({"max_speed_mps": "fast"}, "controller.max_speed_mps"),
+    ({"goal_tolerance_m": "near"}, "controller.goal_tolerance_m"),
+    ({"robot": {"footprint_radius_m": 0.2}}, "controller.robot"),  # lives in [robot]
 ])
 def test_bad_values_are_errors_naming_the_key(table, key):
     with pytest.raises(ConfigError) as err:
-        load_config(ControllerConfig, table, "controller")
+        load_config(ControllerConfig, table, "controller", {"robot": RobotModel()})
     assert str(err.value).startswith(key)
 
 
 def test_loads_the_controller_table_of_a_profile(tmp_path):
     profile = tmp_path / "p.toml"
-    profile.write_text("[controller]\nmax_speed_mps = 0.15\nobstacle_min_returns = 3\n"
-                       "[planner]\nsomething = 1\n")
-    c = load_service_config(ControllerConfig, "controller", profile)
-    assert c.max_speed_mps == 0.15 and c.obstacle_min_returns == 3
-    assert c.max_angular_rps == 2.84
+    profile.write_text("[controller]\ngoal_tolerance_m = 0.15\nobstacle_min_returns = 3\n"
+                       "[planner]\nsomething = 1\n[robot]\nmax_linear_mps = 0.15\n")
+    c, robot = load_with_robot(ControllerConfig, "controller", profile)
+    assert c.goal_tolerance_m == 0.15 and c.obstacle_min_returns == 3
+    assert c.robot is robot and robot.max_linear_mps == 0.15
+    assert c.robot.max_angular_radps == 2.84
     # The stack profiles shipped with the project load.
     from tests.support import REPO
     for name in ("default", "headless"):

@@ -148,7 +148,7 @@ def test_curvature_is_that_of_the_arc_through_the_carrot():
 
 
 def test_regulation_caps_curvature_obstacles_corners_and_approach():
-    v_max = CFG.max_speed_mps
+    v_max = CFG.robot.max_linear_mps
     assert core.regulated_linear_velocity(0.0, 10.0, math.inf, CFG) == v_max
     # Curvature: radius 0.2 m below r_min = 0.4 m halves the speed.
     assert core.regulated_linear_velocity(5.0, 10.0, math.inf, CFG) == pytest.approx(v_max / 2)
@@ -188,20 +188,20 @@ def test_rotate_to_heading_never_overshoots_under_the_acceleration_limit():
             # Never past the target (the sign of the error never flips beyond a hair).
             assert wrap_angle(target - heading) * math.copysign(1.0, target) > -1e-3
         assert abs(wrap_angle(target - heading)) < 1e-3
-        assert peak <= CFG.max_angular_rps + 1e-12
+        assert peak <= CFG.robot.max_angular_radps + 1e-12
     assert core.rotate_to_heading(0.0, CFG) == 0.0
 
 
 def test_acceleration_limits_clamp_around_the_previous_command():
     v, w = core.limit_acceleration(0.22, -2.84, 0.0, 0.0, 0.05, CFG)
-    assert v == pytest.approx(CFG.max_accel_mps2 * 0.05)
-    assert w == pytest.approx(-CFG.max_angular_accel_rps2 * 0.05)
+    assert v == pytest.approx(CFG.robot.max_linear_accel_mps2 * 0.05)
+    assert w == pytest.approx(-CFG.robot.max_angular_accel_radps2 * 0.05)
     assert core.limit_acceleration(0.1, 0.1, 0.1, 0.1, 0.05, CFG) == (0.1, 0.1)
 
 
 def test_collision_check_looks_in_the_direction_of_motion_only():
     one = replace(CFG, obstacle_min_returns=1)  # the geometry, return by return
-    r = CFG.footprint_radius_m + CFG.stop_margin_m
+    r = CFG.robot.footprint_radius_m + CFG.stop_margin_m
     ahead = np.array([[r - 0.01, 0.0]])
     assert core.collision_imminent(ahead, 1.0, one)[0]
     assert not core.collision_imminent(-ahead, 1.0, one)[0]  # behind when driving forward
@@ -370,15 +370,15 @@ def test_respects_speed_and_acceleration_limits():
     run = drive(ZIGZAG, goal_theta=math.pi, lag_s=0.05)
     assert run.last.state == core.SUCCEEDED
     cmds = [c for _, c in run.commands]
-    assert max(abs(c.v) for c in cmds) <= CFG.max_speed_mps + 1e-12
-    assert max(abs(c.w) for c in cmds) <= CFG.max_angular_rps + 1e-12
-    assert max(c.v for c in cmds) == pytest.approx(CFG.max_speed_mps)  # and uses the speed
+    assert max(abs(c.v) for c in cmds) <= CFG.robot.max_linear_mps + 1e-12
+    assert max(abs(c.w) for c in cmds) <= CFG.robot.max_angular_radps + 1e-12
+    assert max(c.v for c in cmds) == pytest.approx(CFG.robot.max_linear_mps)  # and uses the speed
     dt = CFG.period_s
     for prev, cur in zip(cmds, cmds[1:]):
         if cur.mode in ("stopped", "blocked", "no_pose"):
             continue  # safety and final stops are immediate by design
-        assert abs(cur.v - prev.v) <= CFG.max_accel_mps2 * dt + 1e-9
-        assert abs(cur.w - prev.w) <= CFG.max_angular_accel_rps2 * dt + 1e-9
+        assert abs(cur.v - prev.v) <= CFG.robot.max_linear_accel_mps2 * dt + 1e-9
+        assert abs(cur.w - prev.w) <= CFG.robot.max_angular_accel_radps2 * dt + 1e-9
 
 
 def test_turns_in_place_onto_a_first_segment_more_than_20_degrees_off():
@@ -459,14 +459,14 @@ def test_stops_for_an_obstacle_ahead_and_fails_when_blocked():
     assert run.last.state == core.FAILED and run.last.failure == core.BLOCKED
     assert "blocked" in run.last.reason
     x, _, _ = run.pose
-    gap = 1.0 - x - CFG.footprint_radius_m
+    gap = 1.0 - x - CFG.robot.footprint_radius_m
     assert 0.0 < gap <= CFG.stop_margin_m + 0.01  # stopped at the margin, never touched
     blocked = [t for t, c in run.commands if c.mode == "blocked"]
     assert blocked[-1] - blocked[0] == pytest.approx(CFG.blocked_timeout_s, abs=0.06)
     # Slowed down on the way in.
     v_near = [c.v for (t, c), (_, xt, _, _) in zip(run.commands, run.truth)
               if 1.0 - xt - 0.105 < 0.2 and c.v > 0]
-    assert v_near and max(v_near) < CFG.max_speed_mps * 0.6
+    assert v_near and max(v_near) < CFG.robot.max_linear_mps * 0.6
 
 
 def test_a_goal_close_to_a_wall_is_reached_not_blocked():
@@ -475,7 +475,7 @@ def test_a_goal_close_to_a_wall_is_reached_not_blocked():
     run = drive([(0.0, 0.0), (1.0, 0.0)], obstacles=wall(1.12))
     assert run.last.state == core.SUCCEEDED, run.last
     assert 1.0 - run.pose[0] <= CFG.goal_tolerance_m
-    assert 1.12 - run.pose[0] > CFG.footprint_radius_m
+    assert 1.12 - run.pose[0] > CFG.robot.footprint_radius_m
 
 
 def box(x0: float, x1: float, y0: float, y1: float, step: float = 0.01) -> np.ndarray:
@@ -490,7 +490,7 @@ def box(x0: float, x1: float, y0: float, y1: float, step: float = 0.01) -> np.nd
 def min_clearance(run: Run, obstacles: np.ndarray) -> float:
     """Smallest distance between the footprint edge and an obstacle point along the run."""
     return min(float(np.min(np.hypot(obstacles[:, 0] - x, obstacles[:, 1] - y)))
-               for _, x, y, _ in run.truth) - CFG.footprint_radius_m
+               for _, x, y, _ in run.truth) - CFG.robot.footprint_radius_m
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -591,7 +591,7 @@ def test_pose_returning_after_an_outage_resumes_from_zero_speed():
         f.compute((0.0, 0.0, 0.0), k * CFG.period_s)
     f.compute(None, 2.0)
     cmd = f.compute((0.0, 0.0, 0.0), 2.05)
-    assert cmd.state == core.FOLLOWING and 0 < cmd.v <= CFG.max_accel_mps2 * CFG.period_s + 1e-12
+    assert cmd.state == core.FOLLOWING and 0 < cmd.v <= CFG.robot.max_linear_accel_mps2 * CFG.period_s + 1e-12
 
 
 def test_clock_going_back_and_idle_are_harmless():
@@ -600,7 +600,7 @@ def test_clock_going_back_and_idle_are_harmless():
     f.set_path(np.array(STRAIGHT))
     f.compute((0.0, 0.0, 0.0), 100.0)
     cmd = f.compute((0.0, 0.0, 0.0), 0.5)  # the sim restarted
-    assert cmd.state == core.FOLLOWING and abs(cmd.v) <= CFG.max_speed_mps
+    assert cmd.state == core.FOLLOWING and abs(cmd.v) <= CFG.robot.max_linear_mps
     f.clear()
     assert not f.active and f.compute((0.0, 0.0, 0.0), 1.0).state == core.IDLE
 

@@ -13,7 +13,7 @@ from common.messages import OccupancyGrid
 from services.mapping.config import MappingConfig
 from services.mapping.core import LogOddsMap, Mapper, ScanError, match
 from services.mapping.quality import agreement
-from services.sim.config import LidarConfig
+from common.robot import LidarModel
 from services.sim.sensors import Lidar, NumpyCaster
 from services.sim.worlds import World, load_world
 
@@ -42,7 +42,7 @@ class House:
         self.world: World = load_world("house")
         self.truth: OccupancyGrid = self.world.occupancy_grid()
         self.caster = NumpyCaster(self.world.polygons, self.world.circles)
-        self.lidar = Lidar(LidarConfig(), self.caster, np.random.default_rng(1))
+        self.lidar = Lidar(LidarModel(), self.caster, np.random.default_rng(1))
         self.poses = route_poses()
         self.scans = [self.lidar.scan(*p) for p in self.poses]
         self.angles = self.lidar.angles

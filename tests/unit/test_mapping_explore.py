@@ -17,7 +17,7 @@ from services.mapping.quality import reachable_known_fraction
 from services.mapping.explore import (ExploreParams, Explorer, components, frontier_mask,
                                       known_free_area_m2, wavefront)
 from services.planner.config import PlannerConfig
-from services.sim.config import LidarConfig
+from common.robot import LidarModel
 from services.sim.sensors import Lidar, NumpyCaster
 from services.sim.worlds import load_world
 
@@ -80,7 +80,7 @@ def test_exploring_the_house_on_the_cores_knows_the_reachable_area() -> None:
     scan every 0.15 m, until no reachable frontier is left."""
     world = load_world("house")
     truth = world.occupancy_grid()
-    lidar = Lidar(LidarConfig(), NumpyCaster(world.polygons, world.circles),
+    lidar = Lidar(LidarModel(), NumpyCaster(world.polygons, world.circles),
                   np.random.default_rng(3))
     mapper = Mapper(MappingConfig())
     run = explore_offline(world.spawn, mapper, lidar, max_goals=40)

@@ -12,6 +12,7 @@ import pytest
 
 from common.config import ConfigError
 from common.geometry import wrap_angle
+from common.robot import LidarModel, RobotModel
 from services.sim.config import LidarConfig, OdomConfig, SimConfig
 from services.sim.core import SimCore, SpawnBlocked
 from services.sim.drive import DiffDrive
@@ -89,7 +90,7 @@ def test_commands_beyond_the_limits_are_clamped(v: float, w: float) -> None:
 
 
 def test_acceleration_limits_and_braking() -> None:
-    d = DiffDrive(SimConfig().robot)
+    d = DiffDrive(RobotModel(), SimConfig().body.cmd_timeout_s)
     d.command(0.22, 2.84, 0.0)
     dt = 0.005
     d.step(0.0, dt)
@@ -110,7 +111,7 @@ def test_acceleration_limits_and_braking() -> None:
 
 
 def test_wheel_speeds() -> None:
-    d = DiffDrive(SimConfig().robot)
+    d = DiffDrive(RobotModel(), SimConfig().body.cmd_timeout_s)
     d.state.v_mps, d.state.w_radps = 0.2, 1.0
     left, right = d.wheel_speeds_radps()
     assert left == pytest.approx((0.2 - 0.08) / 0.033)
@@ -274,8 +275,8 @@ def test_outputs_fall_on_whole_steps() -> None:
 
 
 def test_config_is_validated_once() -> None:
-    with pytest.raises(ConfigError, match="sim.lidar.rate_hz"):
-        SimConfig(lidar=LidarConfig(rate_hz=7.0))
+    with pytest.raises(ConfigError, match="robot.lidar.rate_hz"):
+        SimConfig(robot=RobotModel(lidar=LidarModel(rate_hz=7.0)))
     with pytest.raises(ConfigError, match="sim.rtf"):
         SimConfig(rtf=0.0)
     with pytest.raises(ConfigError, match="sim.lidar.caster"):

@@ -13,7 +13,7 @@ import pytest
 from common import messages as m
 from common.config import ConfigError, load_service_config
 from common.runtime import build_parser
-from services.viz import SPEC
+from services.viz.node import SPEC
 from services.viz.config import LOGGABLE_KEYS, VizConfig
 from services.viz.scene import Scene, open_recording
 from tests.integration.test_viz import (ROOM_HALF_M, column, read_entities, room_grid,
