@@ -29,9 +29,7 @@ from __future__ import annotations
 
 import argparse
 import logging
-import math
 import os
-import re
 import signal
 import sys
 import threading
@@ -44,10 +42,11 @@ from typing import Any, Generic, TypeVar
 import zenoh
 
 from common import messages as m
+from common.cli_args import add_common_arguments, join_pose_values
 from common.config import ConfigError
-from common.keys import DEFAULT_NS, Keys
+from common.keys import Keys
 from common.robot import RobotModel, load_with_robot
-from common.session import DEFAULT_ENDPOINT, open_session
+from common.session import open_session
 
 LOG_FORMAT = "%(asctime)s.%(msecs)03d %(levelname)-5s %(name)s: %(message)s"
 STOP_DEADLINE_S = 2.0
@@ -57,63 +56,6 @@ BAD_INPUT_LOG_PER_S = 20
 """At most this many 'dropped' lines per key and wall second; the rest are counted."""
 
 C = TypeVar("C")
-
-
-POSE_OPTIONS = ("--spawn", "--initial-pose")
-"""Options whose value is a pose X,Y,THETA (see `pose_triple`, `join_pose_values`)."""
-_NUMBER_LIST = re.compile(r"^-?[0-9.]+(e-?[0-9]+)?(,-?[0-9.]+(e-?[0-9]+)?)+$")
-
-
-def pose_triple(text: str) -> tuple[float, float, float]:
-    """An argparse type: ``X,Y,THETA`` (m, m, rad), three finite numbers."""
-    try:
-        values = [float(v) for v in text.split(",")]
-    except ValueError:
-        values = []
-    if len(values) != 3 or not all(math.isfinite(v) for v in values):
-        raise argparse.ArgumentTypeError(f"expected X,Y,THETA (three finite numbers), got {text!r}")
-    return values[0], values[1], values[2]
-
-
-def join_pose_values(argv: list[str]) -> list[str]:
-    """``--spawn -2,-0.5,0`` -> ``--spawn=-2,-0.5,0`` for the `POSE_OPTIONS`: argparse would read
-    a value starting with '-' as an option and refuse it."""
-    out: list[str] = []
-    i = 0
-    while i < len(argv):
-        a = argv[i]
-        if a in POSE_OPTIONS and i + 1 < len(argv) and _NUMBER_LIST.match(argv[i + 1]):
-            out.append(f"{a}={argv[i + 1]}")
-            i += 2
-            continue
-        out.append(a)
-        i += 1
-    return out
-
-
-def add_common_arguments(parser: argparse.ArgumentParser) -> None:
-    """The arguments every navstack process understands (services, launcher, CLI)."""
-    g = parser.add_argument_group("zenoh")
-    g.add_argument("--ns", default=os.environ.get("NAVSTACK_NS", DEFAULT_NS),
-                   help="robot namespace: the first chunk of every key (default: %(default)s)")
-    g.add_argument("--connect", action="append", metavar="ENDPOINT",
-                   help=f"Zenoh endpoint to connect to, repeatable (default: {DEFAULT_ENDPOINT})")
-    g.add_argument("--mode", choices=("client", "peer"), default=None,
-                   help="Zenoh session mode (default: client)")
-    g.add_argument("--zenoh-config", metavar="FILE", default=None,
-                   help="Zenoh JSON5 config file, passed through untouched (or ZENOH_CONFIG)")
-    parser.add_argument("--log-level", default=os.environ.get("NAVSTACK_LOG_LEVEL", "info"),
-                        choices=("debug", "info", "warning", "error"),
-                        help="log level (default: %(default)s)")
-
-
-def alive_services(session: zenoh.Session, ns: str, timeout_s: float = 1.0) -> set[str]:
-    """Names of the services whose liveliness token `<ns>/alive/<name>` is up."""
-    names = set()
-    for reply in session.liveliness().get(Keys(ns).alive_all, timeout=timeout_s):
-        if reply.ok is not None:
-            names.add(str(reply.ok.key_expr).rsplit("/", 1)[-1])
-    return names
 
 
 def setup_logging(level: str) -> None:
@@ -135,11 +77,14 @@ class Publisher:
         self._pub.put(payload)
 
 
-class _DropLog:
-    """Rate-limited 'dropped bad message' logging, per key."""
+class DropLog:
+    """Rate-limited 'dropped message' logging, per key: at most `per_s` lines a wall second
+    (wall time: it paces logging only), the rest counted and reported once the second is over.
+    The runtime drops undecodable input through one; a node's own checks may use another."""
 
-    def __init__(self, log: logging.Logger) -> None:
+    def __init__(self, log: logging.Logger, per_s: int = BAD_INPUT_LOG_PER_S) -> None:
         self._log = log
+        self._per_s = per_s
         self._window: dict[str, tuple[float, int, int]] = {}
         self._lock = threading.Lock()
 
@@ -151,7 +96,7 @@ class _DropLog:
                 if suppressed:
                     self._log.warning("%s: dropped %d more bad messages", key, suppressed)
                 start, logged, suppressed = now, 0, 0
-            if logged < BAD_INPUT_LOG_PER_S:
+            if logged < self._per_s:
                 self._log.warning("%s: dropped message: %s", key, problem)
                 logged += 1
             else:
@@ -189,7 +134,7 @@ class Service(Generic[C]):
         self._timers: list[_Timer] = []
         self._clock_callbacks: list[Callable[[float], None]] = []
         self._clock_subscribed = False
-        self._drops = _DropLog(self.log)
+        self._drops = DropLog(self.log)
         self._work: deque[tuple[str, Callable[[], None]]] = deque()
         self._work_ready = threading.Condition()
         self._work_dropped = 0

@@ -25,18 +25,19 @@ import zenoh
 from common import messages as m
 from common.config import ConfigError
 from common.keys import Keys
-from common.runtime import (add_common_arguments, alive_services, join_pose_values, pose_triple,
-                            setup_logging)
-from common.session import DEFAULT_ENDPOINT, open_session
+from common.cli_args import add_common_arguments, join_pose_values, pose_triple
+from common.client import Client
+from common.runtime import setup_logging
+from common.session import DEFAULT_ENDPOINT
 
 
 class NoRouter(Exception):
     """No Zenoh router answered at the endpoint a client command was pointed at."""
 
 
-def _session(args: argparse.Namespace) -> zenoh.Session:
+def _client(args: argparse.Namespace) -> Client:
     try:
-        return open_session(args.mode, args.connect, None, args.zenoh_config)
+        return Client.open(args.ns, args.mode, args.connect, args.zenoh_config)
     except zenoh.ZError as exc:
         where = ", ".join(args.connect or [DEFAULT_ENDPOINT])
         reason = str(exc).split("  at ")[0]
@@ -106,8 +107,8 @@ def _spawn_of(profile: Any, args: argparse.Namespace) -> tuple[float, float, flo
 
 def cmd_status(args: argparse.Namespace) -> int:
     keys = Keys(args.ns)
-    with _session(args) as s:
-        names = sorted(alive_services(s, keys.ns, args.timeout))
+    with _client(args) as c:
+        names = sorted(c.alive_services(args.timeout))
     if not names:
         print(f"no navstack service alive in namespace {keys.ns}")
         return 1
@@ -152,8 +153,8 @@ def cmd_echo(args: argparse.Namespace) -> int:
         if args.count and count[0] >= args.count:
             done[0] = True
 
-    with _session(args) as s:
-        sub = s.declare_subscriber(key, on_sample)
+    with _client(args) as c:
+        sub = c.session.declare_subscriber(key, on_sample)
         deadline = time.monotonic() + args.timeout if args.timeout else None
         try:
             while not done[0] and (deadline is None or time.monotonic() < deadline):
@@ -169,66 +170,50 @@ def cmd_echo(args: argparse.Namespace) -> int:
 
 def _status_line(st: m.NavStatus) -> str:
     line = f"[{st.stamp:8.2f}] {st.goal_id}: {st.state}"
-    if st.state == "following":
+    if st.state == m.NavState.FOLLOWING:
         line += f" ({st.distance_remaining:.2f} m to go)"
     if st.reason:
         line += f": {st.reason}"
     return line
 
 
-def send_goal(session: zenoh.Session, keys: Keys, goal: m.Goal, wait: bool, timeout_s: float,
+def send_goal(client: Client, goal: m.Goal, wait: bool, timeout_s: float,
               out: Any = sys.stdout) -> tuple[int, list[m.NavStatus]]:
     """Put `goal`; with `wait`, follow its NavStatus to an end state. (exit code, statuses)."""
     statuses: list[m.NavStatus] = []
-    last_state: list[str | None] = [None]
 
-    def on_status(sample: zenoh.Sample) -> None:
-        try:
-            st = m.decode(m.NavStatus, sample.payload.to_bytes())
-        except m.MessageError:
-            return
-        if st.goal_id != goal.id:
-            return
-        statuses.append(st)
-        if st.state != last_state[0] or st.state == "following":
+    def on_status(st: m.NavStatus) -> None:
+        if not statuses or st.state != statuses[-1].state or st.state == m.NavState.FOLLOWING:
             print(_status_line(st), file=out, flush=True)
-        last_state[0] = st.state
+        statuses.append(st)
 
-    sub = session.declare_subscriber(keys.nav_status, on_status) if wait else None
-    if sub is not None:
-        time.sleep(0.2)  # let the subscription reach the router before the goal goes out
-    session.put(keys.goal, m.encode(goal))
-    print(f"goal {goal.id} sent: x={goal.x} y={goal.y}"
-          + (f" theta={goal.theta}" if goal.theta is not None else ""), file=out, flush=True)
-    if sub is None:
+    def put() -> None:
+        client.put(client.keys.goal, goal)
+        print(f"goal {goal.id} sent: x={goal.x} y={goal.y}"
+              + (f" theta={goal.theta}" if goal.theta is not None else ""), file=out, flush=True)
+
+    if not wait:
+        put()
         return 0, statuses
-    deadline = time.monotonic() + timeout_s
-    try:
-        while time.monotonic() < deadline:
-            if statuses and statuses[-1].state in m.TERMINAL_STATES:
-                break
-            time.sleep(0.02)
-    finally:
-        sub.undeclare()
-    if not statuses or statuses[-1].state not in m.TERMINAL_STATES:
+    end = client.wait_terminal(goal.id or "", timeout_s, on_status=on_status, send=put)
+    if end is None:
         print(f"goal {goal.id}: no end state within {timeout_s:.0f} s", file=out, flush=True)
         return 3, statuses
-    return (0 if statuses[-1].state == "succeeded" else 1), statuses
+    return (0 if end.state == m.NavState.SUCCEEDED else 1), statuses
 
 
 def cmd_goal(args: argparse.Namespace) -> int:
-    keys = Keys(args.ns)
     goal = m.Goal(x=args.x, y=args.y, theta=args.theta, id=args.id or f"cli-{uuid.uuid4().hex[:8]}",
                   planner=args.planner, heuristic=args.heuristic)
-    with _session(args) as s:
-        code, _ = send_goal(s, keys, goal, args.wait, args.timeout)
+    with _client(args) as c:
+        code, _ = send_goal(c, goal, args.wait, args.timeout)
     return code
 
 
 def cmd_cancel(args: argparse.Namespace) -> int:
     keys = Keys(args.ns)
-    with _session(args) as s:
-        s.put(keys.goal_cancel, m.encode(m.Cancel(id=args.id)))
+    with _client(args) as c:
+        c.put(keys.goal_cancel, m.Cancel(id=args.id))
     print(f"cancel sent{' for ' + args.id if args.id else ' for the active goal'}")
     return 0
 

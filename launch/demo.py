@@ -19,16 +19,14 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import zenoh
 
 from common import messages as m
 from common.geometry import wrap_angle
+from common.client import Client, terminal_status
 from common.keys import Keys
-from common.runtime import alive_services
-from common.session import open_session
 
 DEFAULT_GOAL = (1.6, 0.55, 0.0)
 """On turtlebot3_world, from the spawn (-2.0, -0.5): across the arena, between the pillars."""
@@ -54,39 +52,26 @@ class Run:
     clock: float = 0.0
     lock: threading.Lock = field(default_factory=threading.Lock)
 
-    def subscribe(self, session: zenoh.Session, keys: Keys) -> list[Any]:
-        def sink(cls: type, target: list[Any]):
-            def on(sample: zenoh.Sample) -> None:
-                try:
-                    msg: Any = m.decode(cls, sample.payload.to_bytes())
-                except m.MessageError:
-                    return
-                with self.lock:
-                    target.append(msg)
-            return on
+    def subscribe(self, client: Client) -> None:
+        """Record from `client`'s keys (the subscriptions end with the client)."""
+        keys = client.keys
+        client.collect(keys.truth, m.Pose2D, self.truth, self.lock)
+        client.collect(keys.pose, m.PoseWithCovariance, self.poses, self.lock)
+        client.collect(keys.path, m.Path, self.paths, self.lock)
+        client.collect(keys.nav_status, m.NavStatus, self.statuses, self.lock)
+        client.collect(keys.collision, m.Collision, self.collisions, self.lock)
 
-        def on_clock(sample: zenoh.Sample) -> None:
-            try:
-                self.clock = m.decode(m.Clock, sample.payload.to_bytes()).stamp
-            except m.MessageError:
-                pass
+        def on_clock(msg: m.Clock) -> None:
+            self.clock = msg.stamp
 
-        return [session.declare_subscriber(keys.truth, sink(m.Pose2D, self.truth)),
-                session.declare_subscriber(keys.pose, sink(m.PoseWithCovariance, self.poses)),
-                session.declare_subscriber(keys.path, sink(m.Path, self.paths)),
-                session.declare_subscriber(keys.nav_status, sink(m.NavStatus, self.statuses)),
-                session.declare_subscriber(keys.collision, sink(m.Collision, self.collisions)),
-                session.declare_subscriber(keys.clock, on_clock)]
+        client.subscribe(keys.clock, m.Clock, on_clock)
 
     def status_of(self, goal_id: str) -> list[m.NavStatus]:
         with self.lock:
             return [s for s in self.statuses if s.goal_id == goal_id]
 
     def final_state(self, goal_id: str) -> m.NavStatus | None:
-        for s in self.status_of(goal_id):
-            if s.state in m.TERMINAL_STATES:
-                return s
-        return None
+        return terminal_status(self.status_of(goal_id), goal_id)
 
 
 @dataclass
@@ -196,31 +181,26 @@ def cmd_demo(args: argparse.Namespace) -> int:
           f"on {endpoint}, rtf {args.rtf}", flush=True)
     out = subprocess.DEVNULL if args.quiet else None
     stack = subprocess.Popen(cmd, stdout=out, stderr=out, env=env, start_new_session=True)
-    session = None
-    subs: list[Any] = []
+    client: Client | None = None
     try:
         deadline = time.monotonic() + 30
-        while session is None:
+        while client is None:
             try:
-                session = open_session("client", [endpoint])
+                client = Client.open(keys.ns, "client", [endpoint])
             except zenoh.ZError:
                 if stack.poll() is not None or time.monotonic() > deadline:
                     print("demo: the stack's router did not start", flush=True)
                     return 1
                 time.sleep(0.2)
-        names = [s.name for s in profile.services]
-        deadline = time.monotonic() + 150
-        while True:
-            alive = alive_services(session, keys.ns, 0.5)
-            if set(names) <= alive:
-                break
-            if stack.poll() is not None or time.monotonic() > deadline:
-                print(f"demo: the stack did not come up (missing: "
-                      f"{', '.join(sorted(set(names) - alive))})", flush=True)
-                return 1
-            time.sleep(0.2)
+        missing = client.wait_alive([s.name for s in profile.services], 150,
+                                    still_trying=lambda: stack.poll() is None)
+        if missing:
+            print(f"demo: the stack did not come up (missing: {', '.join(sorted(missing))})",
+                  flush=True)
+            return 1
+        session = client.session
         run = Run()
-        subs = run.subscribe(session, keys)
+        run.subscribe(client)
         time.sleep(1.0)  # let the planner see a pose and the subscriptions settle
         gx, gy, gth = args.goal
         goal_id = "demo-1"
@@ -245,10 +225,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
         print("\n".join(["", "navstack demo summary"] + summary.lines()), flush=True)
         ok = summary.state == "succeeded" and summary.collisions == 0
     finally:
-        for s in subs:
-            s.undeclare()
-        if session is not None:
-            session.close()
+        if client is not None:
+            client.close()
         if stack.poll() is None:
             stack.terminate()
         try:

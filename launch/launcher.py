@@ -36,7 +36,7 @@ import zenoh
 
 from common import messages as m
 from common.keys import Keys
-from common.runtime import alive_services
+from common.client import alive_services
 from common.session import open_router, open_session
 from launch.profile import Profile, ServiceEntry
 

@@ -30,15 +30,13 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import zenoh
-
 from common import messages as m
-from common.waiting import wait_until
+from common.client import Client, terminal_status
 from common.config import ConfigError
 from common.keys import Keys
 from common.map_io import save_map_yaml
+from common.waiting import wait_until
 from common.robot import load_with_robot
-from common.session import open_session
 
 MAP_WAIT_S = 30.0
 """Wall seconds to wait for the first map and pose (default of --ready-timeout)."""
@@ -77,26 +75,18 @@ def register(add: Callable[[str, str], argparse.ArgumentParser]) -> None:
     mp.set_defaults(func=cmd_map)
 
 
-def _session(args: argparse.Namespace) -> zenoh.Session:
-    return open_session(args.mode, args.connect, None, args.zenoh_config)
+def _client(args: argparse.Namespace) -> Client:
+    return Client.open(args.ns, args.mode, args.connect, args.zenoh_config)
 
 
 # -- map save ----------------------------------------------------------------------------------
 
 
-def get_map(session: zenoh.Session, keys: Keys, timeout_s: float, out: Any = sys.stdout
-            ) -> m.OccupancyGrid | None:
+def get_map(client: Client, timeout_s: float, out: Any = sys.stdout) -> m.OccupancyGrid | None:
     """Every reply of the `<ns>/map` queryable; the newest (largest stamp), or None."""
-    grids = []
-    replies = session.get(keys.map, timeout=timeout_s, target=zenoh.QueryTarget.ALL,
-                          consolidation=zenoh.ConsolidationMode.NONE)
-    for reply in replies:
-        if reply.ok is None:
-            continue
-        try:
-            grids.append(m.decode(m.OccupancyGrid, reply.ok.payload.to_bytes()))
-        except m.MessageError as exc:
-            print(f"{keys.map}: ignored a reply that is not a map: {exc}", file=out)
+    keys = client.keys
+    grids = client.get_all(keys.map, m.OccupancyGrid, timeout_s, on_bad=lambda problem: print(
+        f"{keys.map}: ignored a reply that is not a map: {problem}", file=out))
     if not grids:
         return None
     if len(grids) > 1:
@@ -125,8 +115,8 @@ def write_map(grid: m.OccupancyGrid, path: str | Path) -> Path:
 
 def cmd_map(args: argparse.Namespace) -> int:
     keys = Keys(args.ns)
-    with _session(args) as s:
-        grid = get_map(s, keys, args.timeout)
+    with _client(args) as c:
+        grid = get_map(c, args.timeout)
     if grid is None:
         print(f"navstack map save: nothing answered on {keys.map} within {args.timeout:g} s "
               "(is the mapping service, or a sim, running?)", file=sys.stderr)
@@ -146,88 +136,44 @@ def cmd_map(args: argparse.Namespace) -> int:
 class _Watch:
     """The latest map, pose and clock, the NavStatus of our goals, the collisions."""
 
-    def __init__(self, session: zenoh.Session, keys: Keys) -> None:
+    def __init__(self, client: Client) -> None:
         self.lock = threading.Lock()
-        self.map_payload: bytes | None = None
+        self.map: m.OccupancyGrid | None = None
         self.map_stamp = -1.0
         self.pose: m.PoseWithCovariance | None = None
         self.clock = 0.0
         self.statuses: dict[str, list[m.NavStatus]] = {}
         self.collisions: list[m.Collision] = []
-        self._subs = [
-            session.declare_subscriber(keys.map, self._on_map),
-            session.declare_subscriber(keys.pose, self._decoder(m.PoseWithCovariance, "pose")),
-            session.declare_subscriber(keys.nav_status, self._on_status),
-            session.declare_subscriber(keys.collision, self._on_collision),
-            session.declare_subscriber(keys.clock, self._on_clock),
-        ]
-
-    def _decoder(self, cls: type, attr: str) -> Callable[[zenoh.Sample], None]:
-        def on(sample: zenoh.Sample) -> None:
-            try:
-                msg: Any = m.decode(cls, sample.payload.to_bytes())
-            except m.MessageError:
-                return
-            with self.lock:
-                setattr(self, attr, msg)
-        return on
-
-    def _on_map(self, sample: zenoh.Sample) -> None:
-        payload = sample.payload.to_bytes()
-        try:
-            stamp = m.decode(m.OccupancyGrid, payload).stamp
-        except m.MessageError:
-            return
-        with self.lock:
-            if stamp >= self.map_stamp:
-                self.map_payload, self.map_stamp = payload, stamp
+        keys = client.keys
+        client.subscribe(keys.map, m.OccupancyGrid, self.offer_map)
+        client.subscribe(keys.pose, m.PoseWithCovariance, self._on_pose)
+        client.subscribe(keys.nav_status, m.NavStatus, self._on_status)
+        client.collect(keys.collision, m.Collision, self.collisions, self.lock)
+        client.subscribe(keys.clock, m.Clock, self._on_clock)
 
     def offer_map(self, grid: m.OccupancyGrid) -> None:
         with self.lock:
             if grid.stamp >= self.map_stamp:
-                self.map_payload, self.map_stamp = m.encode(grid), grid.stamp
+                self.map, self.map_stamp = grid, grid.stamp
 
-    def _on_status(self, sample: zenoh.Sample) -> None:
-        try:
-            st = m.decode(m.NavStatus, sample.payload.to_bytes())
-        except m.MessageError:
-            return
+    def _on_pose(self, pose: m.PoseWithCovariance) -> None:
+        with self.lock:
+            self.pose = pose
+
+    def _on_status(self, st: m.NavStatus) -> None:
         with self.lock:
             self.statuses.setdefault(st.goal_id, []).append(st)
 
-    def _on_collision(self, sample: zenoh.Sample) -> None:
-        try:
-            c = m.decode(m.Collision, sample.payload.to_bytes())
-        except m.MessageError:
-            return
-        with self.lock:
-            self.collisions.append(c)
-
-    def _on_clock(self, sample: zenoh.Sample) -> None:
-        try:
-            stamp = m.decode(m.Clock, sample.payload.to_bytes()).stamp
-        except m.MessageError:
-            return
-        self.clock = stamp
+    def _on_clock(self, msg: m.Clock) -> None:
+        self.clock = msg.stamp
 
     def grid(self) -> m.OccupancyGrid | None:
         with self.lock:
-            payload = self.map_payload
-        return m.decode(m.OccupancyGrid, payload) if payload is not None else None
+            return self.map
 
     def end_of(self, goal_id: str) -> m.NavStatus | None:
         with self.lock:
-            for st in self.statuses.get(goal_id, []):
-                if st.state in m.TERMINAL_STATES:
-                    return st
-        return None
-
-    def close(self) -> None:
-        for s in self._subs:
-            try:
-                s.undeclare()
-            except Exception:
-                pass
+            return terminal_status(self.statuses.get(goal_id, []), goal_id)
 
 
 def _planner_config(path: str | None) -> Any:
@@ -249,100 +195,97 @@ def cmd_explore(args: argparse.Namespace) -> int:
     started = time.monotonic()
     say = lambda text: print(text, flush=True)  # noqa: E731
 
-    with _session(args) as session:
-        watch = _Watch(session, keys)
-        try:
-            first = get_map(session, keys, 2.0, out=sys.stderr)
-            if first is not None:
-                watch.offer_map(first)
-            if not wait_until(lambda: watch.pose is not None and watch.map_payload is not None,
-                         args.ready_timeout):
-                missing = [k for k, v in ((keys.pose, watch.pose),
-                                          (keys.map, watch.map_payload)) if v is None]
-                say(f"navstack explore: nothing on {' and '.join(missing)} within "
-                    f"{args.ready_timeout:g} s (start the stack with --profile mapping)")
-                return 1
-            t0 = watch.clock
-            tried: list[tuple[float, float]] = []
-            outcome: dict[str, int] = {}
-            finished = False
-            stop_reason = ""
-            last_end = watch.map_stamp
-            while True:
-                if len(tried) >= args.max_goals:
-                    stop_reason = f"stopped after --max-goals {args.max_goals} goals"
-                    break
-                if time.monotonic() - started > args.timeout:
-                    stop_reason = f"stopped after --timeout {args.timeout:g} s"
-                    break
-                # decide on a map that includes what the robot saw up to the last goal's end
-                wait_until(lambda: watch.map_stamp >= last_end, FRESH_MAP_WAIT_S)
-                grid = watch.grid()
-                pose = watch.pose
-                assert grid is not None and pose is not None
-                try:
-                    explorer = Explorer(grid, planner_cfg, params)
-                except ValueError as exc:
-                    say(f"navstack explore: {exc}")
-                    return 2
-                if explorer.reachable(pose.x, pose.y) is None:
-                    # the robot stands in the inflated zone (or off the map) on this map: look
-                    # again on the next one rather than conclude anything
-                    say(f"[{watch.clock:7.1f}] the robot at ({pose.x:.2f}, {pose.y:.2f}) is not "
-                        "in free space on this map; waiting for the next map")
-                    stamp = watch.map_stamp
-                    if not wait_until(lambda: watch.map_stamp > stamp, FRESH_MAP_WAIT_S):
-                        stop_reason = "the robot stays outside the free space of the map"
-                        break
-                    continue
-                goal = explorer.next_goal(pose.x, pose.y, tried)
-                if goal is None:
-                    finished = True
-                    break
-                tried.append((goal.x, goal.y))
-                goal_id = f"explore-{len(tried)}"
-                say(f"[{watch.clock:7.1f}] goal {len(tried)}: ({goal.x:.2f}, {goal.y:.2f}), "
-                    f"{goal.distance_m:.1f} m away, frontier of {goal.cluster_cells} cells, "
-                    f"{explorer.clusters} frontier(s) in all")
-                session.put(keys.goal, m.encode(m.Goal(x=goal.x, y=goal.y, id=goal_id)))
-                state = _follow(session, keys, watch, goal_id, goal.x, goal.y, params,
-                                planner_cfg, args.goal_timeout)
-                outcome[state] = outcome.get(state, 0) + 1
-                end = watch.end_of(goal_id)
-                last_end = end.stamp if end is not None else watch.clock
-                reason = f" ({end.reason})" if end is not None and end.reason and \
-                    state != "succeeded" else ""
-                say(f"[{watch.clock:7.1f}] goal {len(tried)}: {state}{reason}")
+    with _client(args) as client:
+        watch = _Watch(client)
+        first = get_map(client, 2.0, out=sys.stderr)
+        if first is not None:
+            watch.offer_map(first)
+        if not wait_until(lambda: watch.pose is not None and watch.map is not None,
+                          args.ready_timeout):
+            missing = [k for k, v in ((keys.pose, watch.pose),
+                                      (keys.map, watch.map)) if v is None]
+            say(f"navstack explore: nothing on {' and '.join(missing)} within "
+                f"{args.ready_timeout:g} s (start the stack with --profile mapping)")
+            return 1
+        t0 = watch.clock
+        tried: list[tuple[float, float]] = []
+        outcome: dict[str, int] = {}
+        finished = False
+        stop_reason = ""
+        last_end = watch.map_stamp
+        while True:
+            if len(tried) >= args.max_goals:
+                stop_reason = f"stopped after --max-goals {args.max_goals} goals"
+                break
+            if time.monotonic() - started > args.timeout:
+                stop_reason = f"stopped after --timeout {args.timeout:g} s"
+                break
+            # decide on a map that includes what the robot saw up to the last goal's end
+            wait_until(lambda: watch.map_stamp >= last_end, FRESH_MAP_WAIT_S)
             grid = watch.grid()
-            assert grid is not None
-            area = known_free_area_m2(grid)
-            with watch.lock:
-                collisions = len(watch.collisions)
-            summary = ", ".join(f"{n} {s}" for s, n in sorted(outcome.items())) or "none"
-            say("")
-            say("navstack explore: " + ("no reachable frontier left" if finished
-                                        else stop_reason))
-            say(f"  explored area        {area:8.2f} m^2 known free")
-            say(f"  map                  {describe(grid)}")
-            say(f"  goals                {len(tried):8d} ({summary})")
-            say(f"  sim time             {watch.clock - t0:8.1f} s")
-            say(f"  wall time            {time.monotonic() - started:8.1f} s")
-            say(f"  collisions           {collisions:8d}")
-            if args.save:
-                saved = get_map(session, keys, 2.0, out=sys.stderr) or grid
-                try:
-                    image = write_map(saved, args.save)
-                except (OSError, ValueError) as exc:
-                    say(f"navstack explore: cannot save the map: {exc}")
-                    return 1
-                say(f"  saved                {args.save} (+ {image.name})")
-            return 0 if finished else 3
-        finally:
-            watch.close()
+            pose = watch.pose
+            assert grid is not None and pose is not None
+            try:
+                explorer = Explorer(grid, planner_cfg, params)
+            except ValueError as exc:
+                say(f"navstack explore: {exc}")
+                return 2
+            if explorer.reachable(pose.x, pose.y) is None:
+                # the robot stands in the inflated zone (or off the map) on this map: look
+                # again on the next one rather than conclude anything
+                say(f"[{watch.clock:7.1f}] the robot at ({pose.x:.2f}, {pose.y:.2f}) is not "
+                    "in free space on this map; waiting for the next map")
+                stamp = watch.map_stamp
+                if not wait_until(lambda: watch.map_stamp > stamp, FRESH_MAP_WAIT_S):
+                    stop_reason = "the robot stays outside the free space of the map"
+                    break
+                continue
+            goal = explorer.next_goal(pose.x, pose.y, tried)
+            if goal is None:
+                finished = True
+                break
+            tried.append((goal.x, goal.y))
+            goal_id = f"explore-{len(tried)}"
+            say(f"[{watch.clock:7.1f}] goal {len(tried)}: ({goal.x:.2f}, {goal.y:.2f}), "
+                f"{goal.distance_m:.1f} m away, frontier of {goal.cluster_cells} cells, "
+                f"{explorer.clusters} frontier(s) in all")
+            client.put(keys.goal, m.Goal(x=goal.x, y=goal.y, id=goal_id))
+            state = _follow(client, watch, goal_id, goal.x, goal.y, params, planner_cfg,
+                            args.goal_timeout)
+            outcome[state] = outcome.get(state, 0) + 1
+            end = watch.end_of(goal_id)
+            last_end = end.stamp if end is not None else watch.clock
+            reason = f" ({end.reason})" if end is not None and end.reason and \
+                state != "succeeded" else ""
+            say(f"[{watch.clock:7.1f}] goal {len(tried)}: {state}{reason}")
+        grid = watch.grid()
+        assert grid is not None
+        area = known_free_area_m2(grid)
+        with watch.lock:
+            collisions = len(watch.collisions)
+        summary = ", ".join(f"{n} {s}" for s, n in sorted(outcome.items())) or "none"
+        say("")
+        say("navstack explore: " + ("no reachable frontier left" if finished
+                                    else stop_reason))
+        say(f"  explored area        {area:8.2f} m^2 known free")
+        say(f"  map                  {describe(grid)}")
+        say(f"  goals                {len(tried):8d} ({summary})")
+        say(f"  sim time             {watch.clock - t0:8.1f} s")
+        say(f"  wall time            {time.monotonic() - started:8.1f} s")
+        say(f"  collisions           {collisions:8d}")
+        if args.save:
+            saved = get_map(client, 2.0, out=sys.stderr) or grid
+            try:
+                image = write_map(saved, args.save)
+            except (OSError, ValueError) as exc:
+                say(f"navstack explore: cannot save the map: {exc}")
+                return 1
+            say(f"  saved                {args.save} (+ {image.name})")
+        return 0 if finished else 3
 
 
-def _follow(session: zenoh.Session, keys: Keys, watch: _Watch, goal_id: str, gx: float,
-            gy: float, params: Any, planner_cfg: Any, timeout_s: float) -> str:
+def _follow(client: Client, watch: _Watch, goal_id: str, gx: float, gy: float, params: Any,
+            planner_cfg: Any, timeout_s: float) -> str:
     """Wait for the goal's end; cancel it once its frontier is gone. Returns the end state
     ("cleared" when canceled because the frontier was seen from afar, "timeout")."""
     from services.mapping.explore import Explorer
@@ -363,10 +306,10 @@ def _follow(session: zenoh.Session, keys: Keys, watch: _Watch, goal_id: str, gx:
                 except ValueError:
                     near = True
                 if not near:
-                    session.put(keys.goal_cancel, m.encode(m.Cancel(id=goal_id)))
+                    client.put(client.keys.goal_cancel, m.Cancel(id=goal_id))
                     wait_until(lambda: watch.end_of(goal_id) is not None, CANCEL_WAIT_S)
                     return "cleared"
         time.sleep(0.1)
-    session.put(keys.goal_cancel, m.encode(m.Cancel(id=goal_id)))
+    client.put(client.keys.goal_cancel, m.Cancel(id=goal_id))
     wait_until(lambda: watch.end_of(goal_id) is not None, CANCEL_WAIT_S)
     return "timeout"

@@ -22,7 +22,7 @@ from typing import Any
 import zenoh
 
 from common import messages as m
-from common.runtime import alive_services  # noqa: F401 - re-exported for the tests
+from common.client import Client, alive_services  # noqa: F401 - re-exported for the tests
 from common.session import open_router, open_session
 from common.waiting import wait_until  # noqa: F401 - re-exported for the tests
 
@@ -190,12 +190,8 @@ class Recorder:
 
 def wait_alive(session: zenoh.Session, ns: str, services: Sequence[str],
                timeout_s: float = 20.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if set(services) <= alive_services(session, ns, timeout_s=0.5):
-            return True
-        time.sleep(0.1)
-    return False
+    """Whether every one of `services` is alive within `timeout_s` (common/client.py)."""
+    return not Client(session, ns).wait_alive(services, timeout_s)
 
 
 class Stack:
@@ -214,14 +210,15 @@ class Stack:
             args += ["--world", world]
         self.launcher = ServiceProcess("launch", None, [*args, *extra])
         self.session: zenoh.Session | None = None
-        self.subs: list[Any] = []
+        self.client: Client | None = None
+        self.keys = Keys("tb3")
         try:
             if not self.launcher.wait_for_output("ready:", ready_timeout_s):
                 raise RuntimeError("the stack did not come up:\n" + self.launcher.text()[-4000:])
-            self.session = client(self.endpoint)
-            self.keys = Keys("tb3")
+            self.client = Client.open(self.keys.ns, "client", [self.endpoint])
+            self.session = self.client.session
             self.run = Run()
-            self.subs = self.run.subscribe(self.session, self.keys)
+            self.run.subscribe(self.client)
             wait_until(lambda: bool(self.run.poses) and self.run.clock > 0, 20)
         except BaseException:
             self.close()
@@ -229,9 +226,9 @@ class Stack:
 
     def put_goal(self, goal: m.Goal) -> float:
         """Put a goal (MessagePack); the sim time it was sent at."""
-        assert self.session is not None
+        assert self.client is not None
         start = self.run.clock
-        self.session.put(self.keys.goal, m.encode(goal))
+        self.client.put(self.keys.goal, goal)
         return start
 
     def wait_end(self, goal_id: str, timeout_s: float) -> m.NavStatus | None:
@@ -253,15 +250,9 @@ class Stack:
             return self.run.truth[-1] if self.run.truth else None
 
     def close(self) -> None:
-        for s in self.subs:
-            try:
-                s.undeclare()
-            except Exception:
-                pass
-        self.subs = []
-        if self.session is not None:
-            self.session.close()
-            self.session = None
+        if self.client is not None:
+            self.client.close()
+            self.client = self.session = None
         self.launcher.stop(grace_s=15)
 
 

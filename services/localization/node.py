@@ -14,7 +14,8 @@ from typing import Any
 import numpy as np
 
 from common import messages as m
-from common.runtime import Service, ServiceSpec, pose_triple
+from common.cli_args import pose_triple
+from common.runtime import DropLog, Service, ServiceSpec
 from services.localization.config import LocalizationConfig
 from services.localization.core import Localizer, Observation, ObservationReport, OdomOutcome
 
@@ -25,19 +26,6 @@ STATS_PERIOD_S = 10.0
 """Sim seconds between the one-line summaries of what the filter fused and rejected."""
 
 
-class _Throttle:
-    """Log the first occurrence of a problem, then every `every`-th, with the count."""
-
-    def __init__(self, every: int = 100) -> None:
-        self.every = every
-        self.counts: dict[str, int] = {}
-
-    def __call__(self, what: str) -> int | None:
-        n = self.counts.get(what, 0) + 1
-        self.counts[what] = n
-        return n if n == 1 or n % self.every == 0 else None
-
-
 class LocalizationNode:
     def __init__(self, svc: Service[LocalizationConfig]) -> None:
         self.svc = svc
@@ -45,7 +33,7 @@ class LocalizationNode:
         self.keys = keys = svc.keys
         self.log = svc.log
         self.loc = Localizer(cfg)
-        self._throttle = _Throttle()
+        self._drops = DropLog(svc.log, per_s=5)
         self._unknown_ids: set[int] = set()
         self._next_stats_s: float | None = None
         self._stats_base = ObservationReport()
@@ -99,9 +87,7 @@ class LocalizationNode:
     def _on_odom(self, msg: m.Odometry) -> None:
         key = self.keys.odom
         if abs(msg.v) > PLAUSIBLE_SPEED_MPS or abs(msg.w) > PLAUSIBLE_TURN_RADPS:
-            if (n := self._throttle("implausible")) is not None:
-                self.log.warning("%s: dropped message: implausible v=%.3g m/s, w=%.3g rad/s "
-                                 "(%d so far)", key, msg.v, msg.w, n)
+            self._drops.dropped(key, f"implausible v={msg.v:.3g} m/s, w={msg.w:.3g} rad/s")
             return
         before = self.loc.stamp
         before_obs = self._snapshot()
@@ -114,9 +100,8 @@ class LocalizationNode:
             self.log.warning("%s: stamp went back from %.3f to %.3f s: the sim restarted; "
                              "re-anchored time, keeping the estimate", key, before, msg.stamp)
         elif outcome in (OdomOutcome.DUPLICATE, OdomOutcome.OUT_OF_ORDER):
-            if (n := self._throttle(outcome.value)) is not None:
-                self.log.warning("%s: skipped %s stamp %.3f (filter at %.3f; %d so far)", key,
-                                 outcome.value.replace("_", "-"), msg.stamp, before, n)
+            self._drops.dropped(key, f"skipped {outcome.value.replace('_', '-')} stamp "
+                                     f"{msg.stamp:.3f} (filter at {before:.3f})")
         elif outcome is OdomOutcome.NON_FINITE:
             self.log.warning("%s: skipped v=%.3g, w=%.3g at %.3f: the step would not be finite",
                              key, msg.v, msg.w, msg.stamp)
@@ -170,8 +155,8 @@ class LocalizationNode:
                 self.log.warning("%s: no landmark map yet; observations not used", key)
             else:
                 self.log.warning("%s: landmark id(s) %s not in the landmark map; ignored", key, new)
-        if report.invalid and (n := self._throttle("invalid")) is not None:
-            self.log.warning("%s: dropped observation(s) with a range <= 0 (%d so far)", key, n)
+        if report.invalid:
+            self._drops.dropped(key, f"{report.invalid} observation(s) with a range <= 0")
 
     def _maybe_log_stats(self, stamp: float) -> None:
         if self._next_stats_s is None or stamp < self._next_stats_s - 2 * STATS_PERIOD_S:

@@ -20,7 +20,8 @@ import time
 from typing import Any
 
 from common import messages as m
-from common.runtime import Service, ServiceSpec, pose_triple
+from common.cli_args import pose_triple
+from common.runtime import Service, ServiceSpec
 from services.sim.config import SimConfig
 from services.sim.core import SimCore, SpawnBlocked
 from services.sim.worlds import WorldError, select_world

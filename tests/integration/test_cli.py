@@ -130,7 +130,7 @@ def test_a_client_command_without_a_router_says_so():
 
 
 def test_negative_triples_are_read_as_values_not_options():
-    from common.runtime import join_pose_values
+    from common.cli_args import join_pose_values
     from launch.cli import build_parser
 
     argv = join_pose_values(["up", "--spawn", "-2,-0.5,0", "--rtf", "2"])

@@ -12,6 +12,7 @@ import pytest
 import zenoh
 
 from common import messages as m
+from common.client import Client
 from common.keys import Keys
 from common.map_io import load_map_yaml
 from launch.profile import PROFILES_DIR
@@ -28,12 +29,7 @@ ACROSS = (3.5, 2.0)
 
 
 def map_replies(session: zenoh.Session, keys: Keys) -> list[m.OccupancyGrid]:
-    out = []
-    for reply in session.get(keys.map, timeout=3.0, target=zenoh.QueryTarget.ALL,
-                             consolidation=zenoh.ConsolidationMode.NONE):
-        if reply.ok is not None:
-            out.append(m.decode(m.OccupancyGrid, reply.ok.payload.to_bytes()))
-    return out
+    return Client(session, keys.ns).get_all(keys.map, m.OccupancyGrid, timeout_s=3.0)
 
 
 @pytest.mark.timeout(330)

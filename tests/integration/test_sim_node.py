@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from common import messages as m
+from common.client import Client
 from common.grid import make_grid
 from common.keys import Keys
 from common.map_io import save_map_yaml
@@ -35,10 +36,7 @@ def _start(start_service, zsession, *args: str):
 
 
 def _get(zsession, key: str, msg_type: type):
-    for reply in zsession.get(key, timeout=5.0):
-        if reply.ok is not None:
-            return m.decode(msg_type, reply.ok.payload.to_bytes())
-    return None
+    return Client(zsession, "tb3").get(key, msg_type, timeout_s=5.0)
 
 
 def test_every_key_at_its_rate_in_sim_time_and_rtf_4(zsession, start_service) -> None:
