@@ -16,9 +16,9 @@ dtheta applied to each scan, stamped with the scan; a navstack extension, docs/m
   skipped ones are counted in the report.
 * **Report.** Every ``report_period_s`` of sim time, one log line: scans inserted and matched,
   mean and max correction, timings, map size, known area.
-* **Bad input.** Undecodable messages are dropped by the runtime; a scan whose ranges and
-  angle fields do not make a scan (no beams, zero or non-finite increment, range_max not above
-  range_min) is dropped with one log line naming the key.
+* **Bad input.** Undecodable messages are dropped by the runtime, and so is a scan whose ranges
+  and angle fields do not make a scan (LaserScan's own validation: no beams, a bad increment,
+  range limits not 0 < range_min < range_max), with one log line naming the key.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ import numpy as np
 
 from common import messages as m
 from common.geometry import wrap_angle
-from common.runtime import Service, ServiceSpec
+from common.runtime import DropLog, Service, ServiceSpec
 from services.mapping.config import MappingConfig
 from services.mapping.core import Mapper, MatchResult, ScanError
 from services.planner.search import distance_transform
@@ -105,7 +105,7 @@ class MappingNode:
         self._last_report: float | None = None
         self._published_first = False
         self._last_scan_stamp: float | None = None
-        self._drop_log: dict[str, tuple[float, int]] = {}
+        self._drops = DropLog(svc.log, per_s=1)
 
         svc.subscribe(keys.scan, m.LaserScan, self._on_scan)
         svc.subscribe(keys.pose, m.PoseWithCovariance, self._on_pose)
@@ -113,34 +113,11 @@ class MappingNode:
         svc.every(1.0 / cfg.publish_rate_hz, self._on_publish_tick)
         svc.spawn(self._worker, name="mapping-worker")
 
-    def _drop(self, key: str, problem: str) -> None:
-        """One log line naming the key, at most one a second per key (wall time: logging)."""
-        now = time.monotonic()
-        last, quiet = self._drop_log.get(key, (-1e9, 0))
-        if now - last >= 1.0:
-            more = f" ({quiet} more since the last line)" if quiet else ""
-            self.svc.log.warning("%s: dropped: %s%s", key, problem, more)
-            self._drop_log[key] = (now, 0)
-        else:
-            self._drop_log[key] = (last, quiet + 1)
-
     # -- callbacks (under svc.lock) ------------------------------------------------------------
 
     def _on_scan(self, scan: m.LaserScan) -> None:
-        problem = None
-        n = len(scan.ranges)
-        if n == 0:
-            problem = "no beams"
-        elif not (scan.angle_increment != 0.0 and abs(scan.angle_increment) * n <= 2 * math.pi
-                  + 1e-6):
-            problem = (f"angle_increment {scan.angle_increment} does not make a scan of "
-                       f"{n} beams")
-        elif not 0.0 <= scan.range_min < scan.range_max:
-            problem = (f"range limits [{scan.range_min}, {scan.range_max}] are not usable "
-                       "(need 0 <= range_min < range_max)")
-        if problem is not None:
-            self._drop(self.svc.keys.scan, problem)
-            return
+        # An unusable scan (no beams, bad angles or range limits) never gets here: LaserScan's
+        # own validation makes it a MessageError that the runtime drops and logs.
         if self.pending is not None:
             self.stats.skipped_busy += 1
         self.pending = scan
@@ -182,9 +159,9 @@ class MappingNode:
         if stamps and scan.stamp < stamps[0] - self.cfg.max_pose_gap_s:
             self.pending = None
             self.stats.skipped_no_pose += 1
-            self._drop(self.svc.keys.scan,
-                                    f"scan at {scan.stamp:.2f} s is older than every pose "
-                                    f"buffered ({stamps[0]:.2f}..{stamps[-1]:.2f} s): skipped")
+            self._drops.dropped(self.svc.keys.scan,
+                                f"scan at {scan.stamp:.2f} s is older than every pose "
+                                f"buffered ({stamps[0]:.2f}..{stamps[-1]:.2f} s): skipped")
         return None  # waits for a pose at or after its stamp
 
     def _worker(self) -> None:
@@ -211,7 +188,7 @@ class MappingNode:
             result = self.mapper.add_scan(scan.ranges, angles, pose, scan.range_min,
                                           scan.range_max)
         except ScanError as exc:
-            self._drop(self.svc.keys.scan, str(exc))
+            self._drops.dropped(self.svc.keys.scan, str(exc))
             return
         elapsed_ms = (time.perf_counter() - started) * 1e3
         self._last_scan_stamp = scan.stamp

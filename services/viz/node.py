@@ -203,11 +203,8 @@ class VizNode:
 
 def _check(suffix: str, msg: Any) -> None:
     """Semantic checks the codec cannot make; a failure is a MessageError like a bad payload."""
-    if suffix == "scan":
-        if not msg.range_min <= msg.range_max:
-            raise m.MessageError(f"LaserScan: range_min {msg.range_min} > range_max "
-                                 f"{msg.range_max}")
-    elif suffix == "pose":
+    # (a LaserScan checks its own angles and range limits when it is decoded)
+    if suffix == "pose":
         cov = msg.cov
         if not (cov[0, 0] >= 0.0 and cov[1, 1] >= 0.0 and cov[2, 2] >= 0.0):
             raise m.MessageError("PoseWithCovariance.cov: negative variance on the diagonal")

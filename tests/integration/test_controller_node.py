@@ -12,6 +12,7 @@ import threading
 import time
 from pathlib import Path
 
+import msgpack
 import numpy as np
 import pytest
 import zenoh
@@ -334,9 +335,10 @@ def test_garbage_on_every_input_leaves_it_running(controller, robot_factory, zse
     put(zsession, KEYS.path, m.Path(stamp=0.0, goal_id="empty", poses=np.zeros((0, 2)),
                                     planner="astar", heuristic="euclidean", expanded=0,
                                     plan_ms=0.0, length=0.0, cost=0.0))
-    put(zsession, KEYS.scan, m.LaserScan(stamp=0.0, angle_min=0.0, angle_increment=0.0,
-                                         range_min=0.12, range_max=3.5,
-                                         ranges=np.ones(4, dtype="<f4")))
+    zsession.put(KEYS.scan, msgpack.packb({  # LaserScan refuses to be built this way
+        "stamp": 0.0, "angle_min": 0.0, "angle_increment": 0.0, "range_min": 0.12,
+        "range_max": 3.5, "ranges": {"dtype": "<f4", "shape": [4],
+                                     "data": np.ones(4, dtype="<f4").tobytes()}}))
     garbage = [b"\xc1", b"not msgpack at all", m.encode(m.Clock(stamp=1.0)), b"{\"x\": 1}",
                m.encode(m.Twist(stamp=0.0, v=math.nan, w=0.0))]
     for key in (KEYS.path, KEYS.pose, KEYS.scan, KEYS.goal, KEYS.goal_cancel, KEYS.clock):

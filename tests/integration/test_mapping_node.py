@@ -9,11 +9,13 @@ import math
 import time
 from pathlib import Path
 
+import msgpack
 import numpy as np
 import pytest
 import zenoh
 
 from common import messages as m
+from common.client import Client
 from common.keys import Keys
 from common.map_io import load_map_yaml
 from launch.mapping_cli import get_map
@@ -63,7 +65,7 @@ def test_mapping_node_builds_serves_and_grows_the_map(zsession: zenoh.Session, r
         assert (grid.data == -1).any() and set(np.unique(grid.data)) <= {-1, 0, 100}
 
         # the queryable answers with the mapping service's map (the newest reply)
-        served = get_map(zsession, keys, 3.0)
+        served = get_map(Client(zsession, keys.ns), 3.0)
         assert served is not None and served.stamp > 0
 
         # `navstack map save` writes what the queryable serves, in map_server format
@@ -86,9 +88,10 @@ def test_mapping_node_builds_serves_and_grows_the_map(zsession: zenoh.Session, r
 
         # bad input: garbage, a scan with unusable range limits; the node must carry on
         zsession.put(keys.scan, b"\x00garbage")
-        zsession.put(keys.scan, m.encode(m.LaserScan(
-            stamp=1.0, angle_min=0.0, angle_increment=0.1, range_min=2.0, range_max=1.0,
-            ranges=np.ones(10, np.float32))))
+        zsession.put(keys.scan, msgpack.packb({
+            "stamp": 1.0, "angle_min": 0.0, "angle_increment": 0.1, "range_min": 2.0,
+            "range_max": 1.0, "ranges": {"dtype": "<f4", "shape": [10],
+                                         "data": np.ones(10, np.float32).tobytes()}}))
         assert mapping.wait_for_output(f"{keys.scan}: dropped", 10), mapping.text()[-2000:]
 
         # drive forward: the map grows and its known area increases

@@ -11,6 +11,7 @@ import msgpack
 import numpy as np
 import pytest
 
+from common import codec
 from common import messages as m
 from common.keys import Keys
 
@@ -200,6 +201,17 @@ BAD = [
      msgpack.packb({"stamp": 0.0, "resolution": 0.05, "origin_x": 0.0, "origin_y": 0.0,
                     "width": 3, "height": 3, "data": arr("|i1", [2, 2], [[0, 0], [0, 0]])}),
      "OccupancyGrid.data: shape [2, 2] does not match height x width 3 x 3"),
+    ("scan without beams", m.LaserScan, msgpack.packb(scan_dict(ranges=arr("<f4", [0], []))),
+     "LaserScan.ranges: no beams"),
+    ("scan with zero increment", m.LaserScan, msgpack.packb(scan_dict(angle_increment=0.0)),
+     "LaserScan.angle_increment: 0.0 rad does not make a scan of 3 beams"),
+    ("scan over more than a turn", m.LaserScan, msgpack.packb(scan_dict(angle_increment=3.0)),
+     "LaserScan.angle_increment: 3.0 rad does not make a scan of 3 beams"),
+    ("scan range limits reversed", m.LaserScan,
+     msgpack.packb(scan_dict(range_min=2.0, range_max=1.0)),
+     "LaserScan.range_min: range limits [2.0, 1.0] are not usable"),
+    ("scan range_min zero", m.LaserScan, msgpack.packb(scan_dict(range_min=0.0)),
+     "LaserScan.range_min: range limits [0.0, 3.5] are not usable"),
     ("nested item wrong", m.LandmarkObservations,
      msgpack.packb({"stamp": 1.0, "observations": [{"id": 1, "range": 1.0, "bearing": 0.0},
                                                    {"id": "two", "range": 1.0, "bearing": 0.0}]}),
@@ -264,8 +276,8 @@ def test_fast_and_generic_decoders_agree_on_valid_messages():
     # The generated fast path declines anything unusual (ints for floats here) and the generic
     # path decides; both must give the same message.
     for msg in sample_messages():
-        plain = m._to_plain(msg)
-        slow = m._from_plain(type(msg), plain, type(msg).__name__)
+        plain = codec._to_plain(msg)
+        slow = codec._from_plain(type(msg), plain, type(msg).__name__)
         assert_same(slow, m.decode(type(msg), m.encode(msg)))
     twist = msgpack.packb({"stamp": 1, "v": 0, "w": 2})
     assert m.decode(m.Twist, twist) == m.Twist(stamp=1.0, v=0.0, w=2.0)
