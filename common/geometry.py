@@ -6,6 +6,9 @@ import math
 
 import numpy as np
 
+Pose = tuple[float, float, float]
+"""A planar pose (x m, y m, theta rad) as a plain tuple, for cores that need no message."""
+
 
 def wrap_angle(angle: float) -> float:
     """Normalise an angle in radians to (-pi, pi]."""

@@ -214,16 +214,16 @@ def cmd_demo(args: argparse.Namespace) -> int:
         while time.monotonic() < deadline and run.final_state(goal_id) is None:
             sts = run.status_of(goal_id)
             for st in sts[seen:]:
-                if st.state != "following" or int(st.stamp * 2) % 4 == 0:
+                if st.state != m.NavState.FOLLOWING or int(st.stamp * 2) % 4 == 0:
                     print(f"demo: [{st.stamp:7.2f}] {st.state}"
-                          + (f" {st.distance_remaining:.2f} m to go" if st.state == "following"
+                          + (f" {st.distance_remaining:.2f} m to go" if st.state == m.NavState.FOLLOWING
                              else "") + (f": {st.reason}" if st.reason else ""), flush=True)
             seen = len(sts)
             time.sleep(0.1)
         time.sleep(0.5)
         summary = summarise(run, goal, start)
         print("\n".join(["", "navstack demo summary"] + summary.lines()), flush=True)
-        ok = summary.state == "succeeded" and summary.collisions == 0
+        ok = summary.state == m.NavState.SUCCEEDED and summary.collisions == 0
     finally:
         if client is not None:
             client.close()

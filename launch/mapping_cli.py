@@ -256,7 +256,7 @@ def cmd_explore(args: argparse.Namespace) -> int:
             end = watch.end_of(goal_id)
             last_end = end.stamp if end is not None else watch.clock
             reason = f" ({end.reason})" if end is not None and end.reason and \
-                state != "succeeded" else ""
+                state != m.NavState.SUCCEEDED else ""
             say(f"[{watch.clock:7.1f}] goal {len(tried)}: {state}{reason}")
         grid = watch.grid()
         assert grid is not None

@@ -54,13 +54,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from common.geometry import wrap_angle, wrap_angles
+from common.geometry import Pose, wrap_angle, wrap_angles
 from common.grid import FREE, OCCUPIED, UNKNOWN, make_grid
 from common.messages import OccupancyGrid
 from services.mapping.config import MappingConfig
 from services.planner.search import distance_transform
-
-Pose = tuple[float, float, float]
 
 
 class ScanError(ValueError):

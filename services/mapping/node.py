@@ -33,17 +33,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from common import messages as m
-from common.geometry import wrap_angle
+from common.geometry import Pose, wrap_angle
 from common.runtime import DropLog, Service, ServiceSpec
 from services.mapping.config import MappingConfig
 from services.mapping.core import Mapper, MatchResult, ScanError
 from services.planner.search import distance_transform
 
-PoseTuple = tuple[float, float, float]
-
-
-def interpolate_pose(stamps: list[float], poses: list[PoseTuple], stamp: float,
-                     max_gap_s: float) -> PoseTuple | None:
+def interpolate_pose(stamps: list[float], poses: list[Pose], stamp: float,
+                     max_gap_s: float) -> Pose | None:
     """The pose at `stamp` from time-sorted samples: linear between the two around it (angle
     along the short way), else the nearest within `max_gap_s`, else None."""
     if not stamps:
@@ -96,7 +93,7 @@ class MappingNode:
         self.correction_pub = svc.publisher(svc.keys.mapping_correction)
         # shared with the worker, under svc.lock
         self.stamps: deque[float] = deque()
-        self.poses: deque[PoseTuple] = deque()
+        self.poses: deque[Pose] = deque()
         self.pending: m.LaserScan | None = None
         self.publish_due: float | None = None
         self.latest_grid: m.OccupancyGrid | None = None
@@ -146,7 +143,7 @@ class MappingNode:
 
     # -- the worker ----------------------------------------------------------------------------
 
-    def _take(self) -> tuple[m.LaserScan, PoseTuple] | None:
+    def _take(self) -> tuple[m.LaserScan, Pose] | None:
         """The pending scan and its pose, when both are there (under svc.lock)."""
         scan = self.pending
         if scan is None:
@@ -180,7 +177,7 @@ class MappingNode:
             if due is not None and self.mapper.map.scans > 0:
                 self._publish()
 
-    def _insert(self, scan: m.LaserScan, pose: PoseTuple) -> None:
+    def _insert(self, scan: m.LaserScan, pose: Pose) -> None:
         n = len(scan.ranges)
         angles = scan.angle_min + scan.angle_increment * np.arange(n)
         started = time.perf_counter()

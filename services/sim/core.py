@@ -23,13 +23,13 @@ from dataclasses import dataclass
 import numpy as np
 import pymunk
 
-from common.geometry import wrap_angle
+from common.geometry import Pose, wrap_angle
 from common.messages import OccupancyGrid
 from services.sim.config import SimConfig
 from services.sim.drive import DiffDrive, EncoderOdometry
 from services.sim.sensors import (CAT_OBSTACLE, CAT_ROBOT, Caster, Lidar, LandmarkSensor,
                                   NumpyCaster, PymunkCaster)
-from services.sim.worlds import Pose, World
+from services.sim.worlds import World
 
 COLLISION_SLOP_M = 0.0005
 OVERLAP_CORRECTION_PER_STEP = 0.5

@@ -41,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from common.geometry import Pose
 from common.grid import OCCUPIED_THRESHOLD, cell_center
 from common.map_io import MapFormatError, load_map_yaml
 from common.messages import OccupancyGrid
@@ -54,8 +55,6 @@ GRID_MARGIN_M = 0.5
 SPAWN_CLEARANCE_M = 0.3
 LANDMARK_SPACING_M = 2.0
 LANDMARK_CLEARANCE_M = 0.25
-
-Pose = tuple[float, float, float]
 
 
 class WorldError(ValueError):

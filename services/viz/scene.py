@@ -445,7 +445,8 @@ class Scene:
         key = (st.goal_id, st.state, st.reason)
         if key != self._last_status:  # 2 Hz repeats while active would drown the log
             self._last_status = key
-            level = "ERROR" if st.state in ("rejected", "no_path", "failed") else "INFO"
+            level = "ERROR" if st.state in (m.NavState.REJECTED, m.NavState.NO_PATH,
+                                            m.NavState.FAILED) else "INFO"
             reason = f": {st.reason}" if st.reason else ""
             self.rec.log("log/nav", rr.TextLog(f"{st.goal_id} {st.state}{reason}", level=level))
 

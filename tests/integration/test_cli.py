@@ -74,26 +74,28 @@ class FakeNavigator:
         for i, state in enumerate(self.states):
             self.session.put("tb3/nav/status", m.encode(m.NavStatus(
                 stamp=float(i), goal_id=goal.id, state=state,
-                reason="blocked by an obstacle" if state == "failed" else "",
+                reason="blocked by an obstacle" if state == m.NavState.FAILED else "",
                 distance_remaining=1.0)))
 
 
 @pytest.mark.timeout(60)
 def test_goal_wait_exits_0_on_succeeded(router, zsession):
-    nav = FakeNavigator(zsession, ["accepted", "planned", "following", "succeeded"])
+    nav = FakeNavigator(zsession, [m.NavState.ACCEPTED, m.NavState.PLANNED,
+                                   m.NavState.FOLLOWING, m.NavState.SUCCEEDED])
     r = navstack(router.endpoint, "goal", "1.5", "-0.5", "--theta", "0.25", "--wait",
                  "--timeout", "20")
     assert r.returncode == 0, r.stdout + r.stderr
     assert len(nav.goals) == 1
     g = nav.goals[0]
     assert (g.x, g.y, g.theta) == (1.5, -0.5, 0.25) and g.id.startswith("cli-")
-    for state in ("accepted", "planned", "following", "succeeded"):
+    for state in (m.NavState.ACCEPTED, m.NavState.PLANNED, m.NavState.FOLLOWING,
+                  m.NavState.SUCCEEDED):
         assert state in r.stdout
 
 
 @pytest.mark.timeout(60)
 def test_goal_wait_exits_non_zero_on_failure_and_on_timeout(router, zsession):
-    FakeNavigator(zsession, ["accepted", "failed"])
+    FakeNavigator(zsession, [m.NavState.ACCEPTED, m.NavState.FAILED])
     r = navstack(router.endpoint, "goal", "1", "0", "--wait", "--timeout", "20")
     assert r.returncode == 1 and "failed: blocked by an obstacle" in r.stdout
 

@@ -80,7 +80,7 @@ def test_explore_the_house_save_the_map_and_navigate_on_it(tmp_path: Path) -> No
         started = time.monotonic()
         summary = stack.goal(*ACROSS, timeout_s=150)
         print("\n".join(summary.lines()), f"(wall {time.monotonic() - started:.1f} s)")
-        assert summary.state == "succeeded", summary
+        assert summary.state == m.NavState.SUCCEEDED, summary
         assert summary.collisions == 0
         assert summary.position_error_m < 0.3
         assert summary.driven_length_m > math.hypot(ACROSS[0] - SPAWN[0], ACROSS[1] - SPAWN[1])

@@ -74,7 +74,7 @@ def test_a_sequence_of_goals_succeeds_without_collision(world):
             s = stack.goal(x, y, theta, goal_id=f"{world}-{i}", timeout_s=150)
             where = f"{world} goal {i} ({x}, {y}): " + "; ".join(s.lines())
             print(where)
-            assert s.state == "succeeded", where + "\n" + stack.launcher.text()[-3000:]
+            assert s.state == m.NavState.SUCCEEDED, where + "\n" + stack.launcher.text()[-3000:]
             assert s.position_error_m <= 0.10, where
             if theta is not None:
                 assert s.heading_error_rad is not None and s.heading_error_rad <= 0.15, where
@@ -108,7 +108,7 @@ def test_a_json_goal_from_a_plain_zenoh_session_succeeds(tb3):
         end = tb3.wait_end("json-1", 120)
     finally:
         plain.close()
-    assert end is not None and end.state == "succeeded", end
+    assert end is not None and end.state == m.NavState.SUCCEEDED, end
     truth = tb3.truth()
     assert math.hypot(truth.x + 1.6, truth.y - 0.55) <= 0.10
     assert tb3.run.clock > start
@@ -131,7 +131,7 @@ def test_an_unreachable_goal_gives_no_path_quickly_and_the_robot_stays(tb3):
     tb3.put_goal(goal)
     end = tb3.wait_end(goal.id, 10)
     elapsed = time.monotonic() - t0
-    assert end is not None and end.state == "no_path", end
+    assert end is not None and end.state == m.NavState.NO_PATH, end
     assert elapsed < 1.0, f"no_path after {elapsed:.2f} s"
     assert end.reason
     assert _still(tb3, 1.0) < 0.01
@@ -142,7 +142,7 @@ def test_a_goal_inside_a_pillar_is_rejected_with_its_reason(tb3):
     goal = m.Goal(x=0.0, y=1.1, id="pillar-1")
     tb3.put_goal(goal)
     end = tb3.wait_end(goal.id, 10)
-    assert end is not None and end.state == "rejected", end
+    assert end is not None and end.state == m.NavState.REJECTED, end
     assert "obstacle" in end.reason, end.reason
     assert _still(tb3, 1.0) < 0.01
 
@@ -157,7 +157,7 @@ def test_cancel_mid_way_stops_the_robot_within_half_a_second(tb3):
     cancel_stamp = tb3.run.clock
     tb3.session.put(tb3.keys.goal_cancel, m.encode(m.Cancel()))
     end = tb3.wait_end(goal.id, 10)
-    assert end is not None and end.state == "canceled", end
+    assert end is not None and end.state == m.NavState.CANCELED, end
     wait_until(lambda: tb3.run.clock > cancel_stamp + 1.0, 20)
     assert speed_after(tb3, cancel_stamp + 0.5) < 0.01
 
@@ -176,8 +176,8 @@ def test_killing_localization_mid_goal_stops_the_robot_and_the_goal_ends_cleanly
     assert speed_after(tb3, kill_stamp + 0.5) < 0.01
     # The launcher restarts it from the last pose; the goal then ends, succeeded or failed.
     end = tb3.wait_end(goal.id, 150)
-    assert end is not None and end.state in ("succeeded", "failed"), end
-    if end.state == "failed":
+    assert end is not None and end.state in (m.NavState.SUCCEEDED, m.NavState.FAILED), end
+    if end.state == m.NavState.FAILED:
         assert end.reason
     assert len(tb3.run.collisions) == collisions_before
     assert "localization exited with code -9; restarting" in tb3.launcher.text()

@@ -128,7 +128,7 @@ def play_run(stack: Stack, t0: float, duration_s: float, rtf: float, goal_id: st
             sent["scan_stamps"].append(t)
         if i % 50 == 0:  # 2 Hz
             remaining = math.hypot(goal_xy[0] - x, goal_xy[1] - y)
-            state = "accepted" if i == 0 else "following"
+            state = m.NavState.ACCEPTED if i == 0 else m.NavState.FOLLOWING
             stack.send(k.nav_status, m.NavStatus(stamp=t, goal_id=goal_id, state=state,
                                                  distance_remaining=remaining))
         if i == 10:
@@ -147,7 +147,7 @@ def play_run(stack: Stack, t0: float, duration_s: float, rtf: float, goal_id: st
         if lag > 0:
             time.sleep(lag)
     stack.send(k.nav_status, m.NavStatus(stamp=t0 + duration_s, goal_id=goal_id,
-                                         state="succeeded"))
+                                         state=m.NavState.SUCCEEDED))
     return sent
 
 

@@ -127,9 +127,10 @@ def test_status_log_keeps_changes_only_and_goal_uses_the_given_time(tmp_path):
     sc = make_scene(tmp_path)
     sc.on_goal(m.Goal(x=1.0, y=2.0, id="g7"), 3.4)
     for i in range(5):
-        sc.on_nav_status(m.NavStatus(stamp=3.5 + i * 0.5, goal_id="g7", state="following",
+        sc.on_nav_status(m.NavStatus(stamp=3.5 + i * 0.5, goal_id="g7", state=m.NavState.FOLLOWING,
                                      distance_remaining=2.0 - i * 0.1), 0.0)
-    sc.on_nav_status(m.NavStatus(stamp=6.0, goal_id="g7", state="failed", reason="stuck"), 0.0)
+    sc.on_nav_status(m.NavStatus(stamp=6.0, goal_id="g7",
+                                 state=m.NavState.FAILED, reason="stuck"), 0.0)
     ent = close(sc)
     texts = [t for _, row in timed(ent["/log/nav"], "TextLog:text") for t in row]
     assert texts == ["goal g7 at (1.00, 2.00), any heading", "g7 following", "g7 failed: stuck"]
