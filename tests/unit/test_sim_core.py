@@ -21,7 +21,7 @@ from services.sim.worlds import World, parse_world
 HALF_M = 2.0  # the test room spans [-2, 2] x [-2, 2] at the walls' centre lines
 WALL_M = 0.1
 INNER_M = HALF_M - WALL_M / 2  # the walls' inner faces
-RADIUS_M = 0.105
+RADIUS_M = RobotModel().footprint_radius_m
 TOLERANCE_M = 0.005
 
 
