@@ -345,7 +345,7 @@ def test_garbage_on_every_input_leaves_it_running(controller, robot_factory, zse
         for payload in garbage:
             zsession.put(key, payload)
     assert proc.wait_for_output("no poses", 5)
-    assert proc.wait_for_output("do not describe a scan", 5)
+    assert proc.wait_for_output("LaserScan.angle_increment: 0.0 rad does not make a scan", 5)
     assert proc.wait_for_output("not MessagePack", 5)
     assert proc.alive()
     robot = robot_factory()
