@@ -140,13 +140,12 @@ class _Watch:
         self.lock = threading.Lock()
         self.map: m.OccupancyGrid | None = None
         self.map_stamp = -1.0
-        self.pose: m.PoseWithCovariance | None = None
+        self._pose = client.latest(client.keys.pose, m.PoseWithCovariance)
         self.clock = 0.0
         self.statuses: dict[str, list[m.NavStatus]] = {}
         self.collisions: list[m.Collision] = []
         keys = client.keys
         client.subscribe(keys.map, m.OccupancyGrid, self.offer_map)
-        client.subscribe(keys.pose, m.PoseWithCovariance, self._on_pose)
         client.subscribe(keys.nav_status, m.NavStatus, self._on_status)
         client.collect(keys.collision, m.Collision, self.collisions, self.lock)
         client.subscribe(keys.clock, m.Clock, self._on_clock)
@@ -156,9 +155,9 @@ class _Watch:
             if grid.stamp >= self.map_stamp:
                 self.map, self.map_stamp = grid, grid.stamp
 
-    def _on_pose(self, pose: m.PoseWithCovariance) -> None:
-        with self.lock:
-            self.pose = pose
+    @property
+    def pose(self) -> m.PoseWithCovariance | None:
+        return self._pose.get()
 
     def _on_status(self, st: m.NavStatus) -> None:
         with self.lock:

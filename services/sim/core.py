@@ -3,7 +3,8 @@ its sensors. No middleware, no threads, no clock: `SimCore.step()` advances sim 
 physics step (1 / physics_rate_hz) and the caller decides when to call it.
 
 Physics. Obstacles are static pymunk shapes (convex polygons, circles); the robot is a dynamic
-circle (radius 0.105 m, mass 1 kg, moment of a uniform disc). Before each step the base
+circle (the robot model's footprint radius, [robot] footprint_radius_m, 0.105 m by default;
+mass [sim.body] mass_kg, 1 kg; moment of a uniform disc). Before each step the base
 controller's twist (v, w) is written into the body as its velocity, ``(v cos theta,
 v sin theta)`` and angular velocity ``w``: the wheels drive the robot. The contact solver then
 removes any velocity into an obstacle, so the robot stops at (or slides along) a wall and never
