@@ -269,6 +269,22 @@ class Service(Generic[C]):
         self._declared.append(self.session.declare_subscriber(key, on_sample))
         self.listens.append(key)
 
+    def subscribe_attached(self, key: str,
+                           callback: Callable[[str, bytes, bytes | None], None]) -> None:
+        """Call ``callback(key, payload, attachment)`` for every sample on `key` (foreign
+        layouts such as ROS 2's, whose metadata travels in the attachment). The callback runs
+        on the executor; a `MessageError` it raises is the usual one 'dropped' line per key."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            if sample.kind != zenoh.SampleKind.PUT or self.stopping.is_set():
+                return
+            k, payload = str(sample.key_expr), sample.payload.to_bytes()
+            att = sample.attachment.to_bytes() if sample.attachment is not None else None
+            self._enqueue(k, lambda: callback(k, payload, att))
+
+        self._declared.append(self.session.declare_subscriber(key, on_sample))
+        self.listens.append(key)
+
     def get(self, key: str, msg_type: type, timeout_s: float = 2.0) -> Any | None:
         """One `get` on `key` (a latched queryable); the first valid reply, or None."""
         try:
