@@ -1,7 +1,7 @@
 # navstack on Docker Compose: the official Zenoh router plus one container per process of the
 # default stack profile (launch/profiles/default.toml), all built from the one Dockerfile.
 #
-#   docker compose up --build                      # router, sim, localization, planner, controller, viz
+#   docker compose up --build                      # router, sim, localization, planner, controller, viz, ros2
 #   docker compose run --rm cli navstack goal 1.5 -0.5  # a goal (status, echo KEY, cancel too)
 #   rerun recordings/navstack.rrd                  # open what viz recorded
 #
@@ -58,6 +58,13 @@ services:
     volumes: ["./recordings:/data"]
     command: ["python", "-m", "services.viz", "--connect", "tcp/router:7447", "--ns", "tb3",
               "--config", "/app/launch/profiles/default.toml", "--save", "navstack.rrd"]
+
+  ros2:
+    <<: *navstack
+    # The ROS 2 view: ROS 2 tools with RMW_IMPLEMENTATION=rmw_zenoh_cpp connecting to this
+    # router (port 7447 on the host) see /scan, /map, /tf, ... (docs/ros2.md).
+    command: ["python", "-m", "services.ros2", "--connect", "tcp/router:7447", "--ns", "tb3",
+              "--config", "/app/launch/profiles/default.toml"]
 
   cli:
     # `docker compose run --rm cli navstack goal 1.5 -0.5`: the navstack command, pointed at

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 import uuid
@@ -70,14 +71,23 @@ def cmd_up(args: argparse.Namespace) -> int:
     initial_pose = args.spawn
     if initial_pose is None:
         initial_pose = _spawn_of(profile, args)
+    ros2_args: list[str] = []
+    if args.record_mcap:
+        if profile.service("ros2") is None or args.no_ros2:
+            print(f"navstack up: --record-mcap needs the ros2 service, which profile "
+                  f"{args.profile!r} does not run", file=sys.stderr)
+            return 2
+        ros2_args = ["--record-mcap", os.path.abspath(args.record_mcap)]
     endpoint = args.listen if not args.no_router else (args.connect or [DEFAULT_ENDPOINT])[0]
     opts = LaunchOptions(endpoint=endpoint, start_router=not args.no_router,
                          zenoh_config=args.zenoh_config, ns=args.ns_override,
                          service_args={"sim": sim_args,
-                                       "viz": ["--save", args.record] if args.record else []},
+                                       "viz": ["--save", args.record] if args.record else [],
+                                       "ros2": ros2_args},
                          initial_pose=initial_pose,
                          ready_timeout_s=args.ready_timeout, max_restarts=args.max_restarts,
-                         log_level=args.log_level, only=args.only)
+                         log_level=args.log_level, only=args.only,
+                         skip=("ros2",) if args.no_ros2 else ())
     return Launcher(profile, opts).run()
 
 
@@ -260,6 +270,11 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--seed", type=int, help="sim noise seed")
     up.add_argument("--record", metavar="FILE.rrd",
                     help="have the viz service save its rerun recording to FILE.rrd")
+    up.add_argument("--record-mcap", metavar="FILE.mcap",
+                    help="have the ros2 service record the ROS 2 view to a rosbag2-compatible "
+                         "MCAP file (ros2 bag play, Foxglove)")
+    up.add_argument("--no-ros2", action="store_true",
+                    help="do not start the ros2 service (the ROS 2 view) of the profile")
     up.add_argument("--only", nargs="+", metavar="SERVICE", help="start only these services")
     up.add_argument("--ready-timeout", type=float, default=20.0,
                     help="seconds to wait for every service to come up (default: %(default)s)")

@@ -77,6 +77,7 @@ class LaunchOptions:
     max_restarts: int = 5
     log_level: str = "info"
     only: Sequence[str] | None = None
+    skip: Sequence[str] = ()
 
 
 class Launcher:
@@ -88,7 +89,8 @@ class Launcher:
         self.keys = Keys(opts.ns or profile.ns)
         self.out = out
         self._out_lock = threading.Lock()
-        entries = [e for e in profile.services if not opts.only or e.name in opts.only]
+        entries = [e for e in profile.services
+                   if (not opts.only or e.name in opts.only) and e.name not in opts.skip]
         self.children = [Child(e) for e in entries]
         self.width = max([len(c.entry.name) for c in self.children] + [6])
         self.stopping = threading.Event()
