@@ -12,8 +12,8 @@ from services.ros2 import convert as c
 from services.ros2 import layout as L
 from services.ros2 import topics as T
 
-# Published by rmw_zenoh's users (its README's chatter example; ros2/rmw_zenoh issues, the
-# robotis and zenoh-pico ROS 2 examples): the Jazzy hashes of two common types.
+# The Jazzy hashes of two common types as they appear in published rmw_zenoh keys (the
+# /chatter and /cmd_vel examples of rmw_zenoh users' code and docs).
 KNOWN_HASHES = {
     "std_msgs/msg/String":
         "RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18",
@@ -86,7 +86,8 @@ def test_attachment_is_zenoh_ext_serialization_of_two_int64_and_16_bytes():
     seq, stamp, got = z_deserialize(tuple[Int64, Int64, list[UInt8]], zenoh.ZBytes(raw))
     assert (seq, stamp, bytes(got)) == (42, 1_700_000_000_123_456_789, gid)
     back = L.Attachment.decode(raw)
-    assert (back.sequence_number, back.source_timestamp_ns, back.gid) == (42, 1_700_000_000_123_456_789, gid)
+    assert (back.sequence_number, back.source_timestamp_ns, back.gid) == (
+        42, 1_700_000_000_123_456_789, gid)
 
 
 def test_attachment_parses_in_zenoh_ros2_sdk_and_back():
