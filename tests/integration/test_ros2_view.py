@@ -26,6 +26,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 from common import messages as m
+from common.runtime import alive_services
 from services.ros2 import convert as c
 from services.ros2 import topics as T
 from services.ros2.layout import Attachment, topic_key
@@ -189,9 +190,13 @@ def test_bad_goal_pose_payloads_are_dropped_with_the_key_and_the_view_keeps_serv
         s.put(key, b"not cdr at all", attachment=att)
         s.put(key, good)                                             # no attachment
         s.put(key, good, attachment=b"\x01\x02\x03")                 # attachment too short
-        wait_until(lambda: view.stack.launcher.text().count(f"{key}: dropped message") >= 4, 10)
+        ip_key = topic_key(0, "/initialpose", T.INITIALPOSE.ros_type,
+                           c.type_hash(T.INITIALPOSE.ros_type))
+        s.put(ip_key, good, attachment=att)            # a PoseStamped is no PoseWithCov...
+        wait_until(lambda: view.stack.launcher.text().count(f"{key}: dropped message") >= 4
+                   and f"{ip_key}: dropped message" in view.stack.launcher.text(), 10)
         time.sleep(0.3)
-        assert not goals.messages  # none of them became a goal
+        assert not goals.messages  # none of them became a goal (nor an initial pose)
         log = view.stack.launcher.text()
         assert "CDR does not decode" in log and "no CDR encapsulation header" in log
         assert "no attachment" in log and "attachment of 3 bytes" in log
@@ -201,8 +206,6 @@ def test_bad_goal_pose_payloads_are_dropped_with_the_key_and_the_view_keeps_serv
 
 
 def _alive(view: View) -> set[str]:
-    from common.runtime import alive_services
-
     return alive_services(view.stack.session, "tb3")
 
 
@@ -310,3 +313,31 @@ def test_the_mcap_recording_has_every_topic_with_its_type_and_count(view):
             if channel.topic == "/tf_static":
                 assert decoded.transforms[0].child_frame_id == "base_scan"
         assert seen == {t: logged[t] for t in ("/goal_pose", "/map", "/tf_static")}
+
+
+def test_a_namespace_other_than_the_default_becomes_the_ros_namespace(router, start_service,
+                                                                       zsession):
+    """``--ns robot2``: topics under /robot2, the node in namespace /robot2 (plain Zenoh here,
+    rosbags decoding: the SDK's session belongs to the module's stack)."""
+    svc = start_service("services.ros2", ns="robot2")
+    key = topic_key(0, "/robot2/cmd_vel", T.CMD_VEL.ros_type, c.type_hash(T.CMD_VEL.ros_type))
+    got = Recorder(zsession, key)
+    try:
+        def tokens() -> list[str]:
+            return [str(r.ok.key_expr) for r in zsession.liveliness().get("@ros2_lv/0/**",
+                                                                          timeout=1) if r.ok]
+
+        # Once the service is alive, all its tokens are declared (they come first).
+        assert wait_until(lambda: "ros2" in alive_services(zsession, "robot2"), 20), svc.text()
+        toks = tokens()
+        assert any(t.endswith("/NN/%/%robot2/navstack") for t in toks), toks
+        assert any("/MP/%/%robot2/navstack/%robot2%scan/" in t for t in toks), toks
+        pub = zsession.declare_publisher("robot2/cmd_vel")
+        assert wait_until(lambda: (pub.put(m.encode(m.Twist(stamp=1.5, v=0.1, w=0.2)))
+                                   or bool(got.messages)), 10)
+        _key, raw = got.messages[0]
+        twist = c.deserialize(raw, T.CMD_VEL.ros_type)
+        assert (twist.linear.x, twist.angular.z) == (0.1, 0.2)
+        pub.undeclare()
+    finally:
+        got.close()
