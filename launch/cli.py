@@ -1,6 +1,6 @@
 """The `navstack` command: start a stack, look at it, send it goals.
 
-    navstack up [--profile NAME] [--world NAME | --map FILE.yaml] [--rtf F] ...
+    navstack up [--profile NAME] [--world NAME | --map FILE.yaml] [--rtf F] [--record-mcap F] ...
     navstack status                  which services are alive (from liveliness)
     navstack echo KEY                decoded messages on KEY as JSON lines
     navstack goal X Y [--theta T] [--wait] [--timeout S]
