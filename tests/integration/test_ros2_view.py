@@ -111,6 +111,8 @@ def view(tmp_path_factory):
         v.subscribe("scan")
         v.subscribe("plan")
         v.subscribe("cmd_vel")
+        v.subscribe("tf")
+        v.subscribe("pose")
         yield v
     finally:
         v.stop()
@@ -163,6 +165,30 @@ def test_scan_decodes_as_laserscan_stamped_in_sim_time(view):
         assert 0.15 < ros.scan_time < 0.25  # 5 Hz
     finally:
         raw.close()
+
+
+def test_tf_tree_map_odom_base_footprint_lands_on_the_ekf_pose(view):
+    def by_stamp(parent: str) -> dict[float, Any]:
+        return {c.seconds(t.header.stamp): t for msg in view.received("tf")
+                for t in msg.transforms if t.header.frame_id == parent}
+
+    wait_until(lambda: len(set(by_stamp("map")) & set(by_stamp("odom"))) >= 3, 15)
+    map_odom, odom_base = by_stamp("map"), by_stamp("odom")
+    poses = {c.seconds(p.header.stamp): p.pose.pose for p in view.received("pose")}
+    common = sorted(set(map_odom) & set(odom_base) & set(poses))
+    assert common, "no stamp with map -> odom, odom -> base_footprint and /pose"
+
+    def planar(t: Any) -> c.Planar:
+        tr = t.transform
+        return c.Planar(tr.translation.x, tr.translation.y, c.yaw(tr.rotation))
+
+    for stamp in common[-3:]:
+        assert map_odom[stamp].child_frame_id == "odom"
+        assert odom_base[stamp].child_frame_id == "base_footprint"
+        chain = planar(map_odom[stamp]).compose(planar(odom_base[stamp]))
+        pose = poses[stamp]
+        assert (chain.x, chain.y) == pytest.approx((pose.position.x, pose.position.y), abs=1e-6)
+        assert math.cos(chain.theta - c.yaw(pose.orientation)) == pytest.approx(1.0, abs=1e-9)
 
 
 def test_map_reaches_a_late_subscriber_through_the_transient_local_cache(view):
