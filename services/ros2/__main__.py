@@ -1,4 +1,4 @@
 from common.runtime import main_for
-from services.ros2 import SPEC
+from services.ros2.node import SPEC
 
 main_for(SPEC)

@@ -11,6 +11,7 @@ source timestamp in wall-clock ns as rmw_zenoh stamps it, the publisher's GID).
 
 from __future__ import annotations
 
+import argparse
 import threading
 import time
 from dataclasses import dataclass
@@ -21,7 +22,7 @@ import zenoh.ext
 
 from common import messages as m
 from common.keys import DEFAULT_NS
-from common.runtime import Service
+from common.runtime import Service, ServiceSpec
 from services.ros2 import convert as c
 from services.ros2 import topics as T
 from services.ros2.config import Ros2Config, valid_ros_namespace
@@ -209,3 +210,19 @@ class Ros2Node:
                 self.recorder.close()
             self.svc.log.info("MCAP %s: %s", self.recorder.path, ", ".join(
                 f"{t} {n}" for t, n in self.recorder.counts.items()))
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--record-mcap", metavar="FILE.mcap", default=None,
+                        help="record the ROS 2 view to a rosbag2-compatible MCAP file")
+    parser.add_argument("--domain-id", type=int, default=None,
+                        help="ROS domain id (default: [ros2] domain_id, 0)")
+
+
+def overrides(args: argparse.Namespace) -> dict[str, Any]:
+    return {"record_mcap_path": args.record_mcap, "domain_id": args.domain_id}
+
+
+SPEC = ServiceSpec("ros2", Ros2Config, Ros2Node, add_arguments=add_arguments,
+                   overrides=overrides,
+                   description="The ROS 2 view of navstack in rmw_zenoh's layout (no bridge).")
