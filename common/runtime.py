@@ -9,7 +9,8 @@ the sim's stepping loop) and ``close()`` (called once on stop). `run_service` do
   ``--config FILE`` (the TOML file whose ``[<service>]`` table configures it), plus any the
   service adds;
 * the config dataclass loaded and validated once (``svc.config``); a bad value exits 2 with a
-  message naming the key;
+  message naming the key; the robot model of the same file's ``[robot]`` table
+  (common/robot.py) as ``svc.robot``, also set as the config's ``robot`` field when it has one;
 * the Zenoh session and the liveliness token ``<ns>/alive/<service>``;
 * subscriptions whose callbacks decode and validate; a bad payload is dropped with one log line
   naming the key and the problem (rate-limited per key); a callback may raise `MessageError` for a
@@ -28,9 +29,7 @@ from __future__ import annotations
 
 import argparse
 import logging
-import math
 import os
-import re
 import signal
 import sys
 import threading
@@ -43,9 +42,11 @@ from typing import Any, Generic, TypeVar
 import zenoh
 
 from common import messages as m
-from common.config import ConfigError, load_service_config
-from common.keys import DEFAULT_NS, Keys
-from common.session import DEFAULT_ENDPOINT, open_session
+from common.cli_args import add_common_arguments, join_pose_values
+from common.config import ConfigError
+from common.keys import Keys
+from common.robot import RobotModel, load_with_robot
+from common.session import open_session
 
 LOG_FORMAT = "%(asctime)s.%(msecs)03d %(levelname)-5s %(name)s: %(message)s"
 STOP_DEADLINE_S = 2.0
@@ -55,63 +56,6 @@ BAD_INPUT_LOG_PER_S = 20
 """At most this many 'dropped' lines per key and wall second; the rest are counted."""
 
 C = TypeVar("C")
-
-
-POSE_OPTIONS = ("--spawn", "--initial-pose")
-"""Options whose value is a pose X,Y,THETA (see `pose_triple`, `join_pose_values`)."""
-_NUMBER_LIST = re.compile(r"^-?[0-9.]+(e-?[0-9]+)?(,-?[0-9.]+(e-?[0-9]+)?)+$")
-
-
-def pose_triple(text: str) -> tuple[float, float, float]:
-    """An argparse type: ``X,Y,THETA`` (m, m, rad), three finite numbers."""
-    try:
-        values = [float(v) for v in text.split(",")]
-    except ValueError:
-        values = []
-    if len(values) != 3 or not all(math.isfinite(v) for v in values):
-        raise argparse.ArgumentTypeError(f"expected X,Y,THETA (three finite numbers), got {text!r}")
-    return values[0], values[1], values[2]
-
-
-def join_pose_values(argv: list[str]) -> list[str]:
-    """``--spawn -2,-0.5,0`` -> ``--spawn=-2,-0.5,0`` for the `POSE_OPTIONS`: argparse would read
-    a value starting with '-' as an option and refuse it."""
-    out: list[str] = []
-    i = 0
-    while i < len(argv):
-        a = argv[i]
-        if a in POSE_OPTIONS and i + 1 < len(argv) and _NUMBER_LIST.match(argv[i + 1]):
-            out.append(f"{a}={argv[i + 1]}")
-            i += 2
-            continue
-        out.append(a)
-        i += 1
-    return out
-
-
-def add_common_arguments(parser: argparse.ArgumentParser) -> None:
-    """The arguments every navstack process understands (services, launcher, CLI)."""
-    g = parser.add_argument_group("zenoh")
-    g.add_argument("--ns", default=os.environ.get("NAVSTACK_NS", DEFAULT_NS),
-                   help="robot namespace: the first chunk of every key (default: %(default)s)")
-    g.add_argument("--connect", action="append", metavar="ENDPOINT",
-                   help=f"Zenoh endpoint to connect to, repeatable (default: {DEFAULT_ENDPOINT})")
-    g.add_argument("--mode", choices=("client", "peer"), default=None,
-                   help="Zenoh session mode (default: client)")
-    g.add_argument("--zenoh-config", metavar="FILE", default=None,
-                   help="Zenoh JSON5 config file, passed through untouched (or ZENOH_CONFIG)")
-    parser.add_argument("--log-level", default=os.environ.get("NAVSTACK_LOG_LEVEL", "info"),
-                        choices=("debug", "info", "warning", "error"),
-                        help="log level (default: %(default)s)")
-
-
-def alive_services(session: zenoh.Session, ns: str, timeout_s: float = 1.0) -> set[str]:
-    """Names of the services whose liveliness token `<ns>/alive/<name>` is up."""
-    names = set()
-    for reply in session.liveliness().get(Keys(ns).alive_all, timeout=timeout_s):
-        if reply.ok is not None:
-            names.add(str(reply.ok.key_expr).rsplit("/", 1)[-1])
-    return names
 
 
 def setup_logging(level: str) -> None:
@@ -133,11 +77,14 @@ class Publisher:
         self._pub.put(payload)
 
 
-class _DropLog:
-    """Rate-limited 'dropped bad message' logging, per key."""
+class DropLog:
+    """Rate-limited 'dropped message' logging, per key: at most `per_s` lines a wall second
+    (wall time: it paces logging only), the rest counted and reported once the second is over.
+    The runtime drops undecodable input through one; a node's own checks may use another."""
 
-    def __init__(self, log: logging.Logger) -> None:
+    def __init__(self, log: logging.Logger, per_s: int = BAD_INPUT_LOG_PER_S) -> None:
         self._log = log
+        self._per_s = per_s
         self._window: dict[str, tuple[float, int, int]] = {}
         self._lock = threading.Lock()
 
@@ -149,7 +96,7 @@ class _DropLog:
                 if suppressed:
                     self._log.warning("%s: dropped %d more bad messages", key, suppressed)
                 start, logged, suppressed = now, 0, 0
-            if logged < BAD_INPUT_LOG_PER_S:
+            if logged < self._per_s:
                 self._log.warning("%s: dropped message: %s", key, problem)
                 logged += 1
             else:
@@ -168,8 +115,9 @@ class Service(Generic[C]):
     """What a node sees of the runtime: session, keys, config, logging and declarations."""
 
     def __init__(self, name: str, session: zenoh.Session, keys: Keys, config: C,
-                 args: argparse.Namespace) -> None:
+                 args: argparse.Namespace, robot: RobotModel | None = None) -> None:
         self.name = name
+        self.robot = robot if robot is not None else RobotModel()
         self.session = session
         self.keys = keys
         self.ns = keys.ns
@@ -186,7 +134,7 @@ class Service(Generic[C]):
         self._timers: list[_Timer] = []
         self._clock_callbacks: list[Callable[[float], None]] = []
         self._clock_subscribed = False
-        self._drops = _DropLog(self.log)
+        self._drops = DropLog(self.log)
         self._work: deque[tuple[str, Callable[[], None]]] = deque()
         self._work_ready = threading.Condition()
         self._work_dropped = 0
@@ -265,6 +213,22 @@ class Service(Generic[C]):
                 return
             k, payload = str(sample.key_expr), sample.payload.to_bytes()
             self._enqueue(k, lambda: callback(k, payload))
+
+        self._declared.append(self.session.declare_subscriber(key, on_sample))
+        self.listens.append(key)
+
+    def subscribe_attached(self, key: str,
+                           callback: Callable[[str, bytes, bytes | None], None]) -> None:
+        """Call ``callback(key, payload, attachment)`` for every sample on `key` (foreign
+        layouts such as ROS 2's, whose metadata travels in the attachment). The callback runs
+        on the executor; a `MessageError` it raises is the usual one 'dropped' line per key."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            if sample.kind != zenoh.SampleKind.PUT or self.stopping.is_set():
+                return
+            k, payload = str(sample.key_expr), sample.payload.to_bytes()
+            att = sample.attachment.to_bytes() if sample.attachment is not None else None
+            self._enqueue(k, lambda: callback(k, payload, att))
 
         self._declared.append(self.session.declare_subscriber(key, on_sample))
         self.listens.append(key)
@@ -405,8 +369,8 @@ def run_service(spec: ServiceSpec[Any], argv: list[str] | None = None) -> int:
     setup_logging(args.log_level)
     log = logging.getLogger(spec.name)
     try:
-        config = load_service_config(spec.config_cls, spec.name, args.config,
-                                     spec.overrides(args) if spec.overrides else None)
+        config, robot = load_with_robot(spec.config_cls, spec.name, args.config,
+                                        spec.overrides(args) if spec.overrides else None)
         keys = Keys(args.ns)
     except (ConfigError, ValueError) as exc:
         log.error("bad configuration: %s", exc)
@@ -425,7 +389,7 @@ def run_service(spec: ServiceSpec[Any], argv: list[str] | None = None) -> int:
     except Exception as exc:
         log.error("cannot open the Zenoh session: %s", exc)
         return 1
-    svc: Service[Any] = Service(spec.name, session, keys, config, args)
+    svc: Service[Any] = Service(spec.name, session, keys, config, args, robot)
     svc.stopping = stop
     try:
         node = spec.node_cls(svc)

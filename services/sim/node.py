@@ -20,7 +20,8 @@ import time
 from typing import Any
 
 from common import messages as m
-from common.runtime import Service, ServiceSpec, pose_triple
+from common.cli_args import pose_triple
+from common.runtime import Service, ServiceSpec
 from services.sim.config import SimConfig
 from services.sim.core import SimCore, SpawnBlocked
 from services.sim.worlds import WorldError, select_world
@@ -114,8 +115,8 @@ class SimNode:
             o = core.odometry()
             self.pub_odom.put(m.Odometry(stamp=t, x=o.x, y=o.y, theta=o.theta, v=o.v_mps,
                                          w=o.w_radps))
-        if cfg.lidar.enabled and core.is_due(cfg.lidar.rate_hz):
-            lc = cfg.lidar
+        if cfg.lidar.enabled and core.is_due(cfg.robot.lidar.rate_hz):
+            lc = cfg.robot.lidar
             self.pub_scan.put(m.LaserScan(stamp=t, angle_min=lc.angle_min_rad,
                                           angle_increment=core.lidar.angle_increment,
                                           range_min=lc.range_min_m, range_max=lc.range_max_m,
