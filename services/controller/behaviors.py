@@ -157,7 +157,8 @@ class BehaviorRunner:
                 return self._end(SUCCEEDED, f"spun {self._turned:.2f} rad")
             pts = scan_points_robot_frame
             if pts is not None and len(pts):
-                nearest = float(np.min(np.hypot(pts[:, 0], pts[:, 1]))) - cfg.robot.footprint_radius_m
+                nearest = (float(np.min(np.hypot(pts[:, 0], pts[:, 1])))
+                           - cfg.robot.footprint_radius_m)
                 if nearest < cfg.spin_clearance_m:
                     return self._end(FAILED, f"cannot spin: an obstacle {max(nearest, 0.0):.2f} "
                                              "m from the footprint")

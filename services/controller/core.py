@@ -105,7 +105,8 @@ def rotate_to_heading(angle_error_rad: float, cfg: ControllerConfig) -> float:
     turn at e = 0; the proportional term settles the last few degrees.
     """
     e = abs(angle_error_rad)
-    w = min(cfg.robot.max_angular_radps, math.sqrt(2.0 * 0.8 * cfg.robot.max_angular_accel_radps2 * e),
+    w = min(cfg.robot.max_angular_radps,
+            math.sqrt(2.0 * 0.8 * cfg.robot.max_angular_accel_radps2 * e),
             cfg.rotate_gain_per_s * e)
     return math.copysign(w, angle_error_rad)
 

@@ -1,4 +1,5 @@
-"""The controller server: follows `<ns>/path`, runs `<ns>/controller/behavior`, drives `<ns>/cmd_vel`.
+"""The controller server: follows `<ns>/path`, runs `<ns>/controller/behavior`, drives
+`<ns>/cmd_vel`.
 
 Inputs: `<ns>/path` (Path: the one to follow now; an empty `poses` means stop and drop it),
 `<ns>/controller/behavior` (Behavior: spin, backup, wait, or stop), `<ns>/pose`
