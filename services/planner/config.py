@@ -4,17 +4,19 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from common.config import require_non_negative, require_one_of, require_positive
-from common.messages import HEURISTICS, PLANNERS
+from common.config import require, require_non_negative, require_one_of, require_positive
+from common.messages import HEURISTICS
 from common.robot import RobotModel
+from services.planner import registry
 
 
 @dataclass(frozen=True)
 class PlannerConfig:
-    """Search, configuration space, goals and replanning; validated once at start-up."""
+    """Search, configuration space, costmap and snapping; validated once at start-up."""
 
     planner: str = "astar"
-    """Default algorithm when a goal names none: "astar" or "dijkstra"."""
+    """Default algorithm when a request names none: a registered name
+    (`services.planner.registry`: "astar", "dijkstra", ...)."""
     heuristic: str = "diagonal"
     """Default A* heuristic: "manhattan", "diagonal" (octile) or "euclidean"."""
     connectivity: int = 8
@@ -34,11 +36,11 @@ class PlannerConfig:
     goal_tolerance_m: float = 0.2
     """A goal (or start) in a blocked cell snaps to the nearest free cell within this range."""
     time_limit_s: float = 1.0
-    """Compute-time budget of one plan; beyond it the goal ends as no_path (PlanTimeout)."""
+    """Compute-time budget of one plan; beyond it the answer is no_path (PlanTimeout)."""
     shortcut: bool = True
     """Line-of-sight shortcutting of the grid path (never through a blocked cell)."""
-    replan_distance_m: float = 0.5
-    """Replan when the robot is farther than this from its path while the goal is active."""
+    costmap_period_s: float = 0.5
+    """Publish ``<ns>/costmap`` at most this often (sim time) while it changes (2 Hz)."""
     map_wait_log_s: float = 5.0
     """While no map has arrived, log that the planner waits at most this often (wall time)."""
     robot: RobotModel = field(default_factory=RobotModel)
@@ -46,13 +48,19 @@ class PlannerConfig:
 
     def __post_init__(self) -> None:
         w = "planner"
-        require_one_of(self, w, "planner", PLANNERS)
+        known = registry.names()
+        require(self.planner in known, "planner.planner",
+                f"expected one of the registered planners {', '.join(known)}, got "
+                f"{self.planner!r}")
+        if self.planner in known:
+            why = registry.get(self.planner).unsupported(self.cost_weight, self.connectivity)
+            require(why is None, "planner.planner", why or "")
         require_one_of(self, w, "heuristic", HEURISTICS)
         require_one_of(self, w, "connectivity", (4, 8))
         if self.inflation_radius_m is not None:
             require_non_negative(self, w, "inflation_radius_m")
         require_non_negative(self, w, "safety_margin_m", "cost_weight", "goal_tolerance_m")
-        require_positive(self, w, "cost_decay_m", "time_limit_s", "replan_distance_m",
+        require_positive(self, w, "cost_decay_m", "time_limit_s", "costmap_period_s",
                          "map_wait_log_s")
 
     @property

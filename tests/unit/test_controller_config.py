@@ -20,6 +20,7 @@ def test_defaults_are_the_turtlebot3_burger():
     assert c.rotate_to_heading_threshold_rad == pytest.approx(math.radians(45))
     assert (c.goal_tolerance_m, c.yaw_tolerance_rad) == (0.10, 0.10)
     assert c.pose_timeout_s == 0.25 and c.rate_hz == 20.0 and c.period_s == 0.05
+    assert c.algorithm == "rpp" and c.state_rate_hz == 10.0
     assert (c.progress_distance_m, c.progress_timeout_s) == (0.2, 10.0)
     assert c.lookahead_m == 0.3
 
@@ -42,6 +43,12 @@ def test_defaults_are_the_turtlebot3_burger():
     ({"max_speed": 0.2}, "controller"),  # unknown key
     ({"goal_tolerance_m": "near"}, "controller.goal_tolerance_m"),
     ({"robot": {"footprint_radius_m": 0.2}}, "controller.robot"),  # lives in [robot]
+    ({"algorithm": "dwa"}, "controller.algorithm"),
+    ({"state_rate_hz": 0.0}, "controller.state_rate_hz"),
+    ({"spin_speed_rps": 3.0}, "controller.spin_speed_rps"),
+    ({"backup_speed_mps": 0.5}, "controller.backup_speed_mps"),
+    ({"behavior_time_margin_s": -1.0}, "controller.behavior_time_margin_s"),
+    ({"blocked_timeout_s": 5.0}, "controller"),  # gone: the navigator decides when to give up
 ])
 def test_bad_values_are_errors_naming_the_key(table, key):
     with pytest.raises(ConfigError) as err:
