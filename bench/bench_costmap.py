@@ -30,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from common.messages import LaserScan  # noqa: E402
 from services.planner.costmap import Costmap, warm_up  # noqa: E402
-from services.sim.config import LidarConfig  # noqa: E402
+from common.robot import LidarModel  # noqa: E402
 from services.sim.sensors import Lidar, NumpyCaster  # noqa: E402
 from services.sim.shapes import Circle, box, empty_grid, rasterise, wall_segment  # noqa: E402
 
@@ -56,7 +56,7 @@ def scans(size_m: float, n: int, seed: int = 0):
     """`n` (scan, pose) pairs along a 3 m radius loop at the map's centre, 10 discs walking."""
     rng = np.random.default_rng(seed)
     grid, walls, pillars, unmapped = world(size_m, rng)
-    cfg = LidarConfig()
+    cfg = LidarModel()
     c = size_m / 2
     walkers = rng.uniform(c - 4, c + 4, size=(10, 2))
     heading = rng.uniform(-math.pi, math.pi, size=10)

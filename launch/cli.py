@@ -1,6 +1,6 @@
 """The `navstack` command: start a stack, look at it, send it goals.
 
-    navstack up [--profile NAME] [--world NAME | --map FILE.yaml] [--rtf F] ...
+    navstack up [--profile NAME] [--world NAME | --map FILE.yaml] [--rtf F] [--record-mcap F] ...
     navstack status                  which services are alive (from liveliness)
     navstack echo KEY                decoded messages on KEY as JSON lines
     navstack goal X Y [--theta T] [--wait] [--timeout S]
@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 import uuid
@@ -25,18 +26,19 @@ import zenoh
 from common import messages as m
 from common.config import ConfigError
 from common.keys import Keys
-from common.runtime import (add_common_arguments, alive_services, join_pose_values, pose_triple,
-                            setup_logging)
-from common.session import DEFAULT_ENDPOINT, open_session
+from common.cli_args import add_common_arguments, join_pose_values, pose_triple
+from common.client import Client
+from common.runtime import setup_logging
+from common.session import DEFAULT_ENDPOINT
 
 
 class NoRouter(Exception):
     """No Zenoh router answered at the endpoint a client command was pointed at."""
 
 
-def _session(args: argparse.Namespace) -> zenoh.Session:
+def _client(args: argparse.Namespace) -> Client:
     try:
-        return open_session(args.mode, args.connect, None, args.zenoh_config)
+        return Client.open(args.ns, args.mode, args.connect, args.zenoh_config)
     except zenoh.ZError as exc:
         where = ", ".join(args.connect or [DEFAULT_ENDPOINT])
         reason = str(exc).split("  at ")[0]
@@ -70,14 +72,23 @@ def cmd_up(args: argparse.Namespace) -> int:
     initial_pose = args.spawn
     if initial_pose is None:
         initial_pose = _spawn_of(profile, args)
+    ros2_args: list[str] = []
+    if args.record_mcap:
+        if profile.service("ros2") is None or args.no_ros2:
+            print(f"navstack up: --record-mcap needs the ros2 service, which profile "
+                  f"{args.profile!r} does not run", file=sys.stderr)
+            return 2
+        ros2_args = ["--record-mcap", os.path.abspath(args.record_mcap)]
     endpoint = args.listen if not args.no_router else (args.connect or [DEFAULT_ENDPOINT])[0]
     opts = LaunchOptions(endpoint=endpoint, start_router=not args.no_router,
                          zenoh_config=args.zenoh_config, ns=args.ns_override,
                          service_args={"sim": sim_args,
-                                       "viz": ["--save", args.record] if args.record else []},
+                                       "viz": ["--save", args.record] if args.record else [],
+                                       "ros2": ros2_args},
                          initial_pose=initial_pose,
                          ready_timeout_s=args.ready_timeout, max_restarts=args.max_restarts,
-                         log_level=args.log_level, only=args.only)
+                         log_level=args.log_level, only=args.only,
+                         skip=("ros2",) if args.no_ros2 else ())
     return Launcher(profile, opts).run()
 
 
@@ -106,8 +117,8 @@ def _spawn_of(profile: Any, args: argparse.Namespace) -> tuple[float, float, flo
 
 def cmd_status(args: argparse.Namespace) -> int:
     keys = Keys(args.ns)
-    with _session(args) as s:
-        names = sorted(alive_services(s, keys.ns, args.timeout))
+    with _client(args) as c:
+        names = sorted(c.alive_services(args.timeout))
     if not names:
         print(f"no navstack service alive in namespace {keys.ns}")
         return 1
@@ -152,8 +163,8 @@ def cmd_echo(args: argparse.Namespace) -> int:
         if args.count and count[0] >= args.count:
             done[0] = True
 
-    with _session(args) as s:
-        sub = s.declare_subscriber(key, on_sample)
+    with _client(args) as c:
+        sub = c.session.declare_subscriber(key, on_sample)
         deadline = time.monotonic() + args.timeout if args.timeout else None
         try:
             while not done[0] and (deadline is None or time.monotonic() < deadline):
@@ -169,66 +180,50 @@ def cmd_echo(args: argparse.Namespace) -> int:
 
 def _status_line(st: m.NavStatus) -> str:
     line = f"[{st.stamp:8.2f}] {st.goal_id}: {st.state}"
-    if st.state == "following":
+    if st.state == m.NavState.FOLLOWING:
         line += f" ({st.distance_remaining:.2f} m to go)"
     if st.reason:
         line += f": {st.reason}"
     return line
 
 
-def send_goal(session: zenoh.Session, keys: Keys, goal: m.Goal, wait: bool, timeout_s: float,
+def send_goal(client: Client, goal: m.Goal, wait: bool, timeout_s: float,
               out: Any = sys.stdout) -> tuple[int, list[m.NavStatus]]:
     """Put `goal`; with `wait`, follow its NavStatus to an end state. (exit code, statuses)."""
     statuses: list[m.NavStatus] = []
-    last_state: list[str | None] = [None]
 
-    def on_status(sample: zenoh.Sample) -> None:
-        try:
-            st = m.decode(m.NavStatus, sample.payload.to_bytes())
-        except m.MessageError:
-            return
-        if st.goal_id != goal.id:
-            return
-        statuses.append(st)
-        if st.state != last_state[0] or st.state == "following":
+    def on_status(st: m.NavStatus) -> None:
+        if not statuses or st.state != statuses[-1].state or st.state == m.NavState.FOLLOWING:
             print(_status_line(st), file=out, flush=True)
-        last_state[0] = st.state
+        statuses.append(st)
 
-    sub = session.declare_subscriber(keys.nav_status, on_status) if wait else None
-    if sub is not None:
-        time.sleep(0.2)  # let the subscription reach the router before the goal goes out
-    session.put(keys.goal, m.encode(goal))
-    print(f"goal {goal.id} sent: x={goal.x} y={goal.y}"
-          + (f" theta={goal.theta}" if goal.theta is not None else ""), file=out, flush=True)
-    if sub is None:
+    def put() -> None:
+        client.put(client.keys.goal, goal)
+        print(f"goal {goal.id} sent: x={goal.x} y={goal.y}"
+              + (f" theta={goal.theta}" if goal.theta is not None else ""), file=out, flush=True)
+
+    if not wait:
+        put()
         return 0, statuses
-    deadline = time.monotonic() + timeout_s
-    try:
-        while time.monotonic() < deadline:
-            if statuses and statuses[-1].state in m.TERMINAL_STATES:
-                break
-            time.sleep(0.02)
-    finally:
-        sub.undeclare()
-    if not statuses or statuses[-1].state not in m.TERMINAL_STATES:
+    end = client.wait_terminal(goal.id or "", timeout_s, on_status=on_status, send=put)
+    if end is None:
         print(f"goal {goal.id}: no end state within {timeout_s:.0f} s", file=out, flush=True)
         return 3, statuses
-    return (0 if statuses[-1].state == "succeeded" else 1), statuses
+    return (0 if end.state == m.NavState.SUCCEEDED else 1), statuses
 
 
 def cmd_goal(args: argparse.Namespace) -> int:
-    keys = Keys(args.ns)
     goal = m.Goal(x=args.x, y=args.y, theta=args.theta, id=args.id or f"cli-{uuid.uuid4().hex[:8]}",
                   planner=args.planner, heuristic=args.heuristic)
-    with _session(args) as s:
-        code, _ = send_goal(s, keys, goal, args.wait, args.timeout)
+    with _client(args) as c:
+        code, _ = send_goal(c, goal, args.wait, args.timeout)
     return code
 
 
 def cmd_cancel(args: argparse.Namespace) -> int:
     keys = Keys(args.ns)
-    with _session(args) as s:
-        s.put(keys.goal_cancel, m.encode(m.Cancel(id=args.id)))
+    with _client(args) as c:
+        c.put(keys.goal_cancel, m.Cancel(id=args.id))
     print(f"cancel sent{' for ' + args.id if args.id else ' for the active goal'}")
     return 0
 
@@ -260,6 +255,11 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--seed", type=int, help="sim noise seed")
     up.add_argument("--record", metavar="FILE.rrd",
                     help="have the viz service save its rerun recording to FILE.rrd")
+    up.add_argument("--record-mcap", metavar="FILE.mcap",
+                    help="have the ros2 service record the ROS 2 view to a rosbag2-compatible "
+                         "MCAP file (ros2 bag play, Foxglove)")
+    up.add_argument("--no-ros2", action="store_true",
+                    help="do not start the ros2 service (the ROS 2 view) of the profile")
     up.add_argument("--only", nargs="+", metavar="SERVICE", help="start only these services")
     up.add_argument("--ready-timeout", type=float, default=20.0,
                     help="seconds to wait for every service to come up (default: %(default)s)")

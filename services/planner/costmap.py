@@ -98,8 +98,8 @@ class CostmapConfig:
                     ) -> CostmapConfig:
         """The costmap matching a PlannerConfig: its inflation radius as the inscribed radius,
         its cost decay and its unknown rule; the reach is at least the inscribed radius."""
-        return cls(inscribed_radius_m=planner.inflation_radius_m,
-                   inflation_radius_m=max(inflation_radius_m, planner.inflation_radius_m),
+        return cls(inscribed_radius_m=planner.inflation_m,
+                   inflation_radius_m=max(inflation_radius_m, planner.inflation_m),
                    cost_decay_m=planner.cost_decay_m, obstacle_max_range_m=obstacle_max_range_m,
                    raytrace_max_range_m=raytrace_max_range_m,
                    unknown_is_free=planner.unknown_is_free)

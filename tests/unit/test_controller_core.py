@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from common.geometry import wrap_angle
-from services.controller import core
+from services.controller import core, rpp
 from services.controller.config import ControllerConfig
 from services.controller.core import Command, PathFollower, PolylinePath
 
@@ -83,7 +83,7 @@ def drive(path, pose0=(0.0, 0.0, 0.0), cfg: ControllerConfig = CFG, goal_theta=N
             run.commands.append((t, cmd))
             run.truth.append((t, x, y, th))
             v_cmd, w_cmd = cmd.v, cmd.w
-            if cmd.state != core.FOLLOWING:
+            if cmd.state in (core.SUCCEEDED, core.FAILED, core.IDLE):
                 break
         if lag_s > 0:
             v += (v_cmd - v) * min(phys / lag_s, 1.0)
@@ -126,13 +126,13 @@ STAIRS = [(0.05 * ((i + 1) // 2), 0.05 * (i // 2)) for i in range(61)]
 
 
 def test_lookahead_scales_with_speed_and_is_clamped():
-    assert core.lookahead_distance(0.0, CFG) == CFG.min_lookahead_m
-    assert core.lookahead_distance(0.22, CFG) == pytest.approx(0.22 * CFG.lookahead_time_s)
-    assert 0.25 <= core.lookahead_distance(0.22, CFG) <= 0.35  # "about 0.3 m" at full speed
-    assert core.lookahead_distance(5.0, CFG) == CFG.max_lookahead_m
-    assert core.lookahead_distance(-0.22, CFG) == core.lookahead_distance(0.22, CFG)
+    assert rpp.lookahead_distance(0.0, CFG) == CFG.min_lookahead_m
+    assert rpp.lookahead_distance(0.22, CFG) == pytest.approx(0.22 * CFG.lookahead_time_s)
+    assert 0.25 <= rpp.lookahead_distance(0.22, CFG) <= 0.35  # "about 0.3 m" at full speed
+    assert rpp.lookahead_distance(5.0, CFG) == CFG.max_lookahead_m
+    assert rpp.lookahead_distance(-0.22, CFG) == rpp.lookahead_distance(0.22, CFG)
     fixed = replace(CFG, lookahead_time_s=0.0)
-    assert core.lookahead_distance(0.1, fixed) == fixed.lookahead_m
+    assert rpp.lookahead_distance(0.1, fixed) == fixed.lookahead_m
 
 
 def test_curvature_is_that_of_the_arc_through_the_carrot():
@@ -142,36 +142,36 @@ def test_curvature_is_that_of_the_arc_through_the_carrot():
         a = rng.uniform(0.05, 1.5)
         # A point on the circle of radius r tangent to the x axis at the origin.
         carrot = np.array([abs(r) * math.sin(a), r * (1.0 - math.cos(a))])
-        assert core.curvature(carrot) == pytest.approx(1.0 / r, rel=1e-9)
-    assert core.curvature(np.array([1.0, 0.0])) == 0.0
-    assert core.curvature(np.array([0.0, 0.0])) == 0.0
+        assert rpp.curvature(carrot) == pytest.approx(1.0 / r, rel=1e-9)
+    assert rpp.curvature(np.array([1.0, 0.0])) == 0.0
+    assert rpp.curvature(np.array([0.0, 0.0])) == 0.0
 
 
 def test_regulation_caps_curvature_obstacles_corners_and_approach():
-    v_max = CFG.max_speed_mps
-    assert core.regulated_linear_velocity(0.0, 10.0, math.inf, CFG) == v_max
+    v_max = CFG.robot.max_linear_mps
+    assert rpp.regulated_linear_velocity(0.0, 10.0, math.inf, CFG) == v_max
     # Curvature: radius 0.2 m below r_min = 0.4 m halves the speed.
-    assert core.regulated_linear_velocity(5.0, 10.0, math.inf, CFG) == pytest.approx(v_max / 2)
-    assert core.regulated_linear_velocity(1e6, 10.0, math.inf, CFG) == CFG.min_regulated_speed_mps
+    assert rpp.regulated_linear_velocity(5.0, 10.0, math.inf, CFG) == pytest.approx(v_max / 2)
+    assert rpp.regulated_linear_velocity(1e6, 10.0, math.inf, CFG) == CFG.min_regulated_speed_mps
     # Approach: constant deceleration, v_max sqrt(d / d_a); never below the floor.
-    quarter = core.regulated_linear_velocity(0.0, CFG.approach_distance_m / 4, math.inf, CFG)
+    quarter = rpp.regulated_linear_velocity(0.0, CFG.approach_distance_m / 4, math.inf, CFG)
     assert quarter == pytest.approx(v_max / 2)
-    assert core.regulated_linear_velocity(0.0, 1e-4, math.inf, CFG) == CFG.min_approach_speed_mps
+    assert rpp.regulated_linear_velocity(0.0, 1e-4, math.inf, CFG) == CFG.min_approach_speed_mps
     linear = replace(CFG, approach_profile="linear")
-    assert core.regulated_linear_velocity(0.0, CFG.approach_distance_m / 4, math.inf,
+    assert rpp.regulated_linear_velocity(0.0, CFG.approach_distance_m / 4, math.inf,
                                           linear) == pytest.approx(v_max / 4)
     # Obstacles: slower as the clearance shrinks, full speed beyond the slow-down distance.
-    speeds = [core.obstacle_speed(c, CFG) for c in (0.06, 0.15, 0.3, 0.39, 0.5)]
+    speeds = [rpp.obstacle_speed(c, CFG) for c in (0.06, 0.15, 0.3, 0.39, 0.5)]
     assert speeds == sorted(speeds) and speeds[-1] == v_max
     assert speeds[0] >= CFG.min_obstacle_speed_mps
-    assert core.regulated_linear_velocity(0.0, 10.0, 0.15, CFG) == pytest.approx(speeds[1])
+    assert rpp.regulated_linear_velocity(0.0, 10.0, 0.15, CFG) == pytest.approx(speeds[1])
     # Corners: a constant-deceleration profile that stops at the corner (down to the floor).
     a = CFG.corner_decel_mps2
-    assert core.regulated_linear_velocity(0.0, 10.0, math.inf, CFG, 0.02) == pytest.approx(
+    assert rpp.regulated_linear_velocity(0.0, 10.0, math.inf, CFG, 0.02) == pytest.approx(
         math.sqrt(2 * a * 0.02))
-    assert core.regulated_linear_velocity(0.0, 10.0, math.inf, CFG, 0.2) == v_max
-    assert core.corner_speed(0.0, CFG) == CFG.min_corner_speed_mps
-    assert core.corner_speed(math.inf, CFG) == v_max
+    assert rpp.regulated_linear_velocity(0.0, 10.0, math.inf, CFG, 0.2) == v_max
+    assert rpp.corner_speed(0.0, CFG) == CFG.min_corner_speed_mps
+    assert rpp.corner_speed(math.inf, CFG) == v_max
 
 
 def test_rotate_to_heading_never_overshoots_under_the_acceleration_limit():
@@ -188,20 +188,20 @@ def test_rotate_to_heading_never_overshoots_under_the_acceleration_limit():
             # Never past the target (the sign of the error never flips beyond a hair).
             assert wrap_angle(target - heading) * math.copysign(1.0, target) > -1e-3
         assert abs(wrap_angle(target - heading)) < 1e-3
-        assert peak <= CFG.max_angular_rps + 1e-12
+        assert peak <= CFG.robot.max_angular_radps + 1e-12
     assert core.rotate_to_heading(0.0, CFG) == 0.0
 
 
 def test_acceleration_limits_clamp_around_the_previous_command():
     v, w = core.limit_acceleration(0.22, -2.84, 0.0, 0.0, 0.05, CFG)
-    assert v == pytest.approx(CFG.max_accel_mps2 * 0.05)
-    assert w == pytest.approx(-CFG.max_angular_accel_rps2 * 0.05)
+    assert v == pytest.approx(CFG.robot.max_linear_accel_mps2 * 0.05)
+    assert w == pytest.approx(-CFG.robot.max_angular_accel_radps2 * 0.05)
     assert core.limit_acceleration(0.1, 0.1, 0.1, 0.1, 0.05, CFG) == (0.1, 0.1)
 
 
 def test_collision_check_looks_in_the_direction_of_motion_only():
     one = replace(CFG, obstacle_min_returns=1)  # the geometry, return by return
-    r = CFG.footprint_radius_m + CFG.stop_margin_m
+    r = CFG.robot.footprint_radius_m + CFG.stop_margin_m
     ahead = np.array([[r - 0.01, 0.0]])
     assert core.collision_imminent(ahead, 1.0, one)[0]
     assert not core.collision_imminent(-ahead, 1.0, one)[0]  # behind when driving forward
@@ -370,15 +370,15 @@ def test_respects_speed_and_acceleration_limits():
     run = drive(ZIGZAG, goal_theta=math.pi, lag_s=0.05)
     assert run.last.state == core.SUCCEEDED
     cmds = [c for _, c in run.commands]
-    assert max(abs(c.v) for c in cmds) <= CFG.max_speed_mps + 1e-12
-    assert max(abs(c.w) for c in cmds) <= CFG.max_angular_rps + 1e-12
-    assert max(c.v for c in cmds) == pytest.approx(CFG.max_speed_mps)  # and uses the speed
+    assert max(abs(c.v) for c in cmds) <= CFG.robot.max_linear_mps + 1e-12
+    assert max(abs(c.w) for c in cmds) <= CFG.robot.max_angular_radps + 1e-12
+    assert max(c.v for c in cmds) == pytest.approx(CFG.robot.max_linear_mps)  # and uses the speed
     dt = CFG.period_s
     for prev, cur in zip(cmds, cmds[1:]):
         if cur.mode in ("stopped", "blocked", "no_pose"):
             continue  # safety and final stops are immediate by design
-        assert abs(cur.v - prev.v) <= CFG.max_accel_mps2 * dt + 1e-9
-        assert abs(cur.w - prev.w) <= CFG.max_angular_accel_rps2 * dt + 1e-9
+        assert abs(cur.v - prev.v) <= CFG.robot.max_linear_accel_mps2 * dt + 1e-9
+        assert abs(cur.w - prev.w) <= CFG.robot.max_angular_accel_radps2 * dt + 1e-9
 
 
 def test_turns_in_place_onto_a_first_segment_more_than_20_degrees_off():
@@ -454,19 +454,23 @@ def wall(x_m: float, y0: float = -2.0, y1: float = 2.0) -> np.ndarray:
     return np.column_stack((np.full_like(ys, x_m), ys))
 
 
-def test_stops_for_an_obstacle_ahead_and_fails_when_blocked():
-    run = drive([(0.0, 0.0), (2.0, 0.0)], obstacles=wall(1.0))
-    assert run.last.state == core.FAILED and run.last.failure == core.BLOCKED
-    assert "blocked" in run.last.reason
+def test_stops_for_an_obstacle_ahead_and_stays_blocked_without_giving_up():
+    # 60 s of sim time in front of a wall: well past the no-progress window. The follower
+    # stops, reports blocked on every tick and never ends on its own: the navigator decides.
+    run = drive([(0.0, 0.0), (2.0, 0.0)], obstacles=wall(1.0), t_max_s=60.0)
+    assert run.last.state == core.BLOCKED_STATE and run.last.mode == core.BLOCKED
+    assert "blocked" in run.last.reason and (run.last.v, run.last.w) == (0.0, 0.0)
+    assert not any(c.state in (core.FAILED, core.SUCCEEDED) for _, c in run.commands)
     x, _, _ = run.pose
-    gap = 1.0 - x - CFG.footprint_radius_m
+    gap = 1.0 - x - CFG.robot.footprint_radius_m
     assert 0.0 < gap <= CFG.stop_margin_m + 0.01  # stopped at the margin, never touched
-    blocked = [t for t, c in run.commands if c.mode == "blocked"]
-    assert blocked[-1] - blocked[0] == pytest.approx(CFG.blocked_timeout_s, abs=0.06)
+    blocked = [t for t, c in run.commands if c.state == core.BLOCKED_STATE]
+    assert blocked[-1] - blocked[0] > 50.0
+    assert all(c.v == 0.0 and c.w == 0.0 for t, c in run.commands if t >= blocked[0])
     # Slowed down on the way in.
     v_near = [c.v for (t, c), (_, xt, _, _) in zip(run.commands, run.truth)
               if 1.0 - xt - 0.105 < 0.2 and c.v > 0]
-    assert v_near and max(v_near) < CFG.max_speed_mps * 0.6
+    assert v_near and max(v_near) < CFG.robot.max_linear_mps * 0.6
 
 
 def test_a_goal_close_to_a_wall_is_reached_not_blocked():
@@ -475,7 +479,7 @@ def test_a_goal_close_to_a_wall_is_reached_not_blocked():
     run = drive([(0.0, 0.0), (1.0, 0.0)], obstacles=wall(1.12))
     assert run.last.state == core.SUCCEEDED, run.last
     assert 1.0 - run.pose[0] <= CFG.goal_tolerance_m
-    assert 1.12 - run.pose[0] > CFG.footprint_radius_m
+    assert 1.12 - run.pose[0] > CFG.robot.footprint_radius_m
 
 
 def box(x0: float, x1: float, y0: float, y1: float, step: float = 0.01) -> np.ndarray:
@@ -490,7 +494,7 @@ def box(x0: float, x1: float, y0: float, y1: float, step: float = 0.01) -> np.nd
 def min_clearance(run: Run, obstacles: np.ndarray) -> float:
     """Smallest distance between the footprint edge and an obstacle point along the run."""
     return min(float(np.min(np.hypot(obstacles[:, 0] - x, obstacles[:, 1] - y)))
-               for _, x, y, _ in run.truth) - CFG.footprint_radius_m
+               for _, x, y, _ in run.truth) - CFG.robot.footprint_radius_m
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -522,7 +526,7 @@ def test_blocked_on_its_heading_but_clear_along_the_path_it_turns_clear():
     f = PathFollower(CFG)
     f.set_path(np.array(STRAIGHT))
     cmd = f.compute((0.5, 0.0, 0.7), 0.0, np.vstack((ahead, along)))
-    assert (cmd.mode, cmd.v, cmd.w) == ("blocked", 0.0, 0.0)
+    assert (cmd.mode, cmd.v, cmd.w, cmd.state) == ("blocked", 0.0, 0.0, core.BLOCKED_STATE)
 
 
 def test_resumes_when_the_obstacle_goes_away():
@@ -591,7 +595,7 @@ def test_pose_returning_after_an_outage_resumes_from_zero_speed():
         f.compute((0.0, 0.0, 0.0), k * CFG.period_s)
     f.compute(None, 2.0)
     cmd = f.compute((0.0, 0.0, 0.0), 2.05)
-    assert cmd.state == core.FOLLOWING and 0 < cmd.v <= CFG.max_accel_mps2 * CFG.period_s + 1e-12
+    assert cmd.state == core.FOLLOWING and 0 < cmd.v <= CFG.robot.max_linear_accel_mps2 * CFG.period_s + 1e-12
 
 
 def test_clock_going_back_and_idle_are_harmless():
@@ -600,7 +604,7 @@ def test_clock_going_back_and_idle_are_harmless():
     f.set_path(np.array(STRAIGHT))
     f.compute((0.0, 0.0, 0.0), 100.0)
     cmd = f.compute((0.0, 0.0, 0.0), 0.5)  # the sim restarted
-    assert cmd.state == core.FOLLOWING and abs(cmd.v) <= CFG.max_speed_mps
+    assert cmd.state == core.FOLLOWING and abs(cmd.v) <= CFG.robot.max_linear_mps
     f.clear()
     assert not f.active and f.compute((0.0, 0.0, 0.0), 1.0).state == core.IDLE
 
@@ -611,3 +615,80 @@ def test_single_pose_path_and_goal_at_the_start():
     assert math.hypot(run.pose[0] - 0.5, run.pose[1] - 0.3) <= CFG.goal_tolerance_m
     run = drive([(0.0, 0.0), (0.01, 0.0)], (0.0, 0.0, 0.0), goal_theta=1.0)
     assert run.last.state == core.SUCCEEDED and abs(wrap_angle(run.pose[2] - 1.0)) <= 0.1
+
+
+# --------------------------------------------------------------------------------------------
+# The registry: the checks stay outside the algorithm
+# --------------------------------------------------------------------------------------------
+
+
+def test_rpp_is_registered_and_the_default():
+    from services.controller import registry
+    assert "rpp" in registry.names() and CFG.algorithm == "rpp"
+    assert isinstance(PathFollower(CFG).algorithm, rpp.RegulatedPurePursuit)
+    with pytest.raises(registry.UnknownController, match=r"unknown controller 'dwa' \(registered"):
+        registry.create("dwa", CFG)
+
+
+class StraightAhead:
+    """A deliberately naive controller: full speed straight ahead, whatever the path."""
+
+    def __init__(self, config):
+        self.calls = 0
+
+    def set_path(self, path, same_goal):
+        pass
+
+    def reset(self):
+        pass
+
+    def compute(self, tick):
+        from services.controller.registry import Proposal
+        self.calls += 1
+        return Proposal(0.2, 0.0)
+
+
+def test_a_new_controller_gets_the_goal_collision_and_pose_checks_for_free():
+    algo = StraightAhead(CFG)
+    f = PathFollower(CFG, algo)
+    f.set_path(np.array(STRAIGHT))
+    # Collision: a wall 0.12 m ahead of the footprint's centre stops it, reported blocked.
+    cmd = f.compute((0.0, 0.0, 0.0), 0.0, wall(0.14)[np.abs(wall(0.14)[:, 1]) < 0.3])
+    assert (cmd.v, cmd.state) == (0.0, core.BLOCKED_STATE)
+    # Stale pose: zero, without asking the algorithm.
+    calls = algo.calls
+    cmd = f.compute((0.0, 0.0, 0.0), 1.0, None, pose_stamp=0.0)
+    assert (cmd.v, cmd.mode) == (0.0, core.NO_POSE) and algo.calls == calls
+    # Goal: at the end of the path it succeeds, whatever the algorithm would do.
+    f.set_path(np.array(STRAIGHT))
+    cmd = f.compute((2.0, 0.0, 0.0), 2.0)
+    assert cmd.state == core.SUCCEEDED
+    # Limits: its 0.2 m/s from rest is acceleration-limited.
+    f.set_path(np.array(STRAIGHT))
+    cmd = f.compute((0.0, 0.0, 0.0), 3.0)
+    assert 0.0 < cmd.v <= CFG.robot.max_linear_accel_mps2 * CFG.period_s + 1e-12
+
+
+def test_a_path_sent_during_an_outage_gets_the_whole_outage_time():
+    cfg = ControllerConfig(pose_outage_timeout_s=1.5)
+    f = PathFollower(cfg)
+    f.set_path(np.array(STRAIGHT))
+    # The last pose is 5 s old when the path arrives: zero Twist, but not failed at once.
+    cmd = f.compute((0.0, 0.0, 0.0), 10.0, None, pose_stamp=5.0)
+    assert (cmd.v, cmd.state, cmd.mode) == (0.0, core.FOLLOWING, core.NO_POSE)
+    cmd = f.compute((0.0, 0.0, 0.0), 11.4, None, pose_stamp=5.0)
+    assert cmd.state == core.FOLLOWING
+    cmd = f.compute((0.0, 0.0, 0.0), 11.5, None, pose_stamp=5.0)
+    assert cmd.state == core.FAILED and "1.5 s" in cmd.reason
+
+
+def test_a_non_finite_proposal_is_an_error_not_a_command():
+    class Broken(StraightAhead):
+        def compute(self, tick):
+            from services.controller.registry import Proposal
+            return Proposal(math.nan, 0.0)
+
+    f = PathFollower(CFG, Broken(CFG))
+    f.set_path(np.array(STRAIGHT))
+    with pytest.raises(ValueError, match="proposed v=nan"):
+        f.compute((0.0, 0.0, 0.0), 0.0)

@@ -9,11 +9,11 @@ import pytest
 
 from common.grid import make_grid, world_to_cell
 from common.messages import LaserScan
+from common.robot import LidarModel
 from services.planner.costmap import (INSCRIBED, LETHAL, UNKNOWN, Costmap, CostmapConfig,
                                       _costs_from_distance)
 from services.planner.config import PlannerConfig
 from services.planner.core import Planner
-from services.sim.config import LidarConfig
 from services.sim.sensors import Lidar, NumpyCaster
 from services.sim.shapes import Circle, box
 
@@ -113,7 +113,7 @@ def test_incremental_updates_equal_a_full_rebuild():
     circles = [Circle(2.0, 3.5, 0.25)]
     edges = [box(3.5, 0.025, 7.0, 0.05), box(3.5, 4.975, 7.0, 0.05),
              box(0.025, 2.5, 0.05, 5.0), box(6.975, 2.5, 0.05, 5.0)]
-    lidar = Lidar(LidarConfig(), NumpyCaster(tuple(walls + edges), tuple(circles)),
+    lidar = Lidar(LidarModel(), NumpyCaster(tuple(walls + edges), tuple(circles)),
                   np.random.default_rng(3))
     cm = Costmap(static)
     changes = 0

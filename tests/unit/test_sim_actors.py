@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from common.grid import values_at
+from common.robot import LidarModel, RobotModel
 from services.sim.actors import Actor, ActorSpec, cast_discs
 from services.sim.config import LidarConfig, SimConfig
 from services.sim.core import SimCore
@@ -169,7 +170,8 @@ def test_scenario_worlds_load(name):
 def test_lidar_sees_unmapped_boxes_and_actors(caster):
     w = world(unmapped=[{"shape": "box", "center": [-1.0, 0.0], "size": [0.2, 0.2]}],
               actors=[walker(waypoints=[[-2.0, 1.5], [-2.0, 2.5]], speed_mps=0.3)])
-    core = SimCore(w, SimConfig(lidar=LidarConfig(caster=caster, range_sigma_m=0.0)))
+    core = SimCore(w, SimConfig(lidar=LidarConfig(caster=caster),
+                                robot=RobotModel(lidar=LidarModel(range_sigma_m=0.0))))
     core.step()
     ranges = core.scan()
     assert ranges[0] == pytest.approx(0.9, abs=0.005)         # box's near face at x = -1.1
