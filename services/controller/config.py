@@ -13,6 +13,7 @@ from dataclasses import dataclass, field, fields
 from common.config import require, require_finite, require_non_negative, require_one_of, \
     require_positive
 from common.robot import RobotModel
+from services.controller.collision_monitor import CollisionMonitorConfig
 
 
 @dataclass(frozen=True)
@@ -82,6 +83,17 @@ class ControllerConfig:
     stop_margin_m: float = 0.05
     """Stop when a scan return lies inside the footprint extended by this margin in the
     direction of motion (the disc would touch it within this much travel)."""
+    collision_monitor: bool = True
+    """Stop and slow-down zones along the path ahead, scaled with speed
+    (services/controller/collision_monitor.py); false: the straight stop margin alone."""
+    monitor_stop_time_s: float = 0.4
+    """Stop zone growth with speed: stop_margin_m + |v| monitor_stop_time_s of travel."""
+    monitor_slow_margin_m: float = 0.25
+    monitor_slow_time_s: float = 2.0
+    """Slow-down zone: monitor_slow_margin_m + |v| monitor_slow_time_s of travel."""
+    monitor_min_scale: float = 0.25
+    """Speed cap at the stop zone's edge, as a fraction of robot.max_linear_mps (the slow-down
+    zone ramps it to 1)."""
     obstacle_min_returns: int = 2
     """Returns needed to call the way blocked (and to slow down for): fewer is lidar noise."""
     scan_median_window: int = 3
@@ -143,7 +155,11 @@ class ControllerConfig:
                              "approach_distance_m", "min_approach_speed_mps", "corner_release_m",
                              "min_corner_speed_mps", "obstacle_slowdown_distance_m",
                              "min_obstacle_speed_mps", "stop_margin_m",
-                             "behavior_time_margin_s", "spin_clearance_m")
+                             "behavior_time_margin_s", "spin_clearance_m",
+                             "monitor_stop_time_s", "monitor_slow_margin_m",
+                             "monitor_slow_time_s")
+        require(0.0 < self.monitor_min_scale <= 1.0, "controller.monitor_min_scale",
+                f"must be in (0, 1], got {self.monitor_min_scale}")
         require(self.min_lookahead_m <= self.max_lookahead_m, "controller.min_lookahead_m",
                 f"must be <= max_lookahead_m ({self.max_lookahead_m}), got {self.min_lookahead_m}")
         require(self.min_lookahead_m <= self.lookahead_m <= self.max_lookahead_m,
@@ -178,6 +194,15 @@ class ControllerConfig:
         require(self.pose_timeout_s < self.pose_outage_timeout_s, "controller.pose_timeout_s",
                 f"must be < pose_outage_timeout_s ({self.pose_outage_timeout_s}), got "
                 f"{self.pose_timeout_s}")
+
+    def monitor_config(self) -> CollisionMonitorConfig:
+        """The collision monitor's zones from this table and the robot's footprint."""
+        return CollisionMonitorConfig(
+            footprint_radius_m=self.robot.footprint_radius_m, stop_margin_m=self.stop_margin_m,
+            stop_time_s=self.monitor_stop_time_s,
+            slow_margin_m=max(self.monitor_slow_margin_m, self.stop_margin_m),
+            slow_time_s=max(self.monitor_slow_time_s, self.monitor_stop_time_s),
+            min_scale=self.monitor_min_scale, min_points=self.obstacle_min_returns)
 
     @property
     def period_s(self) -> float:

@@ -29,13 +29,15 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from common.geometry import wrap_angle
 from common.messages import FollowPhase
 from services.controller import registry
+from services.controller.collision_monitor import (CollisionMonitor, MonitorResult,
+                                                   path_ahead_in_robot_frame)
 from services.controller.config import ControllerConfig
 from services.controller.obstacles import (collision_imminent, forward_clearance,
                                            rotate_points, scan_to_points)
@@ -169,6 +171,9 @@ class PathFollower:
                           else registry.create(config.algorithm, config))
         self.path: PolylinePath | None = None
         self.goal_theta: float | None = None
+        self.monitor = CollisionMonitor(config.monitor_config())
+        self.last_monitor: MonitorResult | None = None
+        """The collision monitor's last verdict."""
         self._reset_motion()
         self._reset_goal_timers()
 
@@ -219,6 +224,12 @@ class PathFollower:
         self._remaining = math.inf
 
     # -- helpers ---------------------------------------------------------------------------------
+
+    def _path_ahead(self, path: PolylinePath, pose: tuple[float, float, float]) -> np.ndarray:
+        """The path from the robot's progress on, in the robot frame (collision monitor)."""
+        here, _ = path.point_at(self._s)
+        ahead = path.points[path.cum > self._s]
+        return path_ahead_in_robot_frame(np.vstack((here, ahead)), pose)
 
     def _dt(self, stamp: float) -> float:
         """dt since the last compute; a clock that jumped back (sim restart) re-arms the timers."""
@@ -355,7 +366,17 @@ class PathFollower:
         if not (math.isfinite(proposal.v) and math.isfinite(proposal.w)):
             raise ValueError(f"controller {cfg.algorithm!r} proposed v={proposal.v}, "
                              f"w={proposal.w}")
-        if proposal.v != 0.0:
+        if proposal.v != 0.0 and cfg.collision_monitor:
+            verdict = self.monitor.check(scan_points_robot_frame, proposal.v,
+                                         self._path_ahead(path, (x, y, th)))
+            self.last_monitor = verdict
+            if verdict.scale == 0.0:
+                self._progress_ref = None  # waiting for an obstacle is not a stall
+                return self._stop(f"blocked: {verdict.reason}", BLOCKED, BLOCKED_STATE)
+            cap = verdict.scale * cfg.robot.max_linear_mps
+            if abs(proposal.v) > cap:
+                proposal = replace(proposal, v=math.copysign(cap, proposal.v))
+        elif proposal.v != 0.0:
             blocked, clearance = collision_imminent(scan_points_robot_frame,
                                                     math.copysign(1.0, proposal.v), cfg)
             if blocked:

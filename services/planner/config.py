@@ -39,6 +39,11 @@ class PlannerConfig:
     """Compute-time budget of one plan; beyond it the answer is no_path (PlanTimeout)."""
     shortcut: bool = True
     """Line-of-sight shortcutting of the grid path (never through a blocked cell)."""
+    obstacle_layer: bool = True
+    """Mark and clear live lidar returns in the costmap (services/planner/costmap.py), so
+    plans go round what the map does not show; false: the planner sees the map alone."""
+    costmap_reach_m: float = 0.6
+    """How far the obstacle-layer costmap's decaying cost reaches round lethal cells."""
     costmap_period_s: float = 0.5
     """Publish ``<ns>/costmap`` at most this often (sim time) while it changes (2 Hz)."""
     map_wait_log_s: float = 5.0
@@ -62,6 +67,9 @@ class PlannerConfig:
         require_non_negative(self, w, "safety_margin_m", "cost_weight", "goal_tolerance_m")
         require_positive(self, w, "cost_decay_m", "time_limit_s", "costmap_period_s",
                          "map_wait_log_s")
+        require(self.costmap_reach_m >= self.inflation_m, "planner.costmap_reach_m",
+                f"must be >= the inflation radius ({self.inflation_m:.3f} m), got "
+                f"{self.costmap_reach_m}")
 
     @property
     def inflation_m(self) -> float:

@@ -1,8 +1,15 @@
 """The planner server: a queryable that answers PlanRequests with Paths, and the costmap.
 
-Listens to ``<ns>/map`` (and `get`s it at start), ``<ns>/pose`` and ``<ns>/clock``; answers
-``<ns>/planner/plan`` and ``<ns>/planner/clear`` (queryables) and publishes ``<ns>/costmap``
-(also answered to a `get`, so a late joiner has it at once).
+Listens to ``<ns>/map`` (and `get`s it at start), ``<ns>/pose``, ``<ns>/scan`` and
+``<ns>/clock``; answers ``<ns>/planner/plan`` and ``<ns>/planner/clear`` (queryables) and
+publishes ``<ns>/costmap`` (also answered to a `get`, so a late joiner has it at once).
+
+Obstacle layer (``planner.obstacle_layer``, services/planner/costmap.py): every scan marks and
+clears a layered costmap at the pose nearest its stamp (under svc.lock: well under a
+millisecond on a house-sized map, the incremental window), which is what ``<ns>/costmap``
+shows. The search's configuration space is rebuilt from the layer's marks (`set_obstacle_layer`)
+lazily, before the first plan after the layer changed, not per scan. ``<ns>/planner/clear``
+empties the layer.
 
 The planner holds no goal state: the navigator owns every goal and asks for a plan when it wants
 one (first plan, replanning, next leg of a via goal). A `get` on ``<ns>/planner/plan`` carries an
@@ -38,12 +45,18 @@ import zenoh
 from common import messages as m
 from common.runtime import Service, ServiceSpec
 from services.planner.config import PlannerConfig
+from services.planner.costmap import Costmap, CostmapConfig
 from services.planner.core import PlanCanceled, Planner, PlanningError, PlanResult, warm_up
 
 MAP_GET_TIMEOUT_S = 1.0
 MAX_PENDING_QUERIES = 64
 """Queries waiting for the worker beyond this are refused at once ("busy")."""
-CLEAR_NOTHING = "obstacle layer: nothing to clear (the planner has no obstacle layer yet)"
+CLEAR_NOTHING = ("obstacle layer: nothing to clear (it is off, planner.obstacle_layer = false, "
+                 "or there is no map yet)")
+POSE_HISTORY = 64
+"""Poses kept to place a scan (1.3 s at 50 Hz)."""
+SCAN_POSE_MAX_DT_S = 0.1
+"""A scan whose nearest pose is farther than this in time is not used."""
 
 
 def _same_grid(a: m.OccupancyGrid, b: m.OccupancyGrid) -> bool:
@@ -76,7 +89,12 @@ class PlannerNode:
         self.planner: Planner | None = None
         self.new_map: m.OccupancyGrid | None = None
         self.obstacles: np.ndarray | None = None
-        """The obstacle layer (cells marked from live sensing); none yet."""
+        """The obstacle layer the configuration space was built with (marks; none yet)."""
+        self.layer: Costmap | None = None
+        """The layered costmap of the current map (planner.obstacle_layer), fed by scans."""
+        self.layer_changed = False
+        """The layer's marks changed since `obstacles` was taken from it."""
+        self.poses: deque[m.PoseWithCovariance] = deque(maxlen=POSE_HISTORY)
         self.pose: m.PoseWithCovariance | None = None
         self.costmap: m.OccupancyGrid | None = None
         self.costmap_dirty = False
@@ -89,6 +107,8 @@ class PlannerNode:
         svc.on_clock(self._on_clock)
         svc.subscribe(keys.map, m.OccupancyGrid, self._on_map)
         svc.subscribe(keys.pose, m.PoseWithCovariance, self._on_pose)
+        if self.cfg.obstacle_layer:
+            svc.subscribe(keys.scan, m.LaserScan, self._on_scan)
         self.queryables = [
             svc.session.declare_queryable(keys.costmap, self._answer_costmap),
             svc.session.declare_queryable(keys.plan, lambda q: self._enqueue("plan", q)),
@@ -146,6 +166,18 @@ class PlannerNode:
 
     def _on_pose(self, pose: m.PoseWithCovariance) -> None:
         self.pose = pose
+        self.poses.append(pose)
+
+    def _on_scan(self, scan: m.LaserScan) -> None:
+        """Mark and clear the obstacle layer with a scan, at the pose nearest its stamp."""
+        if self.layer is None or not self.poses:
+            return
+        pose = min(self.poses, key=lambda p: abs(p.stamp - scan.stamp))
+        if abs(pose.stamp - scan.stamp) > SCAN_POSE_MAX_DT_S:
+            return
+        if self.layer.on_scan(scan, (pose.x, pose.y, pose.theta)) is not None:
+            self.layer_changed = True
+            self.costmap_dirty = True
 
     def _on_clock(self, stamp: float) -> None:
         self._publish_costmap(stamp)
@@ -157,6 +189,8 @@ class PlannerNode:
         sent = self.costmap_sent_at
         if sent is not None and (stamp is None or stamp < sent + self.cfg.costmap_period_s):
             return
+        if self.layer is not None:  # a new grid object: the queryable reads it without a lock
+            self.costmap = self.layer.grid()
         self.costmap = replace(self.costmap, stamp=stamp if stamp is not None else 0.0)
         self.costmap_pub.put(self.costmap)
         self.costmap_dirty = False
@@ -217,22 +251,29 @@ class PlannerNode:
         svc = self.svc
         with svc.lock:
             grid, self.new_map = self.new_map, None
-            obstacles = self.obstacles
+            obstacles, layer = self.obstacles, self.layer
         if grid is None:
             return
         started = time.perf_counter()
+        if self.cfg.obstacle_layer and (layer is None or not _same_grid(layer.static, grid)):
+            # a new map: a new costmap, its obstacle layer empty
+            layer = Costmap(grid, CostmapConfig.for_planner(self.cfg, self.cfg.costmap_reach_m))
+            obstacles = None
         try:
             planner = Planner(grid, self.cfg, obstacles)
         except ValueError as exc:
             svc.log.warning("%s: map dropped: %s", svc.keys.map, exc)
             return
-        costmap = planner.costmap_grid()
+        with svc.lock:
+            costmap = layer.grid() if layer is not None else planner.costmap_grid()
         svc.log.info("map %d x %d at %.3f m/cell: configuration space ready in %.0f ms "
                      "(%d of %d cells traversable)", grid.width, grid.height, grid.resolution,
                      (time.perf_counter() - started) * 1e3, int((~planner.blocked).sum()),
                      planner.blocked.size)
         with svc.lock:
             self.planner = planner
+            if layer is not self.layer:
+                self.layer, self.obstacles, self.layer_changed = layer, None, False
             self.costmap = costmap
             self.costmap_dirty = True
             self._publish_costmap(svc.sim_time)
@@ -265,6 +306,7 @@ class PlannerNode:
                 self._fail(query, goal_id, m.PlanFailureState.REJECTED, reason)
                 return
             goal_id = req.goal_id
+            self._refresh_obstacles()
             with svc.lock:
                 planner, pose = self.planner, self.pose
             if planner is None:
@@ -318,6 +360,17 @@ class PlannerNode:
         self.svc.log.info("goal %s rejected: %s", goal_id, reason)
         self._fail(query, goal_id, m.PlanFailureState.REJECTED, reason)
 
+    def _refresh_obstacles(self) -> None:
+        """Before a plan (worker thread): when the layer's marks changed since the
+        configuration space was built, rebuild it on them (scans only mark the costmap)."""
+        svc = self.svc
+        with svc.lock:
+            if self.layer is None or not self.layer_changed or self.planner is None:
+                return
+            self.layer_changed = False
+            self.set_obstacle_layer(self.layer.obstacle_mask())
+        self._take_map()
+
     def set_obstacle_layer(self, mask: np.ndarray | None) -> None:
         """Replace the obstacle layer (cells marked from live sensing; None: no layer). Call
         under svc.lock; the worker rebuilds the configuration space and the costmap from it
@@ -330,13 +383,20 @@ class PlannerNode:
     def _answer_clear(self, query: zenoh.Query) -> None:
         svc = self.svc
         with svc.lock:
-            had = self.obstacles is not None and bool(self.obstacles.any())
+            layer = self.layer
+            window = layer.clear() if layer is not None else None
+            if window is not None:
+                self.costmap_dirty = True
+            had = window is not None or (self.obstacles is not None
+                                         and bool(self.obstacles.any()))
             if had:
-                assert self.obstacles is not None
-                self.set_obstacle_layer(np.zeros_like(self.obstacles))
+                self.layer_changed = False
+                self.set_obstacle_layer(None)
         if had:
             self._take_map()
             text = "obstacle layer cleared"
+        elif layer is not None:
+            text = "obstacle layer: nothing to clear (it is empty)"
         else:
             text = CLEAR_NOTHING
         svc.log.info("%s: %s", svc.keys.planner_clear, text)

@@ -463,7 +463,9 @@ def test_stops_for_an_obstacle_ahead_and_stays_blocked_without_giving_up():
     assert not any(c.state in (core.FAILED, core.SUCCEEDED) for _, c in run.commands)
     x, _, _ = run.pose
     gap = 1.0 - x - CFG.robot.footprint_radius_m
-    assert 0.0 < gap <= CFG.stop_margin_m + 0.01  # stopped at the margin, never touched
+    # stopped at the collision monitor's stop zone for its arrival speed, never touched
+    arrival_mps = CFG.monitor_min_scale * CFG.robot.max_linear_mps
+    assert 0.0 < gap <= CFG.stop_margin_m + CFG.monitor_stop_time_s * arrival_mps + 0.02
     blocked = [t for t, c in run.commands if c.state == core.BLOCKED_STATE]
     assert blocked[-1] - blocked[0] > 50.0
     assert all(c.v == 0.0 and c.w == 0.0 for t, c in run.commands if t >= blocked[0])
