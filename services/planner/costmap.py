@@ -10,10 +10,15 @@ navigation", IROS 2014):
    ``unknown_is_free``: the planner's rule, so the planner's configuration space and this
    costmap's `passable` agree cell for cell.
 2. **Obstacle layer.** Lidar returns marked lethal, in the map frame at the scan's pose. Every
-   beam first *clears* the cells it crossed (Bresenham's line from the robot's cell to the
-   return's cell, the return's own cell excluded; a no-return beam clears to
+   beam first *clears* the cells it crossed (the exact ray's cells, Amanatides & Woo's
+   traversal rather than Bresenham's line between cell centres, so a beam at the same angle
+   from the same place always crosses a cell it marked before; the return's own cell
+   excluded; a no-return beam clears to
    ``raytrace_max_range_m``), then every return within ``obstacle_max_range_m`` is *marked*:
-   so a person who walked away stops blocking once a beam passes where they stood.
+   so a person who walked away stops blocking once a beam passes where they stood. A return
+   within ``static_match_cells`` of a mapped obstacle cell is that obstacle (range noise,
+   pose error, a wall surface on a cell border) and is not marked, so the layer does not
+   narrow every doorway by a cell.
    `clear()` empties the layer (the navigator's "clear costmap" recovery).
 3. **Inflation layer.** With d(v) the distance from cell v's centre to the nearest lethal cell
    centre (static or obstacle), clipped at ``inflation_radius_m``, the cost is Nav2's::
@@ -77,6 +82,10 @@ class CostmapConfig:
     """Beams clear free space up to this far (no-return beams: this far exactly)."""
     unknown_is_free: bool = False
     """Whether unknown static cells are passable (the planner's ``unknown_is_free``)."""
+    static_match_cells: float = 1.5
+    """A return within this many cells of a mapped obstacle cell is that obstacle (seen through
+    range noise, pose error or the map's rasterisation), not marked: 1.5 takes the 8 neighbours.
+    0: mark every return."""
 
     def __post_init__(self) -> None:
         require(self.inscribed_radius_m >= 0.0, "costmap.inscribed_radius_m",
@@ -91,6 +100,8 @@ class CostmapConfig:
                 f"must be > 0, got {self.obstacle_max_range_m}")
         require(self.raytrace_max_range_m > 0.0, "costmap.raytrace_max_range_m",
                 f"must be > 0, got {self.raytrace_max_range_m}")
+        require(self.static_match_cells >= 0.0, "costmap.static_match_cells",
+                f"must be >= 0, got {self.static_match_cells}")
 
     @classmethod
     def for_planner(cls, planner: PlannerConfig, inflation_radius_m: float = 0.6,
@@ -122,66 +133,78 @@ def _touch(bbox, r, c):
 
 
 @njit(cache=True, nogil=True)
-def _walk(obstacle, static_lethal, r, c, r1, c1, final, bbox):
-    """Bresenham's line (all octants) from cell (r, c) to (r1, c1), the end cell excluded.
+def _walk(obstacle, static_occ, x, y, ex, ey, final, bbox):
+    """The cells the segment (x, y) -> (ex, ey) (cell units) crosses, its end cell excluded,
+    by Amanatides & Woo's traversal ("A fast voxel traversal algorithm for ray tracing",
+    Eurographics 1987): from the start cell, step into the x or the y neighbour whichever
+    boundary the ray meets first (t_max), each boundary t_delta = 1 / |d| apart.
 
     First pass (``final`` False): obstacle cells on it become 2, "cleared by this scan".
     Final pass: the 2s left (not re-marked by a return) become 0; returns how many of them
-    flipped the combined lethal mask (static cells never count) and grows ``bbox``."""
+    flipped the published cost (static occupied cells never count) and grows ``bbox``."""
     h, w = obstacle.shape
-    dr, dc = abs(r1 - r), abs(c1 - c)
-    sr = 1 if r1 > r else -1
-    sc = 1 if c1 > c else -1
-    err = dc - dr
+    c, r = int(math.floor(x)), int(math.floor(y))
+    c1, r1 = int(math.floor(ex)), int(math.floor(ey))
+    dx, dy = ex - x, ey - y
+    sc = 1 if dx > 0 else -1
+    sr = 1 if dy > 0 else -1
+    t_dx = abs(1.0 / dx) if dx != 0.0 else np.inf
+    t_dy = abs(1.0 / dy) if dy != 0.0 else np.inf
+    t_x = ((c + 1 - x) if dx > 0 else (x - c)) * t_dx if dx != 0.0 else np.inf
+    t_y = ((r + 1 - y) if dy > 0 else (y - r)) * t_dy if dy != 0.0 else np.inf
     changed = 0
-    while r != r1 or c != c1:
+    for _ in range(abs(c1 - c) + abs(r1 - r) + 2):
+        if c == c1 and r == r1:
+            break
         if 0 <= r < h and 0 <= c < w:
             v = obstacle[r, c]
             if not final and v == 1:
                 obstacle[r, c] = 2
             elif final and v == 2:
                 obstacle[r, c] = 0
-                if static_lethal[r, c] == 0:
+                if static_occ[r, c] == 0:
                     changed += 1
                     _touch(bbox, r, c)
-        e2 = 2 * err
-        if e2 > -dr:
-            err -= dr
+        if t_x < t_y:
+            t_x += t_dx
             c += sc
-        if e2 < dc:
-            err += dc
+        else:
+            t_y += t_dy
             r += sr
     return changed
 
 
 @njit(cache=True, nogil=True)
-def trace_scan(obstacle, static_lethal, r0, c0, end_r, end_c, mark, bbox):
-    """Clear along every beam, then mark its return; returns how many lethal cells flipped.
+def trace_scan(obstacle, static_occ, explained, x, y, end_x, end_y, mark, bbox):
+    """Clear along every beam, then mark its return; returns how many published cells flipped.
 
-    ``obstacle`` (uint8 [h, w], 0 or 1) is updated in place; ``(r0, c0)`` is the robot's cell;
-    ``end_r/end_c`` the cell each beam ends in; ``mark[i]`` whether beam i ended on a return.
-    A cell is cleared when a beam crosses it (its end cell excluded) and no return of the same
-    scan lands in it: neighbouring beams cross a return's cell near their ends (1 degree apart
-    is 1.7 cm at 1 m, cells are 5 cm), so clearing is provisional until marking is done.
-    ``bbox`` [r0, c0, r1, c1] grows to the cells whose combined lethal value (static or
-    obstacle) changed. Cells off the grid are skipped.
+    ``obstacle`` (uint8 [h, w], 0 or 1) is updated in place; ``(x, y)`` is the scanner and
+    ``end_x/end_y`` where each beam ends, in cell units (col + fraction, row + fraction);
+    ``mark[i]`` whether beam i ended on a return. A cell is cleared when a beam crosses it (its
+    end cell excluded) and no return of the same scan lands in it: neighbouring beams cross a
+    return's cell near their ends (1 degree is 1.7 cm at 1 m, cells are 5 cm), so clearing is
+    provisional until marking is done. Because the traversal follows the exact ray, a beam at
+    the same angle from the same place always crosses the cell its earlier return marked. A
+    return in an ``explained`` cell (next to a mapped obstacle: that obstacle, seen through
+    range noise or pose error) is not marked. ``bbox`` [r0, c0, r1, c1] grows to the cells
+    whose value changed. Cells off the grid are skipped.
     """
     h, w = obstacle.shape
     changed = 0
-    n = end_r.shape[0]
+    n = end_x.shape[0]
     for i in range(n):
-        _walk(obstacle, static_lethal, r0, c0, end_r[i], end_c[i], False, bbox)
+        _walk(obstacle, static_occ, x, y, end_x[i], end_y[i], False, bbox)
     for i in range(n):
         if mark[i]:
-            r, c = end_r[i], end_c[i]
-            if 0 <= r < h and 0 <= c < w:
+            c, r = int(math.floor(end_x[i])), int(math.floor(end_y[i]))
+            if 0 <= r < h and 0 <= c < w and not explained[r, c]:
                 v = obstacle[r, c]
                 obstacle[r, c] = 1
-                if v == 0 and static_lethal[r, c] == 0:
+                if v == 0 and static_occ[r, c] == 0:
                     changed += 1
                     _touch(bbox, r, c)
     for i in range(n):
-        changed += _walk(obstacle, static_lethal, r0, c0, end_r[i], end_c[i], True, bbox)
+        changed += _walk(obstacle, static_occ, x, y, end_x[i], end_y[i], True, bbox)
     return changed
 
 
@@ -221,6 +244,9 @@ class Costmap:
         """Static layer: what counts as an obstacle on the map (the planner's rule)."""
         self._static_occupied = (data >= OCCUPIED_THRESHOLD).astype(np.uint8)
         """Cells whose published cost a mark cannot change (an unknown one it can: -1 -> 100)."""
+        self._explained = distance_transform(self._static_occupied.astype(bool)) <= \
+            cfg.static_match_cells
+        """Cells where a return is the mapped obstacle beside it, not a new one."""
         self.obstacle = np.zeros(data.shape, np.uint8)
         self.reach_cells = int(math.ceil(cfg.inflation_radius_m / res)) + 1
         """How far (cells) a lethal cell's cost reaches: the incremental window's margin."""
@@ -283,12 +309,11 @@ class Costmap:
                mark: np.ndarray) -> Window | None:
         """Clear from (x, y) to each end point, mark the ends where `mark`; the changed window."""
         s, res = self.static, self.resolution
-        c0 = math.floor((x - s.origin_x) / res)
-        r0 = math.floor((y - s.origin_y) / res)
-        end_c = np.floor((np.asarray(end_x) - s.origin_x) / res).astype(np.int64)
-        end_r = np.floor((np.asarray(end_y) - s.origin_y) / res).astype(np.int64)
+        ex = (np.asarray(end_x, dtype=np.float64) - s.origin_x) / res
+        ey = (np.asarray(end_y, dtype=np.float64) - s.origin_y) / res
         bbox = np.array([self.height, self.width, 0, 0], np.int64)
-        changed = trace_scan(self.obstacle, self._static_occupied, r0, c0, end_r, end_c,
+        changed = trace_scan(self.obstacle, self._static_occupied, self._explained,
+                             (x - s.origin_x) / res, (y - s.origin_y) / res, ex, ey,
                              np.asarray(mark, dtype=np.bool_), bbox)
         if changed == 0:
             self.last_window = None

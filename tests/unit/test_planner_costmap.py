@@ -96,6 +96,30 @@ def test_a_return_beyond_the_marking_range_only_clears():
     assert cm.obstacle.sum() == 0
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_same_beams_clear_everything_they_marked(seed):
+    """Returns at random ranges from one pose, then the same beams with nothing there: the
+    exact-ray traversal crosses every marked cell again, so none is left behind."""
+    rng = np.random.default_rng(seed)
+    cm = Costmap(grid_of(room(120, 120)))
+    pose = (3.0 + rng.uniform(-0.02, 0.02), 3.0 + rng.uniform(-0.02, 0.02), rng.uniform(-3, 3))
+    cm.on_scan(scan_of(rng.uniform(0.5, 2.5, 360)), pose)
+    assert cm.obstacle.sum() > 100
+    cm.on_scan(scan_of(np.full(360, np.inf)), pose)
+    assert cm.obstacle.sum() == 0
+
+
+def test_returns_next_to_a_mapped_wall_are_the_wall():
+    cm = Costmap(grid_of(room()))                           # walls in row 0, col 0, ...
+    ranges = np.full(360, np.inf)
+    ranges[270] = 1.95 - 1e-3                               # straight down from y = 2.0: y = 0.05
+    cm.on_scan(scan_of(ranges), (2.0, 2.0, 0.0))            # lands in row 1, beside the wall
+    assert cm.obstacle.sum() == 0
+    bare = Costmap(grid_of(room()), CostmapConfig(static_match_cells=0.0))
+    bare.on_scan(scan_of(ranges), (2.0, 2.0, 0.0))
+    assert bare.obstacle.sum() == 1
+
+
 def test_static_walls_are_never_cleared():
     cm = Costmap(grid_of(room()))
     before = cm.costs().copy()
