@@ -247,7 +247,9 @@ class PlannerNode:
                 if self.new_map is not None:
                     self._take_map()  # later queries plan on the newest map
 
-    def _take_map(self) -> None:
+    def _take_map(self, quiet: bool = False) -> None:
+        """Build the configuration space of the newest map (and obstacle marks); `quiet`
+        logs at debug level (a rebuild for the obstacle layer, several a second)."""
         svc = self.svc
         with svc.lock:
             grid, self.new_map = self.new_map, None
@@ -266,10 +268,11 @@ class PlannerNode:
             return
         with svc.lock:
             costmap = layer.grid() if layer is not None else planner.costmap_grid()
-        svc.log.info("map %d x %d at %.3f m/cell: configuration space ready in %.0f ms "
-                     "(%d of %d cells traversable)", grid.width, grid.height, grid.resolution,
-                     (time.perf_counter() - started) * 1e3, int((~planner.blocked).sum()),
-                     planner.blocked.size)
+        (svc.log.debug if quiet else svc.log.info)(
+            "map %d x %d at %.3f m/cell: configuration space ready in %.0f ms "
+            "(%d of %d cells traversable)", grid.width, grid.height, grid.resolution,
+            (time.perf_counter() - started) * 1e3, int((~planner.blocked).sum()),
+            planner.blocked.size)
         with svc.lock:
             self.planner = planner
             if layer is not self.layer:
@@ -369,7 +372,7 @@ class PlannerNode:
                 return
             self.layer_changed = False
             self.set_obstacle_layer(self.layer.obstacle_mask())
-        self._take_map()
+        self._take_map(quiet=True)
 
     def set_obstacle_layer(self, mask: np.ndarray | None) -> None:
         """Replace the obstacle layer (cells marked from live sensing; None: no layer). Call

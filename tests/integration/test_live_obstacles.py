@@ -154,6 +154,7 @@ size = [0.4, 3.0]
         assert s.state in ("failed", "no_path"), (s.state, s.reason)
         assert "clear" in s.reason, s.reason
         assert s.collisions == 0
-        assert s.time_to_goal_s < 120.0
+        from services.navigator.config import NavigatorConfig
+        assert s.time_to_goal_s < NavigatorConfig().goal_timeout_s
     finally:
         stack.close()
