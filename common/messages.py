@@ -26,7 +26,6 @@ JSON object, so any Zenoh client can send one: ``{"x": 1.5, "y": -0.5, "theta": 
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import typing
 from enum import StrEnum
@@ -35,6 +34,8 @@ from typing import Annotated, Any, ClassVar, TypeVar
 
 import msgpack
 import numpy as np
+
+from common import limits
 
 MAX_ARRAY_ELEMENTS = 1 << 24
 """Largest array a message may carry (16 Mi elements): a 4096 x 4096 grid fits, garbage does not."""
@@ -788,24 +789,22 @@ def _compile_generic(cls: type) -> tuple[Any, Any]:
 M = TypeVar("M")
 
 
-def decode(cls: type[M], payload: bytes | bytearray | memoryview) -> M:
+def decode(cls: type[M], payload: bytes | bytearray | memoryview,
+           limit: limits.Limit = limits.LARGEST) -> M:
     """Decode and validate a payload into message type `cls`, or raise MessageError.
 
     For the user-facing messages (Goal, Cancel, Pose2D) a UTF-8 JSON object is accepted too.
+    `limit`: the caps of the key it came on (common/limits.py; default the loosest).
     """
     name = cls.__name__
     raw = bytes(payload)
-    if cls in JSON_MESSAGES and raw.lstrip()[:1] == b"{":
-        try:
-            obj = json.loads(raw.decode("utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise MessageError(f"{name}: payload is not valid JSON ({exc})") from None
-    else:
-        try:
-            obj = msgpack.unpackb(raw, raw=False, strict_map_key=True)
-        except Exception as exc:  # msgpack raises several unrelated types
-            raise MessageError(f"{name}: payload is not MessagePack ({type(exc).__name__}: "
-                               f"{exc})") from None
+    try:
+        if cls in JSON_MESSAGES and raw.lstrip()[:1] == b"{":
+            obj = limits.loads_json(raw, limit)
+        else:
+            obj = limits.unpack_msgpack(raw, limit)
+    except limits.PayloadError as exc:
+        raise MessageError(f"{name}: payload {exc}") from None
     try:
         if type(obj) is dict:
             fast = _FAST_DECODERS.get(cls) or _compile_fast(cls)[0]

@@ -42,6 +42,7 @@ from typing import Any, Generic, TypeVar
 
 import zenoh
 
+from common import limits
 from common import messages as m
 from common.config import ConfigError, load_service_config
 from common.keys import DEFAULT_NS, Keys
@@ -247,10 +248,11 @@ class Service(Generic[C]):
             if sample.kind != zenoh.SampleKind.PUT or self.stopping.is_set():
                 return
             k = str(sample.key_expr)
-            try:
-                msg: Any = m.decode(msg_type, sample.payload.to_bytes())
-            except m.MessageError as exc:
-                self._drops.dropped(k, str(exc))
+            try:  # the key's byte cap first, then the capped decoders (common/limits.py)
+                limit = limits.check_size(k, len(sample.payload))
+                msg: Any = m.decode(msg_type, sample.payload.to_bytes(), limit)
+            except Exception as exc:  # any failure to decode, of any kind, is a drop
+                self._drops.dropped(k, limits.describe(exc))
                 return
             self._enqueue(k, lambda: callback(msg))
 
@@ -263,7 +265,13 @@ class Service(Generic[C]):
         def on_sample(sample: zenoh.Sample) -> None:
             if sample.kind != zenoh.SampleKind.PUT or self.stopping.is_set():
                 return
-            k, payload = str(sample.key_expr), sample.payload.to_bytes()
+            k = str(sample.key_expr)
+            try:
+                limits.check_size(k, len(sample.payload))
+            except limits.PayloadError as exc:
+                self._drops.dropped(k, str(exc))
+                return
+            payload = sample.payload.to_bytes()
             self._enqueue(k, lambda: callback(k, payload))
 
         self._declared.append(self.session.declare_subscriber(key, on_sample))
@@ -277,9 +285,10 @@ class Service(Generic[C]):
                 if reply.ok is None:
                     continue
                 try:
-                    return m.decode(msg_type, reply.ok.payload.to_bytes())
-                except m.MessageError as exc:
-                    self._drops.dropped(key, f"reply: {exc}")
+                    limit = limits.check_size(key, len(reply.ok.payload))
+                    return m.decode(msg_type, reply.ok.payload.to_bytes(), limit)
+                except Exception as exc:
+                    self._drops.dropped(key, f"reply: {limits.describe(exc)}")
         except zenoh.ZError as exc:
             self.log.warning("%s: get failed: %s", key, exc)
         return None

@@ -22,6 +22,7 @@ from collections import deque
 from collections.abc import Callable
 from typing import Any
 
+from common import limits
 from common import messages as m
 from common.runtime import Service
 from services.viz.config import VizConfig
@@ -82,7 +83,7 @@ class VizNode:
             return  # the clock, or a key outside the contract: not ours to draw
         suffix, cls = route
         try:
-            msg: Any = m.decode(cls, payload)
+            msg: Any = m.decode(cls, payload, limits.for_key(key))
             _check(suffix, msg)
         except m.MessageError:
             self.bad += 1
