@@ -71,14 +71,44 @@ def cmd_up(args: argparse.Namespace) -> int:
     if initial_pose is None:
         initial_pose = _spawn_of(profile, args)
     endpoint = args.listen if not args.no_router else (args.connect or [DEFAULT_ENDPOINT])[0]
+    zenoh_config: str | None = args.zenoh_config
+    service_configs: dict[str, str] = {}
+    if args.secure:
+        try:
+            endpoint, zenoh_config, service_configs = _secure_setup(args, profile, endpoint)
+        except ValueError as exc:
+            print(f"navstack up: --secure: {exc}", file=sys.stderr)
+            return 2
     opts = LaunchOptions(endpoint=endpoint, start_router=not args.no_router,
-                         zenoh_config=args.zenoh_config, ns=args.ns_override,
+                         zenoh_config=zenoh_config, service_configs=service_configs,
+                         ns=args.ns_override,
                          service_args={"sim": sim_args,
                                        "viz": ["--save", args.record] if args.record else []},
                          initial_pose=initial_pose,
                          ready_timeout_s=args.ready_timeout, max_restarts=args.max_restarts,
                          log_level=args.log_level, only=args.only)
     return Launcher(profile, opts).run()
+
+
+def _secure_setup(args: argparse.Namespace, profile: Any, endpoint: str
+                  ) -> tuple[str, str, dict[str, str]]:
+    """`up --secure DIR`: certificates (made once), the router's and each service's config."""
+    from launch import secure
+
+    names = [e.name for e in profile.services if not args.only or e.name in args.only]
+    unknown = [n for n in names if n not in secure.ROLES]
+    if unknown:
+        raise ValueError(f"no role for service(s) {', '.join(unknown)} (roles: "
+                         f"{', '.join(secure.ROLES)}; see launch/secure.py)")
+    ns = args.ns_override or profile.ns
+    setup = secure.prepare(args.secure, ns, endpoint, router_hosts=args.secure_host or ())
+    if setup.made:
+        print(f"navstack up: made in {setup.directory}: {', '.join(setup.made)}", file=sys.stderr)
+    print(f"navstack up: locked bus (TLS, mutual certificates, ACL) in {setup.directory}; "
+          f"a user connects with --zenoh-config {setup.roles['user']}", file=sys.stderr)
+    own = setup.router if not args.no_router else setup.roles["user"]
+    return (secure.tls_endpoint(endpoint), str(own),
+            {n: str(setup.roles[n]) for n in names})
 
 
 def _spawn_of(profile: Any, args: argparse.Namespace) -> tuple[float, float, float] | None:
@@ -265,6 +295,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="seconds to wait for every service to come up (default: %(default)s)")
     up.add_argument("--max-restarts", type=int, default=5,
                     help="restarts per service before giving up (default: %(default)s)")
+    up.add_argument("--secure", metavar="DIR",
+                    help="lock the bus: TLS with mutual certificates and the access-control list "
+                         "by role; the CA, certificates and configs are made in DIR once and "
+                         "reused (docs/deploy.md)")
+    up.add_argument("--secure-host", action="append", metavar="HOST",
+                    help="with --secure: a further name or address the router's certificate "
+                         "carries (repeatable; the --listen host is always there)")
     up.set_defaults(func=cmd_up)
 
     st = add("status", "list the services alive in the namespace (from liveliness tokens)")

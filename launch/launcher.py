@@ -70,6 +70,8 @@ class LaunchOptions:
     endpoint: str
     start_router: bool = True
     zenoh_config: str | None = None
+    service_configs: dict[str, str] = field(default_factory=dict)
+    """A Zenoh config per service name, instead of `zenoh_config` (the locked bus's roles)."""
     ns: str | None = None
     service_args: dict[str, list[str]] = field(default_factory=dict)
     initial_pose: tuple[float, float, float] | None = None
@@ -115,8 +117,9 @@ class Launcher:
         cmd = [sys.executable, "-u", "-m", e.module, "--connect", self.opts.endpoint,
                "--ns", self.keys.ns, "--config", str(self.profile.path),
                "--log-level", self.opts.log_level]
-        if self.opts.zenoh_config:
-            cmd += ["--zenoh-config", self.opts.zenoh_config]
+        zenoh_config = self.opts.service_configs.get(e.name, self.opts.zenoh_config)
+        if zenoh_config:
+            cmd += ["--zenoh-config", zenoh_config]
         cmd += list(e.args)
         cmd += self.opts.service_args.get(e.name, [])
         pose = None

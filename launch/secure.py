@@ -161,6 +161,12 @@ def _read_cert(path: Path) -> x509.Certificate | None:
         return None
 
 
+def _matches(cert: x509.Certificate, key: ec.EllipticCurvePrivateKey) -> bool:
+    """Whether `cert` certifies `key`'s public half."""
+    fmt = (serialization.Encoding.DER, serialization.PublicFormat.SubjectPublicKeyInfo)
+    return cert.public_key().public_bytes(*fmt) == key.public_key().public_bytes(*fmt)
+
+
 def _fresh(cert: x509.Certificate) -> bool:
     return cert.not_valid_after_utc - _now() > dt.timedelta(days=RENEW_BEFORE_DAYS)
 
@@ -168,8 +174,7 @@ def _fresh(cert: x509.Certificate) -> bool:
 def _ensure_ca(pki: Pki) -> tuple[x509.Certificate, ec.EllipticCurvePrivateKey, bool]:
     """The CA in the directory, made when missing or unusable; (cert, key, made_now)."""
     key, cert = _read_key(pki.ca_key), _read_cert(pki.ca_cert)
-    if (key is not None and cert is not None and _fresh(cert)
-            and cert.public_key().public_numbers() == key.public_key().public_numbers()):
+    if key is not None and cert is not None and _fresh(cert) and _matches(cert, key):
         return cert, key, False
     key = ec.generate_private_key(ec.SECP256R1())
     name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, CA_NAME)])
@@ -206,7 +211,7 @@ def _leaf_ok(cert: x509.Certificate | None, key: ec.EllipticCurvePrivateKey | No
              ca: x509.Certificate, role: str, hosts: Sequence[str]) -> bool:
     if cert is None or key is None or not _fresh(cert):
         return False
-    if cert.public_key().public_numbers() != key.public_key().public_numbers():
+    if not _matches(cert, key):
         return False
     if cert.issuer != ca.subject:
         return False

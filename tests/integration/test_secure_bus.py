@@ -1,0 +1,202 @@
+"""The locked bus (issue 15, item 4) with a real router: TLS with mutual certificates on
+127.0.0.1, the access-control list by role (launch/secure.py), and the whole stack driving a
+goal through it (`navstack up --secure DIR`).
+
+The router is the Python one (a zenoh session in router mode, as the launcher opens it): these
+tests are also the evidence that it enforces TLS, mTLS and ``access_control``.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from common import messages as m
+from common.keys import Keys
+from common.session import open_router, open_session
+from launch import secure
+from tests.support import ServiceProcess, free_port, wait_until
+
+pytestmark = pytest.mark.integration
+
+NS = "sectest"
+KEYS = Keys(NS)
+
+
+class Bus:
+    def __init__(self, directory: Path) -> None:
+        self.port = free_port()
+        self.listen = f"tls/127.0.0.1:{self.port}"
+        self.setup = secure.prepare(directory, NS, self.listen)
+        self.router = open_router([self.listen], str(self.setup.router))
+        self.sessions: list[zenoh.Session] = []
+
+    def session(self, role: str) -> zenoh.Session:
+        s = open_session(config_file=str(self.setup.roles[role]))
+        self.sessions.append(s)
+        return s
+
+    def close(self) -> None:
+        for s in self.sessions:
+            s.close()
+        self.router.close()
+
+
+@pytest.fixture(scope="module")
+def bus(tmp_path_factory) -> Iterator[Bus]:
+    b = Bus(tmp_path_factory.mktemp("secure"))
+    try:
+        yield b
+    finally:
+        b.close()
+
+
+class Seen:
+    """Every (key, payload) a subscription receives."""
+
+    def __init__(self, session: zenoh.Session, key: str) -> None:
+        self.items: list[tuple[str, bytes]] = []
+        self._lock = threading.Lock()
+        self._sub = session.declare_subscriber(key, self._on)
+
+    def _on(self, sample: zenoh.Sample) -> None:
+        with self._lock:
+            self.items.append((str(sample.key_expr), sample.payload.to_bytes()))
+
+    def has(self, key: str, payload: bytes) -> bool:
+        with self._lock:
+            return (key, payload) in self.items
+
+
+def _open_fails(conf: zenoh.Config) -> bool:
+    try:
+        s = zenoh.open(conf)
+    except zenoh.ZError:
+        return True
+    s.close()
+    return False
+
+
+def _conf(endpoint: str, **tls: str | bool) -> zenoh.Config:
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"client"')
+    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    for k, v in tls.items():
+        conf.insert_json5(f"transport/link/tls/{k}", json.dumps(v))
+    return conf
+
+
+def test_certificates_are_made_once_and_reused(bus, tmp_path):
+    assert bus.setup.made[0] == "ca" and "router" in bus.setup.made
+    assert set(secure.ROLES) <= set(bus.setup.made)
+    again = secure.prepare(bus.setup.directory, NS, bus.listen)
+    assert again.made == ()  # everything reused
+    assert (bus.setup.directory / "ca.key").stat().st_mode & 0o077 == 0
+    # a certificate signed by another CA is replaced, the rest kept
+    other = secure.prepare(tmp_path / "other", NS, bus.listen)
+    (bus.setup.directory / "user.pem").write_bytes((other.directory / "user.pem").read_bytes())
+    (bus.setup.directory / "user.key").write_bytes((other.directory / "user.key").read_bytes())
+    assert secure.prepare(bus.setup.directory, NS, bus.listen).made == ("user",)
+
+
+def test_a_session_without_a_valid_certificate_connects_to_nothing(bus, tmp_path):
+    ca = str(bus.setup.directory / "ca.pem")
+    assert _open_fails(_conf(f"tcp/127.0.0.1:{bus.port}"))  # no TLS at all
+    assert _open_fails(_conf(bus.listen, root_ca_certificate=ca))  # TLS, no certificate
+    assert _open_fails(_conf(bus.listen, root_ca_certificate=ca, enable_mtls=True))
+    other = secure.prepare(tmp_path / "rogue", NS, bus.listen)  # a certificate of another CA
+    assert _open_fails(_conf(bus.listen, root_ca_certificate=ca,
+                             connect_certificate=str(other.directory / "user.pem"),
+                             connect_private_key=str(other.directory / "user.key"),
+                             enable_mtls=True))
+    # ...while the user's own certificate connects
+    assert not _open_fails(_conf(bus.listen, root_ca_certificate=ca,
+                                 connect_certificate=str(bus.setup.directory / "user.pem"),
+                                 connect_private_key=str(bus.setup.directory / "user.key"),
+                                 enable_mtls=True))
+
+
+def test_roles_put_only_their_keys(bus):
+    viz, user = bus.session("viz"), bus.session("user")
+    sim, controller, navigator = bus.session("sim"), bus.session("controller"), \
+        bus.session("navigator")
+    seen = Seen(viz, KEYS.all)  # viz reads everything
+    ctl_seen = Seen(controller, KEYS.clock)  # the controller's own view of the clock
+    time.sleep(0.5)
+    forged = {KEYS.clock: m.encode(m.Clock(stamp=-100.0)),
+              KEYS.cmd_vel: m.encode(m.Twist(stamp=0.0, v=0.22, w=0.0)),
+              KEYS.nav_status: m.encode(m.NavStatus(stamp=0.0, goal_id="forged",
+                                                    state="succeeded", reason="",
+                                                    distance_remaining=0.0)),
+              KEYS.path: b"forged path", KEYS.map: b"forged map"}
+    goal = m.encode(m.Goal(x=1.0, y=0.5, id="user-goal"))
+    for key, payload in forged.items():
+        user.put(key, payload)
+    user.put(KEYS.goal, goal)
+    token = user.liveliness().declare_token(KEYS.alive("sim"))
+    # the roles that own those keys
+    sim.put(KEYS.clock, b"sim clock")
+    controller.put(KEYS.cmd_vel, b"controller cmd_vel")
+    navigator.put(KEYS.nav_status, b"navigator status")
+    assert wait_until(lambda: seen.has(KEYS.goal, goal) and seen.has(KEYS.clock, b"sim clock")
+                      and seen.has(KEYS.cmd_vel, b"controller cmd_vel")
+                      and seen.has(KEYS.nav_status, b"navigator status")
+                      and ctl_seen.has(KEYS.clock, b"sim clock"), 5), seen.items
+    time.sleep(0.5)
+    for key, payload in forged.items():
+        assert not seen.has(key, payload), key
+        assert not ctl_seen.has(key, payload), key
+    alive = [str(r.ok.key_expr) for r in viz.liveliness().get(KEYS.alive_all, timeout=1)
+             if r.ok is not None]
+    assert KEYS.alive("sim") not in alive  # a user cannot pose as a service
+    token.undeclare()
+
+
+def test_only_the_owner_answers_queries(bus):
+    user, sim, viz = bus.session("user"), bus.session("sim"), bus.session("viz")
+    fake = user.declare_queryable(KEYS.landmark_map, lambda q: q.reply(KEYS.landmark_map,
+                                                                        b"forged"))
+    real = sim.declare_queryable(KEYS.landmark_map, lambda q: q.reply(KEYS.landmark_map,
+                                                                       b"from the sim"))
+    time.sleep(0.5)
+    replies = [r.ok.payload.to_bytes() for r in viz.get(KEYS.landmark_map, timeout=2)
+               if r.ok is not None]
+    assert replies == [b"from the sim"]
+    fake.undeclare()
+    real.undeclare()
+
+
+@pytest.mark.timeout(120)
+def test_the_secure_stack_drives_a_goal(tmp_path):
+    port = free_port()
+    launcher = ServiceProcess("launch", None, ["up", "--profile", "headless", "--secure",
+                                               str(tmp_path / "pki"), "--listen",
+                                               f"tcp/127.0.0.1:{port}", "--rtf", "4", "--ns",
+                                               NS, "--ready-timeout", "60"])
+    session = None
+    try:
+        assert launcher.wait_for_output("ready:", 60), launcher.text()[-4000:]
+        assert f"tls/127.0.0.1:{port}" in launcher.text()
+        session = open_session(config_file=str(tmp_path / "pki" / "user.json5"))
+        ends: list[m.NavStatus] = []
+        sub = session.declare_subscriber(
+            KEYS.nav_status, lambda s: ends.append(m.decode(m.NavStatus, s.payload.to_bytes())))
+        time.sleep(1.0)
+        session.put(KEYS.goal, m.encode(m.Goal(x=-1.0, y=-0.5, id="secure")))
+        assert wait_until(lambda: any(e.goal_id == "secure" and e.state in m.TERMINAL_STATES
+                                      for e in ends), 60), (ends[-3:], launcher.text()[-3000:])
+        end = next(e for e in ends if e.goal_id == "secure" and e.state in m.TERMINAL_STATES)
+        assert end.state == "succeeded", end
+        sub.undeclare()
+        assert "Traceback" not in launcher.text()
+    finally:
+        if session is not None:
+            session.close()
+        assert launcher.stop() == 0
