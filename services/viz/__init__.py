@@ -8,6 +8,7 @@ localization error and the planning time (see `services.viz.scene` for every ent
     python -m services.viz --connect tcp/127.0.0.1:7447 --save run.rrd   # then: rerun run.rrd
     python -m services.viz --viewer rerun+http://127.0.0.1:9876/proxy    # a running viewer
     python -m services.viz --serve                                       # the web viewer
+    python -m services.viz --serve --serve-address 0.0.0.0               # ... on every interface
 
 The pieces: `core` (the maths, pure numpy), `scene` (messages -> rerun entities), `node` (Zenoh
 -> bounded queue -> one logging thread), `config` (the ``[viz]`` table).
@@ -33,11 +34,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    const="rerun+http://127.0.0.1:9876/proxy", default=None,
                    help="stream to a running rerun viewer (default URL: %(const)s)")
     g.add_argument("--serve", action="store_true", default=None,
-                   help="host a gRPC server and the rerun web viewer (ports from [viz])")
+                   help="host a gRPC server and the rerun web viewer (ports from [viz]), on "
+                        "loopback unless --serve-address says otherwise")
+    g.add_argument("--serve-address", metavar="IP", default=None,
+                   help="with --serve: the address to bind to (default 127.0.0.1; 0.0.0.0 is "
+                        "every interface, with no authentication)")
 
 
 def overrides(args: argparse.Namespace) -> dict[str, Any]:
-    return {"save_path": args.save, "viewer_url": args.viewer, "serve": args.serve}
+    return {"save_path": args.save, "viewer_url": args.viewer, "serve": args.serve,
+            "serve_address": args.serve_address}
 
 
 SPEC = ServiceSpec("viz", VizConfig, VizNode, add_arguments=add_arguments, overrides=overrides,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ipaddress
 from dataclasses import dataclass
 
 from common.config import require
@@ -21,7 +22,8 @@ class VizConfig:
 
     Sinks (any combination; with none, ``navstack.rrd`` in the working directory):
     ``save_path`` writes a .rrd recording, ``viewer_url`` streams to a running rerun viewer,
-    ``serve`` hosts a gRPC server on ``grpc_port`` plus the web viewer on ``web_port``.
+    ``serve`` hosts a gRPC server on ``grpc_port`` plus the web viewer on ``web_port``, both bound
+    to ``serve_address`` (loopback by default).
     """
 
     save_path: str = ""
@@ -30,6 +32,9 @@ class VizConfig:
     """Stream to a running viewer, e.g. ``rerun+http://127.0.0.1:9876/proxy`` (``--viewer``)."""
     serve: bool = False
     """Host a gRPC server and the web viewer (``--serve``)."""
+    serve_address: str = "127.0.0.1"
+    """The address ``serve`` binds its gRPC server and web viewer to (``--serve-address``):
+    loopback unless told otherwise; ``0.0.0.0`` is every interface, without authentication."""
     grpc_port: int = 9876
     web_port: int = 9090
     application_id: str = "navstack"
@@ -65,6 +70,13 @@ class VizConfig:
         for name in ("grpc_port", "web_port"):
             port = getattr(self, name)
             require(0 < port < 65536, f"viz.{name}", f"must be a TCP port, got {port}")
+        try:
+            ipaddress.ip_address(self.serve_address)
+            address_ok = True
+        except ValueError:
+            address_ok = False
+        require(address_ok, "viz.serve_address",
+                f"must be an IP address (127.0.0.1, 0.0.0.0, ...), got {self.serve_address!r}")
         require(bool(self.application_id), "viz.application_id", "must not be empty")
         unknown = sorted(set(self.keys) - set(LOGGABLE_KEYS))
         require(not unknown, "viz.keys",

@@ -27,6 +27,7 @@ from common import messages as m
 from common.runtime import Service
 from services.viz.config import VizConfig
 from services.viz.scene import Scene, open_recording
+from services.viz.serve import RerunServer
 
 HEAVY_SLOTS = {"map": 1, "landmark_map": 1, "scan": 32}
 """Large messages wait in a short per-key line of their own, the newest kept: one map (only the
@@ -41,7 +42,9 @@ class VizNode:
     def __init__(self, svc: Service[VizConfig]) -> None:
         self.svc = svc
         cfg = svc.config
-        self.rec, sinks = open_recording(cfg)
+        self.server = (RerunServer(cfg.serve_address, cfg.grpc_port, cfg.web_port)
+                       if cfg.serve else None)
+        self.rec, sinks = open_recording(cfg, server=self.server)
         self.scene = Scene(self.rec, cfg)
         prefix = f"{svc.ns}/"
         self._routes: dict[str, tuple[str, type]] = {}
@@ -198,6 +201,8 @@ class VizNode:
             self.rec.flush(timeout_sec=self.svc.config.flush_timeout_s)
         finally:
             self.rec.disconnect()
+            if self.server is not None:
+                self.server.stop()
         self.svc.log.info("recording closed: %s", self._summary())
 
 

@@ -41,6 +41,7 @@ import rerun.blueprint as rrb
 from common import messages as m
 from services.viz import core
 from services.viz.config import VizConfig
+from services.viz.serve import RerunServer
 
 TIMELINE = "sim_time"
 FOOTPRINT_RADIUS_M = 0.105
@@ -96,13 +97,15 @@ def blueprint() -> rrb.Blueprint:
     )
 
 
-def open_recording(config: VizConfig, recording_id: str | None = None
+def open_recording(config: VizConfig, recording_id: str | None = None,
+                   server: RerunServer | None = None
                    ) -> tuple[rr.RecordingStream, list[str]]:
     """A recording stream with the sinks `config` asks for; and a description of each sink.
 
     With no sink configured, the recording goes to ``navstack.rrd`` in the working directory.
+    `server`: the running ``--serve`` server (services/viz/serve.py) to stream to.
     """
-    live = bool(config.viewer_url or config.serve)
+    live = bool(config.viewer_url or server is not None)
     # Only a file: rerun's batcher may hold rows longer, so chunks are bigger and fewer (each
     # chunk carries its own schema; 0.2 s chunks tripled the file at rtf 1). Live: its default.
     batcher = None if live else rr.ChunkBatcherConfig(flush_tick=config.file_chunk_s)
@@ -118,16 +121,12 @@ def open_recording(config: VizConfig, recording_id: str | None = None
     if config.viewer_url:
         sinks.append(rr.GrpcSink(config.viewer_url))
         described.append(f"streaming to the viewer at {config.viewer_url}")
-    server = None
-    if config.serve:
-        server = rr.GrpcServerSink(port=config.grpc_port)
-        sinks.append(server)
-    rec.set_sinks(*sinks, default_blueprint=blueprint())
     if server is not None:
-        rr.serve_web_viewer(web_port=config.web_port, open_browser=False, connect_to=server.uri)
-        uri = server.uri.replace("0.0.0.0", "localhost")  # bound on every interface
-        described.append(f"serving gRPC at {uri} (all interfaces) and the web viewer at "
-                         f"http://localhost:{config.web_port}/?url={uri}")
+        sinks.append(rr.GrpcSink(server.grpc_uri))
+        where = ("every interface" if server.bind in ("0.0.0.0", "::") else server.bind)
+        described.append(f"serving gRPC at {server.grpc_uri} and the web viewer at "
+                         f"{server.web_url} (bound to {where})")
+    rec.set_sinks(*sinks, default_blueprint=blueprint())
     return rec, described
 
 

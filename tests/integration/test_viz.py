@@ -407,18 +407,38 @@ def test_streams_to_a_running_viewer(start_service, zsession, tmp_path):
 
 
 @pytest.mark.timeout(60)
-def test_serve_hosts_grpc_and_the_web_viewer(start_service, zsession, tmp_path):
+@pytest.mark.parametrize("address", [None, "0.0.0.0"])
+def test_serve_hosts_grpc_and_the_web_viewer(start_service, zsession, tmp_path, address):
     grpc_port, web_port = free_port(), free_port()
     conf = tmp_path / "viz.toml"
     conf.write_text(f"[viz]\ngrpc_port = {grpc_port}\nweb_port = {web_port}\n")
-    viz = start_service("services.viz", ["--serve", "--config", str(conf)],
+    extra = ["--serve-address", address] if address else []
+    viz = start_service("services.viz", ["--serve", "--config", str(conf), *extra],
                         env={"RERUN_TELEMETRY_ENABLED": "false"})
     assert wait_alive(zsession, NS, ["viz"], timeout_s=20), viz.text()
-    assert viz.wait_for_output(f"http://localhost:{web_port}/", 5), viz.text()
+    assert viz.wait_for_output(f"http://127.0.0.1:{web_port}/", 5), viz.text()
     assert _listening(grpc_port)
     with urllib.request.urlopen(f"http://127.0.0.1:{web_port}/", timeout=10) as resp:
         assert resp.status == 200 and b"Rerun" in resp.read()
+    # Bound to loopback unless told otherwise: the kernel's own table of listening sockets.
+    want = "0.0.0.0" if address == "0.0.0.0" else "127.0.0.1"
+    assert listen_addresses(grpc_port) == {want}, listen_addresses(grpc_port)
+    assert listen_addresses(web_port) == {want}, listen_addresses(web_port)
     stop_viz(viz)
+    assert wait_until(lambda: not listen_addresses(web_port), 5)  # the server went with viz
+
+
+def listen_addresses(port: int) -> set[str]:
+    """The IPv4 addresses a TCP socket listens on at `port` (from /proc/net/tcp)."""
+    found = set()
+    with open("/proc/net/tcp") as fh:
+        next(fh)
+        for line in fh:
+            local, state = line.split()[1], line.split()[3]
+            ip_hex, port_hex = local.split(":")
+            if state == "0A" and int(port_hex, 16) == port:
+                found.add(socket.inet_ntoa(bytes.fromhex(ip_hex)[::-1]))
+    return found
 
 
 def _listening(port: int) -> bool:

@@ -149,6 +149,7 @@ def test_default_config_is_valid_and_logs_every_contract_key():
     ("keys", ("scan", "lidar"), "viz.keys"),
     ("grpc_port", 0, "viz.grpc_port"),
     ("batch_period_s", 5.0, "viz.batch_period_s"),
+    ("serve_address", "localhost", "viz.serve_address"),
 ])
 def test_bad_config_names_the_key(field, value, key):
     with pytest.raises(ConfigError, match=key):
@@ -164,7 +165,10 @@ def test_profile_table_and_cli_flags_map_onto_the_config(tmp_path):
     assert cfg.keys == ("map", "scan") and cfg.trail_max_points == 100
     assert cfg.save_path == "x.rrd"
     assert cfg.viewer_url == "rerun+http://127.0.0.1:9876/proxy"
-    assert cfg.serve is False
+    assert cfg.serve is False and cfg.serve_address == "127.0.0.1"  # loopback by default
+    args = build_parser(SPEC).parse_args(["--serve", "--serve-address", "0.0.0.0"])
+    cfg = load_service_config(VizConfig, "viz", None, SPEC.overrides(args))
+    assert cfg.serve and cfg.serve_address == "0.0.0.0"
     profile.write_text("[viz]\nqueue = 5\n")
     with pytest.raises(ConfigError, match="unknown key"):
         load_service_config(VizConfig, "viz", str(profile))
