@@ -6,6 +6,7 @@
     navstack goal X Y [--theta T] [--wait] [--timeout S]
     navstack cancel [--id ID]
     navstack demo                    the whole stack, one goal, a summary
+    navstack secure DIR              certificates and configs for a locked bus (compose)
 
 KEY may be relative to the namespace (``pose``) or a full key expression (``tb3/pose``,
 ``tb3/**``). Every subcommand takes ``--connect``, ``--ns`` and ``--zenoh-config``.
@@ -24,7 +25,7 @@ import zenoh
 
 from common import messages as m
 from common.config import ConfigError
-from common.keys import Keys
+from common.keys import DEFAULT_NS, Keys
 from common.runtime import (add_common_arguments, alive_services, join_pose_values, pose_triple,
                             setup_logging)
 from common.session import DEFAULT_ENDPOINT, open_session
@@ -109,6 +110,22 @@ def _secure_setup(args: argparse.Namespace, profile: Any, endpoint: str
     own = setup.router if not args.no_router else setup.roles["user"]
     return (secure.tls_endpoint(endpoint), str(own),
             {n: str(setup.roles[n]) for n in names})
+
+
+def cmd_secure(args: argparse.Namespace) -> int:
+    """`navstack secure DIR`: the locked bus's certificates and configs, without starting
+    anything (for docker-compose.secure.yml, or a router elsewhere)."""
+    from launch import secure
+
+    try:
+        setup = secure.prepare(args.directory, args.ns, args.listen, args.connect_to,
+                               router_hosts=args.host or (), mount=args.mount)
+    except ValueError as exc:
+        print(f"navstack secure: {exc}", file=sys.stderr)
+        return 2
+    made = ", ".join(setup.made) or "nothing (every certificate reused)"
+    print(f"{setup.directory}: made {made}; configs for the router and {', '.join(setup.roles)}")
+    return 0
 
 
 def _spawn_of(profile: Any, args: argparse.Namespace) -> tuple[float, float, float] | None:
@@ -303,6 +320,20 @@ def build_parser() -> argparse.ArgumentParser:
                     help="with --secure: a further name or address the router's certificate "
                          "carries (repeatable; the --listen host is always there)")
     up.set_defaults(func=cmd_up)
+
+    se = sub.add_parser("secure", help="make the locked bus's CA, certificates and Zenoh "
+                        "configs in DIR (once; later runs reuse them)")
+    se.add_argument("directory", metavar="DIR")
+    se.add_argument("--ns", default=DEFAULT_NS, help="namespace the ACL is written for")
+    se.add_argument("--listen", default="tls/[::]:7447",
+                    help="the router's endpoint (default: %(default)s)")
+    se.add_argument("--connect-to", metavar="ENDPOINT", default="tls/router:7447",
+                    help="the endpoint the services connect to (default: %(default)s)")
+    se.add_argument("--host", action="append", metavar="HOST",
+                    help="a further name or address for the router's certificate (repeatable)")
+    se.add_argument("--mount", metavar="PATH", default=None,
+                    help="the path the processes see DIR at (compose: /secure)")
+    se.set_defaults(func=cmd_secure, log_level="info")
 
     st = add("status", "list the services alive in the namespace (from liveliness tokens)")
     st.add_argument("--timeout", type=float, default=1.0, help="seconds to wait for replies")

@@ -342,7 +342,8 @@ def _tls(pki: Pki, role: str, listen: bool) -> dict[str, Any]:
 
 def router_config(directory: str | Path, ns: str, listen: Sequence[str],
                   transitional: bool = True) -> dict[str, Any]:
-    """The router's Zenoh config: TLS only, mutual certificates, the ACL."""
+    """The router's Zenoh config: TLS only, mutual certificates, the ACL. `directory`: where the
+    router will find the certificates (a container's mount point may differ from the host's)."""
     pki = Pki(Path(directory))
     return {"mode": "router",
             "listen": {"endpoints": list(listen)},
@@ -387,12 +388,15 @@ def _write_json(path: Path, obj: dict[str, Any]) -> None:
 
 
 def prepare(directory: str | Path, ns: str, listen: str, connect: str | None = None,
-            router_hosts: Sequence[str] = (), transitional: bool = True) -> SecureSetup:
+            router_hosts: Sequence[str] = (), transitional: bool = True,
+            mount: str | None = None) -> SecureSetup:
     """Certificates (made once, reused) and the router's and every role's Zenoh config.
 
     `listen`: the router's endpoint; `connect`: the endpoint clients use (default `listen`);
     both ``tcp/`` or ``tls/``, written as ``tls/``. `router_hosts`: extra names the router's
-    certificate must carry (``router`` in compose; the host name clients connect to).
+    certificate must carry (the host of `connect` always is). `mount`: the path the configs
+    name the certificates by, when the processes see `directory` elsewhere (``/secure`` in
+    docker-compose.secure.yml); default `directory` itself.
     """
     d = Path(directory).resolve()
     listen_tls = tls_endpoint(listen)
@@ -401,11 +405,12 @@ def prepare(directory: str | Path, ns: str, listen: str, connect: str | None = N
     hosts = tuple(dict.fromkeys([*router_hosts, host] if host not in ("0.0.0.0", "::") else
                                 router_hosts))
     made = ensure_certificates(d, router_hosts=hosts)
+    seen_as = Path(mount) if mount else d
     router = Pki(d).config(ROUTER_ROLE)
-    _write_json(router, router_config(d, ns, [listen_tls], transitional))
+    _write_json(router, router_config(seen_as, ns, [listen_tls], transitional))
     roles = {}
     for role in ROLES:
         p = Pki(d).config(role)
-        _write_json(p, client_config(d, role, [connect_tls]))
+        _write_json(p, client_config(seen_as, role, [connect_tls]))
         roles[role] = p
     return SecureSetup(d, router, roles, tuple(made))

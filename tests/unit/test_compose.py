@@ -45,7 +45,8 @@ def test_services_are_the_default_profile_plus_router_and_cli(compose, profile):
     assert set(compose["services"]) == set(_stack_services(profile)) | {"router", "cli"}
 
 
-def launcher_commands() -> dict[str, list[str]]:
+def launcher_commands(endpoint: str = ROUTER_ENDPOINT, secure_mount: str | None = None
+                      ) -> dict[str, list[str]]:
     """What `navstack up` would run for each service of the default profile, connected to the
     compose router, as a container runs it (python, the profile at its path in the image)."""
     from launch.launcher import LaunchOptions, Launcher
@@ -56,8 +57,10 @@ def launcher_commands() -> dict[str, list[str]]:
     sim = tomllib.loads(PROFILE.read_text()).get("sim", {})
     spawn = resolve_spawn(sim.get("world"), sim.get("map"),
                           tuple(sim["spawn"]) if "spawn" in sim else None)
-    launcher = Launcher(prof, LaunchOptions(endpoint=ROUTER_ENDPOINT, initial_pose=spawn),
-                        out=io.StringIO())
+    configs = ({e.name: f"{secure_mount}/{e.name}.json5" for e in prof.services}
+               if secure_mount else {})
+    launcher = Launcher(prof, LaunchOptions(endpoint=endpoint, initial_pose=spawn,
+                                            service_configs=configs), out=io.StringIO())
     out = {}
     for child in launcher.children:
         cmd = launcher.command(child)
@@ -138,3 +141,49 @@ def test_viz_recording_lands_on_the_host(compose):
     assert not save.startswith("/")  # relative to the working directory...
     host, target = viz["volumes"][0].split(":")[:2]
     assert viz["working_dir"] == target  # ...which is a host directory
+
+
+# -- the locked bus: docker-compose.secure.yml over docker-compose.yml -------------------------
+
+
+@pytest.fixture(scope="module")
+def secure_override() -> dict:
+    with open(REPO / "docker-compose.secure.yml") as fh:
+        return yaml.safe_load(fh)
+
+
+def test_secure_override_runs_the_launchers_secure_command(secure_override, profile):
+    commands = launcher_commands("tls/router:7447", "/secure")
+    over = secure_override["services"]
+    assert set(over) == set(_stack_services(profile)) | {"router", "cli"}
+    for name, want in commands.items():
+        assert over[name]["command"] == want, name
+        assert "./secure:/secure:ro" in over[name]["volumes"], name
+    assert over["router"]["command"] == ["-c", "/secure/router.json5"]
+    assert over["cli"]["environment"]["ZENOH_CONFIG"] == "/secure/user.json5"
+    compose_viz = yaml.safe_load((REPO / "docker-compose.yml").read_text())["services"]["viz"]
+    assert set(compose_viz["volumes"]) <= set(over["viz"]["volumes"])  # the recording stays
+
+
+def test_navstack_secure_writes_the_configs_the_override_names(secure_override, tmp_path):
+    from launch import secure
+
+    setup = secure.prepare(tmp_path, "tb3", "tls/[::]:7447", "tls/router:7447", mount="/secure")
+    router = json.loads(setup.router.read_text())
+    assert router["listen"]["endpoints"] == ["tls/[::]:7447"]
+    assert router["transport"]["link"]["tls"]["listen_certificate"] == "/secure/router.pem"
+    assert router["transport"]["link"]["protocols"] == ["tls"]
+    assert router["access_control"]["enabled"] and router["access_control"][
+        "default_permission"] == "deny"
+    for name in [*launcher_commands(), "user"]:
+        conf = json.loads(setup.roles[name].read_text())
+        assert conf["connect"]["endpoints"] == ["tls/router:7447"], name
+        assert conf["transport"]["link"]["tls"]["connect_certificate"] == f"/secure/{name}.pem"
+    pem = (tmp_path / "router.pem").read_bytes()
+    from cryptography import x509
+    san = x509.load_pem_x509_certificate(pem).extensions.get_extension_for_class(
+        x509.SubjectAlternativeName).value
+    assert "router" in san.get_values_for_type(x509.DNSName)  # the name the services dial
+    for ignore in (".gitignore", ".dockerignore"):  # private keys stay out of git and images
+        lines = (REPO / ignore).read_text().splitlines()
+        assert any(line.strip().strip("/") == "secure" for line in lines), ignore
