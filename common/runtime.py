@@ -11,10 +11,11 @@ the sim's stepping loop) and ``close()`` (called once on stop). `run_service` do
 * the config dataclass loaded and validated once (``svc.config``); a bad value exits 2 with a
   message naming the key;
 * the Zenoh session and the liveliness token ``<ns>/alive/<service>``;
-* subscriptions whose callbacks decode and validate; a bad payload is dropped with one log line
-  naming the key and the problem (rate-limited per key); a callback may raise `MessageError` for a
-  message that decodes but makes no sense (an empty path) and gets the same treatment; any other
-  exception in a callback is logged with its traceback, never fatal;
+* subscriptions whose callbacks decode and validate within the key's caps (common/limits.py:
+  bytes before decoding, then structure); a bad payload, whatever the failure, is dropped with one
+  log line naming the key and the problem (rate-limited per key); a callback may raise
+  `MessageError` for a message that decodes but makes no sense (an empty path) and gets the same
+  treatment; any other exception in a callback is logged with its traceback, never fatal;
 * callbacks and timers run one at a time on one executor thread, under ``svc.lock`` (as in a ROS
   single-threaded executor), so a node's state needs no locking of its own between callbacks;
   Zenoh's threads only decode and enqueue, so a callback may publish to a key its own service

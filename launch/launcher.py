@@ -16,6 +16,9 @@ What it does, in order:
 5. on SIGINT/SIGTERM stops every child (SIGTERM, then SIGKILL after 5 s) and the router, and
    exits 0. Children also get SIGTERM if the launcher itself dies (PR_SET_PDEATHSIG), so no
    process of the stack is left behind.
+
+With ``service_configs`` (``navstack up --secure DIR``, launch/secure.py) each service gets the
+Zenoh config of its own role instead of the one ``zenoh_config``.
 """
 
 from __future__ import annotations

@@ -26,7 +26,7 @@ pytestmark = pytest.mark.integration
 NS = "capstest"
 KEYS = Keys(NS)
 HWM_GROWTH_MAX_KB = 10 * 1024
-"""A few MB: Zenoh's buffer for the payload and one copy; unbounded decoding would take ~140 MB."""
+"""A few MB: Zenoh's buffer for the payload and one copy; unbounded decoding of 2 MiB of empty maps takes 126 MB."""
 
 
 def status_kb(pid: int, field: str) -> int:

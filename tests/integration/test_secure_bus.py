@@ -171,6 +171,19 @@ def test_only_the_owner_answers_queries(bus):
     assert replies == [b"from the sim"]
     fake.undeclare()
     real.undeclare()
+    # planner/clear changes the costmap: only the navigator may ask for it
+    planner, navigator = bus.session("planner"), bus.session("navigator")
+    clear = planner.declare_queryable(f"{NS}/planner/clear",
+                                      lambda q: q.reply(f"{NS}/planner/clear", b"cleared"))
+    time.sleep(0.5)
+
+    def ask(s: zenoh.Session) -> list[bytes]:
+        return [r.ok.payload.to_bytes() for r in s.get(f"{NS}/planner/clear", timeout=2)
+                if r.ok is not None]
+
+    assert ask(navigator) == [b"cleared"]
+    assert ask(user) == [] and ask(viz) == []
+    clear.undeclare()
 
 
 @pytest.mark.timeout(120)
