@@ -75,6 +75,10 @@ def cmd_up(args: argparse.Namespace) -> int:
     zenoh_config: str | None = args.zenoh_config
     service_configs: dict[str, str] = {}
     if args.secure:
+        if args.zenoh_config:
+            print("navstack up: --secure writes each service's Zenoh config; do not give "
+                  "--zenoh-config as well", file=sys.stderr)
+            return 2
         try:
             endpoint, zenoh_config, service_configs = _secure_setup(args, profile, endpoint)
         except ValueError as exc:

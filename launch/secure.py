@@ -306,11 +306,10 @@ def acl_config(ns: str, roles: Iterable[str] = (), transitional: bool = True) ->
     alive = rule("liveliness", ["declare_liveliness_subscriber", "liveliness_query"],
                  ["ingress"], [f"{ns}/alive/**", "@ros2_lv/**"])
     clear = rule("no-clear", ["query"], ["ingress"], [f"{ns}/planner/clear"], "deny")
-    common_rules = [read, deliver, alive]
     for name in names:
         role = ROLES[name]
         subjects.append({"id": name, "cert_common_names": [name]})
-        own = [common_rules[0], common_rules[1], common_rules[2]]
+        own = [read, deliver, alive]
         puts = role_puts(name, transitional)
         if puts:
             own.append(rule(f"{name}-put", ["put"], ["ingress"], [_abs(ns, k) for k in puts]))
