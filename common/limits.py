@@ -6,15 +6,17 @@ so every payload is bounded before it costs memory or CPU:
 1. **bytes per key**, checked before decoding (`check_size`): `KEY_LIMITS` gives each key of the
    contract a class (`bulk` maps, `stream` sensor data, `state` small periodic messages,
    `command` user and control inputs) and a byte cap; a key outside the contract gets `DEFAULT`;
-2. **MessagePack structure** (`unpack_msgpack`): before unpacking, one pass over the bytes
-   (no object is built; each header is read and each string or binary skipped by its length)
-   bounds the nesting depth (`MAX_DEPTH`) and the total number of container entries
-   (``max_items``: array items plus map pairs); then ``msgpack.unpackb`` runs with its own limits
+2. **MessagePack structure** (`unpack_msgpack`): before unpacking a payload of more than
+   `SCAN_MIN_BYTES`, one pass over the bytes (no object is built; each header is read and each
+   string or binary skipped by its length) bounds the nesting depth (`MAX_DEPTH`) and the total
+   number of container entries (``max_items``: array items plus map pairs); then
+   ``msgpack.unpackb`` runs with its own limits
    set (``max_str_len``, ``max_bin_len`` = the byte cap, ``max_array_len`` = ``max_map_len`` =
    ``max_items``, ``max_ext_len`` 0). The byte cap plays the part of msgpack's
    ``max_buffer_size`` (a streaming `Unpacker` option; ``unpackb`` has the whole buffer). So a
-   payload of N bytes allocates at most about ``64 * max_items`` bytes of Python objects, however
-   it is shaped: 2 MB of empty maps on a command key never reaches the unpacker;
+   payload allocates at most about 64 bytes of Python objects per entry allowed (``max_items``,
+   or 2048 below `SCAN_MIN_BYTES`), however it is shaped: 2 MB of empty maps on a command key
+   never reaches the unpacker, nor on a map key (which the pre-scan stops at 256 entries);
 3. **JSON** (`loads_json`, for the user-facing messages): the depth is measured first by a loop
    over the brackets (strings skipped), never by recursion; integers of more than
    `MAX_INT_DIGITS` digits and floats written with more than `MAX_FLOAT_CHARS` characters are
@@ -46,6 +48,11 @@ MAX_INT_DIGITS = 24
 """Longest JSON integer literal (an int64 has 19 digits)."""
 MAX_FLOAT_CHARS = 64
 """Longest JSON float literal."""
+SCAN_MIN_BYTES = 2 * KIB
+"""MessagePack payloads up to this size skip the structure pass (it costs ~3 us on a 360-beam
+scan, twice the unpacking): they cannot hold more than 2048 objects (~130 kB of Python objects
+at worst), msgpack itself refuses nesting beyond 1024 levels, and its per-container limits still
+apply."""
 
 
 class PayloadError(ValueError):
@@ -215,7 +222,8 @@ def unpack_msgpack(raw: bytes, limit: Limit = LARGEST) -> Any:
     """``msgpack.unpackb`` within `limit` (and `MAX_DEPTH`); PayloadError on any failure."""
     if len(raw) > limit.max_bytes:
         raise PayloadError(f"is {len(raw)} bytes, more than the {limit.max_bytes} allowed")
-    scan_msgpack(raw, limit.max_items)
+    if len(raw) > SCAN_MIN_BYTES:
+        scan_msgpack(raw, limit.max_items)
     try:
         return msgpack.unpackb(raw, raw=False, strict_map_key=True,
                                max_str_len=min(MAX_STR_BYTES, limit.max_bytes),

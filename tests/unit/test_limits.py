@@ -67,7 +67,8 @@ def test_json_depth_is_measured_by_a_loop():
     (b"\x91" * 10_000 + b"\xc0", "deeper than 16"),
     (b"\x81\xa1a" * 10_000 + b"\xc0", "deeper than 16"),
     (msgpack.packb([{}] * (2 * 1024 * 1024)), "more than"),
-    (msgpack.packb({"stamp": 1.0, "x": [None] * 100}), "more than 64"),
+    (msgpack.packb({"stamp": 1.0, "x": [None] * 100}), "exceeds max_array_len"),  # msgpack's
+    (msgpack.packb({"stamp": 1.0, "x": [[None] * 40] * 60}), "more than 64"),  # the pre-scan
     (msgpack.packb({"stamp": "s" * 70_000}), "is 70"),
 ])
 def test_msgpack_structure_is_bounded(raw, problem):
