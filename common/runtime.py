@@ -287,7 +287,13 @@ class Service(Generic[C]):
         def on_sample(sample: zenoh.Sample) -> None:
             if sample.kind != zenoh.SampleKind.PUT or self.stopping.is_set():
                 return
-            k, payload = str(sample.key_expr), sample.payload.to_bytes()
+            k = str(sample.key_expr)
+            try:
+                limits.check_size(k, len(sample.payload))
+            except limits.PayloadError as exc:
+                self._drops.dropped(k, str(exc))
+                return
+            payload = sample.payload.to_bytes()
             att = sample.attachment.to_bytes() if sample.attachment is not None else None
             self._enqueue(k, lambda: callback(k, payload, att))
 

@@ -16,8 +16,9 @@ not name a host asked for. Private keys are written mode 0600.
 
 The ACL (`acl_config`) denies by default; per role it allows:
 
-* every role: subscribe to ``<ns>/**``, receive puts, query ``<ns>/**`` except the planner's
-  ``planner/clear``, see and query liveliness tokens, declare its own ``<ns>/alive/<role>``;
+* every role: subscribe to ``<ns>/**`` and the ROS 2 view ``0/**``, receive puts, query them
+  except the planner's ``planner/clear``, see and query liveliness tokens, declare its own
+  ``<ns>/alive/<role>``;
 * the puts, queryables and replies of `ROLES` (the sim alone ``clock``, ``sim/**``, ``odom``,
   ...; the controller alone ``cmd_vel``; the navigator alone ``nav/status``, ``path``,
   ``controller/behavior``; a user only ``goal``, ``goal/cancel``, ``initialpose``).
@@ -83,11 +84,14 @@ ROLES: dict[str, Role] = {
                     doc="SLAM: the map it builds"),
     "viz": Role(doc="reads everything, puts nothing"),
     "ros2": Role(puts=("goal", "initialpose", f"/{ROS_DOMAIN}/**"),
-                 queryables=(f"/{ROS_DOMAIN}/**",), queries=(f"/{ROS_DOMAIN}/**",),
-                 tokens=("/@ros2_lv/**",),
-                 doc="the ROS 2 view: its ROS keys, and goal/initialpose from ROS tools"),
-    "user": Role(puts=("goal", "goal/cancel", "initialpose"),
-                 doc="a person or tool: goals, cancels, initial poses; reads the rest"),
+                 queryables=(f"/{ROS_DOMAIN}/**",), tokens=("/@ros2_lv/**", f"/{ROS_DOMAIN}/**"),
+                 doc="the ROS 2 view: its ROS keys (and zenoh-ext's cache queryables and "
+                     "detection tokens under them), and goal/initialpose from ROS tools"),
+    "user": Role(puts=("goal", "goal/cancel", "initialpose", f"/{ROS_DOMAIN}/goal_pose/**",
+                       f"/{ROS_DOMAIN}/initialpose/**"),
+                 tokens=("/@ros2_lv/**", f"/{ROS_DOMAIN}/**"),
+                 doc="a person or tool: goals, cancels, initial poses (also as a ROS 2 tool: "
+                     "/goal_pose, /initialpose and its graph tokens); reads the rest"),
 }
 
 # TRANSITIONAL (until the navigator lands on main, issue 15 / the navigator issue): on today's
@@ -298,13 +302,14 @@ def acl_config(ns: str, roles: Iterable[str] = (), transitional: bool = True) ->
         return rid
 
     # What every certified role may do: read everything of the namespace, and know who is alive.
-    read = rule("read", ["declare_subscriber", "query"], ["ingress"], [f"{ns}/**"])
+    read = rule("read", ["declare_subscriber", "query"], ["ingress"],
+                [f"{ns}/**", f"{ROS_DOMAIN}/**"])
     deliver = rule("deliver", ["put", "declare_subscriber", "declare_queryable", "query",
                                "reply", "liveliness_token", "declare_liveliness_subscriber",
                                "liveliness_query"], ["egress"],
                    [f"{ns}/**", f"{ROS_DOMAIN}/**", "@ros2_lv/**"])
     alive = rule("liveliness", ["declare_liveliness_subscriber", "liveliness_query"],
-                 ["ingress"], [f"{ns}/alive/**", "@ros2_lv/**"])
+                 ["ingress"], [f"{ns}/alive/**", "@ros2_lv/**", f"{ROS_DOMAIN}/**"])
     clear = rule("no-clear", ["query"], ["ingress"], [f"{ns}/planner/clear"], "deny")
     for name in names:
         role = ROLES[name]

@@ -186,10 +186,44 @@ def test_only_the_owner_answers_queries(bus):
     clear.undeclare()
 
 
+def test_the_ros2_view_keeps_to_its_role(bus):
+    ros2, user, viz = bus.session("ros2"), bus.session("user"), bus.session("viz")
+    seen = Seen(viz, "0/**")
+    time.sleep(0.5)
+    scan = "0/scan/sensor_msgs::msg::dds_::LaserScan_/RIHS01_x"
+    goal_pose = "0/goal_pose/geometry_msgs::msg::dds_::PoseStamped_/RIHS01_x"
+    cmd_vel = "0/cmd_vel/geometry_msgs::msg::dds_::Twist_/RIHS01_x"
+    ros2.put(scan, b"ros2 scan")
+    user.put(goal_pose, b"rviz goal")  # RViz2's 2D Goal Pose, from a user certificate
+    user.put(scan, b"forged scan")
+    user.put(cmd_vel, b"forged cmd_vel")
+    assert wait_until(lambda: seen.has(scan, b"ros2 scan") and seen.has(goal_pose, b"rviz goal"),
+                      5), seen.items
+    time.sleep(0.5)
+    assert not seen.has(scan, b"forged scan") and not seen.has(cmd_vel, b"forged cmd_vel")
+
+
+def _profile_with_ros2(tmp: Path) -> Path:
+    """The headless profile plus the ros2 service (as tests/integration/test_ros2_view.py)."""
+    from tests.support import REPO
+
+    text = (REPO / "launch" / "profiles" / "headless.toml").read_text()
+    out = []
+    for line in text.splitlines():
+        if line.strip().startswith("services ="):
+            line = line.rstrip().rstrip("]") + ', "ros2"]'
+        out.append(line)
+    out += ["", "[service.ros2]", 'module = "services.ros2"', "", "[ros2]", ""]
+    path = tmp / "secure.toml"
+    path.write_text("\n".join(out))
+    return path
+
+
 @pytest.mark.timeout(120)
 def test_the_secure_stack_drives_a_goal(tmp_path):
     port = free_port()
-    launcher = ServiceProcess("launch", None, ["up", "--profile", "headless", "--secure",
+    profile = str(_profile_with_ros2(tmp_path))
+    launcher = ServiceProcess("launch", None, ["up", "--profile", profile, "--secure",
                                                str(tmp_path / "pki"), "--listen",
                                                f"tcp/127.0.0.1:{port}", "--rtf", "4", "--ns",
                                                NS, "--ready-timeout", "60"])
@@ -198,6 +232,10 @@ def test_the_secure_stack_drives_a_goal(tmp_path):
         assert launcher.wait_for_output("ready:", 60), launcher.text()[-4000:]
         assert f"tls/127.0.0.1:{port}" in launcher.text()
         session = open_session(config_file=str(tmp_path / "pki" / "user.json5"))
+        assert "ros2" in launcher.text().split("ready:", 1)[1].split("\n", 1)[0]
+        ros_topics: set[str] = set()
+        ros_sub = session.declare_subscriber(
+            "0/**", lambda s: ros_topics.add("/".join(str(s.key_expr).split("/")[1:3])))
         ends: list[m.NavStatus] = []
         sub = session.declare_subscriber(
             KEYS.nav_status, lambda s: ends.append(m.decode(m.NavStatus, s.payload.to_bytes())))
@@ -207,7 +245,12 @@ def test_the_secure_stack_drives_a_goal(tmp_path):
                                       for e in ends), 60), (ends[-3:], launcher.text()[-3000:])
         end = next(e for e in ends if e.goal_id == "secure" and e.state in m.TERMINAL_STATES)
         assert end.state == "succeeded", end
+        # the ROS 2 view is served through the locked bus too (read with a user certificate)
+        # (ns sectest is the ROS namespace /sectest: keys 0/sectest/<topic>/...)
+        assert {f"{NS}/{t}" for t in ("clock", "scan", "odom", "pose", "tf", "cmd_vel")
+                } <= ros_topics, ros_topics
         sub.undeclare()
+        ros_sub.undeclare()
         assert "Traceback" not in launcher.text()
     finally:
         if session is not None:

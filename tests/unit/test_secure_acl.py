@@ -53,8 +53,12 @@ def test_the_owners_alone_put_their_keys(transitional):
 
 def test_a_user_puts_only_goal_cancel_and_initialpose():
     acl = secure.acl_config(NS)
-    assert sorted(puts_allowed(acl, "user")) == sorted(
+    puts = puts_allowed(acl, "user")
+    assert sorted(k for k in puts if k.startswith(f"{NS}/")) == sorted(
         f"{NS}/{k}" for k in ("goal", "goal/cancel", "initialpose"))
+    # the same two inputs as a ROS 2 tool sends them (RViz2's 2D Goal Pose / Pose Estimate)
+    assert sorted(k for k in puts if not k.startswith(f"{NS}/")) == [
+        f"{secure.ROS_DOMAIN}/goal_pose/**", f"{secure.ROS_DOMAIN}/initialpose/**"]
     assert puts_allowed(acl, "viz") == []
 
 
