@@ -47,6 +47,12 @@ services:
               "--config", "/app/launch/profiles/default.toml",
               "--zenoh-config", "/secure/viz.json5", "--save", "navstack.rrd"]
 
+  ros2:
+    volumes: ["./secure:/secure:ro"]
+    command: ["python", "-m", "services.ros2", "--connect", "tls/router:7447", "--ns", "tb3",
+              "--config", "/app/launch/profiles/default.toml",
+              "--zenoh-config", "/secure/ros2.json5"]
+
   cli:
     volumes: ["./secure:/secure:ro"]
     environment:
