@@ -21,7 +21,8 @@ The ACL (`acl_config`) denies by default; per role it allows:
   ``<ns>/alive/<role>``;
 * the puts, queryables and replies of `ROLES` (the sim alone ``clock``, ``sim/**``, ``odom``,
   ...; the controller alone ``cmd_vel``; the navigator alone ``nav/status``, ``path``,
-  ``controller/behavior``; a user only ``goal``, ``goal/cancel``, ``initialpose``).
+  ``controller/behavior``; a user only ``goal``, ``goal/cancel``, ``initialpose``, and as a
+  ROS 2 tool RViz2's ``/goal_pose`` and ``/initialpose``).
 
 `TRANSITIONAL` lists rights that exist only until the navigator lands on main (today the planner
 and the controller still publish nav/status and the planner path); drop them then.
