@@ -44,8 +44,6 @@ from services.viz.config import VizConfig
 from services.viz.serve import RerunServer
 
 TIMELINE = "sim_time"
-FOOTPRINT_RADIUS_M = 0.105
-"""TurtleBot3 Burger footprint (ARCHITECTURE.md)."""
 HEADING_LENGTH_M = 0.18
 ELLIPSE_POINTS = 36
 """Vertices of the covariance ellipse (every 10 degrees): smooth on screen, small on disk."""
@@ -242,10 +240,14 @@ class Scene:
     def _count(self, what: str) -> None:
         self.counts[what] = self.counts.get(what, 0) + 1
 
+    def footprint_outline(self) -> np.ndarray:
+        """The robot's footprint ([robot] footprint_radius_m) as a closed 3D polyline."""
+        return _xyz(core.circle(self.config.robot.footprint_radius_m), 0.0)
+
     def _log_static(self) -> None:
         rec = self.rec
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        outline = _xyz(core.circle(FOOTPRINT_RADIUS_M), 0.0)
+        outline = self.footprint_outline()
         for name, color in (("truth", TRUTH_COLOR), ("estimate", ESTIMATE_COLOR)):
             rec.log(f"world/{name}/footprint", rr.LineStrips3D([outline], colors=[color],
                                                                radii=0.004), static=True)
@@ -442,7 +444,8 @@ class Scene:
         key = (st.goal_id, st.state, st.reason)
         if key != self._last_status:  # 2 Hz repeats while active would drown the log
             self._last_status = key
-            level = "ERROR" if st.state in ("rejected", "no_path", "failed") else "INFO"
+            level = "ERROR" if st.state in (m.NavState.REJECTED, m.NavState.NO_PATH,
+                                            m.NavState.FAILED) else "INFO"
             reason = f": {st.reason}" if st.reason else ""
             self.rec.log("log/nav", rr.TextLog(f"{st.goal_id} {st.state}{reason}", level=level))
 
