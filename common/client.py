@@ -21,6 +21,7 @@ from typing import Any, Generic, TypeVar
 
 import zenoh
 
+from common import limits
 from common import messages as m
 from common.keys import Keys
 from common.session import open_session
@@ -111,7 +112,8 @@ class Client:
             if sample.kind != zenoh.SampleKind.PUT:
                 return
             try:
-                msg = m.decode(msg_type, sample.payload.to_bytes())
+                msg = m.decode(msg_type, sample.payload.to_bytes(),
+                               limits.for_key(str(sample.key_expr)))
             except m.MessageError:
                 self.dropped += 1
                 return
@@ -149,7 +151,7 @@ class Client:
             if reply.ok is None:
                 continue
             try:
-                out.append(m.decode(msg_type, reply.ok.payload.to_bytes()))
+                out.append(m.decode(msg_type, reply.ok.payload.to_bytes(), limits.for_key(key)))
             except m.MessageError as exc:
                 self.dropped += 1
                 if on_bad is not None:
@@ -162,7 +164,7 @@ class Client:
             if reply.ok is None:
                 continue
             try:
-                return m.decode(msg_type, reply.ok.payload.to_bytes())
+                return m.decode(msg_type, reply.ok.payload.to_bytes(), limits.for_key(key))
             except m.MessageError:
                 self.dropped += 1
         return None

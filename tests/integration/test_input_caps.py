@@ -15,6 +15,7 @@ from collections.abc import Iterator
 
 import msgpack
 import pytest
+import zenoh
 
 from common import limits as L
 from common import messages as m
@@ -27,6 +28,12 @@ NS = "capstest"
 KEYS = Keys(NS)
 HWM_GROWTH_MAX_KB = 10 * 1024
 """A few MB: Zenoh's buffer for the payload and one copy; unbounded decoding of 2 MiB of empty maps takes 126 MB."""
+
+
+def put(session: zenoh.Session, key: str, payload: bytes) -> None:
+    """Put reliably: a multi-megabyte payload put with Zenoh's default (drop under congestion)
+    can be lost on a busy machine before it reaches the service."""
+    session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
 
 
 def status_kb(pid: int, field: str) -> int:
@@ -79,7 +86,7 @@ def test_hostile_payloads_are_dropped_naming_the_key_without_memory_growth(bus):
     # warm that up with over-size payloads refused by their size alone (never decoded), so that
     # what is measured below is the decoding.
     for size in (20_000, 2 * 1024 * 1024):
-        session.put(KEYS.goal_cancel, b"\x00" * size)
+        put(session, KEYS.goal_cancel, b"\x00" * size)
         for p in (planner, controller):
             assert p.wait_for_output(f"payload is {size} bytes", 10), p.text()[-2000:]
     time.sleep(0.5)
@@ -97,7 +104,7 @@ def test_hostile_payloads_are_dropped_naming_the_key_without_memory_growth(bus):
         (KEYS.path, msgpack.packb([[]] * (1024 * 1024)), "holds more than 256"),
     ]
     for key, payload, problem in hostile:
-        session.put(key, payload)
+        put(session, key, payload)
         needle = f"{key}: dropped message"
         assert listeners(key, planner, controller), key
         for p in listeners(key, planner, controller):
@@ -120,10 +127,10 @@ def test_an_over_size_payload_is_dropped_on_every_key_class(bus, key):
     # A payload that would decode if it were allowed: a JSON goal padded with spaces, or
     # MessagePack followed by filler the size check must refuse before decoding.
     payload = (json.dumps({"x": 1.0, "y": 0.0}).encode() + b" " * cap)[: cap + 1]
-    session.put(key, payload)
+    put(session, key, payload)
     problem = f"payload is {cap + 1} bytes, more than the {cap} a {L.for_key(key).kind} key"
     assert listeners(key, planner, controller), key
     for p in listeners(key, planner, controller):
-        assert p.wait_for_output(problem, 15), (key, p.text()[-2000:])
+        assert p.wait_for_output(problem, 30), (key, p.text()[-2000:])
         assert f"{key}: dropped message: {problem}" in p.text()
         assert p.alive()

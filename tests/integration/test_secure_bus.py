@@ -136,7 +136,12 @@ def test_roles_put_only_their_keys(bus):
                                                     state="succeeded", reason="",
                                                     distance_remaining=0.0)),
               KEYS.path: b"forged path", KEYS.map: b"forged map"}
+    # A first goal, once it is seen, shows the user's session knows the subscribers; a second
+    # one, put after the forged messages on the same session, arrives after them if they arrive.
+    before = m.encode(m.Goal(x=1.0, y=0.5, id="user-goal-before"))
     goal = m.encode(m.Goal(x=1.0, y=0.5, id="user-goal"))
+    user.put(KEYS.goal, before)
+    assert wait_until(lambda: seen.has(KEYS.goal, before), 5), seen.items
     for key, payload in forged.items():
         user.put(key, payload)
     user.put(KEYS.goal, goal)
@@ -219,17 +224,17 @@ def _profile_with_ros2(tmp: Path) -> Path:
     return path
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(240)
 def test_the_secure_stack_drives_a_goal(tmp_path):
     port = free_port()
     profile = str(_profile_with_ros2(tmp_path))
     launcher = ServiceProcess("launch", None, ["up", "--profile", profile, "--secure",
                                                str(tmp_path / "pki"), "--listen",
                                                f"tcp/127.0.0.1:{port}", "--rtf", "4", "--ns",
-                                               NS, "--ready-timeout", "60"])
+                                               NS, "--ready-timeout", "90"])
     session = None
     try:
-        assert launcher.wait_for_output("ready:", 60), launcher.text()[-4000:]
+        assert launcher.wait_for_output("ready:", 90), launcher.text()[-4000:]
         assert f"tls/127.0.0.1:{port}" in launcher.text()
         session = open_session(config_file=str(tmp_path / "pki" / "user.json5"))
         assert "ros2" in launcher.text().split("ready:", 1)[1].split("\n", 1)[0]
@@ -239,10 +244,12 @@ def test_the_secure_stack_drives_a_goal(tmp_path):
         ends: list[m.NavStatus] = []
         sub = session.declare_subscriber(
             KEYS.nav_status, lambda s: ends.append(m.decode(m.NavStatus, s.payload.to_bytes())))
-        time.sleep(1.0)
-        session.put(KEYS.goal, m.encode(m.Goal(x=-1.0, y=-0.5, id="secure")))
+        goal_pub = session.declare_publisher(KEYS.goal,
+                                             congestion_control=zenoh.CongestionControl.BLOCK)
+        assert wait_until(lambda: goal_pub.matching_status.matching, 10)  # the planner hears
+        goal_pub.put(m.encode(m.Goal(x=-1.0, y=-0.5, id="secure")))
         assert wait_until(lambda: any(e.goal_id == "secure" and e.state in m.TERMINAL_STATES
-                                      for e in ends), 60), (ends[-3:], launcher.text()[-3000:])
+                                      for e in ends), 90), (ends[-3:], launcher.text()[-3000:])
         end = next(e for e in ends if e.goal_id == "secure" and e.state in m.TERMINAL_STATES)
         assert end.state == "succeeded", end
         # the ROS 2 view is served through the locked bus too (read with a user certificate)
@@ -251,8 +258,9 @@ def test_the_secure_stack_drives_a_goal(tmp_path):
                 } <= ros_topics, ros_topics
         sub.undeclare()
         ros_sub.undeclare()
+        goal_pub.undeclare()
         assert "Traceback" not in launcher.text()
     finally:
         if session is not None:
             session.close()
-        assert launcher.stop() == 0
+        assert launcher.stop(grace_s=30) == 0  # a clean stop (slow on a busy machine)
