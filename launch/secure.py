@@ -24,6 +24,9 @@ The ACL (`acl_config`) denies by default; per role it allows:
   ``controller/behavior``; a user only ``goal``, ``goal/cancel``, ``initialpose``, and as a
   ROS 2 tool RViz2's ``/goal_pose`` and ``/initialpose``).
 
+The router also drops a put, query or reply over its key's byte cap (`size_filters`, Zenoh's
+``low_pass_filter``), the caps every service checks itself (common/limits.py).
+
 `TRANSITIONAL` lists rights that exist only until the navigator lands on main (today the planner
 and the controller still publish nav/status and the planner path); drop them then.
 """
@@ -43,6 +46,8 @@ from cryptography import x509
 from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+
+from common import limits
 
 CA_NAME = "navstack-ca"
 ROUTER_ROLE = "router"
@@ -345,17 +350,30 @@ def _tls(pki: Pki, role: str, listen: bool) -> dict[str, Any]:
     return tls
 
 
+def size_filters(ns: str) -> list[dict[str, Any]]:
+    """The router's ``low_pass_filter``: each key of the contract's byte cap (common/limits.py),
+    so an over-size put, query or reply is dropped at the router, before any receiver pays for
+    reassembling it (the services check the same caps themselves)."""
+    by_cap: dict[int, list[str]] = {}
+    for suffix, limit in limits.KEY_LIMITS.items():
+        by_cap.setdefault(limit.max_bytes, []).append(f"{ns}/{suffix}")
+    return [{"id": f"cap-{cap}", "messages": ["put", "query", "reply"], "key_exprs": keys,
+             "size_limit": cap} for cap, keys in sorted(by_cap.items())]
+
+
 def router_config(directory: str | Path, ns: str, listen: Sequence[str],
                   transitional: bool = True) -> dict[str, Any]:
-    """The router's Zenoh config: TLS only, mutual certificates, the ACL. `directory`: where the
-    router will find the certificates (a container's mount point may differ from the host's)."""
+    """The router's Zenoh config: TLS only, mutual certificates, the ACL, the byte caps.
+    `directory`: where the router will find the certificates (a container's mount point may
+    differ from the host's)."""
     pki = Pki(Path(directory))
     return {"mode": "router",
             "listen": {"endpoints": list(listen)},
             "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
             "transport": {"link": {"protocols": ["tls"],
                                    "tls": _tls(pki, ROUTER_ROLE, listen=True)}},
-            "access_control": acl_config(ns, transitional=transitional)}
+            "access_control": acl_config(ns, transitional=transitional),
+            "low_pass_filter": size_filters(ns)}
 
 
 def client_config(directory: str | Path, role: str, connect: Sequence[str]) -> dict[str, Any]:

@@ -164,6 +164,22 @@ def test_roles_put_only_their_keys(bus):
     token.undeclare()
 
 
+def test_the_router_drops_over_size_payloads(bus):
+    from common import limits
+
+    user, viz = bus.session("user"), bus.session("viz")
+    seen = Seen(viz, KEYS.all)
+    time.sleep(0.5)
+    cap = limits.for_key(KEYS.goal).max_bytes
+    over = b"{" + b" " * cap  # one byte over, payload only (no attachment)
+    user.put(KEYS.goal, b"first", congestion_control=zenoh.CongestionControl.BLOCK)
+    user.put(KEYS.goal, over, congestion_control=zenoh.CongestionControl.BLOCK)
+    user.put(KEYS.goal, over[:cap], congestion_control=zenoh.CongestionControl.BLOCK)
+    user.put(KEYS.goal, b"last", congestion_control=zenoh.CongestionControl.BLOCK)
+    assert wait_until(lambda: seen.has(KEYS.goal, b"last"), 5)
+    assert seen.has(KEYS.goal, over[:cap]) and not seen.has(KEYS.goal, over)
+
+
 def test_only_the_owner_answers_queries(bus):
     user, sim, viz = bus.session("user"), bus.session("sim"), bus.session("viz")
     fake = user.declare_queryable(KEYS.landmark_map, lambda q: q.reply(KEYS.landmark_map,

@@ -99,3 +99,13 @@ def test_endpoints_become_tls():
     assert secure.tls_endpoint("tls/[::]:7447") == "tls/[::]:7447"
     with pytest.raises(ValueError, match="tls only"):
         secure.tls_endpoint("udp/127.0.0.1:7447")
+
+
+def test_the_router_holds_every_key_to_its_byte_cap():
+    from common import limits
+
+    filters = secure.size_filters(NS)
+    cap_of = {k: f["size_limit"] for f in filters for k in f["key_exprs"]}
+    assert cap_of == {f"{NS}/{suffix}": lim.max_bytes for suffix, lim in limits.KEY_LIMITS.items()}
+    assert all(set(f["messages"]) == {"put", "query", "reply"} for f in filters)
+    assert secure.router_config("/x", NS, ["tls/127.0.0.1:7447"])["low_pass_filter"] == filters
