@@ -27,8 +27,8 @@ The ACL (`acl_config`) denies by default; per role it allows:
 The router also drops a put, query or reply over its key's byte cap (`size_filters`, Zenoh's
 ``low_pass_filter``), the caps every service checks itself (common/limits.py).
 
-`TRANSITIONAL` lists rights that exist only until the navigator lands on main (today the planner
-and the controller still publish nav/status and the planner path); drop them then.
+The table is the target architecture's, and main's since the planner and the controller became
+servers: no role but the navigator puts nav/status, path or controller/behavior.
 """
 
 from __future__ import annotations
@@ -79,8 +79,9 @@ ROLES: dict[str, Role] = {
                 queryables=("map", "landmark_map"),
                 doc="the world: time, sensors, ground truth, the static map"),
     "localization": Role(puts=("pose",), doc="the EKF: pose"),
-    "planner": Role(puts=("costmap",), queryables=("planner/plan", "planner/clear"),
-                    doc="the planner server: costmap, planner/plan and planner/clear answers"),
+    "planner": Role(puts=("costmap",), queryables=("planner/plan", "planner/clear", "costmap"),
+                    doc="the planner server: costmap (also as a queryable), planner/plan and "
+                        "planner/clear answers"),
     "controller": Role(puts=("cmd_vel", "controller/state"),
                        doc="the path follower: cmd_vel, its FollowState"),
     "navigator": Role(puts=("nav/status", "path", "controller/behavior"),
@@ -99,20 +100,6 @@ ROLES: dict[str, Role] = {
                  doc="a person or tool: goals, cancels, initial poses (also as a ROS 2 tool: "
                      "/goal_pose, /initialpose and its graph tokens); reads the rest"),
 }
-
-# TRANSITIONAL (until the navigator lands on main, issue 15 / the navigator issue): on today's
-# main the planner publishes path and nav/status and the controller nav/status. Remove this
-# table, and the roles keep exactly the rights of ARCHITECTURE.md.
-TRANSITIONAL: dict[str, tuple[str, ...]] = {
-    "planner": ("path", "nav/status"),
-    "controller": ("nav/status",),
-}
-
-
-def role_puts(role: str, transitional: bool = True) -> tuple[str, ...]:
-    extra = TRANSITIONAL.get(role, ()) if transitional else ()
-    return ROLES[role].puts + extra
-
 
 # --------------------------------------------------------------------------------------------
 # Certificates
@@ -294,7 +281,7 @@ def _abs(ns: str, key: str) -> str:
     return key[1:] if key.startswith("/") else f"{ns}/{key}"
 
 
-def acl_config(ns: str, roles: Iterable[str] = (), transitional: bool = True) -> dict[str, Any]:
+def acl_config(ns: str, roles: Iterable[str] = ()) -> dict[str, Any]:
     """The router's ``access_control`` section: deny by default, the rights of `ROLES`."""
     names = list(roles) or list(ROLES)
     rules: list[dict[str, Any]] = []
@@ -321,7 +308,7 @@ def acl_config(ns: str, roles: Iterable[str] = (), transitional: bool = True) ->
         role = ROLES[name]
         subjects.append({"id": name, "cert_common_names": [name]})
         own = [read, deliver, alive]
-        puts = role_puts(name, transitional)
+        puts = role.puts
         if puts:
             own.append(rule(f"{name}-put", ["put"], ["ingress"], [_abs(ns, k) for k in puts]))
         if role.queryables:
@@ -361,8 +348,7 @@ def size_filters(ns: str) -> list[dict[str, Any]]:
              "size_limit": cap} for cap, keys in sorted(by_cap.items())]
 
 
-def router_config(directory: str | Path, ns: str, listen: Sequence[str],
-                  transitional: bool = True) -> dict[str, Any]:
+def router_config(directory: str | Path, ns: str, listen: Sequence[str]) -> dict[str, Any]:
     """The router's Zenoh config: TLS only, mutual certificates, the ACL, the byte caps.
     `directory`: where the router will find the certificates (a container's mount point may
     differ from the host's)."""
@@ -372,7 +358,7 @@ def router_config(directory: str | Path, ns: str, listen: Sequence[str],
             "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
             "transport": {"link": {"protocols": ["tls"],
                                    "tls": _tls(pki, ROUTER_ROLE, listen=True)}},
-            "access_control": acl_config(ns, transitional=transitional),
+            "access_control": acl_config(ns),
             "low_pass_filter": size_filters(ns)}
 
 
@@ -411,8 +397,7 @@ def _write_json(path: Path, obj: dict[str, Any]) -> None:
 
 
 def prepare(directory: str | Path, ns: str, listen: str, connect: str | None = None,
-            router_hosts: Sequence[str] = (), transitional: bool = True,
-            mount: str | None = None) -> SecureSetup:
+            router_hosts: Sequence[str] = (), mount: str | None = None) -> SecureSetup:
     """Certificates (made once, reused) and the router's and every role's Zenoh config.
 
     `listen`: the router's endpoint; `connect`: the endpoint clients use (default `listen`);
@@ -430,7 +415,7 @@ def prepare(directory: str | Path, ns: str, listen: str, connect: str | None = N
     made = ensure_certificates(d, router_hosts=hosts)
     seen_as = Path(mount) if mount else d
     router = Pki(d).config(ROUTER_ROLE)
-    _write_json(router, router_config(seen_as, ns, [listen_tls], transitional))
+    _write_json(router, router_config(seen_as, ns, [listen_tls]))
     roles = {}
     for role in ROLES:
         p = Pki(d).config(role)

@@ -31,10 +31,10 @@ import time
 from collections import deque
 from dataclasses import replace
 
-import msgpack
 import numpy as np
 import zenoh
 
+from common import limits
 from common import messages as m
 from common.runtime import Service, ServiceSpec
 from services.planner.config import PlannerConfig
@@ -54,9 +54,9 @@ def _same_grid(a: m.OccupancyGrid, b: m.OccupancyGrid) -> bool:
 
 def _goal_id_of(payload: bytes) -> str:
     """Best effort: the goal_id of a PlanRequest that did not decode ("" when none)."""
-    try:
-        obj = msgpack.unpackb(payload, raw=False, strict_map_key=False)
-    except Exception:
+    try:  # within the key's caps: a hostile request must not balloon here either
+        obj = limits.unpack_msgpack(payload, limits.KEY_LIMITS["planner/plan"])
+    except limits.PayloadError:
         return ""
     goal_id = obj.get("goal_id") if isinstance(obj, dict) else None
     return goal_id[:200] if isinstance(goal_id, str) else ""
@@ -258,7 +258,7 @@ class PlannerNode:
         goal_id = _goal_id_of(payload)
         try:
             try:
-                req = m.decode(m.PlanRequest, payload)
+                req = m.decode(m.PlanRequest, payload, limits.for_key(svc.keys.plan))
             except m.MessageError as exc:
                 reason = f"undecodable PlanRequest on {svc.keys.plan}: {exc}"
                 svc.log.info("goal %s rejected: %s", goal_id or "?", reason)

@@ -1,10 +1,13 @@
 """Input caps against real services (issue 15, item 1): hostile payloads are dropped with one
 log line naming the key, the service keeps serving, and its memory does not balloon.
 
-A router, a planner (inputs: map, pose, goal, goal/cancel, nav/status) and a controller (path,
-pose, scan, goal, goal/cancel) run as real processes; the test puts the payloads a new user or an
-attacker could put and reads the processes' memory from /proc/<pid>/status (VmHWM: the peak
-resident set, so a transient 140 MB balloon that is freed again still shows).
+A router, a planner (inputs: map, pose; queryables planner/plan, planner/clear, costmap), a
+controller (path, controller/behavior, pose, scan) and localization (odom, landmarks,
+landmark_map, initialpose, which takes JSON as a goal does) run as real processes; the test puts
+the payloads a new user or an attacker could put and reads the processes' memory from
+/proc/<pid>/status (VmHWM: the peak resident set, so a transient balloon that is freed again
+still shows). Until the navigator lands no service subscribes `<ns>/goal`: the JSON cases go to
+`<ns>/initialpose`, through the same decoder (tests/unit/test_limits.py has them on Goal).
 """
 
 from __future__ import annotations
@@ -20,14 +23,16 @@ import zenoh
 from common import limits as L
 from common import messages as m
 from common.keys import Keys
-from tests.support import Recorder, Router, ServiceProcess, client, wait_alive
+from tests.support import Router, ServiceProcess, client, wait_alive
 
 pytestmark = pytest.mark.integration
 
 NS = "capstest"
 KEYS = Keys(NS)
 HWM_GROWTH_MAX_KB = 10 * 1024
-"""A few MB: Zenoh's buffer for the payload and one copy; unbounded decoding of 2 MiB of empty maps takes 126 MB."""
+"""A few MB: Zenoh's buffer for the payload and one copy; unbounded decoding of 2 MiB of empty
+maps takes 126 MB."""
+EMPTY_MAPS = msgpack.packb([{}] * (2 * 1024 * 1024))
 
 
 def put(session: zenoh.Session, key: str, payload: bytes) -> None:
@@ -45,92 +50,111 @@ def status_kb(pid: int, field: str) -> int:
 
 
 @pytest.fixture(scope="module")
-def bus() -> Iterator[tuple[Router, ServiceProcess, ServiceProcess, object]]:
+def bus() -> Iterator[tuple[dict[str, ServiceProcess], zenoh.Session]]:
     router = Router()
-    procs: list[ServiceProcess] = []
+    procs: dict[str, ServiceProcess] = {}
     session = None
     try:
-        procs.append(ServiceProcess("services.planner", router.endpoint, ns=NS))
-        procs.append(ServiceProcess("services.controller", router.endpoint, ns=NS))
+        for name in ("planner", "controller", "localization"):
+            procs[name] = ServiceProcess(f"services.{name}", router.endpoint, ns=NS)
         session = client(router.endpoint)
-        assert wait_alive(session, NS, ["planner", "controller"], 30), [p.text() for p in procs]
-        yield router, procs[0], procs[1], session
+        assert wait_alive(session, NS, list(procs), 30), [p.text() for p in procs.values()]
+        yield procs, session
     finally:
         if session is not None:
             session.close()
-        for p in reversed(procs):
+        for p in reversed(list(procs.values())):
             p.stop()
         router.close()
 
 
-def listeners(key: str, *procs: ServiceProcess) -> list[ServiceProcess]:
+def listeners(key: str, procs: dict[str, ServiceProcess]) -> list[ServiceProcess]:
     """The processes whose start line lists `key` among what they listen to."""
     def listens(p: ServiceProcess) -> list[str]:
         line = next(x for x in p.output if "listens to [" in x)
         return line.split("listens to [", 1)[1].split("]", 1)[0].split(", ")
-    return [p for p in procs if key in listens(p)]
+    return [p for p in procs.values() if key in listens(p)]
 
 
-def goal_answered(session, status: Recorder, goal_id: str) -> m.NavStatus | None:
-    """The planner still serves: a valid goal gets its NavStatus ("no map yet": rejected)."""
-    session.put(KEYS.goal, m.encode(m.Goal(x=1.0, y=0.5, id=goal_id)))
-    return status.wait_for(lambda s: s.goal_id == goal_id, timeout_s=10)
+def plan(session: zenoh.Session, payload: bytes) -> m.Path | m.PlanFailure:
+    """One planner/plan query; the Path or the PlanFailure it is answered with."""
+    replies = list(session.get(KEYS.plan, payload=payload, timeout=10))
+    assert len(replies) == 1, replies
+    if replies[0].ok is not None:
+        return m.decode(m.Path, replies[0].ok.payload.to_bytes())
+    return m.decode(m.PlanFailure, replies[0].err.payload.to_bytes())
+
+
+def still_serving(session: zenoh.Session, goal_id: str) -> m.PlanFailure:
+    """The planner answers a well-formed request (no map yet: rejected, saying so)."""
+    answer = plan(session, m.encode(m.PlanRequest(goal_id=goal_id, goal=(1.0, 0.5, None),
+                                                  planner="astar", heuristic="diagonal")))
+    assert isinstance(answer, m.PlanFailure) and answer.goal_id == goal_id, answer
+    return answer
 
 
 def test_hostile_payloads_are_dropped_naming_the_key_without_memory_growth(bus):
-    _, planner, controller, session = bus
-    status = Recorder(session, KEYS.nav_status, m.NavStatus)
-    assert goal_answered(session, status, "before") is not None, planner.text()
+    procs, session = bus
+    assert "no map yet" in still_serving(session, "before").reason
     # Zenoh itself grows by ~20 MB, once, on the first message of more than ~8 kB it receives
     # (its shared-memory watchdog thread starts), before any navstack code sees the payload:
     # warm that up with over-size payloads refused by their size alone (never decoded), so that
     # what is measured below is the decoding.
     for size in (20_000, 2 * 1024 * 1024):
-        put(session, KEYS.goal_cancel, b"\x00" * size)
-        for p in (planner, controller):
+        for key in (KEYS.pose, KEYS.initialpose):
+            put(session, key, b"\x00" * size)
+        for p in procs.values():
             assert p.wait_for_output(f"payload is {size} bytes", 10), p.text()[-2000:]
     time.sleep(0.5)
-    hwm = {p.pid: status_kb(p.pid, "VmHWM") for p in (planner, controller)}
+    hwm = {name: status_kb(p.pid, "VmHWM") for name, p in procs.items()}
 
     hostile = [
         # (key, payload, what the drop line says)
-        (KEYS.goal, b'{"x": ' + b"1" * 400 + b', "y": 0.0}', "integer of 400 digits"),
-        (KEYS.goal, b'{"x": 1.0, "y": 0.0, "via": ' + b"[" * 10_000 + b"]" * 10_000 + b"}",
-         "nests deeper than 16 levels (JSON)"),
-        (KEYS.goal, b"\x91" * 10_000 + b"\xc0", "nests deeper than 16 levels"),
-        (KEYS.goal, msgpack.packb([{}] * (2 * 1024 * 1024)),
-         "more than the 65536 a command key allows"),
-        (KEYS.map, msgpack.packb([{}] * (2 * 1024 * 1024)), "holds more than 256"),
+        (KEYS.initialpose, b'{"stamp": 0, "x": ' + b"1" * 400 + b', "y": 0.0, "theta": 0}',
+         "integer of 400 digits"),
+        # 10 000 nested arrays are over initialpose's 4 KiB; 1 500 fit, and would be a
+        # RecursionError in json.loads without the depth check
+        (KEYS.initialpose, b'{"stamp": 0, "x": 1.0, "y": ' + b"[" * 10_000 + b"]" * 10_000
+         + b', "theta": 0}', "payload is 20041 bytes, more than the 4096 a command key"),
+        (KEYS.initialpose, b'{"stamp": 0, "x": 1.0, "y": ' + b"[" * 1_500 + b"]" * 1_500
+         + b', "theta": 0}', "nests deeper than 16 levels (JSON)"),
+        (KEYS.path, b"\x91" * 10_000 + b"\xc0", "nests deeper than 16 levels"),
+        (KEYS.behavior, EMPTY_MAPS, "more than the 4096 a command key allows"),
+        (KEYS.map, EMPTY_MAPS, "holds more than 256"),
         (KEYS.path, msgpack.packb([[]] * (1024 * 1024)), "holds more than 256"),
     ]
     for key, payload, problem in hostile:
         put(session, key, payload)
-        needle = f"{key}: dropped message"
-        assert listeners(key, planner, controller), key
-        for p in listeners(key, planner, controller):
-            assert p.wait_for_output(problem, 10), (key, problem, p.text()[-3000:])
+        assert listeners(key, procs), key
+        for p in listeners(key, procs):
+            assert p.wait_for_output(problem, 20), (key, problem, p.text()[-3000:])
             line = next(x for x in reversed(p.output) if problem in x)
-            assert needle in line, line
-    for p in (planner, controller):
-        grown = status_kb(p.pid, "VmHWM") - hwm[p.pid]
-        assert grown <= HWM_GROWTH_MAX_KB, (p.cmd, f"peak RSS grew by {grown} kB")
-        print(f"{p.cmd[3]}: peak RSS grew by {grown} kB")
+            assert f"{key}: dropped message" in line, line
+    # the same 2 MiB of empty maps as a planner/plan query: answered, rejected, never unpacked
+    answer = plan(session, EMPTY_MAPS)
+    assert isinstance(answer, m.PlanFailure) and answer.state == "rejected", answer
+    assert "holds more than 256" in answer.reason, answer.reason
+    for name, p in procs.items():
+        grown = status_kb(p.pid, "VmHWM") - hwm[name]
+        print(f"{name}: peak RSS grew by {grown} kB")
+        assert grown <= HWM_GROWTH_MAX_KB, (name, f"peak RSS grew by {grown} kB")
         assert p.alive() and "Traceback" not in p.text(), p.text()[-3000:]
-    assert goal_answered(session, status, "after") is not None, planner.text()[-3000:]
-    status.close()
+    still_serving(session, "after")
 
 
-@pytest.mark.parametrize("key", [KEYS.map, KEYS.scan, KEYS.pose, KEYS.goal, KEYS.goal_cancel])
+@pytest.mark.parametrize("key", [KEYS.map, KEYS.scan, KEYS.pose, KEYS.initialpose,
+                                 KEYS.behavior])
 def test_an_over_size_payload_is_dropped_on_every_key_class(bus, key):
-    _, planner, controller, session = bus
+    procs, session = bus
     cap = L.for_key(key).max_bytes
-    # A payload that would decode if it were allowed: a JSON goal padded with spaces, or
-    # MessagePack followed by filler the size check must refuse before decoding.
-    payload = (json.dumps({"x": 1.0, "y": 0.0}).encode() + b" " * cap)[: cap + 1]
+    # A payload that would decode if it were allowed (JSON where the key takes it, padded with
+    # spaces): the size check must refuse it before decoding.
+    body = {"stamp": 0.0, "x": 1.0, "y": 0.0, "theta": 0.0}
+    payload = (json.dumps(body).encode() + b" " * cap)[: cap + 1]
     put(session, key, payload)
     problem = f"payload is {cap + 1} bytes, more than the {cap} a {L.for_key(key).kind} key"
-    assert listeners(key, planner, controller), key
-    for p in listeners(key, planner, controller):
+    assert listeners(key, procs), key
+    for p in listeners(key, procs):
         assert p.wait_for_output(problem, 30), (key, p.text()[-2000:])
         assert f"{key}: dropped message: {problem}" in p.text()
         assert p.alive()

@@ -242,41 +242,56 @@ def _profile_with_ros2(tmp: Path) -> Path:
 
 @pytest.mark.timeout(240)
 def test_the_secure_stack_drives_a_goal(tmp_path):
+    """The whole stack on the locked bus. Until the navigator lands on main the test plays it,
+    with the navigator's certificate: it asks planner/plan, puts the Path on `path`, and watches
+    controller/state, as the navigator will; a user session reads the ROS 2 view."""
     port = free_port()
     profile = str(_profile_with_ros2(tmp_path))
     launcher = ServiceProcess("launch", None, ["up", "--profile", profile, "--secure",
                                                str(tmp_path / "pki"), "--listen",
                                                f"tcp/127.0.0.1:{port}", "--rtf", "4", "--ns",
                                                NS, "--ready-timeout", "90"])
-    session = None
+    sessions: list[zenoh.Session] = []
     try:
         assert launcher.wait_for_output("ready:", 90), launcher.text()[-4000:]
         assert f"tls/127.0.0.1:{port}" in launcher.text()
-        session = open_session(config_file=str(tmp_path / "pki" / "user.json5"))
         assert "ros2" in launcher.text().split("ready:", 1)[1].split("\n", 1)[0]
+        nav = open_session(config_file=str(tmp_path / "pki" / "navigator.json5"))
+        user = open_session(config_file=str(tmp_path / "pki" / "user.json5"))
+        sessions += [nav, user]
         ros_topics: set[str] = set()
-        ros_sub = session.declare_subscriber(
+        user.declare_subscriber(
             "0/**", lambda s: ros_topics.add("/".join(str(s.key_expr).split("/")[1:3])))
-        ends: list[m.NavStatus] = []
-        sub = session.declare_subscriber(
-            KEYS.nav_status, lambda s: ends.append(m.decode(m.NavStatus, s.payload.to_bytes())))
-        goal_pub = session.declare_publisher(KEYS.goal,
-                                             congestion_control=zenoh.CongestionControl.BLOCK)
-        assert wait_until(lambda: goal_pub.matching_status.matching, 10)  # the planner hears
-        goal_pub.put(m.encode(m.Goal(x=-1.0, y=-0.5, id="secure")))
-        assert wait_until(lambda: any(e.goal_id == "secure" and e.state in m.TERMINAL_STATES
-                                      for e in ends), 90), (ends[-3:], launcher.text()[-3000:])
-        end = next(e for e in ends if e.goal_id == "secure" and e.state in m.TERMINAL_STATES)
+        states: list[m.FollowState] = []
+        nav.declare_subscriber(KEYS.controller_state, lambda s: states.append(
+            m.decode(m.FollowState, s.payload.to_bytes())))
+        path_pub = nav.declare_publisher(KEYS.path,
+                                         congestion_control=zenoh.CongestionControl.BLOCK)
+        assert wait_until(lambda: path_pub.matching_status.matching, 10)  # the controller
+        request = m.PlanRequest(goal_id="secure", goal=(-1.0, -0.5, None), planner="astar",
+                                heuristic="diagonal")
+        answer: list[m.Path] = []
+
+        def plan() -> bool:  # the planner may still wait for its first pose
+            for r in nav.get(KEYS.plan, payload=m.encode(request), timeout=5):
+                if r.ok is not None:
+                    answer.append(m.decode(m.Path, r.ok.payload.to_bytes()))
+            return bool(answer)
+
+        assert wait_until(plan, 30), launcher.text()[-3000:]
+        path_pub.put(m.encode(answer[0]))
+        assert wait_until(lambda: any(s.goal_id == "secure" and s.state in ("succeeded", "failed")
+                                      for s in states), 90), (states[-3:],
+                                                              launcher.text()[-3000:])
+        end = next(s for s in states if s.goal_id == "secure"
+                   and s.state in ("succeeded", "failed"))
         assert end.state == "succeeded", end
-        # the ROS 2 view is served through the locked bus too (read with a user certificate)
-        # (ns sectest is the ROS namespace /sectest: keys 0/sectest/<topic>/...)
-        assert {f"{NS}/{t}" for t in ("clock", "scan", "odom", "pose", "tf", "cmd_vel")
+        # the ROS 2 view is served through the locked bus too (read with a user certificate;
+        # ns sectest is the ROS namespace /sectest: keys 0/sectest/<topic>/...)
+        assert {f"{NS}/{t}" for t in ("clock", "scan", "odom", "pose", "tf", "cmd_vel", "plan")
                 } <= ros_topics, ros_topics
-        sub.undeclare()
-        ros_sub.undeclare()
-        goal_pub.undeclare()
         assert "Traceback" not in launcher.text()
     finally:
-        if session is not None:
-            session.close()
+        for s in sessions:
+            s.close()
         assert launcher.stop(grace_s=30) == 0  # a clean stop (slow on a busy machine)

@@ -39,16 +39,14 @@ def may_put(acl: dict, role: str, key: str) -> bool:
                for k in puts_allowed(acl, role))
 
 
-@pytest.mark.parametrize("transitional", [False, True])
-def test_the_owners_alone_put_their_keys(transitional):
-    acl = secure.acl_config(NS, transitional=transitional)
+def test_the_owners_alone_put_their_keys():
+    acl = secure.acl_config(NS)
     assert acl["enabled"] and acl["default_permission"] == "deny"
     for owner, keys in SOLE.items():
         for key in keys:
-            others = [r for r in secure.ROLES if r != owner and may_put(acl, r, key)]
-            allowed = [r for r in others if transitional and key in secure.TRANSITIONAL.get(r, ())]
             assert may_put(acl, owner, key), (owner, key)
-            assert others == allowed, (key, others)
+            others = [r for r in secure.ROLES if r != owner and may_put(acl, r, key)]
+            assert others == [], (key, others)
 
 
 def test_a_user_puts_only_goal_cancel_and_initialpose():
