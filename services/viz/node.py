@@ -23,10 +23,12 @@ from collections import deque
 from collections.abc import Callable
 from typing import Any
 
+from common import limits
 from common import messages as m
 from common.runtime import Service, ServiceSpec
 from services.viz.config import VizConfig
 from services.viz.scene import Scene, open_recording
+from services.viz.serve import RerunServer
 
 HEAVY_SLOTS = {"map": 1, "landmark_map": 1, "scan": 32}
 """Large messages wait in a short per-key line of their own, the newest kept: one map (only the
@@ -41,7 +43,9 @@ class VizNode:
     def __init__(self, svc: Service[VizConfig]) -> None:
         self.svc = svc
         cfg = svc.config
-        self.rec, sinks = open_recording(cfg)
+        self.server = (RerunServer(cfg.serve_address, cfg.grpc_port, cfg.web_port)
+                       if cfg.serve else None)
+        self.rec, sinks = open_recording(cfg, server=self.server)
         self.scene = Scene(self.rec, cfg)
         prefix = f"{svc.ns}/"
         self._routes: dict[str, tuple[str, type]] = {}
@@ -83,7 +87,7 @@ class VizNode:
             return  # the clock, or a key outside the contract: not ours to draw
         suffix, cls = route
         try:
-            msg: Any = m.decode(cls, payload)
+            msg: Any = m.decode(cls, payload, limits.for_key(key))
             _check(suffix, msg)
         except m.MessageError:
             self.bad += 1
@@ -198,6 +202,8 @@ class VizNode:
             self.rec.flush(timeout_sec=self.svc.config.flush_timeout_s)
         finally:
             self.rec.disconnect()
+            if self.server is not None:
+                self.server.stop()
         self.svc.log.info("recording closed: %s", self._summary())
 
 
@@ -220,11 +226,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    const="rerun+http://127.0.0.1:9876/proxy", default=None,
                    help="stream to a running rerun viewer (default URL: %(const)s)")
     g.add_argument("--serve", action="store_true", default=None,
-                   help="host a gRPC server and the rerun web viewer (ports from [viz])")
+                   help="host a gRPC server and the rerun web viewer (ports from [viz]), on "
+                        "loopback unless --serve-address says otherwise")
+    g.add_argument("--serve-address", metavar="IP", default=None,
+                   help="with --serve: the address to bind to (default 127.0.0.1; 0.0.0.0 is "
+                        "every interface, with no authentication)")
 
 
 def overrides(args: argparse.Namespace) -> dict[str, Any]:
-    return {"save_path": args.save, "viewer_url": args.viewer, "serve": args.serve}
+    return {"save_path": args.save, "viewer_url": args.viewer, "serve": args.serve,
+            "serve_address": args.serve_address}
 
 
 SPEC = ServiceSpec("viz", VizConfig, VizNode, add_arguments=add_arguments, overrides=overrides,
