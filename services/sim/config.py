@@ -1,8 +1,10 @@
 """Configuration of the sim (the ``[sim]`` table of a stack profile), validated once.
 
 Sub-tables configure the robot (``[sim.robot]``), the wheel encoders (``[sim.odom]``), the
-lidar (``[sim.lidar]``) and the landmark sensor (``[sim.landmarks]``). Defaults are the
-TurtleBot3 Burger with its LDS-01 and the Nav2 TurtleBot3 velocity/acceleration limits.
+lidar (``[sim.lidar]``), the landmark sensor (``[sim.landmarks]``), and, for the motor drive
+(``drive = "motor"``), the wheel motors and their contact (``[sim.motors]``) and the base
+controller's PID (``[sim.base_controller]``). Defaults are the TurtleBot3 Burger with its LDS-01,
+its Dynamixel XL430 wheels and the Nav2 TurtleBot3 velocity/acceleration limits.
 """
 
 from __future__ import annotations
@@ -33,8 +35,9 @@ class RobotConfig:
     max_angular_radps: float = 2.84
     max_linear_accel_mps2: float = 2.5
     max_angular_accel_radps2: float = 3.2
-    cmd_timeout_s: float = 0.5
-    """With no Twist for this long (sim time), the robot brakes to a stop by itself."""
+    cmd_timeout_s: float = 0.3
+    """With no Twist for this long (sim time), the robot brakes to a stop by itself (at the
+    base controller's stop decelerations), so it is still within 0.5 s of the last Twist."""
 
     def __post_init__(self) -> None:
         for name in ("radius_m", "mass_kg", "wheel_separation_m", "wheel_radius_m",
@@ -54,6 +57,77 @@ class OdomConfig:
     def __post_init__(self) -> None:
         _positive(self.rate_hz, "sim.odom.rate_hz")
         _non_negative(self.wheel_noise_m2_per_m, "sim.odom.wheel_noise_m2_per_m")
+
+
+@dataclass(frozen=True)
+class MotorConfig:
+    """One wheel's motor, gearbox, encoder and tyre (services/sim/motors.py).
+
+    Dynamixel XL430-W250 (robotis e-manual): stall torque 1.4 N m at 11.1 V, 4096 encoder ticks
+    a revolution. The inertia is the rotor's reflected through the 258.5:1 gearbox plus the
+    wheel's; the viscous term lumps back-EMF and gear drag, chosen so that full effort holds
+    the 6.9 rad/s a 2.84 rad/s turn needs with some headroom (the datasheet's 61 rpm at 12 V is
+    6.4 rad/s; ours is 9.3 rad/s at full effort). The tyre: Coulomb friction `friction_coeff`
+    on its share of the weight, and a creep (linear slip) stiffness below it."""
+
+    inertia_kgm2: float = 1.0e-3
+    torque_limit_nm: float = 1.4
+    viscous_friction_nms: float = 0.15
+    encoder_ticks_per_rev: int = 4096
+    friction_coeff: float = 0.8
+    wheel_load_share: float = 0.9
+    """Share of the robot's weight on the two drive wheels (the rest on the ball caster)."""
+    slip_stiffness_n_per_mps: float = 400.0
+    """Traction force per m/s of slip (rim speed minus ground speed) below the Coulomb limit."""
+
+    def __post_init__(self) -> None:
+        for name in ("inertia_kgm2", "torque_limit_nm", "friction_coeff",
+                     "slip_stiffness_n_per_mps"):
+            _positive(getattr(self, name), f"sim.motors.{name}")
+        _non_negative(self.viscous_friction_nms, "sim.motors.viscous_friction_nms")
+        require(1 <= self.encoder_ticks_per_rev <= 1 << 20, "sim.motors.encoder_ticks_per_rev",
+                f"must be 1..{1 << 20}, got {self.encoder_ticks_per_rev}")
+        require(0 < self.wheel_load_share <= 1, "sim.motors.wheel_load_share",
+                f"must be in (0, 1], got {self.wheel_load_share}")
+
+
+@dataclass(frozen=True)
+class BaseControllerConfig:
+    """The robot's firmware (OpenCR) inside the sim: twist -> wheel set-points -> one PID per
+    wheel on the encoder speed (services/sim/motors.py). Efforts are fractions of the torque
+    limit; gains are effort per rad/s of speed error (kp), per rad of its integral (ki), per
+    rad/s^2 of its rate (kd); the feed-forward is effort per rad/s of set-point."""
+
+    kp: float = 0.05
+    ki: float = 3.0
+    kd: float = 0.0
+    feedforward_per_radps: float = 0.107
+    """viscous_friction_nms / torque_limit_nm: the effort that holds a set-point unloaded."""
+    reference_time_constant_s: float = 0.02
+    """The feedback tracks the set-point through this first-order lag (the unloaded wheel's
+    own response to the feed-forward), not the raw step: the PI then corrects only what the
+    feed-forward misses, and does not wind up during the rise it cannot speed up."""
+    speed_window_steps: int = 4
+    """The encoder speed is the tick count over this many physics steps (20 ms at 200 Hz):
+    0.077 rad/s a tick, instead of 0.31 rad/s over one step."""
+    stop_linear_decel_mps2: float = 6.0
+    stop_angular_decel_radps2: float = 40.0
+    """When the command watchdog fires, the set-points ramp to zero this hard (the firmware's
+    emergency stop), not at the comfort limits of [sim.robot]."""
+    state_rate_hz: float = 50.0
+    """<ns>/wheels (WheelState) rate."""
+
+    def __post_init__(self) -> None:
+        for name in ("kp", "ki", "kd", "feedforward_per_radps", "reference_time_constant_s"):
+            _non_negative(getattr(self, name), f"sim.base_controller.{name}")
+        require(1 <= self.speed_window_steps <= 200, "sim.base_controller.speed_window_steps",
+                f"must be 1..200, got {self.speed_window_steps}")
+        _positive(self.stop_linear_decel_mps2, "sim.base_controller.stop_linear_decel_mps2")
+        _positive(self.stop_angular_decel_radps2,
+                  "sim.base_controller.stop_angular_decel_radps2")
+
+
+DRIVES = ("motor", "kinematic")
 
 
 @dataclass(frozen=True)
@@ -121,6 +195,10 @@ class SimConfig:
     """Cell size of the published map; default the world's own (0.05 m unless it says)."""
     collision_rearm_s: float = 0.2
     """A contact is new only after this long (sim time) with no contact at all."""
+    drive: str = "motor"
+    """"motor": the twist goes through the base controller's wheel PIDs into motor torques and
+    tyre forces, and pymunk integrates the body; "kinematic": the twist (rate-limited) is
+    written into the body as its velocity (the fastest; no wheel dynamics, no slip)."""
     lag_log_period_s: float = 5.0
     """When the sim cannot keep up with `rtf`, log the achieved factor at most this often
     (wall seconds)."""
@@ -128,9 +206,13 @@ class SimConfig:
     odom: OdomConfig = field(default_factory=OdomConfig)
     lidar: LidarConfig = field(default_factory=LidarConfig)
     landmarks: LandmarkSensorConfig = field(default_factory=LandmarkSensorConfig)
+    motors: MotorConfig = field(default_factory=MotorConfig)
+    base_controller: BaseControllerConfig = field(default_factory=BaseControllerConfig)
 
     def __post_init__(self) -> None:
         require(bool(self.world), "sim.world", "must name a world")
+        require(self.drive in DRIVES, "sim.drive",
+                f"must be \"motor\" or \"kinematic\", got {self.drive!r}")
         require(math.isfinite(self.rtf) and 0 < self.rtf <= 1000, "sim.rtf",
                 f"must be in (0, 1000], got {self.rtf}")
         require(self.seed >= 0, "sim.seed", f"must be >= 0, got {self.seed}")
@@ -147,7 +229,9 @@ class SimConfig:
                           ("sim.truth_rate_hz", self.truth_rate_hz),
                           ("sim.odom.rate_hz", self.odom.rate_hz),
                           ("sim.lidar.rate_hz", self.lidar.rate_hz),
-                          ("sim.landmarks.rate_hz", self.landmarks.rate_hz)):
+                          ("sim.landmarks.rate_hz", self.landmarks.rate_hz),
+                          ("sim.base_controller.state_rate_hz",
+                           self.base_controller.state_rate_hz)):
             _positive(rate, key)
             steps = self.physics_rate_hz / rate
             require(abs(steps - round(steps)) < 1e-9 and round(steps) >= 1, key,

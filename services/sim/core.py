@@ -3,9 +3,15 @@ its sensors. No middleware, no threads, no clock: `SimCore.step()` advances sim 
 physics step (1 / physics_rate_hz) and the caller decides when to call it.
 
 Physics. Obstacles are static pymunk shapes (convex polygons, circles); the robot is a dynamic
-circle (radius 0.105 m, mass 1 kg, moment of a uniform disc). Before each step the base
-controller's twist (v, w) is written into the body as its velocity, ``(v cos theta,
-v sin theta)`` and angular velocity ``w``: the wheels drive the robot. The contact solver then
+circle (radius 0.105 m, mass 1 kg, moment of a uniform disc). Two drives (``[sim] drive``):
+
+* ``"motor"`` (default): the twist becomes wheel set-points, a PID per wheel sets each motor's
+  effort, and the tyres' traction forces (with slip) push the body, whose velocity pymunk
+  integrates (services/sim/motors.py). Odometry integrates the quantised encoder ticks.
+* ``"kinematic"``: the base controller's twist (v, w) is written into the body as its velocity,
+  ``(v cos theta, v sin theta)`` and angular velocity ``w``; odometry sees the true motion.
+
+In both the contact solver then
 removes any velocity into an obstacle, so the robot stops at (or slides along) a wall and never
 passes through: at 0.22 m/s it moves 1.1 mm a step, against walls at least 5 cm thick, and it
 overlaps a wall it pushes against by at most about 3 mm (`OVERLAP_CORRECTION_PER_STEP`).
@@ -27,6 +33,7 @@ from common.geometry import wrap_angle
 from common.messages import OccupancyGrid
 from services.sim.config import SimConfig
 from services.sim.drive import DiffDrive, EncoderOdometry
+from services.sim.motors import WheelDrive, WheelReading
 from services.sim.sensors import (CAT_OBSTACLE, CAT_ROBOT, Caster, Lidar, LandmarkSensor,
                                   NumpyCaster, PymunkCaster)
 from services.sim.worlds import Pose, World
@@ -114,8 +121,11 @@ class SimCore:
         space.on_collision(_TYPE_ROBOT, _TYPE_OBSTACLE, begin=self._on_begin,
                            separate=self._on_separate)
 
-        self.drive = DiffDrive(r)
+        self.drive = DiffDrive(r, cfg.base_controller)
         self.odom = EncoderOdometry(r, cfg.odom, rng_odom)
+        self.wheels = (WheelDrive(r, cfg.motors, cfg.base_controller, self.body.mass,
+                                  self.body.moment) if cfg.drive == "motor" else None)
+        self._ticks = (0, 0)
         self.pymunk_caster = PymunkCaster(space)
         self.lidar = Lidar(cfg.lidar, self._lidar_caster(), rng_lidar)
         # one line-of-sight query per landmark: pymunk's tree beats numpy's all-edges test
@@ -157,27 +167,19 @@ class SimCore:
 
     def step(self) -> CollisionEvent | None:
         """Advance by one physics step; the collision that began in it, if any."""
-        now = self.time_s
-        state = self.drive.step(now, self.dt_s)
-        body = self.body
-        theta0 = body.angle
-        x0, y0 = body.position
-        heading = theta0 + state.w_radps * self.dt_s / 2  # midpoint: straight chords of the arc
-        body.velocity = (state.v_mps * math.cos(heading), state.v_mps * math.sin(heading))
-        body.angular_velocity = state.w_radps
-        self.space.step(self.dt_s)
-        self.steps += 1
-        x1, y1 = body.position
-        dtheta = body.angle - theta0
-        mid = theta0 + dtheta / 2
-        self.odom.update((x1 - x0) * math.cos(mid) + (y1 - y0) * math.sin(mid), dtheta, self.dt_s)
+        state = self.drive.step(self.time_s, self.dt_s)
+        if self.wheels is None:
+            self._step_kinematic(state.v_mps, state.w_radps)
+        else:
+            self._step_motor(self.wheels, state.v_mps, state.w_radps)
 
         if self._contacts > 0:
             t = self.time_s
             new = t - self._last_contact_s > self.cfg.collision_rearm_s
             self._last_contact_s = t
             if new:
-                return CollisionEvent(t, x1, y1)
+                x1, y1 = self.body.position
+                return CollisionEvent(t, float(x1), float(y1))
         return None
 
     def is_due(self, rate_hz: float) -> bool:
@@ -186,6 +188,38 @@ class SimCore:
         if period is None:
             period = self._periods[rate_hz] = self.cfg.steps_per(rate_hz)
         return self.steps % period == 0
+
+    def _step_kinematic(self, v_mps: float, w_radps: float) -> None:
+        body = self.body
+        theta0 = body.angle
+        x0, y0 = body.position
+        heading = theta0 + w_radps * self.dt_s / 2  # midpoint: straight chords of the arc
+        body.velocity = (v_mps * math.cos(heading), v_mps * math.sin(heading))
+        body.angular_velocity = w_radps
+        self.space.step(self.dt_s)
+        self.steps += 1
+        x1, y1 = body.position
+        dtheta = body.angle - theta0
+        mid = theta0 + dtheta / 2
+        self.odom.update((x1 - x0) * math.cos(mid) + (y1 - y0) * math.sin(mid), dtheta, self.dt_s)
+
+    def _step_motor(self, wheels: WheelDrive, v_mps: float, w_radps: float) -> None:
+        body = self.body
+        c, s = math.cos(body.angle), math.sin(body.angle)
+        vx, vy = body.velocity
+        wheels.set_twist(v_mps, w_radps)
+        f = wheels.step(vx * c + vy * s, -vx * s + vy * c, body.angular_velocity, self.dt_s)
+        half_b = self.cfg.robot.wheel_separation_m / 2
+        body.apply_force_at_local_point((f.left_n, 0.0), (0.0, half_b))
+        body.apply_force_at_local_point((f.right_n, 0.0), (0.0, -half_b))
+        body.apply_force_at_local_point((0.0, f.lateral_n), (0.0, 0.0))
+        self.space.step(self.dt_s)
+        self.steps += 1
+        ticks = wheels.ticks
+        metres_per_tick = wheels.encoders[0].rad_per_tick * self.cfg.robot.wheel_radius_m
+        self.odom.update_wheels((ticks[0] - self._ticks[0]) * metres_per_tick,
+                                (ticks[1] - self._ticks[1]) * metres_per_tick, self.dt_s)
+        self._ticks = ticks
 
     # -- outputs -------------------------------------------------------------------------------
 
@@ -197,6 +231,14 @@ class SimCore:
         """The encoder odometry now; v and w are measured since the previous call."""
         v, w = self.odom.measured_twist()
         return OdomReading(self.odom.x, self.odom.y, self.odom.theta, v, w)
+
+    def wheel_readings(self) -> tuple[WheelReading, WheelReading]:
+        """(left, right) set-point, measured speed and effort; the kinematic drive reports the
+        wheel speeds of its twist as both set-point and measurement, with no effort."""
+        if self.wheels is not None:
+            return self.wheels.readings(self.dt_s)
+        left, right = self.drive.wheel_speeds_radps()
+        return WheelReading(left, left, 0.0), WheelReading(right, right, 0.0)
 
     def scan(self) -> np.ndarray:
         x, y, theta = self.truth()

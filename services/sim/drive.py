@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from common.geometry import wrap_angle
-from services.sim.config import OdomConfig, RobotConfig
+from services.sim.config import BaseControllerConfig, OdomConfig, RobotConfig
 
 
 def clamp(value: float, limit: float) -> float:
@@ -47,10 +47,13 @@ class DriveState:
 
 
 class DiffDrive:
-    """The base controller: the latest Twist, clamped, rate-limited, with a command watchdog."""
+    """The base controller's twist profile: the latest Twist, clamped, rate-limited, with a
+    command watchdog. In the kinematic drive its output is the body's velocity; in the motor
+    drive it is what the wheel set-points are made of (services/sim/motors.py)."""
 
-    def __init__(self, robot: RobotConfig) -> None:
+    def __init__(self, robot: RobotConfig, base: BaseControllerConfig | None = None) -> None:
         self.robot = robot
+        self.base = base if base is not None else BaseControllerConfig()
         self.state = DriveState()
         self.target_v_mps = 0.0
         self.target_w_radps = 0.0
@@ -63,15 +66,16 @@ class DiffDrive:
         self.last_cmd_s = now_s
 
     def step(self, now_s: float, dt_s: float) -> DriveState:
-        """Advance the wheel speeds by one step of `dt_s` under the acceleration limits;
-        without a Twist for `cmd_timeout_s` the target is a stop."""
-        if self.last_cmd_s is None or now_s - self.last_cmd_s > self.robot.cmd_timeout_s:
-            self.target_v_mps = self.target_w_radps = 0.0
+        """Advance the twist by one step of `dt_s` under the acceleration limits; without a
+        Twist for `cmd_timeout_s` the target is a stop, reached at the stop decelerations."""
         r = self.robot
-        self.state.v_mps = approach(self.state.v_mps, self.target_v_mps,
-                                    r.max_linear_accel_mps2 * dt_s)
-        self.state.w_radps = approach(self.state.w_radps, self.target_w_radps,
-                                      r.max_angular_accel_radps2 * dt_s)
+        accel_v, accel_w = r.max_linear_accel_mps2, r.max_angular_accel_radps2
+        if self.last_cmd_s is None or now_s - self.last_cmd_s > r.cmd_timeout_s:
+            self.target_v_mps = self.target_w_radps = 0.0
+            accel_v = max(accel_v, self.base.stop_linear_decel_mps2)
+            accel_w = max(accel_w, self.base.stop_angular_decel_radps2)
+        self.state.v_mps = approach(self.state.v_mps, self.target_v_mps, accel_v * dt_s)
+        self.state.w_radps = approach(self.state.w_radps, self.target_w_radps, accel_w * dt_s)
         return self.state
 
     def wheel_speeds_radps(self) -> tuple[float, float]:
@@ -103,9 +107,13 @@ class EncoderOdometry:
         return float(self._noise[self._noise_i - 1])
 
     def update(self, ds_m: float, dtheta_rad: float, dt_s: float) -> None:
-        """The body's true motion over one step: `ds_m` along its heading, `dtheta_rad` turned."""
+        """The body's true motion over one step: `ds_m` along its heading, `dtheta_rad` turned
+        (the kinematic drive: wheels that roll without slipping, exact encoders)."""
         half = dtheta_rad * self.b / 2
-        d_l, d_r = ds_m - half, ds_m + half
+        self.update_wheels(ds_m - half, ds_m + half, dt_s)
+
+    def update_wheels(self, d_l: float, d_r: float, dt_s: float) -> None:
+        """Each wheel's rim travel over one step (the motor drive: from encoder ticks)."""
         if self.k > 0:
             d_l += self._normal() * math.sqrt(self.k * abs(d_l))
             d_r += self._normal() * math.sqrt(self.k * abs(d_r))

@@ -1,5 +1,9 @@
 """Sim core: differential drive, limits, watchdog, collisions with walls and corners, encoder
-odometry. Pure: no Zenoh; sim time advances only through SimCore.step()."""
+odometry. Pure: no Zenoh; sim time advances only through SimCore.step().
+
+Tests of the kinematic drive's exact figures run on `KINEMATIC`; the physics (walls, corners,
+collisions, odometry drift, seeding, the watchdog) on both drives (`DRIVES`). The motor drive's
+own tests (PID, encoders, slip) are in test_sim_motors.py."""
 
 from __future__ import annotations
 
@@ -22,6 +26,8 @@ WALL_M = 0.1
 INNER_M = HALF_M - WALL_M / 2  # the walls' inner faces
 RADIUS_M = 0.105
 TOLERANCE_M = 0.005
+KINEMATIC = SimConfig(drive="kinematic")
+DRIVES = pytest.mark.parametrize("mode", ["motor", "kinematic"])
 
 
 def room(spawn: tuple[float, float, float] = (0.0, 0.0, 0.0), **extra: object) -> World:
@@ -46,7 +52,7 @@ def drive(core: SimCore, v: float, w: float, seconds: float, cmd_rate_hz: float 
 
 
 def test_straight_line_0_2_mps_for_5_s_moves_1_m() -> None:
-    core = SimCore(room((-1.5, 0.3, 0.0)), SimConfig())
+    core = SimCore(room((-1.5, 0.3, 0.0)), KINEMATIC)
     drive(core, 0.2, 0.0, 5.0)
     drive(core, 0.0, 0.0, 0.5)  # the braking ramp gives back what the start ramp cost
     x, y, theta = core.truth()
@@ -55,7 +61,7 @@ def test_straight_line_0_2_mps_for_5_s_moves_1_m() -> None:
 
 
 def test_turn_1_radps_for_pi_s_turns_pi() -> None:
-    core = SimCore(room((0.0, 0.0, 0.0)), SimConfig())
+    core = SimCore(room((0.0, 0.0, 0.0)), KINEMATIC)
     start = core.body.angle
     drive(core, 0.0, 1.0, math.pi)
     drive(core, 0.0, 0.0, 1.0)
@@ -65,7 +71,7 @@ def test_turn_1_radps_for_pi_s_turns_pi() -> None:
 
 
 def test_arc_follows_the_unicycle_model() -> None:
-    core = SimCore(room((0.0, -1.0, 0.0)), SimConfig())
+    core = SimCore(room((0.0, -1.0, 0.0)), KINEMATIC)
     drive(core, 0.2, 0.4, 3.0)  # radius 0.5 m
     x, y, theta = core.truth()
     # after the 0.125 s angular ramp the path is the circle of radius v/w; check the radius
@@ -76,7 +82,7 @@ def test_arc_follows_the_unicycle_model() -> None:
 
 @pytest.mark.parametrize("v,w", [(1.0, 10.0), (-1.0, -10.0), (0.5, 0.0), (0.0, -3.0)])
 def test_commands_beyond_the_limits_are_clamped(v: float, w: float) -> None:
-    core = SimCore(room(), SimConfig())
+    core = SimCore(room(), KINEMATIC)
     speeds = []
     drive(core, v, w, 1.5, watch=lambda c, _e: speeds.append((c.body.velocity.length,
                                                                c.body.angular_velocity)))
@@ -117,15 +123,29 @@ def test_wheel_speeds() -> None:
     assert right == pytest.approx((0.2 + 0.08) / 0.033)
 
 
-def test_robot_stops_by_itself_without_commands() -> None:
-    core = SimCore(room((-1.5, 0.0, 0.0)), SimConfig())
-    core.command(0.2, 0.0)
-    for _ in range(int(0.45 * 200)):
+@DRIVES
+@pytest.mark.parametrize("v,w", [(0.22, 0.0), (0.0, 2.84), (0.2, -1.5), (-0.2, 0.0)])
+def test_robot_stops_within_half_a_second_of_the_last_command(mode: str, v: float,
+                                                             w: float) -> None:
+    """Nobody drives it: the watchdog (timeout plus braking) leaves it still 0.5 s after the
+    last Twist, and it stays still."""
+    core = SimCore(room((0.0, 0.0, 0.0)), SimConfig(drive=mode))
+    drive_for = 1.5 if w == 0.0 or v != 0.0 else 1.2  # at full speed (w ramps up in 0.9 s)
+    drive(core, v, w, drive_for)
+    assert core.body.velocity.length > 0.1 or abs(core.body.angular_velocity) > 1.0
+    last_cmd_s = core.time_s - 0.05  # drive() commands at 20 Hz, the last one 0.05 s ago
+    speeds = []
+    while core.time_s < last_cmd_s + 0.5:
         core.step()
-    assert core.body.velocity.length == pytest.approx(0.2)  # still within the 0.5 s watchdog
-    for _ in range(int(0.2 * 200)):
+        speeds.append((core.time_s, core.body.velocity.length, core.body.angular_velocity))
+    assert speeds[int(0.2 * 200)][1] > 0.0 or abs(speeds[int(0.2 * 200)][2]) > 0.0  # not yet
+    x0, y0, th0 = core.truth()
+    assert core.body.velocity.length < 1e-3 and abs(core.body.angular_velocity) < 1e-3
+    for _ in range(400):
         core.step()
-    assert core.body.velocity.length < 1e-9  # 0.5 s without a Twist: braked to a stop
+        assert core.body.velocity.length < 1e-3 and abs(core.body.angular_velocity) < 1e-3
+    x1, y1, th1 = core.truth()
+    assert math.hypot(x1 - x0, y1 - y0) < 1e-4 and abs(th1 - th0) < 1e-4
 
 
 def _clearance_to_room_walls(core: SimCore) -> float:
@@ -134,8 +154,10 @@ def _clearance_to_room_walls(core: SimCore) -> float:
 
 
 @pytest.mark.parametrize("heading", [0.0, 0.3, math.pi / 2, -2.5])
-def test_full_speed_into_a_wall_never_gets_closer_than_the_radius(heading: float) -> None:
-    core = SimCore(room((0.0, 0.0, heading)), SimConfig())
+@DRIVES
+def test_full_speed_into_a_wall_never_gets_closer_than_the_radius(mode: str,
+                                                                  heading: float) -> None:
+    core = SimCore(room((0.0, 0.0, heading)), SimConfig(drive=mode))
     closest = [math.inf]
     events = []
 
@@ -151,9 +173,10 @@ def test_full_speed_into_a_wall_never_gets_closer_than_the_radius(heading: float
 
 
 @pytest.mark.parametrize("corner", [(1, 1), (-1, 1), (-1, -1), (1, -1)])
-def test_full_speed_into_a_corner_while_turning(corner: tuple[int, int]) -> None:
+@DRIVES
+def test_full_speed_into_a_corner_while_turning(mode: str, corner: tuple[int, int]) -> None:
     heading = math.atan2(corner[1], corner[0])
-    core = SimCore(room((0.0, 0.0, heading)), SimConfig())
+    core = SimCore(room((0.0, 0.0, heading)), SimConfig(drive=mode))
     closest = [math.inf]
 
     def watch(c: SimCore, _event: object) -> None:
@@ -168,23 +191,25 @@ def test_full_speed_into_a_corner_while_turning(corner: tuple[int, int]) -> None
     assert closest[0] >= RADIUS_M - TOLERANCE_M
 
 
-def test_into_a_pillar_and_a_polygon() -> None:
+@DRIVES
+def test_into_a_pillar_and_a_polygon(mode: str) -> None:
     world = room((-1.0, 0.0, 0.0), circles=[{"center": [0.0, 0.0], "radius_m": 0.15}],
                  polygons=[{"points": [[0.0, 1.0], [0.6, 1.0], [0.3, 1.5]]}])
-    core = SimCore(world, SimConfig())
+    core = SimCore(world, SimConfig(drive=mode))
     closest = [math.inf]
     drive(core, 0.22, 0.0, 8.0, watch=lambda c, _e: closest.__setitem__(
         0, min(closest[0], math.hypot(*c.truth()[:2]) - 0.15)))
     assert RADIUS_M - TOLERANCE_M <= closest[0] < RADIUS_M + 0.01
     # now head for the triangle's bottom edge (y = 1.0) from below
-    core2 = SimCore(replace(world, spawn=(0.3, 0.4, math.pi / 2)), SimConfig())
+    core2 = SimCore(replace(world, spawn=(0.3, 0.4, math.pi / 2)), SimConfig(drive=mode))
     ys = []
     drive(core2, 0.22, 0.0, 6.0, watch=lambda c, _e: ys.append(c.truth()[1]))
     assert 1.0 - max(ys) >= RADIUS_M - TOLERANCE_M
 
 
-def test_each_new_contact_is_one_collision() -> None:
-    core = SimCore(room((1.0, 0.0, 0.0)), SimConfig())
+@DRIVES
+def test_each_new_contact_is_one_collision(mode: str) -> None:
+    core = SimCore(room((1.0, 0.0, 0.0)), SimConfig(drive=mode))
     events = []
     watch = lambda _c, e: events.append(e) if e is not None else None  # noqa: E731
     drive(core, 0.22, 0.0, 6.0, watch=watch)
@@ -196,18 +221,21 @@ def test_each_new_contact_is_one_collision() -> None:
     assert events[1].stamp > events[0].stamp + 2.0
 
 
-def test_sliding_along_a_wall_is_one_collision() -> None:
-    core = SimCore(room((1.5, -1.5, 0.3)), SimConfig())
+@DRIVES
+def test_sliding_along_a_wall_is_one_collision(mode: str) -> None:
+    core = SimCore(room((1.5, -1.5, 0.3)), SimConfig(drive=mode))
     events = []
     drive(core, 0.22, 0.0, 14.0, watch=lambda _c, e: events.append(e) if e else None)
     x, y, _ = core.truth()
     assert x == pytest.approx(INNER_M - RADIUS_M, abs=0.005)
-    assert y > -1.0  # slid up along the x = +2 wall (at v sin 0.3)
+    if mode == "kinematic":
+        assert y > -1.0  # slid up along the x = +2 wall (at v sin 0.3)
+    # (on tyres that grip sideways, it mostly stays where it met the wall, its wheels slipping)
     assert len(events) == 1
 
 
 def test_odometry_starts_at_zero_and_matches_truth_without_noise() -> None:
-    cfg = SimConfig(odom=OdomConfig(wheel_noise_m2_per_m=0.0))
+    cfg = SimConfig(drive="kinematic", odom=OdomConfig(wheel_noise_m2_per_m=0.0))
     spawn = (-1.0, 0.5, 0.7)
     core = SimCore(room(spawn), cfg)
     o = core.odometry()
@@ -227,10 +255,11 @@ def test_odometry_starts_at_zero_and_matches_truth_without_noise() -> None:
     assert o.w_radps == pytest.approx(0.5, abs=1e-6)
 
 
-def test_odometry_drifts_and_the_drift_grows_with_distance() -> None:
+@DRIVES
+def test_odometry_drifts_and_the_drift_grows_with_distance(mode: str) -> None:
     errors = {1.0: [], 4.0: []}
     for seed in range(12):
-        core = SimCore(room((-1.8, -1.5, 0.0)), SimConfig(seed=seed))
+        core = SimCore(room((-1.8, -1.5, 0.0)), SimConfig(seed=seed, drive=mode))
         for seconds in (1.0, 4.0):
             drive(core, 0.2, 0.05, seconds - (1.0 if seconds == 4.0 else 0.0))
             o = core.odometry()
@@ -242,17 +271,19 @@ def test_odometry_drifts_and_the_drift_grows_with_distance() -> None:
     assert e4 < 0.05  # but stays odometry-sized (a few cm after 0.8 m)
 
 
-def test_odometry_is_still_when_the_robot_is() -> None:
-    core = SimCore(room(), SimConfig(seed=4))
+@DRIVES
+def test_odometry_is_still_when_the_robot_is(mode: str) -> None:
+    core = SimCore(room(), SimConfig(seed=4, drive=mode))
     for _ in range(400):
         core.step()
     o = core.odometry()
     assert (o.x, o.y, o.theta, o.v_mps, o.w_radps) == (0.0, 0.0, 0.0, 0.0, 0.0)
 
 
-def test_noise_is_seeded() -> None:
+@DRIVES
+def test_noise_is_seeded(mode: str) -> None:
     def run(seed: int) -> tuple:
-        core = SimCore(room((-1.0, 0.0, 0.0)), SimConfig(seed=seed))
+        core = SimCore(room((-1.0, 0.0, 0.0)), SimConfig(seed=seed, drive=mode))
         drive(core, 0.2, 0.3, 2.0)
         o = core.odometry()
         return o.x, o.y, tuple(core.scan()[:20]), tuple(core.observe_landmarks())
