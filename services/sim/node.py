@@ -1,7 +1,7 @@
 """`sim`: the process that owns the world and the clock.
 
-Listens to ``<ns>/cmd_vel`` (Twist). Publishes ``<ns>/clock`` (100 Hz), ``<ns>/sim/truth`` and
-``<ns>/odom`` (50 Hz), ``<ns>/scan`` (5 Hz), ``<ns>/landmarks`` (10 Hz), ``<ns>/sim/collision``
+Listens to ``<ns>/cmd_vel`` (Twist). Publishes ``<ns>/clock`` (100 Hz), ``<ns>/sim/truth``,
+``<ns>/odom`` and ``<ns>/wheels`` (50 Hz), ``<ns>/scan`` (5 Hz), ``<ns>/landmarks`` (10 Hz), ``<ns>/sim/collision``
 (on each new contact), and the latched ``<ns>/map`` and ``<ns>/landmark_map`` (once at start,
 and answered by queryables on the same keys). Rates are in sim time: each output falls on a
 whole number of 200 Hz physics steps.
@@ -41,11 +41,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="spawn pose (m, m, rad); default: the world's")
     g.add_argument("--rtf", type=float, help="real-time factor (default 1.0)")
     g.add_argument("--seed", type=int, help="noise seed (default 0)")
+    g.add_argument("--drive", choices=("motor", "kinematic"),
+                   help="wheel motors with PID and slip (default), or the twist written into "
+                        "the body")
 
 
 def overrides(args: argparse.Namespace) -> dict[str, Any]:
     out: dict[str, Any] = {"world": args.world, "map": args.map, "spawn": args.spawn,
-                           "rtf": args.rtf, "seed": args.seed}
+                           "rtf": args.rtf, "seed": args.seed, "drive": args.drive}
     if args.world and not args.map:
         out["map"] = ""  # an explicit --world wins over a map set in the profile
     return out
@@ -70,6 +73,7 @@ class SimNode:
         self.pub_scan = svc.publisher(k.scan)
         self.pub_landmarks = svc.publisher(k.landmarks)
         self.pub_collision = svc.publisher(k.collision)
+        self.pub_wheels = svc.publisher(k.wheels)
         # the map is the sim's unless a mapping service owns <ns>/map (publish_map = false)
         self.pub_map = svc.publisher(k.map) if cfg.publish_map else None
         self.pub_landmark_map = svc.publisher(k.landmark_map)
@@ -86,9 +90,10 @@ class SimNode:
         svc.subscribe(k.cmd_vel, m.Twist, self._on_cmd)
         x, y, th = self.core.spawn
         svc.log.info("world %s (%s): %d shapes, %d landmarks, map %dx%d at %.3f m; spawn "
-                     "(%.2f, %.2f, %.2f); rtf %.2f, seed %d", world.name, world.source or "-",
+                     "(%.2f, %.2f, %.2f); rtf %.2f, seed %d; %s drive", world.name,
+                     world.source or "-",
                      len(world.polygons) + len(world.circles), len(world.landmarks), grid.width,
-                     grid.height, grid.resolution, x, y, th, cfg.rtf, cfg.seed)
+                     grid.height, grid.resolution, x, y, th, cfg.rtf, cfg.seed, cfg.drive)
 
     # -- input ---------------------------------------------------------------------------------
 
@@ -114,6 +119,11 @@ class SimNode:
             o = core.odometry()
             self.pub_odom.put(m.Odometry(stamp=t, x=o.x, y=o.y, theta=o.theta, v=o.v_mps,
                                          w=o.w_radps))
+        if core.is_due(cfg.base_controller.state_rate_hz):
+            left, right = core.wheel_readings()
+            self.pub_wheels.put(m.WheelState(
+                stamp=t, left=m.WheelSample(left.setpoint_radps, left.measured_radps, left.effort),
+                right=m.WheelSample(right.setpoint_radps, right.measured_radps, right.effort)))
         if cfg.lidar.enabled and core.is_due(cfg.lidar.rate_hz):
             lc = cfg.lidar
             self.pub_scan.put(m.LaserScan(stamp=t, angle_min=lc.angle_min_rad,

@@ -8,7 +8,7 @@ from common.config import require
 
 LOGGABLE_KEYS: tuple[str, ...] = (
     "clock", "sim/truth", "sim/collision", "odom", "scan", "landmarks", "map", "landmark_map",
-    "pose", "initialpose", "goal", "goal/cancel", "path", "cmd_vel", "nav/status",
+    "pose", "initialpose", "goal", "goal/cancel", "path", "cmd_vel", "nav/status", "wheels",
 )
 """Every contract key viz understands, as the suffix after ``<ns>/`` (ARCHITECTURE.md)."""
 

@@ -55,6 +55,7 @@ class VizNode:
             "cmd_vel": s.on_cmd_vel, "scan": s.on_scan, "landmarks": s.on_landmarks,
             "path": s.on_path, "goal": s.on_goal, "goal/cancel": s.on_cancel,
             "nav/status": s.on_nav_status, "sim/collision": s.on_collision,
+            "wheels": s.on_wheels,
         }
         self._queue: deque[tuple[str, Any, float]] = deque()
         self._heavy: dict[str, deque[tuple[Any, float]]] = {

@@ -223,7 +223,7 @@ class Scene:
                                    config.trail_period_s),
         }
         self._gates = {name: core.RateGate(config.pose_period_s)
-                       for name in ("truth", "estimate", "odom", "loc_error")}
+                       for name in ("truth", "estimate", "odom", "loc_error", "wheels")}
         self._waiting: deque[_Waiting] = deque(maxlen=8)
         self._collisions: deque[tuple[float, float]] = deque(maxlen=MAX_COLLISIONS)
         self._last_status: tuple[str, str, str] | None = None
@@ -374,6 +374,15 @@ class Scene:
         if self._gates["odom"].allow(msg.stamp):
             self._columns.scalar("plots/v/odom", msg.stamp, msg.v)
             self._columns.scalar("plots/w/odom", msg.stamp, msg.w)
+
+    def on_wheels(self, msg: m.WheelState, stamp: float) -> None:
+        """Each wheel's PID as time series: set-point against measured speed, and effort."""
+        self._advance(msg.stamp)
+        if self._gates["wheels"].allow(msg.stamp):
+            for side, w in (("left", msg.left), ("right", msg.right)):
+                self._columns.scalar(f"plots/wheels/{side}/setpoint", msg.stamp, w.setpoint)
+                self._columns.scalar(f"plots/wheels/{side}/measured", msg.stamp, w.measured)
+                self._columns.scalar(f"plots/wheels/{side}/effort", msg.stamp, w.effort)
 
     def on_cmd_vel(self, msg: m.Twist, stamp: float) -> None:
         self._columns.scalar("plots/v/cmd", msg.stamp, msg.v)

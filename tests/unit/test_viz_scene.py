@@ -95,6 +95,23 @@ def test_map_is_a_grid_map_at_its_origin_with_rows_flipped_to_a_raster(tmp_path)
                                                                     -ROOM_HALF_M, 0.0])
 
 
+def test_wheels_are_set_point_measured_and_effort_series_per_wheel(tmp_path):
+    sc = make_scene(tmp_path, pose_period_s=0.0)
+    for i in range(20):
+        t = i * 0.02
+        sc.on_wheels(m.WheelState(stamp=t, left=m.WheelSample(4.0, 3.9 + i * 0.005, 0.4),
+                                  right=m.WheelSample(-4.0, -3.9, -0.45)), t)
+    ent = close(sc)
+    assert [v[0] for _, v in timed(ent["/plots/wheels/left/setpoint"], "Scalars:scalars")] == [
+        4.0] * 20
+    measured = [v[0] for _, v in timed(ent["/plots/wheels/left/measured"], "Scalars:scalars")]
+    assert measured == pytest.approx([3.9 + i * 0.005 for i in range(20)])
+    assert [v[0] for _, v in timed(ent["/plots/wheels/right/effort"], "Scalars:scalars")] == [
+        pytest.approx(-0.45)] * 20
+    assert sim_times_s(ent["/plots/wheels/right/measured"]) == pytest.approx(
+        [i * 0.02 for i in range(20)], abs=1e-6)
+
+
 @pytest.mark.parametrize("flush_every", [10, 1000], ids=["row-by-row", "as-columns"])
 def test_localization_error_and_speeds_are_time_series_on_sim_time(tmp_path, flush_every):
     sc = make_scene(tmp_path, pose_period_s=0.0)
