@@ -1,6 +1,8 @@
-"""Benchmark of the localization core: throughput and pose error on a standard trajectory.
+"""Benchmark of the localization core: throughput and pose error on a standard trajectory, and
+the EKF judged on the real sim.
 
     python bench/bench_localization.py [--seeds 20] [--repeat 5]
+    python bench/bench_localization.py --real-sim [--goals 8] [--worlds paper house ...]
 
 1. Throughput: predict+update steps per second of `core.PoseFilter` (filterpy's EKF doing the
    algebra) beside a plain-numpy EKF with the same equations (the peer: what filterpy costs),
@@ -9,7 +11,15 @@
    bottleneck at 50 Hz odometry times any real-time factor a test uses.
 2. Accuracy: pose error over `--seeds` seeded runs of the standard trajectory (two laps of a
    1 m square past eight landmarks, the sim's noise levels): the EKF beside odometry alone,
-   plus the mean NEES (3 is consistent).
+   plus the mean NEES (3 is consistent). This generator shares the filter's noise model, so
+   these figures say the filter is right about the model, not that the model is right.
+3. ``--real-sim``: the EKF against ``<ns>/sim/truth`` over the navigation benchmark's runs
+   (bench/bench_navigation.py: the whole stack through the launcher, seeded goals drawn from the
+   reachable free space), per world, with the motor drive (and the kinematic one beside it):
+   position RMSE and max error, mean NEES over (x, y, theta), and the NEES band share: the
+   share of poses whose NEES lies inside the two-sided 95 % interval of chi-square with 3
+   degrees of freedom, [0.216, 9.35] (95 % for a consistent filter; far below with an
+   overconfident one, and a share above the upper end says where).
 """
 
 from __future__ import annotations
@@ -31,6 +41,54 @@ from services.localization.config import LocalizationConfig  # noqa: E402
 from services.localization.core import Localizer, PoseFilter  # noqa: E402
 
 TARGET_HZ = 5000.0
+NEES_BAND = (0.2158, 9.3484)
+"""Two-sided 95 % interval of chi-square with 3 degrees of freedom (the NEES of a consistent
+3-state filter, per sample)."""
+
+
+def ekf_figures(truth: list, poses: list, after_s: float = 0.0) -> dict[str, float]:
+    """EKF against ground truth: each PoseWithCovariance matched to the Pose2D of the same stamp
+    (within 11 ms; both run at 50 Hz off the same clock). Position RMSE and max (m), heading
+    RMSE (deg), mean NEES, the share inside NEES_BAND and the share above it."""
+    ts = np.array([t.stamp for t in truth])
+    order = np.argsort(ts)
+    ts = ts[order]
+    tr = np.array([[t.x, t.y, t.theta] for t in truth])[order]
+    errs, nees = [], []
+    for p in poses:
+        if p.stamp < after_s:
+            continue
+        i = int(np.clip(np.searchsorted(ts, p.stamp), 0, len(ts) - 1))
+        if abs(ts[i] - p.stamp) > 0.011:
+            continue
+        e = np.array([p.x - tr[i, 0], p.y - tr[i, 1], wrap_angle(p.theta - tr[i, 2])])
+        cov = np.asarray(p.cov, dtype=float).reshape(3, 3)
+        errs.append(e)
+        nees.append(float(e @ np.linalg.solve(cov, e)))
+    if not errs:
+        return {"n": 0}
+    err, nv = np.array(errs), np.array(nees)
+    pos = np.hypot(err[:, 0], err[:, 1])
+    return {"n": len(nv), "rmse_m": float(np.sqrt(np.mean(pos ** 2))), "max_m": float(pos.max()),
+            "head_rmse_deg": math.degrees(float(np.sqrt(np.mean(err[:, 2] ** 2)))),
+            "nees_mean": float(nv.mean()), "nees_median": float(np.median(nv)),
+            "band": float(np.mean((nv >= NEES_BAND[0]) & (nv <= NEES_BAND[1]))),
+            "above": float(np.mean(nv > NEES_BAND[1]))}
+
+
+def print_ekf_table(rows: list[tuple[str, str, dict[str, float]]]) -> None:
+    """rows: (world, drive, ekf_figures)."""
+    print(f"{'world':<18}{'drive':<11}{'poses':>7}{'RMSE m':>9}{'max m':>8}{'head deg':>10}"
+          f"{'NEES mean':>11}{'median':>8}{'in band':>9}{'above':>7}")
+    for world, drive, f in rows:
+        if not f.get("n"):
+            print(f"{world:<18}{drive:<11}{0:>7}")
+            continue
+        print(f"{world:<18}{drive:<11}{f['n']:>7}{f['rmse_m']:>9.4f}{f['max_m']:>8.4f}"
+              f"{f['head_rmse_deg']:>10.2f}{f['nees_mean']:>11.2f}{f['nees_median']:>8.2f}"
+              f"{f['band']:>9.1%}{f['above']:>7.1%}")
+    print(f"(in band: NEES inside {NEES_BAND}, the 95 % interval of chi-square(3); 95 % is "
+          "consistent)")
 
 
 class NumpyEKF:
@@ -148,11 +206,34 @@ def _accuracy(seeds: int) -> dict[str, np.ndarray]:
     return {k: np.array(v) for k, v in rows.items()}
 
 
+def real_sim(worlds: list[str], goals: int, rtf: float, seed: int, drives: list[str]) -> None:
+    from bench.bench_navigation import run_world
+
+    rows = []
+    for world in worlds:
+        for drive in drives:
+            print(f"{world}, {drive} drive: {goals} goals, rtf {rtf}, seed {seed}", flush=True)
+            r = run_world(world, goals, rtf, seed, drive, latency=False)
+            rows.append((world, drive, r["ekf"]))
+    print("\nEKF on the real sim (pose against <ns>/sim/truth over the navigation runs)")
+    print_ekf_table(rows)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--real-sim", action="store_true",
+                    help="only section 3: the EKF on the real sim over navigation runs")
+    ap.add_argument("--goals", type=int, default=8, help="goals per world (--real-sim)")
+    ap.add_argument("--rtf", type=float, default=6.0)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--worlds", nargs="+", default=["paper", "turtlebot3_world", "house"])
+    ap.add_argument("--drives", nargs="+", default=["motor", "kinematic"])
     args = ap.parse_args()
+    if args.real_sim:
+        real_sim(args.worlds, args.goals, args.rtf, args.seed, args.drives)
+        return
     cfg = LocalizationConfig()
 
     print("Throughput (best of %d; steps per second)" % args.repeat)

@@ -1,16 +1,27 @@
-"""Navigation on each world: a fixed, seeded set of goals through the whole stack.
+"""Navigation on each world: seeded goals through the whole stack, with the motor drive and
+the kinematic one side by side.
 
     .venv/bin/python bench/bench_navigation.py [--goals 20] [--rtf 6] [--worlds paper house ...]
+                                               [--drives kinematic motor]
 
-For each world the stack is started through the launcher (sim, localization, planner,
-controller as real processes) and driven through `--goals` goals drawn with a fixed seed from
-the free space the robot can reach with 0.35 m of clearance, each at least 1.5 m from the
-previous one. Per world it prints the success rate, collisions, time to goal against the ideal
-(planned length / 0.22 m/s), driven length against the planned (optimal, shortcut) path, and
-final error; then the control-loop latency: from a `<ns>/pose` or `<ns>/scan` message to the
-next `<ns>/cmd_vel` (each received by this process, wall clock), next to a raw Zenoh round trip
-measured in the same run. Targets: 100 % success, zero collisions, driven length within 5 % of
-the optimal path.
+For each world and drive the stack is started through the launcher (sim, localization, planner,
+controller as real processes; the headless profile with ``[sim] drive`` set) and driven through
+`--goals` goals on `<ns>/goal`, each followed on `<ns>/nav/status` to its end. The goals are
+drawn with a fixed seed uniformly from the free space the robot's centre can reach (the
+configuration space of its 0.105 m footprint, the spawn's connected component): nothing is
+filtered out in advance, and the share the planner rejects (`rejected` or `no_path`) is
+reported. Both drives get the same goals.
+
+Each goal is judged against a reference computed apart from the planner (bench/reference.py):
+the any-angle shortest footprint-safe path from where the robot stood to the goal, through the
+C-space's visibility graph; its ideal time is that length at 0.22 m/s (turns cost nothing).
+Per world it prints the goals reached within 0.10 m (of those accepted), collisions, the
+median time and driven length against the reference, the worst final error; the EKF against
+`<ns>/sim/truth` over the same runs (bench/bench_localization.py); then the control-loop
+latency: from a `<ns>/pose` or `<ns>/scan` message to the next `<ns>/cmd_vel` (each received
+by this process, wall clock), next to a raw Zenoh round trip measured in the same run.
+Targets: every accepted goal reached within 0.10 m, zero collisions, driven length at most
+1.05x and time at most 1.3x the reference (medians).
 """
 
 from __future__ import annotations
@@ -20,6 +31,7 @@ import math
 import statistics
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -29,41 +41,37 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.bench_codec import RAW_ECHO, round_trips  # noqa: E402
+from bench.bench_localization import ekf_figures, print_ekf_table  # noqa: E402
+from bench.reference import Reference  # noqa: E402
 from common import messages as m  # noqa: E402
-from services.planner.config import PlannerConfig  # noqa: E402
-from services.planner.core import Planner  # noqa: E402
+from services.sim.config import RobotConfig  # noqa: E402
 from services.sim.worlds import load_world  # noqa: E402
 from tests.support import Stack, wait_alive  # noqa: E402
 
-MAX_SPEED_MPS = 0.22
-CLEARANCE_M = 0.35
+ROOT = Path(__file__).resolve().parents[1]
+MAX_SPEED_MPS = RobotConfig().max_linear_mps
+FOOTPRINT_M = RobotConfig().radius_m
+REACHED_M = 0.10
+REJECTED = ("rejected", "no_path")
 
 
-def draw_goals(world: str, n: int, seed: int) -> list[tuple[float, float]]:
-    """`n` goals in the spawn's reachable component with CLEARANCE_M from obstacles."""
-    w = load_world(world)
-    grid = w.occupancy_grid()
-    planner = Planner(grid, PlannerConfig(inflation_radius_m=CLEARANCE_M))
+def draw_goals(reference: Reference, spawn: tuple[float, float], n: int, seed: int
+               ) -> list[tuple[float, float]]:
+    """`n` goals uniform over the free C-space cells connected to the spawn."""
+    cells = reference.reachable_cells(*spawn)
     rng = np.random.default_rng(seed)
-    rows, cols = np.nonzero(~planner.blocked)
-    xs = grid.origin_x + (cols + 0.5) * grid.resolution
-    ys = grid.origin_y + (rows + 0.5) * grid.resolution
-    goals: list[tuple[float, float]] = []
-    here = (w.spawn[0], w.spawn[1])
-    tries = 0
-    while len(goals) < n and tries < 100 * n:
-        tries += 1
-        i = int(rng.integers(len(xs)))
-        g = (float(xs[i]), float(ys[i]))
-        if math.hypot(g[0] - here[0], g[1] - here[1]) < 1.5:
-            continue
-        try:
-            planner.plan(here, g)
-        except Exception:
-            continue
-        goals.append(g)
-        here = g
-    return goals
+    picks = rng.integers(len(cells), size=n)
+    return [(float(cells[i, 0]), float(cells[i, 1])) for i in picks]
+
+
+def drive_profile(drive: str, directory: str) -> str:
+    """The headless profile with `[sim] drive` set: a TOML file path for `--profile`."""
+    text = (ROOT / "launch" / "profiles" / "headless.toml").read_text()
+    if "\n[sim]\n" not in text:
+        raise RuntimeError("launch/profiles/headless.toml has no [sim] table")
+    path = Path(directory) / f"bench-{drive}.toml"
+    path.write_text(text.replace("\n[sim]\n", f'\n[sim]\ndrive = "{drive}"\n', 1))
+    return str(path)
 
 
 class LoopLatency:
@@ -104,45 +112,63 @@ def pct(values: list[float], q: float) -> float:
     return v[min(len(v) - 1, int(q * (len(v) - 1)))]
 
 
-def run_world(world: str, n: int, rtf: float, seed: int) -> dict:
-    goals = draw_goals(world, n, seed)
-    stack = Stack(world=world, rtf=rtf)
-    latency = LoopLatency(stack)
-    rows = []
-    try:
-        for i, (x, y) in enumerate(goals):
-            s = stack.goal(x, y, None, goal_id=f"bench-{world}-{i}", timeout_s=200)
-            rows.append(s)
-            ideal = s.planned_length_m / MAX_SPEED_MPS
-            print(f"  {world} {i + 1:2d}/{len(goals)} ({x:5.2f}, {y:5.2f}) {s.state:9s} "
-                  f"t {s.time_to_goal_s:5.1f} s (ideal {ideal:5.1f}) "
-                  f"driven {s.driven_length_m:5.2f} / planned {s.planned_length_m:5.2f} m "
-                  f"err {s.position_error_m:.3f} m", flush=True)
-        # raw Zenoh round trip on the same router, for scale
-        raw = subprocess.Popen([sys.executable, "-c", RAW_ECHO, stack.endpoint])
+def run_world(world: str, n: int, rtf: float, seed: int, drive: str = "motor",
+              latency: bool = True) -> dict:
+    w = load_world(world)
+    reference = Reference(w.occupancy_grid(), FOOTPRINT_M)
+    goals = draw_goals(reference, (w.spawn[0], w.spawn[1]), n, seed)
+    rows: list[dict] = []
+    rt: list[float] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        stack = Stack(world=world, rtf=rtf, profile=drive_profile(drive, tmp))
+        loop = LoopLatency(stack)
         try:
-            assert stack.session is not None
-            wait_alive(stack.session, "raw", ["echo"], 20)
-            rt = round_trips(stack.session, "raw/echo_in", "raw/echo_out",
-                             lambda i: m.encode(m.Pose2D(float(i), 0.0, 0.0, 0.0)), 300)
+            for i, (x, y) in enumerate(goals):
+                here = stack.truth()
+                start = (here.x, here.y) if here is not None else (w.spawn[0], w.spawn[1])
+                ref_m = reference.shortest(start, (x, y))
+                s = stack.goal(x, y, None, goal_id=f"bench-{world}-{drive}-{i}", timeout_s=200)
+                rows.append({"state": s.state, "time_s": s.time_to_goal_s,
+                             "driven_m": s.driven_length_m, "ref_m": ref_m,
+                             "error_m": s.position_error_m, "collisions": s.collisions})
+                print(f"  {world} {drive} {i + 1:2d}/{len(goals)} ({x:5.2f}, {y:5.2f}) "
+                      f"{s.state:9s} t {s.time_to_goal_s:5.1f} s (ideal "
+                      f"{ref_m / MAX_SPEED_MPS:5.1f}) driven {s.driven_length_m:5.2f} / "
+                      f"reference {ref_m:5.2f} m err {s.position_error_m:.3f} m"
+                      + (f" ({s.reason})" if s.reason else ""), flush=True)
+            if latency:  # raw Zenoh round trip on the same router, for scale
+                raw = subprocess.Popen([sys.executable, "-c", RAW_ECHO, stack.endpoint])
+                try:
+                    assert stack.session is not None
+                    wait_alive(stack.session, "raw", ["echo"], 20)
+                    rt = round_trips(stack.session, "raw/echo_in", "raw/echo_out",
+                                     lambda k: m.encode(m.Pose2D(float(k), 0.0, 0.0, 0.0)),
+                                     300)
+                finally:
+                    raw.terminate()
+                    raw.wait(5)
         finally:
-            raw.terminate()
-            raw.wait(5)
-    finally:
-        latency.close()
-        collisions = len(stack.run.collisions)
-        stack.close()
-    ok = [r for r in rows if r.state == "succeeded"]
+            loop.close()
+            collisions = len(stack.run.collisions)
+            with stack.run.lock:
+                truth, poses = list(stack.run.truth), list(stack.run.poses)
+            stack.close()
+    accepted = [r for r in rows if r["state"] not in REJECTED]
+    ok = [r for r in accepted if r["state"] == "succeeded" and r["ref_m"] > 0]
+    reached = [r for r in accepted if r["state"] == "succeeded" and r["error_m"] <= REACHED_M]
+    time_ratios = [r["time_s"] / (r["ref_m"] / MAX_SPEED_MPS) for r in ok]
+    length_ratios = [r["driven_m"] / r["ref_m"] for r in ok]
     return {
-        "world": world, "goals": len(rows), "succeeded": len(ok), "collisions": collisions,
-        "time_ratio": statistics.median([r.time_to_goal_s / (r.planned_length_m / MAX_SPEED_MPS)
-                                         for r in ok]) if ok else math.nan,
-        "length_ratio": statistics.median([r.driven_length_m / r.planned_length_m
-                                           for r in ok]) if ok else math.nan,
-        "length_ratio_max": max([r.driven_length_m / r.planned_length_m for r in ok],
-                                default=math.nan),
-        "error_max": max([r.position_error_m for r in ok], default=math.nan),
-        "pose_ms": latency.samples["pose"], "scan_ms": latency.samples["scan"],
+        "world": world, "drive": drive, "goals": len(rows),
+        "rejected": len(rows) - len(accepted), "accepted": len(accepted),
+        "reached": len(reached), "collisions": collisions,
+        "time_ratio": statistics.median(time_ratios) if ok else math.nan,
+        "length_ratio": statistics.median(length_ratios) if ok else math.nan,
+        "length_ratio_max": max(length_ratios, default=math.nan),
+        "error_max": max([r["error_m"] for r in accepted if r["state"] == "succeeded"],
+                         default=math.nan),
+        "ekf": ekf_figures(truth, poses),
+        "pose_ms": loop.samples["pose"], "scan_ms": loop.samples["scan"],
         "raw_ms": [t / 1e3 for t in rt],
     }
 
@@ -154,27 +180,39 @@ def main() -> None:
     ap.add_argument("--rtf", type=float, default=6.0)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--worlds", nargs="+", default=["paper", "turtlebot3_world", "house"])
+    ap.add_argument("--drives", nargs="+", default=["kinematic", "motor"],
+                    choices=["kinematic", "motor"])
     a = ap.parse_args()
     results = []
     for world in a.worlds:
-        print(f"{world}: {a.goals} goals, rtf {a.rtf}, seed {a.seed}", flush=True)
-        results.append(run_world(world, a.goals, a.rtf, a.seed))
+        for drive in a.drives:
+            print(f"{world}, {drive} drive: {a.goals} goals, rtf {a.rtf}, seed {a.seed}",
+                  flush=True)
+            results.append(run_world(world, a.goals, a.rtf, a.seed, drive))
 
-    print("\nnavigation (time and length ratios: median over succeeded goals)")
-    print(f"{'world':<18}{'success':>9}{'collisions':>12}{'t/ideal':>9}{'driven/planned':>16}"
-          f"{'max':>7}{'max err m':>11}")
+    print("\nnavigation, kinematic drive (before) and motor drive (after), same goals; ratios "
+          "are medians over succeeded goals, against the visibility-graph reference")
+    print(f"{'world':<18}{'drive':<11}{'rejected':>9}{'reached':>9}{'collisions':>11}"
+          f"{'t/ref':>7}{'len/ref':>9}{'max':>7}{'max err m':>11}")
     for r in results:
-        print(f"{r['world']:<18}{r['succeeded']:>4}/{r['goals']:<4}{r['collisions']:>12}"
-              f"{r['time_ratio']:>9.2f}{r['length_ratio']:>16.3f}{r['length_ratio_max']:>7.3f}"
-              f"{r['error_max']:>11.3f}")
+        print(f"{r['world']:<18}{r['drive']:<11}{r['rejected']:>4}/{r['goals']:<4}"
+              f"{r['reached']:>4}/{r['accepted']:<4}{r['collisions']:>11}{r['time_ratio']:>7.2f}"
+              f"{r['length_ratio']:>9.3f}{r['length_ratio_max']:>7.3f}{r['error_max']:>11.3f}")
+    print(f"targets: reached {REACHED_M} m on every accepted goal, 0 collisions, t/ref <= 1.3, "
+          "len/ref <= 1.05")
+
+    print("\nEKF on the real sim, over the same runs")
+    print_ekf_table([(r["world"], r["drive"], r["ekf"]) for r in results])
+
     print("\ncontrol loop latency, wall ms: input received -> next cmd_vel received "
           f"(rtf {a.rtf}; cmd_vel runs at 20 Hz of sim time)")
-    print(f"{'world':<18}{'pose med':>10}{'pose p99':>10}{'scan med':>10}{'scan p99':>10}"
-          f"{'raw RT med':>12}{'raw RT p99':>12}")
+    print(f"{'world':<18}{'drive':<11}{'pose med':>10}{'pose p99':>10}{'scan med':>10}"
+          f"{'scan p99':>10}{'raw RT med':>12}{'raw RT p99':>12}")
     for r in results:
-        print(f"{r['world']:<18}{pct(r['pose_ms'], .5):>10.2f}{pct(r['pose_ms'], .99):>10.2f}"
-              f"{pct(r['scan_ms'], .5):>10.2f}{pct(r['scan_ms'], .99):>10.2f}"
-              f"{pct(r['raw_ms'], .5):>12.2f}{pct(r['raw_ms'], .99):>12.2f}")
+        print(f"{r['world']:<18}{r['drive']:<11}{pct(r['pose_ms'], .5):>10.2f}"
+              f"{pct(r['pose_ms'], .99):>10.2f}{pct(r['scan_ms'], .5):>10.2f}"
+              f"{pct(r['scan_ms'], .99):>10.2f}{pct(r['raw_ms'], .5):>12.2f}"
+              f"{pct(r['raw_ms'], .99):>12.2f}")
 
 
 if __name__ == "__main__":
