@@ -13,8 +13,11 @@ filtered out in advance, and the share the planner rejects (`rejected` or `no_pa
 reported. Both drives get the same goals.
 
 Each goal is judged against a reference computed apart from the planner (bench/reference.py):
-the any-angle shortest footprint-safe path from where the robot stood to the goal, through the
-C-space's visibility graph; its ideal time is that length at 0.22 m/s (turns cost nothing).
+the any-angle shortest footprint-safe path from where the robot stood to where it stopped (the
+goal, within its tolerance), through the C-space's visibility graph; its ideal time is that
+length at 0.22 m/s (turns and ramps cost nothing). "watchdog" counts the sim's command-watchdog
+stops (a cmd_vel stream that paused for 0.3 s of sim time: at rtf 6 that is 50 ms of wall time
+on a loaded machine).
 Per world it prints the goals reached within 0.10 m (of those accepted), collisions, the
 median time and driven length against the reference, the worst final error; the EKF against
 `<ns>/sim/truth` over the same runs (bench/bench_localization.py); then the control-loop
@@ -126,8 +129,11 @@ def run_world(world: str, n: int, rtf: float, seed: int, drive: str = "motor",
             for i, (x, y) in enumerate(goals):
                 here = stack.truth()
                 start = (here.x, here.y) if here is not None else (w.spawn[0], w.spawn[1])
-                ref_m = reference.shortest(start, (x, y))
                 s = stack.goal(x, y, None, goal_id=f"bench-{world}-{drive}-{i}", timeout_s=200)
+                end = stack.truth()
+                # against where it stopped (within the goal tolerance) when it got there
+                ref_m = reference.shortest(start, (end.x, end.y) if s.state == "succeeded"
+                                           and end is not None else (x, y))
                 rows.append({"state": s.state, "time_s": s.time_to_goal_s,
                              "driven_m": s.driven_length_m, "ref_m": ref_m,
                              "error_m": s.position_error_m, "collisions": s.collisions})
@@ -150,6 +156,7 @@ def run_world(world: str, n: int, rtf: float, seed: int, drive: str = "motor",
         finally:
             loop.close()
             collisions = len(stack.run.collisions)
+            watchdog = stack.launcher.text().count("stopping the robot")
             with stack.run.lock:
                 truth, poses = list(stack.run.truth), list(stack.run.poses)
             stack.close()
@@ -161,7 +168,7 @@ def run_world(world: str, n: int, rtf: float, seed: int, drive: str = "motor",
     return {
         "world": world, "drive": drive, "goals": len(rows),
         "rejected": len(rows) - len(accepted), "accepted": len(accepted),
-        "reached": len(reached), "collisions": collisions,
+        "reached": len(reached), "collisions": collisions, "watchdog": watchdog,
         "time_ratio": statistics.median(time_ratios) if ok else math.nan,
         "length_ratio": statistics.median(length_ratios) if ok else math.nan,
         "length_ratio_max": max(length_ratios, default=math.nan),
@@ -193,11 +200,12 @@ def main() -> None:
     print("\nnavigation, kinematic drive (before) and motor drive (after), same goals; ratios "
           "are medians over succeeded goals, against the visibility-graph reference")
     print(f"{'world':<18}{'drive':<11}{'rejected':>9}{'reached':>9}{'collisions':>11}"
-          f"{'t/ref':>7}{'len/ref':>9}{'max':>7}{'max err m':>11}")
+          f"{'t/ref':>7}{'len/ref':>9}{'max':>7}{'max err m':>11}{'watchdog':>10}")
     for r in results:
         print(f"{r['world']:<18}{r['drive']:<11}{r['rejected']:>4}/{r['goals']:<4}"
               f"{r['reached']:>4}/{r['accepted']:<4}{r['collisions']:>11}{r['time_ratio']:>7.2f}"
-              f"{r['length_ratio']:>9.3f}{r['length_ratio_max']:>7.3f}{r['error_max']:>11.3f}")
+              f"{r['length_ratio']:>9.3f}{r['length_ratio_max']:>7.3f}{r['error_max']:>11.3f}"
+              f"{r['watchdog']:>10}")
     print(f"targets: reached {REACHED_M} m on every accepted goal, 0 collisions, t/ref <= 1.3, "
           "len/ref <= 1.05")
 

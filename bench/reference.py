@@ -10,6 +10,10 @@ them. Each such vertex is nudged 1 mm diagonally away from its blocked cell, two
 joined when the segment between them crosses no blocked cell (sampled every quarter cell), and
 a query adds the start and the goal and runs Dijkstra (scipy.sparse.csgraph).
 
+The C-space is the grid's, judged at cell centres, so a path along its edge may pass up to half
+a cell (and at cut corners a little more) closer to an obstacle than the footprint radius: the
+reference errs short, which makes the benchmark's ratios against it err high (conservative).
+
 This shares nothing with services/planner: no costmap, no inflation cost, no A*, no shortcut;
 it is the lower bound any footprint-safe path has to respect, not a path a robot that keeps its
 distance from walls would drive.

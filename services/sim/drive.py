@@ -58,12 +58,16 @@ class DiffDrive:
         self.target_v_mps = 0.0
         self.target_w_radps = 0.0
         self.last_cmd_s: float | None = None
+        self.watchdog_stops = 0
+        """How many times the watchdog fired on a moving command (a Twist stream that stopped)."""
+        self._timed_out = True
 
     def command(self, v_mps: float, w_radps: float, now_s: float) -> None:
         """A new Twist at sim time `now_s`: clamp it to the robot's limits."""
         self.target_v_mps = clamp(float(v_mps), self.robot.max_linear_mps)
         self.target_w_radps = clamp(float(w_radps), self.robot.max_angular_radps)
         self.last_cmd_s = now_s
+        self._timed_out = False
 
     def step(self, now_s: float, dt_s: float) -> DriveState:
         """Advance the twist by one step of `dt_s` under the acceleration limits; without a
@@ -71,6 +75,9 @@ class DiffDrive:
         r = self.robot
         accel_v, accel_w = r.max_linear_accel_mps2, r.max_angular_accel_radps2
         if self.last_cmd_s is None or now_s - self.last_cmd_s > r.cmd_timeout_s:
+            if not self._timed_out and (self.target_v_mps or self.target_w_radps):
+                self.watchdog_stops += 1
+            self._timed_out = True
             self.target_v_mps = self.target_w_radps = 0.0
             accel_v = max(accel_v, self.base.stop_linear_decel_mps2)
             accel_w = max(accel_w, self.base.stop_angular_decel_radps2)

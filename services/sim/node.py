@@ -105,8 +105,13 @@ class SimNode:
 
     def _step(self) -> None:
         core, cfg = self.core, self.svc.config
+        stops = core.drive.watchdog_stops
         collision = core.step()
         t = core.time_s
+        if core.drive.watchdog_stops != stops:
+            self.svc.log.warning("no %s for %.2f s of sim time: stopping the robot (%d times "
+                                 "so far)", self.svc.keys.cmd_vel, cfg.robot.cmd_timeout_s,
+                                 core.drive.watchdog_stops)
         if collision is not None:
             self.pub_collision.put(m.Collision(stamp=collision.stamp, x=collision.x,
                                                y=collision.y))
