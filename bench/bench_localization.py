@@ -20,6 +20,14 @@ the EKF judged on the real sim.
    share of poses whose NEES lies inside the two-sided 95 % interval of chi-square with 3
    degrees of freedom, [0.216, 9.35] (95 % for a consistent filter; far below with an
    overconfident one, and a share above the upper end says where).
+4. ``--odometry-noise``: the process noise measured on the sim's own odometry, the figure the
+   filter's ``wheel_noise_m2_per_m`` is tuned to. The sim core (no Zenoh) drives a nav-like
+   script in an open room (2 s pieces, seeded: full speed ahead, in-place turns up to
+   2.84 rad/s, arcs), and per wheel the odometry's travel (from the published v, w) is compared
+   with the contact point's true travel (from the body's motion): over windows of 0.1, 1 and
+   5 s, ``k_eff = E[(error over the window)^2] / E[|travel over the window|]`` (m^2 per m, the
+   model's random walk). With the kinematic drive it recovers the encoder noise set in the sim
+   (2e-5): the check of the method. With the motor drive slip adds to it.
 """
 
 from __future__ import annotations
@@ -206,6 +214,69 @@ def _accuracy(seeds: int) -> dict[str, np.ndarray]:
     return {k: np.array(v) for k, v in rows.items()}
 
 
+def effective_wheel_noise(drive: str, seed: int, seconds: float, windows_s: list[float]
+                          ) -> list[float]:
+    """k_eff (m^2/m) per window for one seeded run of the nav-like script (section 4)."""
+    from services.sim.config import SimConfig
+    from services.sim.core import SimCore
+    from services.sim.worlds import parse_world
+
+    room = {"spawn": [0.0, 0.0, 0.0], "walls": [{"points": [[-60, -60], [60, -60], [60, 60],
+                                                              [-60, 60]],
+                                                   "thickness_m": 0.1, "closed": True}]}
+    core = SimCore(parse_world(room, "open", Path(".")), SimConfig(drive=drive, seed=seed))
+    b = core.cfg.robot.wheel_separation_m
+    odom_dt = 1.0 / core.cfg.odom.rate_hz
+    true_lr, odom_lr, rows = [0.0, 0.0], [0.0, 0.0], []
+    while core.time_s < seconds:
+        if core.steps % 10 == 0:
+            piece = np.random.default_rng([seed, int(core.time_s // 2.0)])
+            kind = piece.integers(3)
+            v, w = ((0.22, 0.0) if kind == 0 else (0.0, piece.uniform(-2.84, 2.84))
+                    if kind == 1 else (piece.uniform(0.05, 0.22), piece.uniform(-1.5, 1.5)))
+            core.command(float(v), float(w))
+        (x0, y0), th0 = core.body.position, core.body.angle
+        core.step()
+        (x1, y1), th1 = core.body.position, core.body.angle
+        mid = (th0 + th1) / 2
+        ds = (x1 - x0) * math.cos(mid) + (y1 - y0) * math.sin(mid)
+        true_lr[0] += ds - (th1 - th0) * b / 2
+        true_lr[1] += ds + (th1 - th0) * b / 2
+        if core.is_due(core.cfg.odom.rate_hz):
+            o = core.odometry()
+            odom_lr[0] += (o.v_mps - o.w_radps * b / 2) * odom_dt
+            odom_lr[1] += (o.v_mps + o.w_radps * b / 2) * odom_dt
+            rows.append((*true_lr, *odom_lr))
+    a = np.array(rows)
+    out = []
+    for window_s in windows_s:
+        n = int(round(window_s / odom_dt))
+        num = den = 0.0
+        for side in (0, 1):
+            err = a[:, 2 + side] - a[:, side]
+            num += float(np.mean((err[n:] - err[:-n]) ** 2))
+            den += float(np.mean(np.abs(a[n:, side] - a[:-n, side])))
+        out.append(num / den)
+    return out
+
+
+def odometry_noise(seeds: int) -> None:
+    windows = [0.1, 1.0, 5.0]
+    print(f"Effective wheel noise k_eff (m^2/m) of the sim's odometry, nav-like script, "
+          f"{seeds} seeds x 120 s")
+    print(f"{'drive':<11}" + "".join(f"{f'{w:g} s window':>14}" for w in windows))
+    base = None
+    for drive in ("kinematic", "motor"):
+        k = np.mean([effective_wheel_noise(drive, s, 120.0, windows) for s in range(seeds)],
+                    axis=0)
+        print(f"{drive:<11}" + "".join(f"{x:>14.3g}" for x in k))
+        if base is None:
+            base = k
+        else:
+            print(f"{'motor/kin.':<11}" + "".join(f"{x:>14.2f}" for x in k / base))
+    print(f"filter: wheel_noise_m2_per_m = {LocalizationConfig().wheel_noise_m2_per_m:g}")
+
+
 def real_sim(worlds: list[str], goals: int, rtf: float, seed: int, drives: list[str]) -> None:
     from bench.bench_navigation import run_world
 
@@ -230,7 +301,12 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--worlds", nargs="+", default=["paper", "turtlebot3_world", "house"])
     ap.add_argument("--drives", nargs="+", default=["motor", "kinematic"])
+    ap.add_argument("--odometry-noise", action="store_true",
+                    help="only section 4: the sim odometry's effective wheel noise")
     args = ap.parse_args()
+    if args.odometry_noise:
+        odometry_noise(min(args.seeds, 3))
+        return
     if args.real_sim:
         real_sim(args.worlds, args.goals, args.rtf, args.seed, args.drives)
         return

@@ -16,8 +16,8 @@ Each goal is judged against a reference computed apart from the planner (bench/r
 the any-angle shortest footprint-safe path from where the robot stood to where it stopped (the
 goal, within its tolerance), through the C-space's visibility graph; its ideal time is that
 length at 0.22 m/s (turns and ramps cost nothing). "watchdog" counts the sim's command-watchdog
-stops (a cmd_vel stream that paused for 0.3 s of sim time: at rtf 6 that is 50 ms of wall time
-on a loaded machine).
+stops (a cmd_vel stream that paused for 0.35 s of sim time: at rtf 6 that is 58 ms of wall
+time on a loaded machine).
 Per world it prints the goals reached within 0.10 m (of those accepted), collisions, the
 median time and driven length against the reference, the worst final error; the EKF against
 `<ns>/sim/truth` over the same runs (bench/bench_localization.py); then the control-loop

@@ -20,10 +20,12 @@ class LocalizationConfig:
     initial_sigma_theta_rad: float = 0.05
 
     # Process noise (models.process_noise): each wheel's measured travel over a step has variance
-    # wheel_noise_m2_per_m * |travel| + wheel_noise_floor_m2_per_s * dt. The default matches the
-    # sim's encoders (sim.odom.wheel_noise_m2_per_m); the floor only matters at rest.
+    # wheel_noise_m2_per_m * |travel| + wheel_noise_floor_m2_per_s * dt. The default is the sim's
+    # odometry as measured with its motor drive (bench/bench_localization.py --odometry-noise):
+    # the encoders' 2e-5 (sim.odom.wheel_noise_m2_per_m) plus what tyre slip adds in nav-like
+    # driving, 2.4e-5 over 1-5 s windows; the floor only matters at rest.
     wheel_separation_m: float = 0.160
-    wheel_noise_m2_per_m: float = 2e-5
+    wheel_noise_m2_per_m: float = 2.4e-5
     wheel_noise_floor_m2_per_s: float = 1e-8
 
     # Landmark sensor noise, matching the sim's defaults (sim.landmarks.range_sigma_m,

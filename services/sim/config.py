@@ -35,7 +35,7 @@ class RobotConfig:
     max_angular_radps: float = 2.84
     max_linear_accel_mps2: float = 2.5
     max_angular_accel_radps2: float = 3.2
-    cmd_timeout_s: float = 0.3
+    cmd_timeout_s: float = 0.35
     """With no Twist for this long (sim time), the robot brakes to a stop by itself (at the
     base controller's stop decelerations), so it is still within 0.5 s of the last Twist."""
 
@@ -111,7 +111,7 @@ class BaseControllerConfig:
     """The encoder speed is the tick count over this many physics steps (20 ms at 200 Hz):
     0.077 rad/s a tick, instead of 0.31 rad/s over one step."""
     stop_linear_decel_mps2: float = 6.0
-    stop_angular_decel_radps2: float = 40.0
+    stop_angular_decel_radps2: float = 80.0
     """When the command watchdog fires, the set-points ramp to zero this hard (the firmware's
     emergency stop), not at the comfort limits of [sim.robot]."""
     state_rate_hz: float = 50.0

@@ -16,8 +16,9 @@ drag, so the loop only corrects the rest; the derivative acts on the measurement
 set-point step). The error is taken against the set-point passed through a first-order lag
 (`reference_time_constant_s`, the unloaded wheel's own response to the feed-forward), so the
 PI corrects what the feed-forward misses and does not wind up during a rise it cannot speed up.
-A zero set-point, once the reference is near zero, releases the motor (no effort; the drag brakes
-it), rather than letting the PI hunt around zero on quantised ticks. Anti-windup by conditional
+A zero set-point releases the motor (no effort; the drag, back-EMF braking, stops it), rather
+than letting the PI hunt around zero on quantised ticks; the twist profile has already ramped
+the set-point down, so the wheel is nearly still by then. Anti-windup by conditional
 integration: the integral does not grow while the
 output is saturated in the direction the error pushes (Astrom & Murray, *Feedback Systems*,
 sec. 10.4), and it is bounded to what can move the output over its range.
@@ -57,9 +58,6 @@ from dataclasses import dataclass
 from services.sim.config import BaseControllerConfig, MotorConfig, RobotConfig
 
 GRAVITY_MPS2 = 9.81
-HOLD_BELOW_RADPS = 0.05
-"""With a zero set-point whose reference has decayed below this (2/3 of a tick per 20 ms window),
-the PID lets go: the effort is 0 and the drag stops the wheel."""
 
 
 @dataclass
@@ -90,9 +88,9 @@ class WheelPID:
         c = self.cfg
         tau = c.reference_time_constant_s
         self.reference += (setpoint - self.reference) * (dt_s / (tau + dt_s) if tau > 0 else 1.0)
-        if setpoint == 0.0 and abs(self.reference) < HOLD_BELOW_RADPS:
-            # a stop: release the motor (no effort, no integral), the drag brakes the wheel,
-            # instead of hunting around zero on a quantised speed
+        if setpoint == 0.0:
+            # a stop: release the motor (no effort, no integral); the drag brakes the wheel,
+            # and it does not hunt around zero on a quantised speed
             self.reset()
             return 0.0
         error = self.reference - measured
