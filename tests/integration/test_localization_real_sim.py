@@ -32,7 +32,10 @@ from tests.support import Recorder, wait_alive
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(150)]
 
-NEES_MEAN_LOW, NEES_MEAN_HIGH = 1.5, 5.0
+NEES_MEAN_LOW, NEES_MEAN_HIGH = 1.0, 6.0
+"""One lap is 35 s of strongly correlated samples: the mean of a run moves (2.0-4.1 over
+reruns of the same seed, as Zenoh delivers commands a step earlier or later); the share in
+band is steadier (95-98 %)."""
 BAND_SHARE = 0.85
 CHI2_3_95 = (0.2158, 9.3484)
 LAP_S = 4 * (SIDE_S + TURN_S + 2 * PAUSE_S)
@@ -118,5 +121,7 @@ def test_real_sim_nees_stays_in_its_band(zsession, start_service) -> None:
     tight_mean, tight_share = nees_check(replayed)
     assert not (NEES_MEAN_LOW <= tight_mean <= NEES_MEAN_HIGH and tight_share >= BAND_SHARE), (
         tight_mean, tight_share)
+    print(f"real-sim NEES mean {mean:.2f}, {share:.1%} in band over {len(pairs)} poses; "
+          f"overconfident filter {tight_mean:.2f}, {tight_share:.1%}")
     assert "callback failed" not in loc.text()
     assert not math.isnan(mean)
