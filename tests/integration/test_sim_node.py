@@ -21,11 +21,11 @@ from tests.support import Recorder, wait_alive
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 KEYS = Keys("tb3")
 RATES_HZ = {KEYS.clock: 100.0, KEYS.truth: 50.0, KEYS.odom: 50.0, KEYS.scan: 5.0,
-            KEYS.landmarks: 10.0}
+            KEYS.landmarks: 10.0, KEYS.wheels: 50.0}
 TYPES = {KEYS.clock: m.Clock, KEYS.truth: m.Pose2D, KEYS.odom: m.Odometry,
          KEYS.scan: m.LaserScan, KEYS.landmarks: m.LandmarkObservations,
          KEYS.map: m.OccupancyGrid, KEYS.landmark_map: m.LandmarkMap,
-         KEYS.collision: m.Collision}
+         KEYS.collision: m.Collision, KEYS.wheels: m.WheelState}
 
 
 def _start(start_service, zsession, *args: str):
@@ -75,6 +75,8 @@ def test_every_key_at_its_rate_in_sim_time_and_rtf_4(zsession, start_service) ->
     assert (odom.x, odom.y, odom.theta) == (0.0, 0.0, 0.0)  # the robot has not moved
     truth = recs[KEYS.truth].latest()
     assert (truth.x, truth.y, truth.theta) == pytest.approx((-4.0, -3.0, 0.0))
+    wheels = recs[KEYS.wheels].latest()
+    assert (wheels.left.setpoint, wheels.left.measured, wheels.right.effort) == (0.0, 0.0, 0.0)
 
 
 def test_a_late_subscriber_gets_the_maps_with_get(zsession, start_service) -> None:
@@ -93,6 +95,7 @@ def test_a_late_subscriber_gets_the_maps_with_get(zsession, start_service) -> No
 def test_cmd_vel_drives_the_robot_and_bad_input_is_dropped(zsession, start_service) -> None:
     truth = Recorder(zsession, KEYS.truth, m.Pose2D)
     odom = Recorder(zsession, KEYS.odom, m.Odometry)
+    wheels = Recorder(zsession, KEYS.wheels, m.WheelState)
     proc = _start(start_service, zsession, "--world", "turtlebot3_world", "--rtf", "2")
     assert truth.wait_for(timeout_s=15) is not None
     pub = zsession.declare_publisher(KEYS.cmd_vel)
@@ -110,6 +113,11 @@ def test_cmd_vel_drives_the_robot_and_bad_input_is_dropped(zsession, start_servi
     o = odom.latest()
     assert o.x == pytest.approx(moving.x - start.x, abs=0.05)
     assert o.v == pytest.approx(0.2, abs=0.03)
+    w = wheels.latest()  # the motor drive's PIDs hold both wheels on 0.2 m/s / 0.033 m
+    for side in (w.left, w.right):
+        assert side.setpoint == pytest.approx(0.2 / 0.033)
+        assert side.measured == pytest.approx(side.setpoint, rel=0.03)
+        assert 0.0 < side.effort < 1.0
     # no more commands: the watchdog stops the robot within 0.5 s of sim time (+ braking)
     time.sleep(1.0)
     a = truth.latest()
