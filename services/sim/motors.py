@@ -37,9 +37,10 @@ The contact is stiff (C s changes fast), so it is solved implicitly: the two for
 that satisfy the traction law at the *end* of the step, with the body (mass m, moment I) and both
 wheels advanced by the same forces (backward Euler, as pymunk integrates forces)::
 
-    w_i'  = a_i - g F_i,               a_i = (J w_i + tau_i dt) / (J + beta dt),  g = r dt / (J + beta dt)
-    c_r'  = c_r + p F_r + q F_l,       p = dt/m + b^2 dt / (4 I),  q = dt/m - b^2 dt / (4 I)
-    F_i   = C (r w_i' - c_i')   =>    [d q; q d] [F_r; F_l] = [r a_r - c_r; r a_l - c_l],  d = 1/C + r g + p
+    w_i' = a_i - g F_i,     a_i = (J w_i + tau_i dt) / (J + beta dt),   g = r dt / (J + beta dt)
+    c_r' = c_r + p F_r + q F_l,     p = dt/m + b^2 dt / (4 I),   q = dt/m - b^2 dt / (4 I)
+    F_i  = C (r w_i' - c_i')
+      =>  [d q; q d] [F_r; F_l] = [r a_r - c_r; r a_l - c_l],    d = 1/C + r g + p
 
 then each force is clamped to its Coulomb limit (the other re-solved with it fixed). Since
 ``d > |q|`` the system is well-posed for any C and dt.
@@ -221,8 +222,9 @@ class WheelDrive:
 
     def readings(self, dt_s: float) -> tuple[WheelReading, WheelReading]:
         """(left, right): set-point, encoder speed, effort."""
-        return tuple(WheelReading(sp, enc.speed_radps(dt_s), pid.effort)  # type: ignore[return-value]
-                     for sp, enc, pid in zip(self.setpoint_radps, self.encoders, self.pids))
+        left, right = (WheelReading(sp, enc.speed_radps(dt_s), pid.effort)
+                       for sp, enc, pid in zip(self.setpoint_radps, self.encoders, self.pids))
+        return left, right
 
     @property
     def ticks(self) -> tuple[int, int]:
