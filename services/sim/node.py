@@ -3,8 +3,8 @@
 Listens to ``<ns>/cmd_vel`` (Twist). Publishes ``<ns>/clock`` (100 Hz), ``<ns>/sim/truth``,
 ``<ns>/odom`` and ``<ns>/wheels`` (50 Hz), ``<ns>/scan`` (5 Hz), ``<ns>/landmarks`` (10 Hz),
 ``<ns>/sim/collision`` (on each new contact), and the latched ``<ns>/map`` and
-``<ns>/landmark_map`` (once at start, and answered by queryables on the same keys). Rates are in sim time: each output falls on a
-whole number of 200 Hz physics steps.
+``<ns>/landmark_map`` (once at start, and answered by queryables on the same keys). Rates are
+in sim time: each output falls on a whole number of 200 Hz physics steps.
 
 Pacing: sim time follows ``wall time x rtf`` from the start; between steps the loop sleeps
 (at least `MIN_SLEEP_S`, so at high rtf it wakes for a few steps at a time rather than spin).
