@@ -47,13 +47,13 @@ from bench.bench_codec import RAW_ECHO, round_trips  # noqa: E402
 from bench.bench_localization import ekf_figures, print_ekf_table  # noqa: E402
 from bench.reference import Reference  # noqa: E402
 from common import messages as m  # noqa: E402
-from services.sim.config import RobotConfig  # noqa: E402
+from common.robot import RobotModel  # noqa: E402
 from services.sim.worlds import load_world  # noqa: E402
 from tests.support import Stack, wait_alive  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-MAX_SPEED_MPS = RobotConfig().max_linear_mps
-FOOTPRINT_M = RobotConfig().radius_m
+MAX_SPEED_MPS = RobotModel().max_linear_mps
+FOOTPRINT_M = RobotModel().footprint_radius_m
 REACHED_M = 0.10
 REJECTED = ("rejected", "no_path")
 

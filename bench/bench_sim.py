@@ -61,7 +61,7 @@ def core_rtf(world, caster: str, sim_seconds: float, drive: str = "motor"
             core.odometry()
         if core.is_due(cfg.base_controller.state_rate_hz):
             core.wheel_readings()
-        if core.is_due(cfg.lidar.rate_hz):
+        if core.is_due(cfg.robot.lidar.rate_hz):
             core.scan()
         if core.is_due(cfg.landmarks.rate_hz):
             core.observe_landmarks()

@@ -1,10 +1,12 @@
 """Configuration of the sim (the ``[sim]`` table of a stack profile), validated once.
 
-Sub-tables configure the robot (``[sim.robot]``), the wheel encoders (``[sim.odom]``), the
-lidar (``[sim.lidar]``), the landmark sensor (``[sim.landmarks]``), and, for the motor drive
-(``drive = "motor"``), the wheel motors and their contact (``[sim.motors]``) and the base
-controller's PID (``[sim.base_controller]``). Defaults are the TurtleBot3 Burger with its LDS-01,
-its Dynamixel XL430 wheels and the Nav2 TurtleBot3 velocity/acceleration limits.
+The robot itself (footprint, wheels, limits, the lidar model) is the profile's ``[robot]`` table
+(common/robot.py), set as ``SimConfig.robot`` by the runtime. Sub-tables configure what only the
+sim needs: the body (``[sim.body]``), the wheel encoders (``[sim.odom]``), how the lidar is cast
+(``[sim.lidar]``), the landmark sensor (``[sim.landmarks]``), and, for the motor drive
+(``drive = "motor"``), the wheel motors and their tyres (``[sim.motors]``) and the base
+controller's PID (``[sim.base_controller]``): the Dynamixel XL430 wheels and the OpenCR firmware
+of the TurtleBot3 Burger.
 """
 
 from __future__ import annotations
@@ -12,38 +14,22 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from common.config import require
-
-
-def _positive(value: float, key: str) -> None:
-    require(math.isfinite(value) and value > 0, key, f"must be a finite number > 0, got {value}")
-
-
-def _non_negative(value: float, key: str) -> None:
-    require(math.isfinite(value) and value >= 0, key, f"must be a finite number >= 0, got {value}")
+from common.config import require, require_non_negative, require_one_of, require_positive
+from common.robot import RobotModel
 
 
 @dataclass(frozen=True)
-class RobotConfig:
-    """TurtleBot3 Burger: footprint, wheels, limits (robotis e-manual; Nav2 tb3 params)."""
+class BodyConfig:
+    """What the sim needs of the robot beyond the robot model ([robot], common/robot.py): the
+    mass of its pymunk body and the drive's command watchdog."""
 
-    radius_m: float = 0.105
     mass_kg: float = 1.0
-    wheel_separation_m: float = 0.160
-    wheel_radius_m: float = 0.033
-    max_linear_mps: float = 0.22
-    max_angular_radps: float = 2.84
-    max_linear_accel_mps2: float = 2.5
-    max_angular_accel_radps2: float = 3.2
     cmd_timeout_s: float = 0.35
     """With no Twist for this long (sim time), the robot brakes to a stop by itself (at the
     base controller's stop decelerations), so it is still within 0.5 s of the last Twist."""
 
     def __post_init__(self) -> None:
-        for name in ("radius_m", "mass_kg", "wheel_separation_m", "wheel_radius_m",
-                     "max_linear_mps", "max_angular_radps", "max_linear_accel_mps2",
-                     "max_angular_accel_radps2", "cmd_timeout_s"):
-            _positive(getattr(self, name), f"sim.robot.{name}")
+        require_positive(self, "sim.body", "mass_kg", "cmd_timeout_s")
 
 
 @dataclass(frozen=True)
@@ -55,8 +41,8 @@ class OdomConfig:
     wheel_noise_m2_per_m: float = 2e-5
 
     def __post_init__(self) -> None:
-        _positive(self.rate_hz, "sim.odom.rate_hz")
-        _non_negative(self.wheel_noise_m2_per_m, "sim.odom.wheel_noise_m2_per_m")
+        require_positive(self, "sim.odom", "rate_hz")
+        require_non_negative(self, "sim.odom", "wheel_noise_m2_per_m")
 
 
 @dataclass(frozen=True)
@@ -81,10 +67,9 @@ class MotorConfig:
     """Traction force per m/s of slip (rim speed minus ground speed) below the Coulomb limit."""
 
     def __post_init__(self) -> None:
-        for name in ("inertia_kgm2", "torque_limit_nm", "friction_coeff",
-                     "slip_stiffness_n_per_mps"):
-            _positive(getattr(self, name), f"sim.motors.{name}")
-        _non_negative(self.viscous_friction_nms, "sim.motors.viscous_friction_nms")
+        require_positive(self, "sim.motors", "inertia_kgm2", "torque_limit_nm", "friction_coeff",
+                         "slip_stiffness_n_per_mps")
+        require_non_negative(self, "sim.motors", "viscous_friction_nms")
         require(1 <= self.encoder_ticks_per_rev <= 1 << 20, "sim.motors.encoder_ticks_per_rev",
                 f"must be 1..{1 << 20}, got {self.encoder_ticks_per_rev}")
         require(0 < self.wheel_load_share <= 1, "sim.motors.wheel_load_share",
@@ -113,18 +98,17 @@ class BaseControllerConfig:
     stop_linear_decel_mps2: float = 6.0
     stop_angular_decel_radps2: float = 80.0
     """When the command watchdog fires, the set-points ramp to zero this hard (the firmware's
-    emergency stop), not at the comfort limits of [sim.robot]."""
+    emergency stop, within the tyres' grip), not at the comfort limits of [robot]."""
     state_rate_hz: float = 50.0
     """<ns>/wheels (WheelState) rate."""
 
     def __post_init__(self) -> None:
-        for name in ("kp", "ki", "kd", "feedforward_per_radps", "reference_time_constant_s"):
-            _non_negative(getattr(self, name), f"sim.base_controller.{name}")
+        require_non_negative(self, "sim.base_controller", "kp", "ki", "kd",
+                             "feedforward_per_radps", "reference_time_constant_s")
         require(1 <= self.speed_window_steps <= 200, "sim.base_controller.speed_window_steps",
                 f"must be 1..200, got {self.speed_window_steps}")
-        _positive(self.stop_linear_decel_mps2, "sim.base_controller.stop_linear_decel_mps2")
-        _positive(self.stop_angular_decel_radps2,
-                  "sim.base_controller.stop_angular_decel_radps2")
+        require_positive(self, "sim.base_controller", "stop_linear_decel_mps2",
+                         "stop_angular_decel_radps2", "state_rate_hz")
 
 
 DRIVES = ("motor", "kinematic")
@@ -132,30 +116,16 @@ DRIVES = ("motor", "kinematic")
 
 @dataclass(frozen=True)
 class LidarConfig:
-    """ROBOTIS LDS-01: 360 beams counter-clockwise from angle_min_rad, 0.12 to 3.5 m, 5 Hz."""
+    """Whether and how the sim casts the lidar of the robot model (``[robot.lidar]``)."""
 
     enabled: bool = True
-    rate_hz: float = 5.0
-    beams: int = 360
-    angle_min_rad: float = 0.0
-    range_min_m: float = 0.12
-    range_max_m: float = 3.5
-    range_sigma_m: float = 0.01
     caster: str = "auto"
     """How beams are cast: "numpy" (all beams at once), "pymunk" (one query per beam) or
     "auto" (numpy for worlds of up to NUMPY_CASTER_MAX_EDGES edges, else pymunk); both
     against the same shapes (services/sim/sensors.py; bench/bench_sim.py times them)."""
 
     def __post_init__(self) -> None:
-        _positive(self.rate_hz, "sim.lidar.rate_hz")
-        require(self.caster in ("auto", "numpy", "pymunk"), "sim.lidar.caster",
-                f"must be \"auto\", \"numpy\" or \"pymunk\", got {self.caster!r}")
-        require(1 <= self.beams <= 4096, "sim.lidar.beams", f"must be 1..4096, got {self.beams}")
-        require(math.isfinite(self.angle_min_rad), "sim.lidar.angle_min_rad", "must be finite")
-        _positive(self.range_min_m, "sim.lidar.range_min_m")
-        require(math.isfinite(self.range_max_m) and self.range_max_m > self.range_min_m,
-                "sim.lidar.range_max_m", f"must be > range_min_m, got {self.range_max_m}")
-        _non_negative(self.range_sigma_m, "sim.lidar.range_sigma_m")
+        require_one_of(self, "sim.lidar", "caster", ("auto", "numpy", "pymunk"))
 
 
 @dataclass(frozen=True)
@@ -169,10 +139,8 @@ class LandmarkSensorConfig:
     bearing_sigma_rad: float = 0.02
 
     def __post_init__(self) -> None:
-        _positive(self.rate_hz, "sim.landmarks.rate_hz")
-        _positive(self.max_range_m, "sim.landmarks.max_range_m")
-        _non_negative(self.range_sigma_m, "sim.landmarks.range_sigma_m")
-        _non_negative(self.bearing_sigma_rad, "sim.landmarks.bearing_sigma_rad")
+        require_positive(self, "sim.landmarks", "rate_hz", "max_range_m")
+        require_non_negative(self, "sim.landmarks", "range_sigma_m", "bearing_sigma_rad")
 
 
 @dataclass(frozen=True)
@@ -202,7 +170,9 @@ class SimConfig:
     lag_log_period_s: float = 5.0
     """When the sim cannot keep up with `rtf`, log the achieved factor at most this often
     (wall seconds)."""
-    robot: RobotConfig = field(default_factory=RobotConfig)
+    robot: RobotModel = field(default_factory=RobotModel)
+    """The profile's ``[robot]`` table (set by the runtime; not configurable under [sim])."""
+    body: BodyConfig = field(default_factory=BodyConfig)
     odom: OdomConfig = field(default_factory=OdomConfig)
     lidar: LidarConfig = field(default_factory=LidarConfig)
     landmarks: LandmarkSensorConfig = field(default_factory=LandmarkSensorConfig)
@@ -211,28 +181,26 @@ class SimConfig:
 
     def __post_init__(self) -> None:
         require(bool(self.world), "sim.world", "must name a world")
-        require(self.drive in DRIVES, "sim.drive",
-                f"must be \"motor\" or \"kinematic\", got {self.drive!r}")
-        require(math.isfinite(self.rtf) and 0 < self.rtf <= 1000, "sim.rtf",
+        require_one_of(self, "sim", "drive", DRIVES)
+        require_positive(self, "sim", "rtf", "physics_rate_hz", "lag_log_period_s")
+        require(self.rtf <= 1000, "sim.rtf",
                 f"must be in (0, 1000], got {self.rtf}")
         require(self.seed >= 0, "sim.seed", f"must be >= 0, got {self.seed}")
         if self.spawn is not None:
             require(all(math.isfinite(v) for v in self.spawn), "sim.spawn",
                     f"must be finite, got {self.spawn}")
         if self.map_resolution_m is not None:
-            _positive(self.map_resolution_m, "sim.map_resolution_m")
-        _positive(self.physics_rate_hz, "sim.physics_rate_hz")
-        _non_negative(self.collision_rearm_s, "sim.collision_rearm_s")
-        _positive(self.lag_log_period_s, "sim.lag_log_period_s")
+            require_positive(self, "sim", "map_resolution_m")
+        require_non_negative(self, "sim", "collision_rearm_s")
+        require_positive(self, "sim", "clock_rate_hz", "truth_rate_hz")
         # Every output runs on a whole number of physics steps, so its rate is exact in sim time.
         for key, rate in (("sim.clock_rate_hz", self.clock_rate_hz),
                           ("sim.truth_rate_hz", self.truth_rate_hz),
                           ("sim.odom.rate_hz", self.odom.rate_hz),
-                          ("sim.lidar.rate_hz", self.lidar.rate_hz),
+                          ("robot.lidar.rate_hz", self.robot.lidar.rate_hz),
                           ("sim.landmarks.rate_hz", self.landmarks.rate_hz),
                           ("sim.base_controller.state_rate_hz",
                            self.base_controller.state_rate_hz)):
-            _positive(rate, key)
             steps = self.physics_rate_hz / rate
             require(abs(steps - round(steps)) < 1e-9 and round(steps) >= 1, key,
                     f"must divide sim.physics_rate_hz ({self.physics_rate_hz}), got {rate}")

@@ -28,7 +28,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from common.geometry import wrap_angle
-from services.sim.config import BaseControllerConfig, OdomConfig, RobotConfig
+from common.robot import RobotModel
+from services.sim.config import BaseControllerConfig, OdomConfig
 
 
 def clamp(value: float, limit: float) -> float:
@@ -51,16 +52,18 @@ class DiffDrive:
     command watchdog. In the kinematic drive its output is the body's velocity; in the motor
     drive it is what the wheel set-points are made of (services/sim/motors.py)."""
 
-    def __init__(self, robot: RobotConfig, base: BaseControllerConfig | None = None) -> None:
+    def __init__(self, robot: RobotModel, cmd_timeout_s: float,
+                 base: BaseControllerConfig | None = None) -> None:
         self.robot = robot
+        self.cmd_timeout_s = cmd_timeout_s
         self.base = base if base is not None else BaseControllerConfig()
+        self.watchdog_stops = 0
+        """How many times the watchdog fired on a moving command (a Twist stream that stopped)."""
+        self._timed_out = True
         self.state = DriveState()
         self.target_v_mps = 0.0
         self.target_w_radps = 0.0
         self.last_cmd_s: float | None = None
-        self.watchdog_stops = 0
-        """How many times the watchdog fired on a moving command (a Twist stream that stopped)."""
-        self._timed_out = True
 
     def command(self, v_mps: float, w_radps: float, now_s: float) -> None:
         """A new Twist at sim time `now_s`: clamp it to the robot's limits."""
@@ -74,7 +77,7 @@ class DiffDrive:
         Twist for `cmd_timeout_s` the target is a stop, reached at the stop decelerations."""
         r = self.robot
         accel_v, accel_w = r.max_linear_accel_mps2, r.max_angular_accel_radps2
-        if self.last_cmd_s is None or now_s - self.last_cmd_s > r.cmd_timeout_s:
+        if self.last_cmd_s is None or now_s - self.last_cmd_s > self.cmd_timeout_s:
             if not self._timed_out and (self.target_v_mps or self.target_w_radps):
                 self.watchdog_stops += 1
             self._timed_out = True
@@ -95,7 +98,7 @@ class DiffDrive:
 class EncoderOdometry:
     """Integrates noisy wheel-encoder increments into an odom-frame pose (module docstring)."""
 
-    def __init__(self, robot: RobotConfig, odom: OdomConfig, rng: np.random.Generator) -> None:
+    def __init__(self, robot: RobotModel, odom: OdomConfig, rng: np.random.Generator) -> None:
         self.b = robot.wheel_separation_m
         self.k = odom.wheel_noise_m2_per_m
         self.rng = rng

@@ -56,7 +56,8 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
-from services.sim.config import BaseControllerConfig, MotorConfig, RobotConfig
+from common.robot import RobotModel
+from services.sim.config import BaseControllerConfig, MotorConfig
 
 GRAVITY_MPS2 = 9.81
 
@@ -166,7 +167,7 @@ class WheelDrive:
     `step` takes the body's speeds (body frame, from the physics) and returns the tyre forces
     to apply to it for the next physics step; the caller steps the physics."""
 
-    def __init__(self, robot: RobotConfig, motors: MotorConfig, base: BaseControllerConfig,
+    def __init__(self, robot: RobotModel, motors: MotorConfig, base: BaseControllerConfig,
                  mass_kg: float, moment_kgm2: float) -> None:
         self.robot, self.motors, self.base = robot, motors, base
         self.mass_kg, self.moment_kgm2 = mass_kg, moment_kgm2

@@ -20,7 +20,8 @@ import time
 from typing import Any
 
 from common import messages as m
-from common.runtime import Service, ServiceSpec, pose_triple
+from common.cli_args import pose_triple
+from common.runtime import Service, ServiceSpec
 from services.sim.config import SimConfig
 from services.sim.core import SimCore, SpawnBlocked
 from services.sim.worlds import WorldError, select_world
@@ -110,7 +111,7 @@ class SimNode:
         t = core.time_s
         if core.drive.watchdog_stops != stops:
             self.svc.log.warning("no %s for %.2f s of sim time: stopping the robot (%d times "
-                                 "so far)", self.svc.keys.cmd_vel, cfg.robot.cmd_timeout_s,
+                                 "so far)", self.svc.keys.cmd_vel, cfg.body.cmd_timeout_s,
                                  core.drive.watchdog_stops)
         if collision is not None:
             self.pub_collision.put(m.Collision(stamp=collision.stamp, x=collision.x,
@@ -129,8 +130,8 @@ class SimNode:
             self.pub_wheels.put(m.WheelState(
                 stamp=t, left=m.WheelSample(left.setpoint_radps, left.measured_radps, left.effort),
                 right=m.WheelSample(right.setpoint_radps, right.measured_radps, right.effort)))
-        if cfg.lidar.enabled and core.is_due(cfg.lidar.rate_hz):
-            lc = cfg.lidar
+        if cfg.lidar.enabled and core.is_due(cfg.robot.lidar.rate_hz):
+            lc = cfg.robot.lidar
             self.pub_scan.put(m.LaserScan(stamp=t, angle_min=lc.angle_min_rad,
                                           angle_increment=core.lidar.angle_increment,
                                           range_min=lc.range_min_m, range_max=lc.range_max_m,

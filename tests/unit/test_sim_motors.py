@@ -5,12 +5,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import pytest
 
 from common.config import ConfigError
-from services.sim.config import (BaseControllerConfig, MotorConfig, OdomConfig, RobotConfig,
-                                 SimConfig)
+from common.robot import RobotModel
+from services.sim.config import BaseControllerConfig, MotorConfig, OdomConfig, SimConfig
 from services.sim.core import SimCore
 from services.sim.motors import Encoder, WheelDrive, WheelPID, solve_traction, step_metrics
 from services.sim.tuning import OPEN_ROOM, step_response
@@ -166,7 +167,7 @@ def test_slip_makes_the_odometry_wrong() -> None:
 
     def odom_error(friction: float) -> float:
         cfg = SimConfig(odom=OdomConfig(wheel_noise_m2_per_m=0.0),
-                        robot=replace(RobotConfig(), max_linear_accel_mps2=20.0),
+                        robot=replace(RobotModel(), max_linear_accel_mps2=20.0),
                         motors=replace(MotorConfig(), friction_coeff=friction))
         core = SimCore(room((-1.5, 0.0, 0.0)), cfg)
         drive(core, 0.22, 0.0, 0.5)
@@ -179,7 +180,7 @@ def test_slip_makes_the_odometry_wrong() -> None:
 
 
 def test_kinematic_drive_reports_its_wheels_without_effort() -> None:
-    core = SimCore(parse_world(OPEN_ROOM, "open", __import__("pathlib").Path(".")),
+    core = SimCore(parse_world(OPEN_ROOM, "open", Path(".")),
                    SimConfig(drive="kinematic"))
     drive(core, 0.2, 1.0, 1.0)
     left, right = core.wheel_readings()
