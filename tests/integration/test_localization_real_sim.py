@@ -60,8 +60,10 @@ def test_real_sim_nees_stays_in_its_band(zsession, start_service) -> None:
     truths = Recorder(zsession, keys.truth, m.Pose2D)
     odoms = Recorder(zsession, keys.odom, m.Odometry)
     scans = Recorder(zsession, keys.landmarks, m.LandmarkObservations)
+    collisions = Recorder(zsession, keys.collision, m.Collision)
+    # rtf 3: one lap in about 12 s of wall time, with room for a loaded machine's delays
     sim = start_service("services.sim", ["--world", "turtlebot3_world", f"--spawn={start}",
-                                         "--rtf", "4", "--seed", "7", "--drive", "motor"],
+                                         "--rtf", "3", "--seed", "7", "--drive", "motor"],
                         ns=keys.ns)
     loc = start_service("services.localization", ["--initial-pose", start], ns=keys.ns)
     assert wait_alive(zsession, keys.ns, ["sim", "localization"], timeout_s=30), (
@@ -86,7 +88,7 @@ def test_real_sim_nees_stays_in_its_band(zsession, start_service) -> None:
             zsession.put(keys.cmd_vel, m.encode(m.Twist(stamp=stamp, v=v, w=w)))
 
     clock = zsession.declare_subscriber(keys.clock, on_clock)
-    assert done.wait(90), f"the square did not finish\n{sim.text()}\n{loc.text()}"
+    assert done.wait(120), f"the square did not finish\n{sim.text()}\n{loc.text()}"
     clock.undeclare()
 
     truth_at = {round(t.stamp, 4): np.array([t.x, t.y, t.theta]) for t in truths.messages}
@@ -97,8 +99,12 @@ def test_real_sim_nees_stays_in_its_band(zsession, start_service) -> None:
     moved = np.array([t for _, _, t in pairs])
     assert np.ptp(moved[:, 0]) > 0.8 and np.ptp(moved[:, 1]) > 0.8  # it drove the square
     mean, share = nees_check(pairs)
-    assert NEES_MEAN_LOW <= mean <= NEES_MEAN_HIGH, (mean, share)
-    assert share >= BAND_SHARE, (mean, share)
+    context = (f"NEES mean {mean:.2f}, {share:.1%} in band; collisions "
+               f"{[(c.stamp, c.x, c.y) for c in collisions.messages]}; sim warnings: "
+               + " | ".join(line for line in sim.text().splitlines() if "WARNING" in line)
+               + " | localization: " + " | ".join(loc.text().splitlines()[-4:]))
+    assert NEES_MEAN_LOW <= mean <= NEES_MEAN_HIGH, context
+    assert share >= BAND_SHARE, context
 
     # The same check fails an overconfident filter fed the same odometry and landmarks.
     cfg = LocalizationConfig()
