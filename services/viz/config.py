@@ -10,7 +10,7 @@ from common.robot import RobotModel
 
 LOGGABLE_KEYS: tuple[str, ...] = (
     "clock", "sim/truth", "sim/collision", "odom", "scan", "landmarks", "map", "landmark_map",
-    "pose", "initialpose", "goal", "goal/cancel", "path", "cmd_vel", "nav/status",
+    "pose", "initialpose", "goal", "goal/cancel", "path", "cmd_vel", "nav/status", "wheels",
 )
 """Every contract key viz understands, as the suffix after ``<ns>/`` (ARCHITECTURE.md)."""
 
