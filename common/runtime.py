@@ -210,27 +210,14 @@ class Service(Generic[C]):
 
     def subscribe_raw(self, key: str, callback: Callable[[str, bytes], None]) -> None:
         """Call ``callback(key, payload)`` for every sample on a key expression (viz, echo)."""
-
-        def on_sample(sample: zenoh.Sample) -> None:
-            if sample.kind != zenoh.SampleKind.PUT or self.stopping.is_set():
-                return
-            k = str(sample.key_expr)
-            try:
-                limits.check_size(k, len(sample.payload))
-            except limits.PayloadError as exc:
-                self._drops.dropped(k, str(exc))
-                return
-            payload = sample.payload.to_bytes()
-            self._enqueue(k, lambda: callback(k, payload))
-
-        self._declared.append(self.session.declare_subscriber(key, on_sample))
-        self.listens.append(key)
+        self.subscribe_attached(key, lambda k, payload, _att: callback(k, payload))
 
     def subscribe_attached(self, key: str,
                            callback: Callable[[str, bytes, bytes | None], None]) -> None:
         """Call ``callback(key, payload, attachment)`` for every sample on `key` (foreign
         layouts such as ROS 2's, whose metadata travels in the attachment). The callback runs
-        on the executor; a `MessageError` it raises is the usual one 'dropped' line per key."""
+        on the executor; a `MessageError` it raises is the usual one 'dropped' line per key.
+        The key's byte cap is checked first (common/limits.py)."""
 
         def on_sample(sample: zenoh.Sample) -> None:
             if sample.kind != zenoh.SampleKind.PUT or self.stopping.is_set():
