@@ -27,8 +27,8 @@ lidar return at arc length s along that band is reached after s of travel, in
 
 ``min_points`` (2) ignores a single stray return (the LDS-01's range noise). The band follows
 the path to its end and no farther (the robot stops there: a goal 2 cm from a wall is not
-"blocked"; at the end sample the half-width is the footprint's alone); without a path (a recovery motion, or backing up) it is the straight line in the
-direction of travel.
+"blocked"; at the end sample the half-width is the footprint's alone); without a path (a
+recovery motion, or backing up) it is the straight line in the direction of travel.
 """
 
 from __future__ import annotations

@@ -11,9 +11,10 @@ waypoints; no pymunk, no clock. An actor is a disc of radius r walking at consta
 Each step it covers ``speed_mps * dt_s`` of the polyline (carrying the remainder past a
 waypoint), after ``start_delay_s`` of standing at w0, and, when ``start_within_m`` is set,
 not before the robot first comes within that distance of w0 (a person stepping out as the
-robot approaches: a scenario that happens whenever the robot gets there). An actor with ``yields = true`` stands
-still while the gap between its disc and the robot's, ``|p - p_robot| - r - r_robot``, is at most
-``yield_distance_m`` (a polite pedestrian stops for the robot); one with ``yields = false``
+robot approaches: a scenario that happens whenever the robot gets there). An actor with
+``yields = true`` stands still while the gap between its disc and the robot's,
+``|p - p_robot| - r - r_robot``, is at most ``yield_distance_m`` (a polite pedestrian stops for
+the robot); one with ``yields = false``
 ignores the robot and walks on, into it if the robot stays in the way. Its heading is that of
 its last motion; (vx, vy) its velocity over the last step (0 while waiting).
 

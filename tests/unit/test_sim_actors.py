@@ -69,7 +69,8 @@ def test_cross_goes_back_and_forth():
 
 def test_a_yielding_actor_stops_for_the_robot_and_an_ignoring_one_walks_on():
     spec = dict(radius_m=0.25, speed_mps=1.0, waypoints=((0.0, 0.0), (4.0, 0.0)))
-    polite = Actor(ActorSpec("p", yields=True, yield_distance_m=0.5, **spec))  # type: ignore[arg-type]
+    polite = Actor(ActorSpec("p", yields=True, yield_distance_m=0.5,
+                             **spec))  # type: ignore[arg-type]
     rude = Actor(ActorSpec("r", yields=False, **spec))  # type: ignore[arg-type]
     robot = (2.0, 0.0)
     for _ in range(300):
