@@ -55,6 +55,10 @@ class Keys:
     @property
     def plan(self) -> str: return self._k("planner/plan")
     @property
+    def planner_clear(self) -> str: return self._k("planner/clear")
+    @property
+    def navigator_tree(self) -> str: return self._k("navigator/tree")
+    @property
     def costmap(self) -> str: return self._k("costmap")
     @property
     def path(self) -> str: return self._k("path")

@@ -269,6 +269,26 @@ class Service(Generic[C]):
         self._declared.append(self.session.declare_subscriber(key, on_sample))
         self.listens.append(key)
 
+    def post(self, key: str, fn: Callable[[], None]) -> None:
+        """Run ``fn()`` on the executor thread, under ``svc.lock``, as a callback is run (for
+        results that arrive on Zenoh's threads or a worker: a query's reply, a liveliness
+        change); `key` names it in the log if it raises."""
+        self._enqueue(key, fn)
+
+    def watch_liveliness(self, key: str, callback: Callable[[str, bool], None]) -> None:
+        """Call ``callback(token_key, alive)`` on the executor when a liveliness token matching
+        `key` appears (True) or goes (False); tokens already up are reported at once."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            if self.stopping.is_set():
+                return
+            k, up = str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT
+            self._enqueue(k, lambda: callback(k, up))
+
+        self._declared.append(self.session.liveliness().declare_subscriber(
+            key, on_sample, history=True))
+        self.listens.append(f"{key} (liveliness)")
+
     def get(self, key: str, msg_type: type, timeout_s: float = 2.0) -> Any | None:
         """One `get` on `key` (a latched queryable); the first valid reply, or None."""
         try:

@@ -1,0 +1,328 @@
+"""The navigator's behaviour tree against a fake clock: plan, follow, replan, recover, verdicts.
+
+The tree is pure: these tests play the planner and the controller by hand through the
+LegContext (replies in, requests out), ticking on a sim time they advance themselves."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from py_trees.common import Status
+
+from common.messages import (BehaviorKind, FollowState, NavState, Path, PlanFailure,
+                             OccupancyGrid)
+from services.navigator import core
+from services.navigator.config import NavigatorConfig
+from services.navigator.ledger import Leg
+from services.navigator.tree import (ClearCall, LegContext, LegTree, PlanCall, Reply,
+                                     SendBehavior, SendPath, ascii_tree)
+from common.config import ConfigError
+
+
+def path(goal_id: str = "g", n: int = 3) -> Path:
+    poses = np.column_stack([np.linspace(0, 1, n), np.zeros(n)])
+    return Path(stamp=0.0, goal_id=goal_id, poses=poses, planner="astar", heuristic="diagonal",
+                expanded=10, plan_ms=1.0, length=1.0, cost=1.0)
+
+
+class Harness:
+    def __init__(self, **cfg) -> None:
+        self.cfg = NavigatorConfig(**cfg)
+        self.ctx = LegContext(self.cfg, "g", Leg(1.0, 0.0, 0.5), "astar", "diagonal")
+        self.tree = LegTree(self.ctx)
+        self.now = 0.0
+        self.sent: list = []
+
+    def tick(self, dt: float = 0.05) -> Status:
+        self.now += dt
+        st = self.tree.tick(self.now)
+        self.sent += self.ctx.drain()
+        return st
+
+    def last(self, kind):
+        return next((r for r in reversed(self.sent) if isinstance(r, kind)), None)
+
+    def answer_plan(self, **kw) -> None:
+        call = self.last(PlanCall)
+        assert call is not None
+        self.ctx.deliver(Reply(call.seq, **kw))
+
+    def answer_clear(self) -> None:
+        call = self.last(ClearCall)
+        assert call is not None
+        self.ctx.deliver(Reply(call.seq, text="cleared"))
+
+    def follow(self, state: str, reason: str = "", d: float = 0.5) -> None:
+        self.ctx.follow = FollowState(stamp=self.now, goal_id="g", state=state, reason=reason,
+                                      distance_remaining=d)
+
+    def count(self, kind) -> int:
+        return sum(isinstance(r, kind) for r in self.sent)
+
+
+def test_plan_then_follow_then_succeed():
+    h = Harness()
+    assert h.tick() == Status.RUNNING
+    call = h.last(PlanCall)
+    assert call.request.goal == (1.0, 0.0, 0.5) and call.request.planner == "astar"
+    assert h.tree.running() == "plan 1"
+    h.answer_plan(path=path())
+    assert h.tick() == Status.RUNNING
+    assert h.ctx.state == NavState.PLANNED and h.count(SendPath) == 1
+    assert h.tree.running() == "follow 1"
+    h.follow("following", d=0.8)
+    h.tick()
+    assert h.ctx.state == NavState.FOLLOWING and h.ctx.distance_remaining == 0.8
+    h.follow("succeeded", d=0.02)
+    assert h.tick() == Status.SUCCESS
+
+
+def test_rejected_plan_is_a_verdict_and_no_recovery_runs():
+    h = Harness()
+    h.tick()
+    h.answer_plan(failure=PlanFailure(goal_id="g", state="rejected", reason="goal inside an obstacle"))
+    assert h.tick() == Status.FAILURE
+    assert h.ctx.verdict == (NavState.REJECTED, "goal inside an obstacle")
+    assert h.count(SendBehavior) == 0 and h.count(ClearCall) == 0
+
+
+def test_no_path_clears_the_obstacle_layer_once_then_is_a_verdict():
+    h = Harness()
+    h.tick()
+    h.answer_plan(failure=PlanFailure(goal_id="g", state="no_path", reason="no path"))
+    h.tick()
+    assert h.count(ClearCall) == 1
+    h.answer_clear()
+    h.tick()
+    assert h.count(PlanCall) == 2
+    h.answer_plan(failure=PlanFailure(goal_id="g", state="no_path", reason="no path"))
+    assert h.tick() == Status.FAILURE
+    state, reason = h.ctx.verdict
+    assert state == NavState.NO_PATH and "cleared" in reason
+    assert h.count(SendBehavior) == 0
+
+
+def test_no_path_then_a_path_after_clearing_goes_on():
+    h = Harness()
+    h.tick()
+    h.answer_plan(failure=PlanFailure(goal_id="g", state="no_path", reason="no path"))
+    h.tick()
+    h.answer_clear()
+    h.tick()
+    h.answer_plan(path=path())
+    h.tick()
+    assert h.count(SendPath) == 1 and h.ctx.verdict is None
+
+
+def test_a_lost_plan_is_asked_again_then_fails_after_the_retries():
+    h = Harness(plan_retries=3, plan_timeout_s=1.0)
+    h.tick()
+    for _ in range(2):
+        h.answer_plan(lost="nobody answered")
+        h.tick()
+    assert h.count(PlanCall) == 3
+    h.tick(1.01)  # the third one is never answered: the sim-time timeout counts it lost
+    assert h.tree.status == Status.FAILURE
+    assert h.ctx.verdict[0] == NavState.FAILED and "did not answer 3" in h.ctx.verdict[1]
+
+
+def test_while_the_planner_is_away_the_tree_waits_then_asks_when_it_is_back():
+    h = Harness(plan_timeout_s=1.0)
+    h.ctx.planner_alive = False
+    for _ in range(100):
+        assert h.tick() == Status.RUNNING
+    assert h.count(PlanCall) == 0
+    h.ctx.planner_alive, h.ctx.planner_back = True, True
+    h.tick()
+    assert h.count(PlanCall) == 1
+
+
+def test_following_replans_on_a_timer_and_sends_the_new_path():
+    h = Harness(replan_period_s=1.0)
+    h.tick()
+    h.answer_plan(path=path())
+    h.tick()
+    h.follow("following")
+    for _ in range(19):
+        h.tick()
+    assert h.count(PlanCall) == 1
+    h.tick(0.06)
+    assert h.count(PlanCall) == 2
+    h.answer_plan(path=path(n=5))
+    h.tick()
+    assert h.count(SendPath) == 2 and len(h.last(SendPath).path.poses) == 5
+    assert h.ctx.state == NavState.FOLLOWING  # a replan is no new state
+
+
+def test_a_failed_replan_keeps_the_current_path():
+    h = Harness(replan_period_s=0.5)
+    h.tick()
+    h.answer_plan(path=path())
+    h.tick()
+    h.follow("following")
+    h.tick(0.5)
+    h.answer_plan(failure=PlanFailure(goal_id="g", state="no_path", reason="x"))
+    assert h.tick() == Status.RUNNING
+    assert h.count(SendPath) == 1 and h.ctx.verdict is None
+
+
+def test_a_costmap_block_replans_at_once():
+    h = Harness(replan_period_s=0.0)
+    h.tick()
+    h.answer_plan(path=path())
+    h.tick()
+    h.follow("following")
+    h.tick()
+    assert h.count(PlanCall) == 1
+    h.ctx.path_blocked = "(0.50, 0.00)"
+    h.tick()
+    assert h.count(PlanCall) == 2
+
+
+def test_no_answer_from_the_controller_resends_then_fails():
+    h = Harness(follow_start_timeout_s=1.0, follow_resends=2, recoveries=())
+    h.tick()
+    h.answer_plan(path=path())
+    h.tick()
+    for _ in range(int(4.0 / 0.05)):
+        h.tick()
+    assert h.count(SendPath) == 3
+    assert h.tree.status == Status.FAILURE
+    assert "did not take the path" in h.tree.failure_reason()
+
+
+def test_a_controller_that_comes_back_gets_the_path_again():
+    h = Harness()
+    h.tick()
+    h.answer_plan(path=path())
+    h.tick()
+    h.follow("following")
+    h.tick()
+    h.ctx.controller_back = True
+    h.tick()
+    assert h.count(SendPath) == 2
+
+
+def test_blocked_replans_then_runs_every_recovery_in_order_then_fails_naming_them():
+    h = Harness(blocked_timeout_s=1.0, behavior_timeout_s=5.0)
+    h.tick()
+    h.answer_plan(path=path())
+    h.tick()
+    kinds = []
+    for attempt in range(5):
+        h.follow("blocked", "obstacle 0.2 m ahead")
+        h.tick()
+        assert h.ctx.state == NavState.FOLLOWING
+        h.answer_plan(path=path())  # the immediate replan when blocked
+        for _ in range(25):
+            h.tick()
+        if attempt == 4:
+            break
+        assert h.ctx.state == NavState.RECOVERING
+        if h.tree.running() == "clear":
+            h.answer_clear()
+        else:
+            b = h.last(SendBehavior).behavior
+            kinds.append(b.kind)
+            h.follow("recovering")
+            h.tick()
+            h.follow("succeeded")
+        h.tick()
+        h.answer_plan(path=path())
+        h.tick()
+        assert h.ctx.state == NavState.PLANNED
+    assert kinds == [BehaviorKind.SPIN, BehaviorKind.BACKUP, BehaviorKind.WAIT]
+    assert h.tree.status == Status.FAILURE
+    reason = h.tree.failure_reason()
+    assert reason.startswith("blocked for 1 s (obstacle 0.2 m ahead); tried: clear, spin")
+    assert "back up 0.15 m" in reason and "wait 3 s" in reason
+
+
+def test_a_recovery_that_fails_moves_on_to_the_next():
+    h = Harness(recoveries=("spin", "wait"), behavior_timeout_s=2.0)
+    h.tick()
+    h.answer_plan(path=path())
+    h.tick()
+    h.follow("failed", "no progress")
+    h.tick()
+    assert h.last(SendBehavior).behavior.kind == BehaviorKind.SPIN
+    h.follow("failed", "spin impossible: obstacle")
+    h.tick()
+    assert h.last(SendBehavior).behavior.kind == BehaviorKind.WAIT
+    for _ in range(45):  # the wait never reports: its timeout stops it and the tree fails
+        h.tick()
+    assert h.last(SendBehavior).behavior.kind == BehaviorKind.STOP
+    assert h.tree.status == Status.FAILURE
+    reason = h.tree.failure_reason()
+    assert "the controller failed: no progress" in reason
+    assert "spin 1.57 rad (failed: spin impossible: obstacle)" in reason
+    assert "wait 3 s (no end within 2 s)" in reason
+
+
+def test_the_tree_describes_itself_and_names_the_running_node():
+    h = Harness()
+    h.tick()
+    d = h.tree.describe()
+    assert d["running"] == "plan 1"
+    names = [c["name"] for c in d["root"]["children"]]
+    assert names == ["attempt 1", "after clear", "after spin", "after backup", "after wait"]
+    lines = ascii_tree(d)
+    assert lines[0] == "[*] navigate" and any("[*] plan 1" in ln for ln in lines)
+
+
+def test_the_shape_comes_from_the_config_and_bad_configs_are_refused():
+    h = Harness(recoveries=("wait",))
+    names = [c["name"] for c in h.tree.describe()["root"]["children"]]
+    assert names == ["attempt 1", "after wait"]
+    with pytest.raises(ConfigError, match="navigator.recoveries"):
+        NavigatorConfig(recoveries=("dance",))
+    with pytest.raises(ConfigError, match="navigator.tick_hz"):
+        NavigatorConfig(tick_hz=0.0)
+
+
+# -- the pure helpers ---------------------------------------------------------------------------
+
+
+def test_costmap_blocks_the_path_ahead_only():
+    data = np.zeros((20, 20), dtype=np.int8)
+    data[10, 15] = 100
+    grid = OccupancyGrid(stamp=0.0, resolution=0.1, origin_x=0.0, origin_y=0.0, width=20,
+                         height=20, data=data)
+    poses = np.array([[0.05, 1.05], [1.95, 1.05]])
+    hit = core.blocked_on_path(grid, poses, 99)
+    assert hit is not None and 1.5 <= hit[0] <= 1.6
+    assert core.blocked_on_path(grid, core.remaining_path(poses, 1.7, 1.05), 99) is None
+    assert core.blocked_on_path(grid, np.array([[0.05, 0.55], [1.95, 0.55]]), 99) is None
+
+
+def test_sim_clock_never_goes_back():
+    c = core.SimClock()
+    assert c.advance(10.0) == 0.0
+    assert c.advance(12.5) == 2.5
+    assert c.advance(0.0) == 2.5  # the sim restarted
+    assert c.advance(1.0) == 3.5
+
+
+def test_goal_checks_and_ids_from_garbage():
+    from common.messages import Goal
+    import json
+    import msgpack
+
+    assert core.check_goal(Goal(x=1.0, y=2.0), 100.0) is None
+    assert "beyond" in core.check_goal(Goal(x=1e9, y=2.0), 1e4)
+    assert "via[0]" in core.check_goal(Goal(x=1.0, y=2.0, via=[(1e9, 0.0)]), 1e4)
+    assert core.goal_id_of(json.dumps({"id": "j1", "x": "nope"}).encode()) == "j1"
+    assert core.goal_id_of(msgpack.packb({"id": "m1", "x": None})) == "m1"
+    assert core.goal_id_of(b"\xff\x00garbage") == ""
+    assert core.legs_of(Goal(x=3.0, y=0.0, theta=1.0, via=[(1.0, 0.0), (2.0, 0.0, 0.5)])) == (
+        Leg(1.0, 0.0, None), Leg(2.0, 0.0, 0.5), Leg(3.0, 0.0, 1.0))
+
+
+def test_state_file_round_trip_and_a_corrupt_one(tmp_path):
+    p = tmp_path / "nav.json"
+    assert core.load_state(p) == (core.SavedState(), "")
+    core.save_state(p, core.SavedState(("a",), 12.5))
+    assert core.load_state(p) == (core.SavedState(("a",), 12.5), "")
+    p.write_text("{not json")
+    state, problem = core.load_state(p)
+    assert state == core.SavedState() and "unreadable" in problem
