@@ -192,7 +192,6 @@ class Ledger:
         if g is None or g.last_leg:
             return False
         g.leg += 1
-        g.extra = {}
         return True
 
     def end(self, state: NavState, reason: str = "",
