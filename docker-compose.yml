@@ -1,7 +1,7 @@
 # navstack on Docker Compose: the official Zenoh router plus one container per process of the
 # default stack profile (launch/profiles/default.toml), all built from the one Dockerfile.
 #
-#   docker compose up --build                      # router, sim, localization, planner, controller, viz
+#   docker compose up --build                      # router, sim, localization, planner, controller, navigator, viz
 #   docker compose run --rm cli navstack goal 1.5 -0.5  # a goal (status, echo KEY, cancel too)
 #   rerun recordings/navstack.rrd                  # open what viz recorded
 #
@@ -49,6 +49,13 @@ services:
   controller:
     <<: *navstack
     command: ["python", "-m", "services.controller", "--connect", "tcp/router:7447",
+              "--ns", "tb3", "--config", "/app/launch/profiles/default.toml"]
+
+  navigator:
+    <<: *navstack
+    # Its state file (the goals it holds, ended `failed` after a restart) lives in the
+    # container's temp dir, which survives a `restart: unless-stopped` of the container.
+    command: ["python", "-m", "services.navigator", "--connect", "tcp/router:7447",
               "--ns", "tb3", "--config", "/app/launch/profiles/default.toml"]
 
   viz:

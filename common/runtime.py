@@ -57,8 +57,9 @@ BAD_INPUT_LOG_PER_S = 20
 C = TypeVar("C")
 
 
-POSE_OPTIONS = ("--spawn", "--initial-pose")
-"""Options whose value is a pose X,Y,THETA (see `pose_triple`, `join_pose_values`)."""
+POSE_OPTIONS = ("--spawn", "--initial-pose", "--via")
+"""Options whose value is a pose X,Y,THETA or a point X,Y (see `pose_triple`,
+`join_pose_values`)."""
 _NUMBER_LIST = re.compile(r"^-?[0-9.]+(e-?[0-9]+)?(,-?[0-9.]+(e-?[0-9]+)?)+$")
 
 

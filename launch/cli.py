@@ -1,10 +1,11 @@
 """The `navstack` command: start a stack, look at it, send it goals.
 
     navstack up [--profile NAME] [--world NAME | --map FILE.yaml] [--rtf F] ...
-    navstack status                  which services are alive (from liveliness)
+    navstack status                  which services are alive, the active goal and its tree node
     navstack echo KEY                decoded messages on KEY as JSON lines
-    navstack goal X Y [--theta T] [--wait] [--timeout S]
-    navstack cancel [--id ID]
+    navstack goal X Y [--theta T] [--via X,Y[,THETA] ...] [--planner NAME] [--heuristic H]
+                  [--wait] [--timeout S]
+    navstack cancel [ID]             the goal ID, or the active goal
     navstack demo                    the whole stack, one goal, a summary
 
 KEY may be relative to the namespace (``pose``) or a full key expression (``tb3/pose``,
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 import uuid
@@ -104,15 +106,46 @@ def _spawn_of(profile: Any, args: argparse.Namespace) -> tuple[float, float, flo
 # -- status / echo ---------------------------------------------------------------------------
 
 
+def navigator_tree(session: zenoh.Session, keys: Keys, timeout_s: float) -> dict[str, Any] | None:
+    """The navigator's answer on `<ns>/navigator/tree` (JSON), or None."""
+    for reply in session.get(keys.navigator_tree, timeout=timeout_s):
+        if reply.ok is None:
+            continue
+        try:
+            info = json.loads(reply.ok.payload.to_bytes())
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            continue
+        if isinstance(info, dict):
+            return info
+    return None
+
+
 def cmd_status(args: argparse.Namespace) -> int:
+    from services.navigator.tree import ascii_tree
+
     keys = Keys(args.ns)
     with _session(args) as s:
         names = sorted(alive_services(s, keys.ns, args.timeout))
+        info = navigator_tree(s, keys, args.timeout) if "navigator" in names else None
     if not names:
         print(f"no navstack service alive in namespace {keys.ns}")
         return 1
     for n in names:
         print(f"{n}: alive")
+    if info is not None:
+        goal = info.get("goal")
+        if not goal:
+            print("navigator: no active goal")
+        else:
+            legs = int(goal.get("legs", 1))
+            print(f"navigator: goal {goal.get('id')} {goal.get('state')}"
+                  + (f", waypoint {goal.get('waypoint')} of {legs - 1}" if legs > 1 else "")
+                  + f", {float(goal.get('distance_remaining', 0.0)):.2f} m to go"
+                  + (f" ({goal.get('reason')})" if goal.get("reason") else ""))
+            print(f"navigator: running {info.get('running') or '-'}")
+            if args.tree and info.get("tree"):
+                for line in ascii_tree({"root": info["tree"]}):
+                    print(f"  {line}")
     return 0
 
 
@@ -171,6 +204,8 @@ def _status_line(st: m.NavStatus) -> str:
     line = f"[{st.stamp:8.2f}] {st.goal_id}: {st.state}"
     if st.state == "following":
         line += f" ({st.distance_remaining:.2f} m to go)"
+    if st.waypoint:
+        line += f" [waypoint {st.waypoint}]"
     if st.reason:
         line += f": {st.reason}"
     return line
@@ -180,7 +215,7 @@ def send_goal(session: zenoh.Session, keys: Keys, goal: m.Goal, wait: bool, time
               out: Any = sys.stdout) -> tuple[int, list[m.NavStatus]]:
     """Put `goal`; with `wait`, follow its NavStatus to an end state. (exit code, statuses)."""
     statuses: list[m.NavStatus] = []
-    last_state: list[str | None] = [None]
+    last_state: list[tuple[str, int] | None] = [None]
 
     def on_status(sample: zenoh.Sample) -> None:
         try:
@@ -190,16 +225,17 @@ def send_goal(session: zenoh.Session, keys: Keys, goal: m.Goal, wait: bool, time
         if st.goal_id != goal.id:
             return
         statuses.append(st)
-        if st.state != last_state[0] or st.state == "following":
+        if (st.state, st.waypoint) != last_state[0] or st.state == "following":
             print(_status_line(st), file=out, flush=True)
-        last_state[0] = st.state
+        last_state[0] = (st.state, st.waypoint)
 
     sub = session.declare_subscriber(keys.nav_status, on_status) if wait else None
     if sub is not None:
         time.sleep(0.2)  # let the subscription reach the router before the goal goes out
     session.put(keys.goal, m.encode(goal))
     print(f"goal {goal.id} sent: x={goal.x} y={goal.y}"
-          + (f" theta={goal.theta}" if goal.theta is not None else ""), file=out, flush=True)
+          + (f" theta={goal.theta}" if goal.theta is not None else "")
+          + (f" via {len(goal.via)} waypoint(s)" if goal.via else ""), file=out, flush=True)
     if sub is None:
         return 0, statuses
     deadline = time.monotonic() + timeout_s
@@ -216,10 +252,22 @@ def send_goal(session: zenoh.Session, keys: Keys, goal: m.Goal, wait: bool, time
     return (0 if statuses[-1].state == "succeeded" else 1), statuses
 
 
+def waypoint(text: str) -> tuple[float, ...]:
+    """An argparse type: ``X,Y`` or ``X,Y,THETA`` (m, m, rad), finite numbers."""
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) not in (2, 3) or not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"expected X,Y or X,Y,THETA, got {text!r}")
+    return values
+
+
 def cmd_goal(args: argparse.Namespace) -> int:
     keys = Keys(args.ns)
     goal = m.Goal(x=args.x, y=args.y, theta=args.theta, id=args.id or f"cli-{uuid.uuid4().hex[:8]}",
-                  planner=args.planner, heuristic=args.heuristic)
+                  via=list(args.via) if args.via else None, planner=args.planner,
+                  heuristic=args.heuristic)
     with _session(args) as s:
         code, _ = send_goal(s, keys, goal, args.wait, args.timeout)
     return code
@@ -227,9 +275,10 @@ def cmd_goal(args: argparse.Namespace) -> int:
 
 def cmd_cancel(args: argparse.Namespace) -> int:
     keys = Keys(args.ns)
+    goal_id = args.goal_id or args.id
     with _session(args) as s:
-        s.put(keys.goal_cancel, m.encode(m.Cancel(id=args.id)))
-    print(f"cancel sent{' for ' + args.id if args.id else ' for the active goal'}")
+        s.put(keys.goal_cancel, m.encode(m.Cancel(id=goal_id)))
+    print(f"cancel sent{' for ' + goal_id if goal_id else ' for the active goal'}")
     return 0
 
 
@@ -267,8 +316,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="restarts per service before giving up (default: %(default)s)")
     up.set_defaults(func=cmd_up)
 
-    st = add("status", "list the services alive in the namespace (from liveliness tokens)")
+    st = add("status", "list the services alive in the namespace (from liveliness tokens), the "
+                       "active goal and the running node of the navigator's tree")
     st.add_argument("--timeout", type=float, default=1.0, help="seconds to wait for replies")
+    st.add_argument("--tree", action="store_true", help="print the navigator's whole tree")
     st.set_defaults(func=cmd_status)
 
     ec = add("echo", "print the messages on a key as JSON lines")
@@ -283,15 +334,21 @@ def build_parser() -> argparse.ArgumentParser:
     go.add_argument("y", type=float, help="goal y in the map frame (m)")
     go.add_argument("--theta", type=float, default=None, help="goal heading (rad); default any")
     go.add_argument("--id", default=None, help="goal id (default: a fresh one)")
-    go.add_argument("--planner", choices=m.PLANNERS, default=None)
+    go.add_argument("--via", type=waypoint, action="append", metavar="X,Y[,THETA]",
+                    help="a waypoint visited before X Y, repeatable (in order)")
+    go.add_argument("--planner", default=None, metavar="NAME",
+                    help="a planner the planner service registers (astar, dijkstra, ...); "
+                         "default: the profile's")
     go.add_argument("--heuristic", choices=m.HEURISTICS, default=None)
     go.add_argument("--wait", action="store_true", help="follow the goal's status to its end")
     go.add_argument("--timeout", type=float, default=300.0,
                     help="with --wait: give up after S seconds (default: %(default)s)")
     go.set_defaults(func=cmd_goal)
 
-    ca = add("cancel", "cancel the active goal (or the goal --id)")
-    ca.add_argument("--id", default=None)
+    ca = add("cancel", "cancel the active goal, or the goal ID")
+    ca.add_argument("goal_id", nargs="?", default=None, metavar="ID",
+                    help="the goal to cancel (default: the active one)")
+    ca.add_argument("--id", default=None, help=argparse.SUPPRESS)
     ca.set_defaults(func=cmd_cancel)
 
     try:

@@ -105,11 +105,44 @@ def test_goal_wait_times_out_without_an_answer(router):
 
 
 @pytest.mark.timeout(60)
+def test_goal_with_waypoints_planner_and_heuristic(router, zsession):
+    nav = FakeNavigator(zsession, ["accepted", "succeeded"])
+    r = navstack(router.endpoint, "goal", "2", "0", "--via", "-1,0.5", "--via", "0.5,-1,1.57",
+                 "--planner", "dijkstra", "--heuristic", "euclidean", "--wait", "--timeout",
+                 "20")
+    assert r.returncode == 0, r.stdout + r.stderr
+    (g,) = nav.goals
+    assert g.via == [(-1.0, 0.5), (0.5, -1.0, 1.57)]
+    assert (g.planner, g.heuristic) == ("dijkstra", "euclidean")
+    r = navstack(router.endpoint, "goal", "2", "0", "--via", "1")
+    assert r.returncode == 2 and "expected X,Y or X,Y,THETA" in r.stderr
+
+
+@pytest.mark.timeout(60)
 def test_cancel_puts_a_cancel(router, zsession):
     rec = Recorder(zsession, "tb3/goal/cancel", m.Cancel)
     r = navstack(router.endpoint, "cancel", "--id", "g7")
     assert r.returncode == 0
     assert rec.wait_for(timeout_s=5) == m.Cancel(id="g7")
+    rec.clear()
+    r = navstack(router.endpoint, "cancel", "g8")
+    assert r.returncode == 0 and "for g8" in r.stdout
+    assert rec.wait_for(timeout_s=5) == m.Cancel(id="g8")
+    rec.clear()
+    r = navstack(router.endpoint, "cancel")
+    assert r.returncode == 0 and "for the active goal" in r.stdout
+    assert rec.wait_for(timeout_s=5) == m.Cancel(id=None)
+
+
+@pytest.mark.timeout(60)
+def test_status_shows_the_navigators_goal(router, zsession, start_service, tmp_path):
+    cfg = tmp_path / "p.toml"
+    cfg.write_text(f'[navigator]\nstate_file = "{tmp_path / "state.json"}"\n')
+    start_service("services.navigator", args=["--config", str(cfg)])
+    assert wait_alive(zsession, "tb3", ["navigator"], 20)
+    r = navstack(router.endpoint, "status", "--tree")
+    assert r.returncode == 0, r.stderr
+    assert "navigator: alive" in r.stdout and "navigator: no active goal" in r.stdout
 
 
 @pytest.mark.timeout(60)
