@@ -2,7 +2,8 @@
 
 It starts `navstack up` as a child process on a free loopback port (so it never clashes with a
 stack already running), waits for every service, puts a JSON goal on `<ns>/goal` exactly as any
-Zenoh client would, follows `<ns>/nav/status` to the end, and prints what happened: time to goal,
+Zenoh client would (one waypoint first, then the goal: `via`), follows `<ns>/nav/status` to the end, and
+prints what happened: time to goal,
 planned and driven length, final position and heading error against ground truth, localization
 RMSE, nodes expanded, collisions, and where the rerun recording is. It stops everything and
 exits 0 when the goal succeeded.
@@ -32,6 +33,8 @@ from common.session import open_session
 
 DEFAULT_GOAL = (1.6, 0.55, 0.0)
 """On turtlebot3_world, from the spawn (-2.0, -0.5): across the arena, between the pillars."""
+DEFAULT_VIA = ((0.55, -1.6),)
+"""... by way of the lower gap between the pillars (one waypoint, visited first)."""
 
 
 def _free_port() -> int:
@@ -163,6 +166,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--world", default=None, help="world (default: the profile's)")
     p.add_argument("--goal", type=float, nargs=3, metavar=("X", "Y", "THETA"),
                    default=DEFAULT_GOAL, help="goal pose (default: %(default)s)")
+    p.add_argument("--via", type=_waypoint, action="append", metavar="X,Y[,THETA]",
+                   help=f"a waypoint before the goal, repeatable (default: {DEFAULT_VIA})")
     p.add_argument("--rtf", type=float, default=2.0,
                    help="sim real-time factor (default: %(default)s)")
     p.add_argument("--record", default="navstack-demo.rrd",
@@ -170,6 +175,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--timeout", type=float, default=180.0,
                    help="wall seconds to wait for the goal (default: %(default)s)")
     p.add_argument("--quiet", action="store_true", help="do not show the services' output")
+
+
+def _waypoint(text: str) -> tuple[float, ...]:
+    from launch.cli import waypoint
+
+    return waypoint(text)
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -224,11 +235,13 @@ def cmd_demo(args: argparse.Namespace) -> int:
         time.sleep(1.0)  # let the planner see a pose and the subscriptions settle
         gx, gy, gth = args.goal
         goal_id = "demo-1"
-        goal = m.Goal(x=gx, y=gy, theta=gth, id=goal_id)
+        via = [list(p) for p in (args.via or DEFAULT_VIA)]
+        goal = m.Goal(x=gx, y=gy, theta=gth, id=goal_id, via=[tuple(p) for p in via])
         start = run.clock
         # Exactly what any Zenoh client would do: a JSON put on <ns>/goal.
-        session.put(keys.goal, json.dumps({"x": gx, "y": gy, "theta": gth, "id": goal.id}))
-        print(f"demo: goal put on {keys.goal}: x={gx} y={gy} theta={gth}", flush=True)
+        session.put(keys.goal, json.dumps({"x": gx, "y": gy, "theta": gth, "id": goal.id,
+                                           "via": via}))
+        print(f"demo: goal put on {keys.goal}: x={gx} y={gy} theta={gth} via {via}", flush=True)
         deadline = time.monotonic() + args.timeout
         seen = 0
         while time.monotonic() < deadline and run.final_state(goal_id) is None:
@@ -236,6 +249,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
             for st in sts[seen:]:
                 if st.state != "following" or int(st.stamp * 2) % 4 == 0:
                     print(f"demo: [{st.stamp:7.2f}] {st.state}"
+                          + (f" (waypoint {st.waypoint})" if st.waypoint else "")
                           + (f" {st.distance_remaining:.2f} m to go" if st.state == "following"
                              else "") + (f": {st.reason}" if st.reason else ""), flush=True)
             seen = len(sts)
