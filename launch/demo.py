@@ -2,11 +2,10 @@
 
 It starts `navstack up` as a child process on a free loopback port (so it never clashes with a
 stack already running), waits for every service, puts a JSON goal on `<ns>/goal` exactly as any
-Zenoh client would (one waypoint first, then the goal: `via`), follows `<ns>/nav/status` to the end, and
-prints what happened: time to goal,
-planned and driven length, final position and heading error against ground truth, localization
-RMSE, nodes expanded, collisions, and where the rerun recording is. It stops everything and
-exits 0 when the goal succeeded.
+Zenoh client would (one waypoint first, then the goal: `via`), follows `<ns>/nav/status` to the
+end, and prints what happened: time to goal, planned and driven length, final position and
+heading error against ground truth, localization RMSE, nodes expanded, collisions, and where the
+rerun recording is. It stops everything and exits 0 when the goal succeeded.
 """
 
 from __future__ import annotations
