@@ -39,7 +39,7 @@ from common.messages import NavState
 from common.runtime import Service, ServiceSpec
 from services.navigator import core
 from services.navigator.config import NavigatorConfig
-from services.navigator.ledger import Ledger, Transition
+from services.navigator.ledger import Ledger, Leg, Transition
 from services.navigator.tree import (ClearCall, LegContext, LegTree, PlanCall, Reply, SendBehavior,
                                      SendPath)
 
@@ -93,6 +93,7 @@ class NavigatorNode:
         self.ledger = Ledger(cfg.goal_timeout_s)
         self.tree: LegTree | None = None
         self.seq = itertools.count(1)
+        self.spare: LegTree | None = self._spare_tree()
         self.pose: m.PoseWithCovariance | None = None
         self.alive: dict[str, bool] = {}
         self.next_status_s = 0.0
@@ -154,14 +155,23 @@ class NavigatorNode:
 
     # -- the goal's life ---------------------------------------------------------------------
 
+    def _spare_tree(self) -> LegTree:
+        return LegTree(LegContext(self.cfg, "", Leg(0.0, 0.0), "", "", seq=self.seq))
+
     def _start_leg(self) -> None:
+        """The active goal's current leg gets a fresh tree: the spare one built in idle time
+        (some twenty behaviours take about a millisecond to build; a goal's first query should
+        not wait for them), or a new one."""
         g = self.ledger.active
         assert g is not None
-        ctx = LegContext(self.cfg, g.goal_id, g.target, str(g.extra.get("planner")),
-                         str(g.extra.get("heuristic")), seq=self.seq, now_s=self.clock.now_s,
-                         planner_alive=self.alive.get("planner") is not False,
-                         controller_alive=self.alive.get("controller") is not False)
-        self.tree = LegTree(ctx)
+        tree, self.spare = (self.spare or self._spare_tree()), None
+        ctx = tree.ctx
+        ctx.goal_id, ctx.leg = g.goal_id, g.target
+        ctx.planner, ctx.heuristic = str(g.extra.get("planner")), str(g.extra.get("heuristic"))
+        ctx.now_s = self.clock.now_s
+        ctx.planner_alive = self.alive.get("planner") is not False
+        ctx.controller_alive = self.alive.get("controller") is not False
+        self.tree = tree
 
     def _drop_tree(self, stop_robot: bool, goal_id: str) -> None:
         """Stop the tree; with `stop_robot`, an empty Path (and a stop Behavior if one ran)."""
@@ -181,6 +191,8 @@ class NavigatorNode:
         self._drop_tree(True, tr.goal_id)
         self.publish(tr)
         self.save()
+        if self.spare is None:
+            self.spare = self._spare_tree()
 
     def step(self) -> None:
         """Tick the active leg's tree now and act on what it asked for and where it got."""
@@ -306,17 +318,24 @@ class NavigatorNode:
         if old is not None:
             self._drop_tree(not update, old.goal_id)
         legs = core.legs_of(goal)
-        for tr in self.ledger.accept(gid, legs, self.clock.now_s):
-            self.publish(tr)
+        accepted = self.ledger.accept(gid, legs, self.clock.now_s)
         g = self.ledger.active
         assert g is not None
         g.extra["planner"] = goal.planner or self.planner
         g.extra["heuristic"] = goal.heuristic or self.heuristic
+        self._start_leg()
+        # The first plan query leaves before the bookkeeping: its answer cannot come back
+        # before `accepted` is out, as it is handled on this same thread.
+        tree = self.tree
+        assert tree is not None
+        tree.tick(self.clock.now_s)
+        self._act(tree)
+        for tr in accepted:
+            self.publish(tr)
+        self.save()
         self.log.info("goal %s: to (%.2f, %.2f)%s%s", gid, goal.x, goal.y,
                       "" if goal.theta is None else f" heading {goal.theta:.2f} rad",
                       f" via {len(legs) - 1} waypoint(s)" if len(legs) > 1 else "")
-        self.save()
-        self._start_leg()
         self.step()
 
     def on_cancel(self, msg: m.Cancel) -> None:
@@ -387,6 +406,8 @@ class NavigatorNode:
             return
         if self.tree is not None:
             self.step()
+        if self.spare is None:
+            self.spare = self._spare_tree()
         if self.ledger.active is not None and now >= self.next_status_s:
             st = self.ledger.status()
             if st is not None:
