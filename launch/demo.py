@@ -151,9 +151,19 @@ def summarise(run: Run, goal: m.Goal, start_stamp: float) -> Summary:
         if errs:
             rmse = math.sqrt(sum(errs) / len(errs))
     first_path = paths[0] if paths else None
+    # One leg per `via` waypoint and the goal: the first path towards each end point counts.
+    planned = 0.0
+    ends: list[tuple[float, float]] = []
+    for p in paths:
+        if len(p.poses) == 0:
+            continue
+        end = (float(p.poses[-1][0]), float(p.poses[-1][1]))
+        if not ends or math.hypot(end[0] - ends[-1][0], end[1] - ends[-1][1]) > 0.05:
+            ends.append(end)
+            planned += p.length
     return Summary(goal_id=goal.id or "", state=final.state if final else "timeout",
                    reason=final.reason if final else "", time_to_goal_s=end_stamp - start_stamp,
-                   planned_length_m=first_path.length if first_path else math.nan,
+                   planned_length_m=planned if first_path else math.nan,
                    driven_length_m=driven, position_error_m=pos_err, heading_error_rad=head_err,
                    localization_rmse_m=rmse, expanded=first_path.expanded if first_path else 0,
                    plan_ms=first_path.plan_ms if first_path else math.nan,
