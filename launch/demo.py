@@ -154,13 +154,13 @@ def summarise(run: Run, goal: m.Goal, start_stamp: float) -> Summary:
     # One leg per `via` waypoint and the goal: the first path towards each end point counts.
     planned = 0.0
     ends: list[tuple[float, float]] = []
-    for p in paths:
-        if len(p.poses) == 0:
+    for leg_path in paths:
+        if len(leg_path.poses) == 0:
             continue
-        end = (float(p.poses[-1][0]), float(p.poses[-1][1]))
+        end = (float(leg_path.poses[-1][0]), float(leg_path.poses[-1][1]))
         if not ends or math.hypot(end[0] - ends[-1][0], end[1] - ends[-1][1]) > 0.05:
             ends.append(end)
-            planned += p.length
+            planned += leg_path.length
     return Summary(goal_id=goal.id or "", state=final.state if final else "timeout",
                    reason=final.reason if final else "", time_to_goal_s=end_stamp - start_stamp,
                    planned_length_m=planned if first_path else math.nan,
