@@ -390,6 +390,9 @@ class NavigatorNode:
         if name == "planner":
             tree.ctx.planner_alive = up
             tree.ctx.planner_back = up and was is False
+            if not up and tree.running().startswith("plan"):
+                # Lost mid-plan, with no path out for this attempt: make sure nothing drives.
+                self.path_pub.put(empty_path(tree.ctx.goal_id, self.stamp()))
         else:
             tree.ctx.controller_alive = up
             tree.ctx.controller_back = up and was is False
