@@ -109,6 +109,7 @@ def test_kill_9_mid_goal_ends_the_goal_once_and_a_next_goal_succeeds(stack, vict
                           m.encode(m.Pose2D(stamp=0.0, x=t.x, y=t.y, theta=t.theta)))
     end = stack.wait_end(goal.id, 150)
     assert end is not None, f"goal {goal.id} never ended\n" + stack.launcher.text()[-4000:]
+    print(f"kill -9 {victim}: goal {goal.id} {end.state} ({end.reason})")
     if victim == "navigator":
         assert (end.state, end.reason) == ("failed", "navigator restarted"), end
     else:
