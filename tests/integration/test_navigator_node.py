@@ -352,3 +352,43 @@ def test_the_tree_queryable_names_the_active_goal_and_the_running_node(zsession,
     assert info["goal"]["id"] == "seen" and info["goal"]["state"] == "following"
     assert info["running"] == "follow 1"
     assert info["tree"]["name"] == "navigate"
+
+
+@pytest.mark.timeout(60)
+def test_a_costmap_blocking_the_path_ahead_replans_at_once(zsession, world, navigator, statuses):
+    navigator()
+    pose = zsession.declare_publisher(KEYS.pose)
+    costmap = zsession.declare_publisher(KEYS.costmap)
+    try:
+        pose.put(m.encode(m.PoseWithCovariance(stamp=world.t, x=0.0, y=0.0, theta=0.0,
+                                               cov=np.eye(3) * 0.01)))
+        put_goal(zsession, x=2.0, y=0.0, id="cm")
+        assert statuses.wait_for(lambda s: s.goal_id == "cm" and s.state == "following", 10)
+        asked = len(world.requests)
+        data = np.zeros((40, 60), dtype=np.int8)  # 0.1 m cells, origin (-1, -2)
+        grid = m.OccupancyGrid(stamp=world.t, resolution=0.1, origin_x=-1.0, origin_y=-2.0,
+                               width=60, height=40, data=data)
+        costmap.put(m.encode(grid))  # all free: no replan
+        time.sleep(0.5)
+        assert len(world.requests) == asked
+        data = data.copy()
+        data[20, 20] = 100  # (1.05, 0.05): on the path ahead
+        costmap.put(m.encode(m.OccupancyGrid(stamp=world.t, resolution=0.1, origin_x=-1.0,
+                                             origin_y=-2.0, width=60, height=40, data=data)))
+        assert wait_until(lambda: len(world.requests) > asked, 5)
+        assert world.requests[-1].goal_id == "cm" and world.requests[-1].start is None
+    finally:
+        pose.undeclare()
+        costmap.undeclare()
+
+
+@pytest.mark.timeout(60)
+def test_a_goal_times_out_on_sim_time(zsession, world, navigator, statuses, config):
+    config.write_text(config.read_text() + "goal_timeout_s = 3.0\n")
+    navigator()
+    t0 = world.t
+    put_goal(zsession, x=2.0, y=0.0, id="slow")
+    end = terminal(statuses, "slow", 20)
+    assert end is not None and end.state == "failed" and "timed out after 3 s" in end.reason
+    assert end.stamp - t0 >= 3.0
+    assert wait_until(lambda: world.paths_for("slow", nonempty=False), 5)
