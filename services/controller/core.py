@@ -105,7 +105,8 @@ def rotate_to_heading(angle_error_rad: float, cfg: ControllerConfig) -> float:
     turn at e = 0; the proportional term settles the last few degrees.
     """
     e = abs(angle_error_rad)
-    w = min(cfg.max_angular_rps, math.sqrt(2.0 * 0.8 * cfg.max_angular_accel_rps2 * e),
+    w = min(cfg.robot.max_angular_radps,
+            math.sqrt(2.0 * 0.8 * cfg.robot.max_angular_accel_radps2 * e),
             cfg.rotate_gain_per_s * e)
     return math.copysign(w, angle_error_rad)
 
@@ -113,8 +114,8 @@ def rotate_to_heading(angle_error_rad: float, cfg: ControllerConfig) -> float:
 def limit_acceleration(v: float, w: float, v_prev: float, w_prev: float, dt_s: float,
                        cfg: ControllerConfig) -> tuple[float, float]:
     """Clamp (v, w) to within a_max * dt and alpha_max * dt of the previous command."""
-    dv = cfg.max_accel_mps2 * dt_s
-    dw = cfg.max_angular_accel_rps2 * dt_s
+    dv = cfg.robot.max_linear_accel_mps2 * dt_s
+    dw = cfg.robot.max_angular_accel_radps2 * dt_s
     return (min(max(v, v_prev - dv), v_prev + dv), min(max(w, w_prev - dw), w_prev + dw))
 
 
@@ -309,7 +310,7 @@ class PathFollower:
         goal = path.goal
 
         # Where are we on the path?
-        window = 2.0 * cfg.max_lookahead_m + cfg.max_speed_mps * 2.0
+        window = 2.0 * cfg.max_lookahead_m + cfg.robot.max_linear_mps * 2.0
         self._s, _ = path.project(p, self._s, window)
         d_goal = float(np.hypot(*(goal - p)))
         self._remaining = max(path.length - self._s, d_goal)
