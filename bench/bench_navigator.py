@@ -146,6 +146,49 @@ class Bench:
             d.undeclare()
 
 
+def in_process_work_ms(n: int = 300) -> tuple[float, float]:
+    """The navigator's own work on a goal's start, without Zenoh or threads: decode and check
+    the goal, the ledger, the first tick and the PlanRequest; then decode the reply, tick and
+    encode the Path. Medians over `n` goals (ms)."""
+    from services.navigator import core
+    from services.navigator.config import NavigatorConfig
+    from services.navigator.ledger import Leg, Ledger
+    from services.navigator.tree import LegContext, LegTree, PlanCall, Reply, SendPath
+
+    cfg = NavigatorConfig()
+    goal_b = m.encode(m.Goal(x=1.0, y=0.0, id="g"))
+    ledger = Ledger(cfg.goal_timeout_s)
+    first, second = [], []
+    for i in range(n):
+        tree = LegTree(LegContext(cfg, "", Leg(0.0, 0.0), "", ""))  # built ahead, as the node does
+        a = time.perf_counter()
+        goal = m.decode(m.Goal, goal_b)
+        core.check_goal(goal, cfg.max_coordinate_m)
+        legs = core.legs_of(goal)
+        ledger.accept(f"g{i}", legs, 0.0)
+        c = tree.ctx
+        c.goal_id, c.leg, c.planner, c.heuristic = f"g{i}", legs[0], "astar", "diagonal"
+        tree.tick(0.0)
+        (call,) = c.drain()
+        assert isinstance(call, PlanCall)
+        m.encode(call.request)
+        b = time.perf_counter()
+        path = m.Path(stamp=0.0, goal_id=f"g{i}", poses=np.array([[0.0, 0.0], [1.0, 0.0]]),
+                      planner="astar", heuristic="diagonal", expanded=2, plan_ms=0.0,
+                      length=1.0, cost=1.0)
+        reply = m.encode(path)
+        b2 = time.perf_counter()
+        c.deliver(Reply(call.seq, path=m.decode(m.Path, reply)))
+        tree.tick(0.0)
+        (send,) = c.drain()
+        assert isinstance(send, SendPath)
+        m.encode(send.path)
+        d = time.perf_counter()
+        first.append(b - a)
+        second.append(d - b2)
+    return statistics.median(first) * 1e3, statistics.median(second) * 1e3
+
+
 def stats_ms(xs: list[float]) -> tuple[float, float, float]:
     ms = sorted(x * 1e3 for x in xs)
     return statistics.median(ms), ms[int(0.9 * (len(ms) - 1))], ms[-1]
@@ -196,6 +239,9 @@ def main() -> int:
                 md, p90, mx = stats_ms([r[idx] for r in results[ns]])
                 med[(what, ns)] = md
                 print(f"{fig:<34} {label:<10} {md:>10.2f} {p90:>8.2f} {mx:>8.2f}")
+        work_goal, work_reply = in_process_work_ms()
+        print(f"{'navigator work, in process':<34} {'goal':<10} {work_goal:>10.3f}")
+        print(f"{'navigator work, in process':<34} {'reply':<10} {work_reply:>10.3f}")
         add_goal = med[("goal", "nav")] - med[("goal", "raw")]
         add_hand = med[("handoff", "nav")] - med[("handoff", "raw")]
         print(f"\nthe navigator adds {add_goal:.2f} ms median to a goal's start "
@@ -206,7 +252,10 @@ def main() -> int:
               "at once with a fixed Path. path hand-off = the planner's reply() call until the "
               "Path arrives here (reply to the relay, its work, Path out). raw zenoh = a plain "
               "zenoh process doing only get + put of the reply for each goal, on the same router, "
-              "interleaved trial by trial.")
+              "interleaved trial by trial. navigator work, in process = the "
+              "same steps called directly in this process (no Zenoh, no threads): what is left of "
+              "the difference is the navigator's two hand-offs to its executor thread and the "
+              "machine's scheduling.")
         if any(lost.values()):
             print(f"lost trials (no cmd_vel within 2 s): {lost}")
         return 0

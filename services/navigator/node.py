@@ -26,6 +26,7 @@ import hashlib
 import itertools
 import json
 import os
+import threading
 from pathlib import Path as FilePath
 from typing import Any
 
@@ -104,7 +105,12 @@ class NavigatorNode:
         self.status_pub = svc.publisher(k.nav_status, reliable=True)
         self.path_pub = svc.publisher(k.path, reliable=True)
         self.behavior_pub = svc.publisher(k.behavior, reliable=True)
+        self._saving = threading.Condition()
+        self._to_save: core.SavedState | None = None
+        self._write_lock = threading.Lock()
+        self._written_final = False
         self._restore()
+        svc.spawn(self._state_writer, name="navigator-state")
 
         svc.subscribe_raw(k.goal, self.on_goal_raw)
         svc.subscribe(k.goal_cancel, m.Cancel, self.on_cancel)
@@ -135,11 +141,34 @@ class NavigatorNode:
         self.next_status_s = self.clock.now_s + 1.0 / self.cfg.status_rate_hz
 
     def save(self) -> None:
-        try:
-            core.save_state(self.state_path,
-                            core.SavedState(tuple(self.ledger.active_ids()), self.stamp()))
-        except OSError as exc:
-            self.log.warning("%s: cannot save the navigator state: %s", self.state_path, exc)
+        """Hand the held goals to the state-file writer (a file write takes about a millisecond
+        on a busy machine: it must not delay the next reply on the executor)."""
+        with self._saving:
+            self._to_save = core.SavedState(tuple(self.ledger.active_ids()), self.stamp())
+            self._saving.notify()
+
+    def _write_state(self, state: core.SavedState, final: bool = False) -> None:
+        """Write `state` now; after the `final` write (on stop) nothing is written again."""
+        with self._write_lock:
+            if self._written_final:
+                return
+            self._written_final = final
+            try:
+                core.save_state(self.state_path, state)
+            except OSError as exc:
+                self.log.warning("%s: cannot save the navigator state: %s", self.state_path, exc)
+
+    def _state_writer(self) -> None:
+        """Writes the latest state handed over by `save` (older ones are skipped)."""
+        while True:
+            with self._saving:
+                while self._to_save is None and not self.svc.stopping.is_set():
+                    self._saving.wait(0.2)
+                state, self._to_save = self._to_save, None
+            if state is not None:
+                self._write_state(state)
+            elif self.svc.stopping.is_set():
+                return
 
     def _restore(self) -> None:
         saved, problem = core.load_state(self.state_path)
@@ -151,7 +180,7 @@ class NavigatorNode:
             self.publish(tr)
         if ended:
             self.path_pub.put(empty_path(ended[-1].goal_id, self.stamp()))
-        self.save()
+        self._write_state(core.SavedState((), self.stamp()))
 
     # -- the goal's life ---------------------------------------------------------------------
 
@@ -292,8 +321,10 @@ class NavigatorNode:
                 svc.post(key, lambda: deliver(Reply(seq, lost=f"nobody answered on {key}")))
 
         try:
-            svc.session.get(key, zenoh.handlers.Callback(on_reply, on_done), payload=payload,
-                            timeout=self.cfg.plan_query_timeout_s)
+            # indirect=False: the reply is handled on Zenoh's own thread, which only decodes and
+            # posts it to the executor (never blocks), saving a thread hop per reply.
+            svc.session.get(key, zenoh.handlers.Callback(on_reply, on_done, indirect=False),
+                            payload=payload, timeout=self.cfg.plan_query_timeout_s)
         except zenoh.ZError as exc:
             svc.post(key, lambda: deliver(Reply(seq, lost=f"get failed: {exc}")))
 
@@ -449,6 +480,8 @@ class NavigatorNode:
             g = self.ledger.active
             if g is not None:
                 self._end(self.ledger.end(NavState.FAILED, "navigator stopped"))
+            self._write_state(core.SavedState(tuple(self.ledger.active_ids()), self.stamp()),
+                              final=True)
         try:
             self.tree_queryable.undeclare()
         except Exception:
