@@ -194,12 +194,12 @@ def test_accepted_planned_following_succeeded_then_the_robot_is_stopped(zsession
     proc = navigator()
     put_goal(zsession, x=2.0, y=1.0, theta=0.5, id="g1")
     assert wait_until(lambda: world.paths_for("g1"), 10), proc.text()
-    assert statuses.wait_for(lambda s: s.goal_id == "g1" and s.state == "following", 10)
+    assert statuses.wait_for(lambda s: s.goal_id == "g1" and s.state == m.NavState.FOLLOWING, 10)
     (req,) = world.requests
     assert req.goal == (2.0, 1.0, 0.5) and req.goal_id == "g1" and req.start is None
     world.report("g1", "succeeded", 0.01)
     end = terminal(statuses, "g1")
-    assert end is not None and end.state == "succeeded", proc.text()
+    assert end is not None and end.state == m.NavState.SUCCEEDED, proc.text()
     assert states_of(statuses, "g1") == ["accepted", "planned", "following", "succeeded"]
     assert wait_until(lambda: world.paths_for("g1", nonempty=False), 5)  # stop
     time.sleep(0.5)
@@ -213,11 +213,11 @@ def test_a_goal_with_via_drives_each_leg_in_order(zsession, world, navigator, st
     for i, target in enumerate([(1.0, 0.0, None), (2.0, 1.0, 1.57), (3.0, 0.0, None)]):
         assert wait_until(lambda: len(world.paths_for("via1")) == i + 1, 10), i
         assert world.requests[-1].goal == target
-        assert statuses.wait_for(lambda s: s.goal_id == "via1" and s.state == "following"
+        assert statuses.wait_for(lambda s: s.goal_id == "via1" and s.state == m.NavState.FOLLOWING
                                  and s.waypoint == i, 10)
         world.report("via1", "succeeded")
     end = terminal(statuses, "via1")
-    assert end is not None and end.state == "succeeded" and end.waypoint == 2
+    assert end is not None and end.state == m.NavState.SUCCEEDED and end.waypoint == 2
 
 
 @pytest.mark.timeout(60)
@@ -225,21 +225,21 @@ def test_a_newer_goal_preempts_and_the_older_ends_canceled_preempted(zsession, w
                                                                     statuses):
     navigator()
     put_goal(zsession, x=2.0, y=0.0, id="old")
-    assert statuses.wait_for(lambda s: s.goal_id == "old" and s.state == "following", 10)
+    assert statuses.wait_for(lambda s: s.goal_id == "old" and s.state == m.NavState.FOLLOWING, 10)
     put_goal(zsession, x=-2.0, y=0.0, id="new")
     end = terminal(statuses, "old")
-    assert end is not None and (end.state, end.reason) == ("canceled", "preempted")
-    assert statuses.wait_for(lambda s: s.goal_id == "new" and s.state == "following", 10)
+    assert end is not None and (end.state, end.reason) == (m.NavState.CANCELED, "preempted")
+    assert statuses.wait_for(lambda s: s.goal_id == "new" and s.state == m.NavState.FOLLOWING, 10)
     assert world.paths_for("old", nonempty=False)  # the old path was dropped first
     # cancel by id, then cancel of the active goal (none left): one terminal each
     zsession.put(KEYS.goal_cancel, m.encode(m.Cancel(id="new")))
     end = terminal(statuses, "new")
-    assert end is not None and (end.state, end.reason) == ("canceled", "canceled on request")
+    assert end is not None and (end.state, end.reason) == (m.NavState.CANCELED, "canceled on request")
     put_goal(zsession, x=1.0, y=1.0, id="third")
-    assert statuses.wait_for(lambda s: s.goal_id == "third" and s.state == "following", 10)
+    assert statuses.wait_for(lambda s: s.goal_id == "third" and s.state == m.NavState.FOLLOWING, 10)
     zsession.put(KEYS.goal_cancel, json.dumps({}))
     end = terminal(statuses, "third")
-    assert end is not None and end.state == "canceled"
+    assert end is not None and end.state == m.NavState.CANCELED
     time.sleep(0.5)
     for gid in ("old", "new", "third"):
         assert len(terminals(statuses, gid)) == 1, gid
@@ -268,10 +268,10 @@ def test_every_bad_goal_is_rejected_with_its_reason_and_the_navigator_keeps_serv
         zsession.put(KEYS.goal, payload)
         end = terminal(statuses, gid)
         assert end is not None, (gid, proc.text()[-2000:])
-        assert end.state == "rejected" and words in end.reason, (gid, end)
+        assert end.state == m.NavState.REJECTED and words in end.reason, (gid, end)
     assert world.paths_for("wall") == [] and world.paths_for("outside") == []
     put_goal(zsession, x=1.0, y=0.0, id="fine")
-    assert statuses.wait_for(lambda s: s.goal_id == "fine" and s.state == "following", 10)
+    assert statuses.wait_for(lambda s: s.goal_id == "fine" and s.state == m.NavState.FOLLOWING, 10)
     assert proc.alive()
 
 
@@ -280,14 +280,14 @@ def test_a_navigator_killed_mid_goal_ends_it_failed_navigator_restarted_when_bac
         zsession, world, navigator, statuses):
     proc = navigator()
     put_goal(zsession, x=2.0, y=0.0, id="held")
-    assert statuses.wait_for(lambda s: s.goal_id == "held" and s.state == "following", 10)
+    assert statuses.wait_for(lambda s: s.goal_id == "held" and s.state == m.NavState.FOLLOWING, 10)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.proc.wait(timeout=5)
     with world.lock:
         world.paths.clear()
     navigator()
     end = terminal(statuses, "held", 15)
-    assert end is not None and (end.state, end.reason) == ("failed", "navigator restarted")
+    assert end is not None and (end.state, end.reason) == (m.NavState.FAILED, "navigator restarted")
     assert wait_until(lambda: world.paths_for("held", nonempty=False), 5)  # the robot stops
     time.sleep(0.5)
     assert len(terminals(statuses, "held")) == 1
@@ -298,7 +298,7 @@ def test_a_controller_token_lost_and_back_gets_the_path_again(zsession, world, n
                                                              statuses):
     navigator()
     put_goal(zsession, x=2.0, y=0.0, id="ctl")
-    assert statuses.wait_for(lambda s: s.goal_id == "ctl" and s.state == "following", 10)
+    assert statuses.wait_for(lambda s: s.goal_id == "ctl" and s.state == m.NavState.FOLLOWING, 10)
     sent = len(world.paths_for("ctl"))
     world.controller_down()
     time.sleep(1.0)
@@ -308,7 +308,7 @@ def test_a_controller_token_lost_and_back_gets_the_path_again(zsession, world, n
     assert terminals(statuses, "ctl") == []  # the goal carries on
     world.report("ctl", "succeeded")
     end = terminal(statuses, "ctl")
-    assert end is not None and end.state == "succeeded"
+    assert end is not None and end.state == m.NavState.SUCCEEDED
 
 
 @pytest.mark.timeout(60)
@@ -333,7 +333,7 @@ def test_blocked_runs_the_recoveries_then_fails_naming_them(zsession, world, nav
             world.report("stuck", "blocked", 1.0, "obstacle ahead")
         time.sleep(0.05)
     end = terminal(statuses, "stuck", 0.0)
-    assert end is not None and end.state == "failed", proc.text()[-3000:]
+    assert end is not None and end.state == m.NavState.FAILED, proc.text()[-3000:]
     assert "blocked" in end.reason and "tried: clear, spin" in end.reason, end.reason
     assert [b.kind for b in world.behaviors if b.kind != "stop"] == ["spin", "backup", "wait"]
     assert world.clears >= 1
@@ -363,7 +363,7 @@ def test_a_costmap_blocking_the_path_ahead_replans_at_once(zsession, world, navi
         pose.put(m.encode(m.PoseWithCovariance(stamp=world.t, x=0.0, y=0.0, theta=0.0,
                                                cov=np.eye(3) * 0.01)))
         put_goal(zsession, x=2.0, y=0.0, id="cm")
-        assert statuses.wait_for(lambda s: s.goal_id == "cm" and s.state == "following", 10)
+        assert statuses.wait_for(lambda s: s.goal_id == "cm" and s.state == m.NavState.FOLLOWING, 10)
         asked = len(world.requests)
         data = np.zeros((40, 60), dtype=np.int8)  # 0.1 m cells, origin (-1, -2)
         grid = m.OccupancyGrid(stamp=world.t, resolution=0.1, origin_x=-1.0, origin_y=-2.0,
@@ -389,6 +389,6 @@ def test_a_goal_times_out_on_sim_time(zsession, world, navigator, statuses, conf
     t0 = world.t
     put_goal(zsession, x=2.0, y=0.0, id="slow")
     end = terminal(statuses, "slow", 20)
-    assert end is not None and end.state == "failed" and "timed out after 3 s" in end.reason
+    assert end is not None and end.state == m.NavState.FAILED and "timed out after 3 s" in end.reason
     assert end.stamp - t0 >= 3.0
     assert wait_until(lambda: world.paths_for("slow", nonempty=False), 5)

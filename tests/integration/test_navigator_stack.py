@@ -57,9 +57,9 @@ def test_a_three_waypoint_goal_visits_each_within_tolerance(stack):
     goal = m.Goal(x=0.55, y=-1.6, theta=0.0, via=via, id="via-3")
     start = stack.put_goal(goal)
     end = stack.wait_end(goal.id, 150)
-    assert end is not None and end.state == "succeeded", (end, stack.launcher.text()[-3000:])
+    assert end is not None and end.state == m.NavState.SUCCEEDED, (end, stack.launcher.text()[-3000:])
     statuses = stack.run.status_of(goal.id)
-    assert [s.waypoint for s in statuses if s.state == "planned"] == [0, 1, 2]
+    assert [s.waypoint for s in statuses if s.state == m.NavState.PLANNED] == [0, 1, 2]
     # each waypoint reached: the robot stopped within tolerance of it, in order
     for x, y in via:
         assert closest_approach_m(stack, x, y, start) <= WAYPOINT_TOLERANCE_M, (x, y)
@@ -77,9 +77,9 @@ def test_a_goal_preempted_mid_drive_ends_canceled_preempted(stack):
     second = m.Goal(x=-1.1, y=-0.5, id="pre-2")
     stack.put_goal(second)
     end = stack.wait_end(first.id, 10)
-    assert end is not None and (end.state, end.reason) == ("canceled", "preempted"), end
+    assert end is not None and (end.state, end.reason) == (m.NavState.CANCELED, "preempted"), end
     end2 = stack.wait_end(second.id, 120)
-    assert end2 is not None and end2.state == "succeeded", end2
+    assert end2 is not None and end2.state == m.NavState.SUCCEEDED, end2
     time.sleep(0.5)
     assert len(terminals(stack, first.id)) == 1 and len(terminals(stack, second.id)) == 1
 
@@ -111,13 +111,13 @@ def test_kill_9_mid_goal_ends_the_goal_once_and_a_next_goal_succeeds(stack, vict
     assert end is not None, f"goal {goal.id} never ended\n" + stack.launcher.text()[-4000:]
     print(f"kill -9 {victim}: goal {goal.id} {end.state} ({end.reason})")
     if victim == "navigator":
-        assert (end.state, end.reason) == ("failed", "navigator restarted"), end
+        assert (end.state, end.reason) == (m.NavState.FAILED, "navigator restarted"), end
     else:
-        assert end.state in ("succeeded", "failed"), end
-        if end.state == "failed":
+        assert end.state in (m.NavState.SUCCEEDED, m.NavState.FAILED), end
+        if end.state == m.NavState.FAILED:
             assert end.reason
     time.sleep(1.0)
     assert len(terminals(stack, goal.id)) == 1, terminals(stack, goal.id)
     assert f"{victim} exited with code -9; restarting" in stack.launcher.text()
     nxt = stack.goal(*back, goal_id=f"after-{victim}", timeout_s=150)
-    assert nxt.state == "succeeded", (nxt, stack.launcher.text()[-3000:])
+    assert nxt.state == m.NavState.SUCCEEDED, (nxt, stack.launcher.text()[-3000:])
