@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import statistics
 import subprocess
 import sys
@@ -198,6 +199,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--trials", type=int, default=200)
     args = ap.parse_args()
+    # A SIGTERM (a `timeout`) still runs the finally below, so no relay is left running.
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))
     router = Router()
     session = client(router.endpoint)
     state_dir = tempfile.mkdtemp(prefix="bench-nav-")
