@@ -16,6 +16,9 @@ What it does, in order:
 5. on SIGINT/SIGTERM stops every child (SIGTERM, then SIGKILL after 5 s) and the router, and
    exits 0. Children also get SIGTERM if the launcher itself dies (PR_SET_PDEATHSIG), so no
    process of the stack is left behind.
+
+With ``service_configs`` (``navstack up --secure DIR``, launch/secure.py) each service gets the
+Zenoh config of its own role instead of the one ``zenoh_config``.
 """
 
 from __future__ import annotations
@@ -70,6 +73,8 @@ class LaunchOptions:
     endpoint: str
     start_router: bool = True
     zenoh_config: str | None = None
+    service_configs: dict[str, str] = field(default_factory=dict)
+    """A Zenoh config per service name, instead of `zenoh_config` (the locked bus's roles)."""
     ns: str | None = None
     service_args: dict[str, list[str]] = field(default_factory=dict)
     initial_pose: tuple[float, float, float] | None = None
@@ -117,8 +122,9 @@ class Launcher:
         cmd = [sys.executable, "-u", "-m", e.module, "--connect", self.opts.endpoint,
                "--ns", self.keys.ns, "--config", str(self.profile.path),
                "--log-level", self.opts.log_level]
-        if self.opts.zenoh_config:
-            cmd += ["--zenoh-config", self.opts.zenoh_config]
+        zenoh_config = self.opts.service_configs.get(e.name, self.opts.zenoh_config)
+        if zenoh_config:
+            cmd += ["--zenoh-config", zenoh_config]
         cmd += list(e.args)
         cmd += self.opts.service_args.get(e.name, [])
         pose = None
