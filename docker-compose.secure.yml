@@ -41,6 +41,12 @@ services:
               "--ns", "tb3", "--config", "/app/launch/profiles/default.toml",
               "--zenoh-config", "/secure/controller.json5"]
 
+  navigator:
+    volumes: ["./secure:/secure:ro"]
+    command: ["python", "-m", "services.navigator", "--connect", "tls/router:7447",
+              "--ns", "tb3", "--config", "/app/launch/profiles/default.toml",
+              "--zenoh-config", "/secure/navigator.json5"]
+
   viz:
     volumes: ["./recordings:/data", "./secure:/secure:ro"]
     command: ["python", "-m", "services.viz", "--connect", "tls/router:7447", "--ns", "tb3",

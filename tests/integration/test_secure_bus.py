@@ -242,9 +242,9 @@ def _profile_with_ros2(tmp: Path) -> Path:
 
 @pytest.mark.timeout(240)
 def test_the_secure_stack_drives_a_goal(tmp_path):
-    """The whole stack on the locked bus. Until the navigator lands on main the test plays it,
-    with the navigator's certificate: it asks planner/plan, puts the Path on `path`, and watches
-    controller/state, as the navigator will; a user session reads the ROS 2 view."""
+    """The whole stack on the locked bus, the navigator included: a user session (the user's
+    certificate) puts a goal, the navigator plans it with the planner and has the controller
+    drive it, and the user reads its NavStatus, the navigator's tree and the ROS 2 view."""
     port = free_port()
     profile = str(_profile_with_ros2(tmp_path))
     launcher = ServiceProcess("launch", None, ["up", "--profile", profile, "--secure",
@@ -255,37 +255,31 @@ def test_the_secure_stack_drives_a_goal(tmp_path):
     try:
         assert launcher.wait_for_output("ready:", 90), launcher.text()[-4000:]
         assert f"tls/127.0.0.1:{port}" in launcher.text()
-        assert "ros2" in launcher.text().split("ready:", 1)[1].split("\n", 1)[0]
-        nav = open_session(config_file=str(tmp_path / "pki" / "navigator.json5"))
+        ready = launcher.text().split("ready:", 1)[1].split("\n", 1)[0]
+        assert "ros2" in ready and "navigator" in ready
         user = open_session(config_file=str(tmp_path / "pki" / "user.json5"))
-        sessions += [nav, user]
+        sessions += [user]
         ros_topics: set[str] = set()
         user.declare_subscriber(
             "0/**", lambda s: ros_topics.add("/".join(str(s.key_expr).split("/")[1:3])))
-        states: list[m.FollowState] = []
-        nav.declare_subscriber(KEYS.controller_state, lambda s: states.append(
-            m.decode(m.FollowState, s.payload.to_bytes())))
-        path_pub = nav.declare_publisher(KEYS.path,
-                                         congestion_control=zenoh.CongestionControl.BLOCK)
-        assert wait_until(lambda: path_pub.matching_status.matching, 10)  # the controller
-        request = m.PlanRequest(goal_id="secure", goal=(-1.0, -0.5, None), planner="astar",
-                                heuristic="diagonal")
-        answer: list[m.Path] = []
+        statuses: list[m.NavStatus] = []
+        user.declare_subscriber(KEYS.nav_status, lambda s: statuses.append(
+            m.decode(m.NavStatus, s.payload.to_bytes())))
+        time.sleep(1.0)  # the planner sees a first pose; the subscription reaches the router
+        user.put(KEYS.goal, m.encode(m.Goal(x=-1.0, y=-0.5, id="secure")))
 
-        def plan() -> bool:  # the planner may still wait for its first pose
-            for r in nav.get(KEYS.plan, payload=m.encode(request), timeout=5):
-                if r.ok is not None:
-                    answer.append(m.decode(m.Path, r.ok.payload.to_bytes()))
-            return bool(answer)
+        def ended() -> m.NavStatus | None:
+            return next((s for s in statuses if s.goal_id == "secure"
+                         and s.state in m.TERMINAL_STATES), None)
 
-        assert wait_until(plan, 30), launcher.text()[-3000:]
-        path_pub.put(m.encode(answer[0]))
-        assert wait_until(lambda: any(s.goal_id == "secure" and s.state in ("succeeded", "failed")
-                                      for s in states), 90), (states[-3:],
-                                                              launcher.text()[-3000:])
-        end = next(s for s in states if s.goal_id == "secure"
-                   and s.state in ("succeeded", "failed"))
-        assert end.state == "succeeded", end
+        assert wait_until(lambda: ended() is not None, 90), (statuses[-3:],
+                                                             launcher.text()[-3000:])
+        end = ended()
+        assert end is not None and end.state == m.NavState.SUCCEEDED, end
+        assert [s.state for s in statuses if s.goal_id == "secure"][0] == m.NavState.ACCEPTED
+        tree = [r.ok.payload.to_bytes() for r in user.get(f"{NS}/navigator/tree", timeout=2)
+                if r.ok is not None]
+        assert tree and json.loads(tree[0])["goal"] is None  # the navigator answers: idle
         # the ROS 2 view is served through the locked bus too (read with a user certificate;
         # ns sectest is the ROS namespace /sectest: keys 0/sectest/<topic>/...)
         assert {f"{NS}/{t}" for t in ("clock", "scan", "odom", "pose", "tf", "cmd_vel", "plan")
