@@ -11,10 +11,10 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-import msgpack
 import numpy as np
 
 from common import grid as gridlib
+from common import limits
 from common.messages import Goal, OccupancyGrid
 from services.navigator.ledger import Leg
 
@@ -49,13 +49,13 @@ def check_goal(goal: Goal, max_coordinate_m: float) -> str | None:
     return None
 
 
-def goal_id_of(payload: bytes) -> str:
+def goal_id_of(payload: bytes, key: str = "tb3/goal") -> str:
     """The `id` of an undecodable goal when one can be read (MessagePack or JSON map), else ""."""
     obj: object = None
-    raw = payload.lstrip()
-    try:
-        obj = json.loads(raw.decode("utf-8")) if raw[:1] == b"{" else msgpack.unpackb(
-            payload, raw=False, strict_map_key=False)
+    limit = limits.for_key(key)
+    try:  # within the goal key's caps, as every decoder (common/limits.py)
+        obj = (limits.loads_json(payload, limit) if payload.lstrip()[:1] == b"{"
+               else limits.unpack_msgpack(payload, limit))
     except Exception:  # garbage of any kind: no id to read
         return ""
     if isinstance(obj, dict):

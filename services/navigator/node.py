@@ -334,7 +334,7 @@ class NavigatorNode:
         try:
             goal = m.decode(m.Goal, payload)
         except m.MessageError as exc:
-            gid = core.goal_id_of(payload)
+            gid = core.goal_id_of(payload, key)
             self.log.warning("%s: goal %r rejected: %s", key, gid, exc)
             self.publish(self.ledger.reject(gid, f"undecodable goal: {exc}"))
             return
