@@ -38,6 +38,9 @@ class NavigatorConfig:
     """Wall-clock bound of one Zenoh `get` (a resource bound only, never goal logic)."""
     replan_period_s: float = 2.0
     """While following, replan this often from the robot's pose (0: never on a timer)."""
+    replan_min_distance_m: float = 0.5
+    """No periodic replan closer than this to the leg's end, nor while the controller turns in
+    place (a new path there only disturbs the final approach and alignment)."""
     plan_retries: int = 3
     """Plan queries lost (no answer, planner away) in a row before the leg fails."""
 

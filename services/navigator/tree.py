@@ -293,7 +293,10 @@ class FollowPath(_Leaf):
             self._replan(f"the costmap blocks the path at {c.path_blocked}")
             c.path_blocked = ""
         if self.replan_s is not None and c.now_s >= self.replan_s:
-            self._replan("periodic")
+            f = c.follow
+            if (f is not None and f.state == FollowPhase.FOLLOWING
+                    and f.distance_remaining > c.cfg.replan_min_distance_m):
+                self._replan("periodic")
             self.replan_s = c.now_s + c.cfg.replan_period_s
         self._take_replan()
 

@@ -142,7 +142,7 @@ def test_following_replans_on_a_timer_and_sends_the_new_path():
     h.tick()
     h.answer_plan(path=path())
     h.tick()
-    h.follow("following")
+    h.follow("following", d=2.0)
     for _ in range(19):
         h.tick()
     assert h.count(PlanCall) == 1
@@ -159,8 +159,9 @@ def test_a_failed_replan_keeps_the_current_path():
     h.tick()
     h.answer_plan(path=path())
     h.tick()
-    h.follow("following")
+    h.follow("following", d=2.0)
     h.tick(0.5)
+    assert h.count(PlanCall) == 2
     h.answer_plan(failure=PlanFailure(goal_id="g", state="no_path", reason="x"))
     assert h.tick() == Status.RUNNING
     assert h.count(SendPath) == 1 and h.ctx.verdict is None
@@ -326,3 +327,21 @@ def test_state_file_round_trip_and_a_corrupt_one(tmp_path):
     p.write_text("{not json")
     state, problem = core.load_state(p)
     assert state == core.SavedState() and "unreadable" in problem
+
+
+def test_no_periodic_replan_near_the_end_nor_while_turning_in_place():
+    h = Harness(replan_period_s=0.5, replan_min_distance_m=0.5)
+    h.tick()
+    h.answer_plan(path=path())
+    h.tick()
+    h.follow("following", d=0.3)
+    for _ in range(20):
+        h.tick()
+    h.follow("rotating", d=2.0)
+    for _ in range(20):
+        h.tick()
+    assert h.count(PlanCall) == 1
+    h.follow("following", d=2.0)
+    for _ in range(11):
+        h.tick()
+    assert h.count(PlanCall) == 2
