@@ -212,6 +212,26 @@ class Service(Generic[C]):
         """Call ``callback(key, payload)`` for every sample on a key expression (viz, echo)."""
         self.subscribe_attached(key, lambda k, payload, _att: callback(k, payload))
 
+    def post(self, key: str, fn: Callable[[], None]) -> None:
+        """Run ``fn()`` on the executor thread, under ``svc.lock``, as a callback is run (for
+        results that arrive on Zenoh's threads or a worker: a query's reply, a liveliness
+        change); `key` names it in the log if it raises."""
+        self._enqueue(key, fn)
+
+    def watch_liveliness(self, key: str, callback: Callable[[str, bool], None]) -> None:
+        """Call ``callback(token_key, alive)`` on the executor when a liveliness token matching
+        `key` appears (True) or goes (False); tokens already up are reported at once."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            if self.stopping.is_set():
+                return
+            k, up = str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT
+            self._enqueue(k, lambda: callback(k, up))
+
+        self._declared.append(self.session.liveliness().declare_subscriber(
+            key, on_sample, history=True))
+        self.listens.append(f"{key} (liveliness)")
+
     def subscribe_attached(self, key: str,
                            callback: Callable[[str, bytes, bytes | None], None]) -> None:
         """Call ``callback(key, payload, attachment)`` for every sample on `key` (foreign

@@ -85,8 +85,9 @@ ROLES: dict[str, Role] = {
     "controller": Role(puts=("cmd_vel", "controller/state"),
                        doc="the path follower: cmd_vel, its FollowState"),
     "navigator": Role(puts=("nav/status", "path", "controller/behavior"),
-                      queries=("planner/clear",),
-                      doc="goal owner: nav/status, path, behaviors; clears the costmap"),
+                      queryables=("navigator/tree",), queries=("planner/clear",),
+                      doc="goal owner: nav/status, path, behaviors; clears the costmap; "
+                          "answers navigator/tree (for navstack status)"),
     "mapping": Role(puts=("map", "mapping/correction"), queryables=("map",),
                     doc="SLAM: the map it builds"),
     "viz": Role(doc="reads everything, puts nothing"),
