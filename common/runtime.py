@@ -31,11 +31,11 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import queue
 import signal
 import sys
 import threading
 import time
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
@@ -106,6 +106,21 @@ class DropLog:
             self._window[key] = (start, logged, suppressed)
 
 
+def _on_zenoh_thread(fn: Callable[[Any], None]) -> zenoh.handlers.Callback[Any]:
+    """`fn` as a handler Zenoh calls on its own receiving thread (``indirect=False``).
+
+    A plain Python callable given to ``declare_subscriber`` gets ``indirect=True``: zenoh-python
+    puts each sample in a bounded channel read by one extra Python thread per subscriber, which
+    then calls `fn` -- a thread wake-up per message before the executor's own. The runtime's
+    handlers only check, decode and enqueue (they never wait on svc.lock nor call into Zenoh),
+    so they can run where the sample arrives: on the receiving thread, or for a sample this
+    session publishes itself, on the publishing thread (a callback publishing to a key its own
+    service subscribes to enqueues and returns). Zenoh's blocking calls release the GIL, so the
+    receiving thread's wait for it is bounded by Python's switch interval.
+    """
+    return zenoh.handlers.Callback(fn, indirect=False)
+
+
 @dataclass
 class _Timer:
     period_s: float
@@ -137,8 +152,9 @@ class Service(Generic[C]):
         self._clock_callbacks: list[Callable[[float], None]] = []
         self._clock_subscribed = False
         self._drops = DropLog(self.log)
-        self._work: deque[tuple[str, Callable[[], None]]] = deque()
-        self._work_ready = threading.Condition()
+        # A SimpleQueue (C): one futex wake-up per hand-off, where a Condition's notify under
+        # its own lock woke the executor only to have it wait for that lock again.
+        self._work: queue.SimpleQueue[tuple[str, Callable[[], None]] | None] = queue.SimpleQueue()
         self._work_dropped = 0
         self._started = threading.Event()
         self._executor_thread = threading.Thread(target=self._executor, daemon=True,
@@ -159,38 +175,42 @@ class Service(Generic[C]):
             self.log.exception("%s: callback failed", key)
 
     def _enqueue(self, key: str, fn: Callable[[], None]) -> None:
-        """Hand a callback to the executor thread; Zenoh's own threads never wait on svc.lock."""
-        with self._work_ready:
-            if len(self._work) >= EXECUTOR_QUEUE_MAX:
-                self._work.popleft()
-                self._work_dropped += 1
-                if self._work_dropped in (1, 10, 100) or self._work_dropped % 1000 == 0:
-                    self.log.warning("callbacks fall behind: dropped %d of the oldest queued "
-                                     "messages so far", self._work_dropped)
-            self._work.append((key, fn))
-            self._work_ready.notify()
+        """Hand a callback to the executor thread; Zenoh's own threads never wait on svc.lock
+        (nor on anything else: the queue is unbounded but for the cap below, and its put never
+        blocks)."""
+        if self._work.qsize() >= EXECUTOR_QUEUE_MAX:
+            try:  # drop the oldest; a race with the executor taking it is harmless
+                self._work.get_nowait()
+            except queue.Empty:
+                pass
+            self._work_dropped += 1
+            if self._work_dropped in (1, 10, 100) or self._work_dropped % 1000 == 0:
+                self.log.warning("callbacks fall behind: dropped %d of the oldest queued "
+                                 "messages so far", self._work_dropped)
+        self._work.put((key, fn))
 
     def _executor(self) -> None:
         """The one thread that runs every subscription callback and timer, in arrival order.
 
         Publishing from a callback to a key this same session subscribes to would deadlock if
-        Zenoh's delivery threads waited for svc.lock (Zenoh hands local samples over through a
-        bounded queue); with this executor they only enqueue, so that can never happen.
+        Zenoh's delivery threads waited for svc.lock (Zenoh delivers a local sample on the
+        publishing thread itself, or through a bounded queue); with this executor they only
+        enqueue, so that can never happen. `_shutdown` wakes it with a None.
         """
         self._started.wait()
-        while True:
-            with self._work_ready:
-                while not self._work and not self.stopping.is_set():
-                    self._work_ready.wait(0.2)
-                if self.stopping.is_set():
-                    return
-                key, fn = self._work.popleft()
-            self._guarded(key, fn)
+        while not self.stopping.is_set():
+            try:
+                item = self._work.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            if item is None or self.stopping.is_set():
+                return
+            self._guarded(*item)
 
     def subscribe(self, key: str, msg_type: type, callback: Callable[[Any], None]) -> None:
         """Call ``callback(msg)`` for each valid `msg_type` message on `key`; drop bad ones.
 
-        Decoding and validation run on Zenoh's thread; the callback runs on the executor.
+        Decoding and validation run on Zenoh's receiving thread; the callback on the executor.
         """
 
         def on_sample(sample: zenoh.Sample) -> None:
@@ -205,7 +225,7 @@ class Service(Generic[C]):
                 return
             self._enqueue(k, lambda: callback(msg))
 
-        self._declared.append(self.session.declare_subscriber(key, on_sample))
+        self._declared.append(self.session.declare_subscriber(key, _on_zenoh_thread(on_sample)))
         self.listens.append(key)
 
     def subscribe_raw(self, key: str, callback: Callable[[str, bytes], None]) -> None:
@@ -229,7 +249,7 @@ class Service(Generic[C]):
             self._enqueue(k, lambda: callback(k, up))
 
         self._declared.append(self.session.liveliness().declare_subscriber(
-            key, on_sample, history=True))
+            key, _on_zenoh_thread(on_sample), history=True))
         self.listens.append(f"{key} (liveliness)")
 
     def subscribe_attached(self, key: str,
@@ -252,7 +272,7 @@ class Service(Generic[C]):
             att = sample.attachment.to_bytes() if sample.attachment is not None else None
             self._enqueue(k, lambda: callback(k, payload, att))
 
-        self._declared.append(self.session.declare_subscriber(key, on_sample))
+        self._declared.append(self.session.declare_subscriber(key, _on_zenoh_thread(on_sample)))
         self.listens.append(key)
 
     def get(self, key: str, msg_type: type, timeout_s: float = 2.0) -> Any | None:
@@ -444,8 +464,7 @@ def run_service(spec: ServiceSpec[Any], argv: list[str] | None = None) -> int:
 
 def _shutdown(svc: Service[Any], node: Any, token: Any, log: logging.Logger) -> None:
     svc._started.set()
-    with svc._work_ready:
-        svc._work_ready.notify_all()
+    svc._work.put(None)
     svc._executor_thread.join(timeout=0.5)
     close = getattr(node, "close", None)
     if close is not None:
