@@ -156,6 +156,9 @@ class Service(Generic[C]):
         # its own lock woke the executor only to have it wait for that lock again.
         self._work: queue.SimpleQueue[tuple[str, Callable[[], None]] | None] = queue.SimpleQueue()
         self._work_dropped = 0
+        self._pending = 0  # queued or running on the executor (under _pending_lock)
+        self._pending_lock = threading.Lock()
+        self._running = False  # a callback runs now (read and written under svc.lock)
         self._started = threading.Event()
         self._executor_thread = threading.Thread(target=self._executor, daemon=True,
                                                  name=f"{name}-executor")
@@ -168,19 +171,53 @@ class Service(Generic[C]):
             return
         try:
             with self.lock:
-                fn()
+                self._running = True
+                try:
+                    fn()
+                finally:
+                    self._running = False
         except m.MessageError as exc:
             self._drops.dropped(key, str(exc))
         except Exception:  # a bug in a callback must not stop the service
             self.log.exception("%s: callback failed", key)
 
-    def _enqueue(self, key: str, fn: Callable[[], None]) -> None:
+    def _run_now_if_idle(self, key: str, fn: Callable[[], None]) -> bool:
+        """Run `fn` at once on the calling thread, under svc.lock, if that changes nothing a
+        node can see: nothing queued or running on the executor (so arrival order holds) and
+        svc.lock free now (tried, never waited for: a worker holding it sends `fn` to the
+        queue). Not on a thread that holds svc.lock already (it is reentrant: a callback's or a
+        worker's own publish or query): that one is queued too."""
+        if not self._started.is_set() or self.stopping.is_set() or self._pending:
+            return False
+        if self._lock_is_mine():  # a callback or a worker of this thread holds it: queue
+            return False
+        if not self.lock.acquire(blocking=False):
+            return False
+        try:
+            if self._running or self._pending:
+                return False
+            self._guarded(key, fn)
+            return True
+        finally:
+            self.lock.release()
+
+    def _lock_is_mine(self) -> bool:
+        is_owned: Callable[[], bool] = getattr(self.lock, "_is_owned")  # CPython's RLock
+        return is_owned()
+
+    def _enqueue(self, key: str, fn: Callable[[], None], now_if_idle: bool = False) -> None:
         """Hand a callback to the executor thread; Zenoh's own threads never wait on svc.lock
         (nor on anything else: the queue is unbounded but for the cap below, and its put never
-        blocks)."""
+        blocks). With `now_if_idle`, `_run_now_if_idle` first."""
+        if now_if_idle and self._run_now_if_idle(key, fn):
+            return
+        with self._pending_lock:
+            self._pending += 1
         if self._work.qsize() >= EXECUTOR_QUEUE_MAX:
             try:  # drop the oldest; a race with the executor taking it is harmless
                 self._work.get_nowait()
+                with self._pending_lock:
+                    self._pending -= 1
             except queue.Empty:
                 pass
             self._work_dropped += 1
@@ -206,6 +243,8 @@ class Service(Generic[C]):
             if item is None or self.stopping.is_set():
                 return
             self._guarded(*item)
+            with self._pending_lock:
+                self._pending -= 1
 
     def subscribe(self, key: str, msg_type: type, callback: Callable[[Any], None]) -> None:
         """Call ``callback(msg)`` for each valid `msg_type` message on `key`; drop bad ones.
@@ -228,15 +267,23 @@ class Service(Generic[C]):
         self._declared.append(self.session.declare_subscriber(key, _on_zenoh_thread(on_sample)))
         self.listens.append(key)
 
-    def subscribe_raw(self, key: str, callback: Callable[[str, bytes], None]) -> None:
-        """Call ``callback(key, payload)`` for every sample on a key expression (viz, echo)."""
-        self.subscribe_attached(key, lambda k, payload, _att: callback(k, payload))
+    def subscribe_raw(self, key: str, callback: Callable[[str, bytes], None],
+                      now_if_idle: bool = False) -> None:
+        """Call ``callback(key, payload)`` for every sample on a key expression (viz, echo);
+        `now_if_idle` as in `post`."""
+        self.subscribe_attached(key, lambda k, payload, _att: callback(k, payload), now_if_idle)
 
-    def post(self, key: str, fn: Callable[[], None]) -> None:
+    def post(self, key: str, fn: Callable[[], None], now_if_idle: bool = False) -> None:
         """Run ``fn()`` on the executor thread, under ``svc.lock``, as a callback is run (for
         results that arrive on Zenoh's threads or a worker: a query's reply, a liveliness
-        change); `key` names it in the log if it raises."""
-        self._enqueue(key, fn)
+        change); `key` names it in the log if it raises.
+
+        ``now_if_idle=True``: when the executor is idle (nothing queued or running) and
+        svc.lock is free this instant, ``fn()`` runs at once on the calling thread instead,
+        under svc.lock, saving the thread hand-off (on a loaded machine, a wake-up of 0.1 to
+        a few ms). Only for short work that never waits (no blocking call but a reliable
+        publish), since on a Zenoh thread it holds up that thread's next message."""
+        self._enqueue(key, fn, now_if_idle)
 
     def watch_liveliness(self, key: str, callback: Callable[[str, bool], None]) -> None:
         """Call ``callback(token_key, alive)`` on the executor when a liveliness token matching
@@ -253,11 +300,12 @@ class Service(Generic[C]):
         self.listens.append(f"{key} (liveliness)")
 
     def subscribe_attached(self, key: str,
-                           callback: Callable[[str, bytes, bytes | None], None]) -> None:
+                           callback: Callable[[str, bytes, bytes | None], None],
+                           now_if_idle: bool = False) -> None:
         """Call ``callback(key, payload, attachment)`` for every sample on `key` (foreign
         layouts such as ROS 2's, whose metadata travels in the attachment). The callback runs
         on the executor; a `MessageError` it raises is the usual one 'dropped' line per key.
-        The key's byte cap is checked first (common/limits.py)."""
+        The key's byte cap is checked first (common/limits.py). `now_if_idle` as in `post`."""
 
         def on_sample(sample: zenoh.Sample) -> None:
             if sample.kind != zenoh.SampleKind.PUT or self.stopping.is_set():
@@ -270,7 +318,7 @@ class Service(Generic[C]):
                 return
             payload = sample.payload.to_bytes()
             att = sample.attachment.to_bytes() if sample.attachment is not None else None
-            self._enqueue(k, lambda: callback(k, payload, att))
+            self._enqueue(k, lambda: callback(k, payload, att), now_if_idle)
 
         self._declared.append(self.session.declare_subscriber(key, _on_zenoh_thread(on_sample)))
         self.listens.append(key)

@@ -112,7 +112,9 @@ class NavigatorNode:
         self._restore()
         svc.spawn(self._state_writer, name="navigator-state")
 
-        svc.subscribe_raw(k.goal, self.on_goal_raw)
+        # A goal and a plan reply are handled at once on Zenoh's thread when the executor is
+        # idle (common/runtime.py `post`): each saves a thread hand-off on a goal's start.
+        svc.subscribe_raw(k.goal, self.on_goal_raw, now_if_idle=True)
         svc.subscribe(k.goal_cancel, m.Cancel, self.on_cancel)
         svc.subscribe(k.controller_state, m.FollowState, self.on_follow)
         svc.subscribe(k.costmap, m.OccupancyGrid, self.on_costmap)
@@ -314,15 +316,16 @@ class NavigatorNode:
                         r = Reply(seq, lost=data.decode("utf-8", "replace") or "error reply")
             except m.MessageError as exc:
                 r = Reply(seq, lost=f"undecodable answer ({exc})")
-            svc.post(key, lambda: deliver(r))
+            svc.post(key, lambda: deliver(r), now_if_idle=True)
 
         def on_done() -> None:
             if not answered[0]:
                 svc.post(key, lambda: deliver(Reply(seq, lost=f"nobody answered on {key}")))
 
         try:
-            # indirect=False: the reply is handled on Zenoh's own thread, which only decodes and
-            # posts it to the executor (never blocks), saving a thread hop per reply.
+            # indirect=False: the reply is handled on Zenoh's own thread, which decodes it and
+            # runs it there if the executor is idle or posts it (never waits), saving a thread
+            # hop per reply, or two.
             svc.session.get(key, zenoh.handlers.Callback(on_reply, on_done, indirect=False),
                             payload=payload, timeout=self.cfg.plan_query_timeout_s)
         except zenoh.ZError as exc:
