@@ -1,0 +1,175 @@
+"""The runtime's executor guarantees, with a `Service` in this process on a real router:
+callbacks one at a time under svc.lock in arrival order, a callback publishing to a key its own
+service subscribes to, and `now_if_idle` (a short callback run at once on the calling thread
+only when that changes nothing a node can see)."""
+
+from __future__ import annotations
+
+import argparse
+import threading
+import time
+from collections.abc import Iterator
+
+import pytest
+
+from common import messages as m
+from common.keys import Keys
+from common.runtime import Service
+
+WAIT_S = 10.0
+
+
+@pytest.fixture
+def svc(zsession) -> Iterator[Service[None]]:
+    s: Service[None] = Service("probe", zsession, Keys("exe"), None, argparse.Namespace())
+    s._started.set()
+    try:
+        yield s
+    finally:
+        s.stopping.set()
+        s._work.put(None)
+        s._executor_thread.join(timeout=2.0)
+        s._undeclare_all()
+
+
+def wait_for(cond, timeout_s: float = WAIT_S) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if cond():
+            return True
+        time.sleep(0.01)
+    return cond()
+
+
+@pytest.mark.parametrize("now_if_idle", [False, True])
+def test_a_callback_may_publish_to_a_key_its_service_subscribes_to(svc, now_if_idle):
+    """A chain of 200 messages, each one published by the callback of the one before, on the
+    same session: no deadlock, none lost, in order, each callback alone under svc.lock."""
+    key = "exe/chain"
+    pub = svc.publisher(key, reliable=True)
+    seen: list[int] = []
+    inside = [0]
+    overlap = [False]
+
+    def on_msg(_k: str, payload: bytes) -> None:
+        inside[0] += 1
+        overlap[0] |= inside[0] > 1 or not svc._lock_is_mine()
+        n = int(payload)
+        seen.append(n)
+        if n < 199:
+            pub.put_raw(str(n + 1).encode())
+        inside[0] -= 1
+
+    svc.subscribe_raw(key, on_msg, now_if_idle=now_if_idle)
+    time.sleep(0.3)  # the subscription reaches the router
+    pub.put_raw(b"0")
+    assert wait_for(lambda: len(seen) == 200), f"stalled after {len(seen)} messages"
+    assert seen == list(range(200))
+    assert not overlap[0]
+
+
+def test_posts_from_many_threads_run_one_at_a_time_in_each_threads_order(svc):
+    """Four threads post 300 callbacks each, half of them now_if_idle, while a worker takes
+    svc.lock now and then: every callback runs once, alone, under svc.lock, and each thread's
+    callbacks in the order it posted them."""
+    runs: dict[int, list[int]] = {t: [] for t in range(4)}
+    inside = [0]
+    overlap = [False]
+
+    def cb(t: int, i: int) -> None:
+        inside[0] += 1
+        overlap[0] |= inside[0] > 1 or not svc._lock_is_mine()
+        runs[t].append(i)
+        time.sleep(0.0001 if i % 7 == 0 else 0)
+        inside[0] -= 1
+
+    def poster(t: int) -> None:
+        for i in range(300):
+            svc.post("probe", lambda t=t, i=i: cb(t, i), now_if_idle=i % 2 == 0)
+            if i % 50 == 0:
+                time.sleep(0.002)
+
+    stop = threading.Event()
+
+    def worker() -> None:
+        while not stop.is_set():
+            with svc.lock:
+                inside[0] += 1
+                overlap[0] |= inside[0] > 1
+                time.sleep(0.0005)
+                inside[0] -= 1
+            time.sleep(0.0005)
+
+    w = threading.Thread(target=worker)
+    w.start()
+    threads = [threading.Thread(target=poster, args=(t,)) for t in range(4)]
+    try:
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join()
+        assert wait_for(lambda: all(len(r) == 300 for r in runs.values()))
+    finally:
+        stop.set()
+        w.join()
+    for t in range(4):
+        assert runs[t] == list(range(300)), f"thread {t}: out of order"
+    assert not overlap[0]
+
+
+def test_now_if_idle_runs_at_once_when_idle_and_queues_otherwise(svc):
+    """Idle executor, lock free: the callback runs on the posting thread before post returns.
+    svc.lock held by another thread: it is queued and runs on the executor after release,
+    and the posting thread did not wait for the lock."""
+    where: list[str] = []
+    svc.post("probe", lambda: where.append(threading.current_thread().name), now_if_idle=True)
+    assert where == [threading.current_thread().name]
+
+    held, release = threading.Event(), threading.Event()
+
+    def holder() -> None:
+        with svc.lock:
+            held.set()
+            release.wait(WAIT_S)
+
+    h = threading.Thread(target=holder)
+    h.start()
+    try:
+        assert held.wait(WAIT_S)
+        t0 = time.monotonic()
+        svc.post("probe", lambda: where.append(threading.current_thread().name),
+                 now_if_idle=True)
+        assert time.monotonic() - t0 < 1.0  # returned while the lock is still held
+        assert len(where) == 1
+    finally:
+        release.set()
+        h.join()
+    assert wait_for(lambda: len(where) == 2)
+    assert where[1] == "probe-executor"
+
+
+def test_now_if_idle_inside_a_callback_is_queued_after_it(svc):
+    """From within a callback (svc.lock already this thread's), now_if_idle queues: the inner
+    callback runs after the outer one has returned, never nested in it."""
+    order: list[str] = []
+
+    def outer() -> None:
+        order.append("outer start")
+        svc.post("probe", lambda: order.append("inner"), now_if_idle=True)
+        order.append("outer end")
+
+    svc.post("probe", outer)
+    assert wait_for(lambda: len(order) == 3)
+    assert order == ["outer start", "outer end", "inner"]
+
+
+def test_a_bad_message_is_dropped_and_the_next_one_is_handled(svc):
+    """A subscription's decode failure is a drop (the runtime's handler on Zenoh's thread) and
+    does not stop the executor: the next valid message reaches the callback."""
+    key = "exe/goal"
+    got: list[str] = []
+    svc.subscribe(key, m.Goal, lambda g: got.append(g.id))
+    time.sleep(0.3)
+    svc.session.put(key, b"\xc1 not msgpack")
+    svc.session.put(key, m.encode(m.Goal(x=1.0, y=2.0, id="ok")))
+    assert wait_for(lambda: got == ["ok"])
