@@ -256,9 +256,12 @@ def main() -> int:
               "Path arrives here (reply to the relay, its work, Path out). raw zenoh = a plain "
               "zenoh process doing only get + put of the reply for each goal, on the same router, "
               "interleaved trial by trial. navigator work, in process = the "
-              "same steps called directly in this process (no Zenoh, no threads): what is left of "
-              "the difference is the navigator's two hand-offs to its executor thread and the "
-              "machine's scheduling.")
+              "same steps called directly in this process (no Zenoh, no threads). The navigator "
+              "takes the goal and the plan reply on Zenoh's receiving thread when its executor "
+              "is idle (common/runtime.py now_if_idle), so the rest of the difference is its "
+              "Python work on those threads (decode, tree, encode, NavStatus) and the GIL and "
+              "scheduling of a loaded machine; the raw relay's callbacks use zenoh-python's "
+              "default (one extra Python thread per subscriber and per get).")
         if any(lost.values()):
             print(f"lost trials (no cmd_vel within 2 s): {lost}")
         return 0
