@@ -21,6 +21,9 @@ the sim's stepping loop) and ``close()`` (called once on stop). `run_service` do
   single-threaded executor), so a node's state needs no locking of its own between callbacks;
   Zenoh's threads only decode and enqueue, so a callback may publish to a key its own service
   subscribes to; long work goes to ``svc.spawn`` (take ``svc.lock`` there to touch node state);
+  a short callback that never waits may ask for ``now_if_idle`` (`Service.post`): run at once on
+  the calling Zenoh thread, under ``svc.lock``, when nothing is queued or running and the lock
+  is free this instant, else queued as usual;
 * work driven by the sim clock: ``svc.every(period_s, fn)`` calls ``fn(stamp)`` on sim time;
 * one log line at start (what it listens to and publishes) and one at stop; SIGINT/SIGTERM stop it
   cleanly with exit code 0 within 2 s.
