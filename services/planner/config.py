@@ -10,6 +10,8 @@ from common.messages import HEURISTICS, PLANNERS
 ROBOT_RADIUS_M = 0.105
 """TurtleBot3 Burger footprint radius (ARCHITECTURE.md, "The robot")."""
 SAFETY_MARGIN_M = 0.05
+PLANNER_NAMES = (*PLANNERS, "jps")
+"""The algorithms this planner registers (`services.planner.core.SEARCHES`)."""
 
 
 @dataclass(frozen=True)
@@ -17,7 +19,8 @@ class PlannerConfig:
     """Search, configuration space, goals and replanning; validated once at start-up."""
 
     planner: str = "astar"
-    """Default algorithm when a goal names none: "astar" or "dijkstra"."""
+    """Default algorithm when a goal names none: "astar", "dijkstra" or "jps" (Jump Point
+    Search: A*'s result, uniform costs only)."""
     heuristic: str = "diagonal"
     """Default A* heuristic: "manhattan", "diagonal" (octile) or "euclidean"."""
     connectivity: int = 8
@@ -43,8 +46,8 @@ class PlannerConfig:
     """While no map has arrived, log that the planner waits at most this often (wall time)."""
 
     def __post_init__(self) -> None:
-        require(self.planner in PLANNERS, "planner.planner",
-                f"expected one of {', '.join(PLANNERS)}, got {self.planner!r}")
+        require(self.planner in PLANNER_NAMES, "planner.planner",
+                f"expected one of {', '.join(PLANNER_NAMES)}, got {self.planner!r}")
         require(self.heuristic in HEURISTICS, "planner.heuristic",
                 f"expected one of {', '.join(HEURISTICS)}, got {self.heuristic!r}")
         require(self.connectivity in (4, 8), "planner.connectivity",
@@ -53,6 +56,11 @@ class PlannerConfig:
                 f"must be >= 0, got {self.inflation_radius_m}")
         require(self.cost_weight >= 0.0, "planner.cost_weight",
                 f"must be >= 0, got {self.cost_weight}")
+        require(not (self.planner == "jps" and self.cost_weight > 0.0), "planner.planner",
+                "jps assumes uniform move costs and cannot honour planner.cost_weight > 0 (the "
+                "clearance cost): choose astar or dijkstra, or set cost_weight = 0")
+        require(not (self.planner == "jps" and self.connectivity != 8), "planner.planner",
+                "jps needs planner.connectivity = 8: choose astar or dijkstra for 4")
         require(self.cost_decay_m > 0.0, "planner.cost_decay_m",
                 f"must be > 0, got {self.cost_decay_m}")
         require(self.goal_tolerance_m >= 0.0, "planner.goal_tolerance_m",

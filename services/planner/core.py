@@ -29,6 +29,7 @@ Pipeline (`Planner`, built once per map):
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -37,8 +38,14 @@ import numpy as np
 
 from common import grid as gridlib
 from common.messages import OccupancyGrid
+from services.planner import jps
 from services.planner import search as k
 from services.planner.config import PlannerConfig
+
+log = logging.getLogger(__name__)
+
+SEARCHES = {"astar": k.astar_query, "dijkstra": k.astar_query, "jps": jps.jps_query}
+"""The search kernels by planner name; all take `search.astar_query`'s arguments."""
 
 SLICE_EXPANSIONS = 1 << 14
 """Nodes expanded between two checks of the time limit and the cancel request."""
@@ -96,6 +103,10 @@ class SearchResult:
     cells: np.ndarray
     cost_cells: float
     expanded: int
+    planner: str = "astar"
+    """The algorithm that ran (JPS falls back to "astar" where its assumptions fail)."""
+    touched: int = 0
+    """Jump points generated (JPS only; 0 otherwise)."""
 
 
 @dataclass(frozen=True)
@@ -210,8 +221,14 @@ class Planner:
                                  f"{self.width} grid")
             if self.blocked[r, c]:
                 raise ValueError(f"{name} cell {(r, c)} is blocked")
-        if planner not in ("astar", "dijkstra"):
-            raise ValueError(f"planner {planner!r}: expected 'astar' or 'dijkstra'")
+        if planner not in SEARCHES:
+            raise ValueError(f"planner {planner!r}: expected one of {', '.join(SEARCHES)}")
+        if planner == "jps" and (self.use_penalty or self.config.connectivity != 8):
+            why = ("planner.cost_weight > 0 (non-uniform costs)" if self.use_penalty
+                   else "planner.connectivity = 4")
+            log.warning("jps assumes uniform costs on an 8-connected grid; with %s it would "
+                        "not be optimal: planning with astar instead", why)
+            planner = "astar"
         kind = k.H_ZERO if planner == "dijkstra" else k.HEURISTIC_CODES.get(heuristic, -1)
         if kind < 0 or (planner == "astar" and heuristic == "none"):
             raise ValueError(f"heuristic {heuristic!r}: expected manhattan, diagonal or "
@@ -223,8 +240,9 @@ class Planner:
         ws = self._ws
         conn8 = self.config.connectivity == 8
         resume = False
+        query = SEARCHES[planner]
         while True:
-            status, cells = k.astar_query(self._blocked_flat, self._penalty_flat,
+            status, cells = query(self._blocked_flat, self._penalty_flat,
                                           self.use_penalty, self._w2, s, g, kind, conn8,
                                           ws["g"], ws["ints"], ws["heap_k"], ws["state"],
                                           SLICE_EXPANSIONS, resume)
@@ -240,7 +258,9 @@ class Planner:
         expanded = int(ws["state"][k.S_EXPANDED])
         if status == k.EXHAUSTED:  # cannot happen when the labels agree; kept as a guard
             raise NoPath(f"no path: the search exhausted {expanded} reachable cells")
-        return SearchResult(cells=cells, cost_cells=float(ws["g"][g]), expanded=expanded)
+        touched = int(ws["state"][k.S_TOUCHED]) if planner == "jps" else 0
+        return SearchResult(cells=cells, cost_cells=float(ws["g"][g]), expanded=expanded,
+                            planner=planner, touched=touched)
 
     # -- world ---------------------------------------------------------------------------------
 
@@ -336,7 +356,8 @@ class Planner:
             cx, cy = gridlib.cell_center(self.grid, start_r, start_c)
             poses[0] = (cx, cy)
         plan_ms = elapsed_s() * 1e3 if elapsed_s is not None else 0.0
-        return PlanResult(poses=poses, cells=found.cells, planner=planner, heuristic=heuristic,
+        return PlanResult(poses=poses, cells=found.cells, planner=found.planner,
+                          heuristic=heuristic,
                           expanded=found.expanded, length_m=polyline_length(poses),
                           cost_m=found.cost_cells * res, plan_ms=plan_ms,
                           start_snap_m=start_snap, goal_snap_m=goal_snap)
@@ -350,6 +371,7 @@ def warm_up() -> float:
     grid = gridlib.make_grid(data, 0.05, 0.0, 0.0)
     for weight in (0.0, 1.0):
         p = Planner(grid, PlannerConfig(cost_weight=weight, inflation_radius_m=0.05))
-        for planner, heuristic in (("astar", "diagonal"), ("dijkstra", None)):
+        for planner, heuristic in (("astar", "diagonal"), ("dijkstra", None),
+                                   ("jps", "diagonal")):
             result = p.plan((0.1, 0.1), (0.5, 0.5), planner, heuristic)
     return result.cost_m

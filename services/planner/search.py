@@ -93,8 +93,9 @@ RUNNING, FOUND, EXHAUSTED = 0, 1, 2
 """`astar_run` results: budget spent (call again), goal reached, open list empty (no path)."""
 
 # Indices into the int64 `state` array of a search in progress.
-S_GEN, S_SIZE, S_EXPANDED, S_GOAL, S_HEURISTIC, S_CONN8 = range(6)
-STATE_LEN = 6
+S_GEN, S_SIZE, S_EXPANDED, S_GOAL, S_HEURISTIC, S_CONN8, S_TOUCHED = range(7)
+STATE_LEN = 8
+"""S_TOUCHED: nodes generated, kept by `services.planner.jps` (A* leaves it alone)."""
 
 
 def make_workspace(n_cells: int) -> dict[str, np.ndarray]:

@@ -1,0 +1,123 @@
+"""Jump Point Search: exactly A*'s optimal cost, a legal full cell path, and its fallbacks.
+
+Ground truth as for A* (tests/unit/test_planner_search.py): the Moving AI optimal lengths
+(../shared/data/movingai, skipped when absent) and the textbook Dijkstra written there, on
+seeded random grids; the path checker is the same independent one.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pytest
+
+from common.config import ConfigError
+from services.planner import movingai
+from services.planner.config import PlannerConfig
+from services.planner.core import NoPath, Planner
+from tests.support import SHARED_DATA
+from tests.unit.test_planner_search import (PURE, SCENARIOS_PER_MAP, SQRT2, check_path,
+                                            free_pairs, random_grid, reference_dijkstra)
+
+MOVINGAI = SHARED_DATA / "movingai"
+
+
+@pytest.mark.parametrize("seed", range(8))
+@pytest.mark.parametrize("density", [0.1, 0.3])
+def test_random_grids_match_reference_dijkstra(seed, density):
+    rng = np.random.default_rng(1000 + seed)
+    blocked = random_grid(rng, 30 + 7 * seed, 45, density)
+    planner = Planner(movingai.as_grid(blocked), PURE)
+    checked = 0
+    for start, goal in free_pairs(rng, blocked, 30):
+        truth = reference_dijkstra(blocked, start)[goal]
+        if not np.isfinite(truth):
+            with pytest.raises(NoPath):
+                planner.search_cells(start, goal, "jps")
+            continue
+        r = planner.search_cells(start, goal, "jps")
+        assert r.planner == "jps"
+        assert check_path(blocked, r.cells, start, goal) == pytest.approx(r.cost_cells,
+                                                                         rel=1e-12)
+        assert r.cost_cells == pytest.approx(truth, rel=1e-9), (start, goal)
+        assert 1 <= r.expanded <= r.touched
+        checked += 1
+    assert checked >= 10
+
+
+def test_rooms_and_pillars_match_reference():
+    """Sparse maps with long open runs and many corners, where the forced-neighbour rules do
+    the work (random noise alone rarely leaves long straight jumps)."""
+    rng = np.random.default_rng(7)
+    for _ in range(6):
+        blocked = np.zeros((48, 64), bool)
+        for _ in range(12):
+            r, c = rng.integers(0, 44), rng.integers(0, 60)
+            blocked[r:r + rng.integers(1, 5), c:c + rng.integers(1, 5)] = True
+        blocked[24, 5:60] = True
+        blocked[24, rng.integers(5, 60)] = False
+        planner = Planner(movingai.as_grid(blocked), PURE)
+        for start, goal in free_pairs(rng, blocked, 25):
+            truth = reference_dijkstra(blocked, start)[goal]
+            if not np.isfinite(truth):
+                continue
+            r = planner.search_cells(start, goal, "jps")
+            check_path(blocked, r.cells, start, goal)
+            assert r.cost_cells == pytest.approx(truth, rel=1e-9), (start, goal)
+
+
+def test_open_grid_expands_a_handful_of_jump_points():
+    planner = Planner(movingai.as_grid(np.zeros((200, 200), bool)), PURE)
+    r = planner.search_cells((5, 3), (150, 141), "jps")
+    assert r.cost_cells == pytest.approx(138 * SQRT2 + 7)
+    assert len(r.cells) == 146 and r.expanded <= 3
+    astar = planner.search_cells((5, 3), (150, 141), "astar")
+    assert astar.expanded == len(astar.cells)  # A* walks the plateau cell by cell
+
+
+def test_start_equals_goal():
+    planner = Planner(movingai.as_grid(np.zeros((5, 5), bool)), PURE)
+    r = planner.search_cells((2, 2), (2, 2), "jps")
+    assert r.cost_cells == 0.0 and len(r.cells) == 1
+
+
+def test_clearance_cost_falls_back_to_astar_and_says_so(caplog):
+    blocked = np.zeros((30, 30), bool)
+    blocked[10:20, 15] = True
+    cfg = PlannerConfig(inflation_radius_m=0.0, shortcut=False, cost_weight=2.0)
+    planner = Planner(movingai.as_grid(blocked), cfg)
+    with caplog.at_level(logging.WARNING):
+        r = planner.search_cells((15, 2), (15, 28), "jps")
+        plan = planner.plan((2.5, 15.5), (28.5, 15.5), "jps")
+    assert r.planner == "astar" and plan.planner == "astar"
+    assert "planning with astar instead" in caplog.text
+    astar = planner.search_cells((15, 2), (15, 28), "astar")
+    assert r.cost_cells == astar.cost_cells
+
+
+def test_config_refuses_jps_with_a_clearance_cost():
+    with pytest.raises(ConfigError, match="cost_weight"):
+        PlannerConfig(planner="jps", cost_weight=1.0)
+    with pytest.raises(ConfigError, match="connectivity"):
+        PlannerConfig(planner="jps", connectivity=4)
+    assert PlannerConfig(planner="jps").planner == "jps"
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("name", [pytest.param(n, id=n) for n in movingai.MAPS])
+def test_movingai_optimal(name):
+    map_path = MOVINGAI / f"{name}.map"
+    if not map_path.exists():
+        pytest.skip(f"Moving AI data absent: {map_path} (../shared/data is not checked out)")
+    blocked = movingai.load_map(map_path)
+    scenarios = movingai.spread(movingai.load_scenarios(f"{map_path}.scen"), SCENARIOS_PER_MAP)
+    assert len(scenarios) >= min(SCENARIOS_PER_MAP, 160)
+    planner = Planner(movingai.as_grid(blocked), PURE)
+    for s in scenarios:
+        start, goal = (s.start_y, s.start_x), (s.goal_y, s.goal_x)
+        r = planner.search_cells(start, goal, "jps")
+        where = f"{name} bucket {s.bucket} {start}->{goal}"
+        assert check_path(blocked, r.cells, start, goal) == pytest.approx(r.cost_cells,
+                                                                         rel=1e-12), where
+        assert r.cost_cells == pytest.approx(s.optimal_length, rel=1e-5), where
