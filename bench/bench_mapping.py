@@ -41,6 +41,7 @@ from services.mapping.core import (LogOddsMap, Mapper, _transform, match,  # noq
                                    scan_points)
 from services.mapping import quality  # noqa: E402
 from services.mapping.offline import explore_offline  # noqa: E402
+from services.planner.core import Planner  # noqa: E402
 from services.sim.config import LidarConfig  # noqa: E402
 from services.sim.sensors import Lidar, NumpyCaster  # noqa: E402
 from services.sim.worlds import load_world  # noqa: E402
@@ -54,7 +55,8 @@ def explore(world_name: str, seed: int = 3) -> dict:
     lidar = Lidar(LidarConfig(), NumpyCaster(world.polygons, world.circles),
                   np.random.default_rng(seed))
     mapper = Mapper(MappingConfig(match_enabled=False))
-    run = explore_offline(world.spawn, mapper, lidar, max_goals=60,
+    run = explore_offline(world.spawn, mapper, lidar,
+                          lambda grid, a, b: Planner(grid).plan(a, b).poses, max_goals=60,
                           range_min_m=RANGE_MIN, range_max_m=RANGE_MAX)
     return {"world": world, "mapper": mapper, "poses": run.poses, "scans": run.scans,
             "angles": lidar.angles, "goals": run.goals, "driven_m": run.driven_m}

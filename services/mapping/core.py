@@ -1,6 +1,6 @@
 """The mapping core: a growing log-odds occupancy grid and scan-to-map matching.
 
-Pure: numpy (and the planner's compiled distance transform, the project's one EDT); no Zenoh,
+Pure: numpy (and `common.gridops`' compiled distance transform, the project's one EDT); no Zenoh,
 no threads, no clock. Time enters only as the stamps the caller passes.
 
 **Occupancy grid** (Moravec & Elfes 1985; Thrun, Burgard & Fox, *Probabilistic Robotics*,
@@ -56,9 +56,9 @@ import numpy as np
 
 from common.geometry import wrap_angle, wrap_angles
 from common.grid import FREE, OCCUPIED, UNKNOWN, make_grid
+from common.gridops import distance_transform
 from common.messages import OccupancyGrid
 from services.mapping.config import MappingConfig
-from services.planner.search import distance_transform
 
 Pose = tuple[float, float, float]
 

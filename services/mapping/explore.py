@@ -8,10 +8,10 @@ obstacle's inside look like unexplored space. Frontier cells closer than `CLUSTE
 cluster (at long range the beams diverge and leave the frontier dotted), and clusters of fewer
 than ``min_frontier_cells`` cells are ignored (obstacle corners, single unseen cells). The robot drives to the nearest reachable frontier, looks, and repeats.
 
-*Reachable* is decided exactly as the planner decides it, with the planner's own core
-(`services.planner.core.Planner`): its configuration space (unknown cells are obstacles,
-obstacles inflated by ``inflation_radius_m``) and its connected components; the robot's cell
-snaps to free space as the planner's start does. A frontier cell itself always lies in the
+*Reachable* is decided exactly as the planner decides it, on the configuration space the
+planner searches (`common.gridops.build_cspace`: unknown cells are obstacles, obstacles inflated
+by ``inflation_radius_m``) and its connected components; the robot's cell snaps to free space
+within ``goal_tolerance_m`` as the planner's start does. A frontier cell itself always lies in the
 inflated zone of the unknown cell beside it, so the goal for a cluster is a reachable cell
 within ``approach_m`` (more than the inflation radius) of one of its cells. Among all such
 cells the goal is the one nearest the robot along free space (8-connected wavefront, in
@@ -24,14 +24,14 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
 from common import grid as gridlib
+from common import gridops
+from common.gridops import label_components
 from common.messages import OccupancyGrid
-from services.planner.config import PlannerConfig
-from services.planner.core import Planner, PlanningError
-from services.planner.search import distance_transform, label_components
 
 
 CLUSTER_GAP_CELLS = 1.5
@@ -90,7 +90,7 @@ def frontier_mask(grid: OccupancyGrid) -> np.ndarray:
 
 def components(mask: np.ndarray) -> np.ndarray:
     """Components of a mask (labels 1.., 0 outside) under the planner's move rule (8-connected,
-    no corner cutting), by the planner's own labeller."""
+    no corner cutting), by `common.gridops.label_components`."""
     h, w = mask.shape
     blocked = np.ones((h + 2, w + 2), np.uint8)
     blocked[1:-1, 1:-1] = ~mask
@@ -123,22 +123,33 @@ def wavefront(free: np.ndarray, start: tuple[int, int]) -> np.ndarray:
     return dist
 
 
-def disc_dilate(mask: np.ndarray, radius_cells: float) -> np.ndarray:
-    """Cells within `radius_cells` (centre to centre) of a True cell."""
-    if not mask.any():
-        return np.zeros(mask.shape, bool)
-    return distance_transform(mask) <= radius_cells
+disc_dilate = gridops.dilate
+
+
+class CSpaceConfig(gridops.CSpaceSpec, Protocol):
+    """The planner settings the explorer shares (`services.planner.config.PlannerConfig` is
+    one): the configuration space and the start's snap tolerance."""
+
+    @property
+    def goal_tolerance_m(self) -> float: ...
+
+
+@dataclass(frozen=True)
+class CSpaceDefaults(gridops.CSpaceParams):
+    """The planner's defaults, for an explorer given no planner settings."""
+
+    goal_tolerance_m: float = 0.2
 
 
 class Explorer:
     """Chooses exploration goals on one map (build one per map received)."""
 
-    def __init__(self, grid: OccupancyGrid, planner_config: PlannerConfig | None = None,
+    def __init__(self, grid: OccupancyGrid, planner_config: CSpaceConfig | None = None,
                  params: ExploreParams | None = None) -> None:
         self.grid = grid
         self.params = p = params or ExploreParams()
-        self.planner = Planner(grid, planner_config or PlannerConfig())
-        cfg = self.planner.config
+        self.config = cfg = planner_config or CSpaceDefaults()
+        self.cspace = gridops.build_cspace(grid, cfg)
         if p.approach_m <= cfg.inflation_radius_m:
             raise ValueError(f"approach_m {p.approach_m} must exceed the planner's inflation "
                              f"radius {cfg.inflation_radius_m}")
@@ -157,12 +168,13 @@ class Explorer:
     def reachable(self, x: float, y: float) -> tuple[np.ndarray, tuple[int, int]] | None:
         """The configuration-space cells connected to the robot at (x, y), and its cell; None
         when the robot cannot be placed (as the planner would refuse to start there)."""
-        try:
-            row, col, _snap = self.planner.snap(x, y, "start")
-        except PlanningError:
+        if not gridlib.contains(self.grid, x, y):
             return None
-        free = ~self.planner.blocked
-        lab = components(free)
+        row, col, _moved, _near = self.cspace.nearest_free(x, y, self.config.goal_tolerance_m)
+        if row < 0:
+            return None
+        h, w = self.cspace.blocked.shape
+        lab = self.cspace.labels.reshape(h + 2, w + 2)[1:-1, 1:-1]
         return lab == lab[row, col], (row, col)
 
     def reachable_area_m2(self, x: float, y: float) -> float:

@@ -34,10 +34,10 @@ import numpy as np
 
 from common import messages as m
 from common.geometry import wrap_angle
+from common.gridops import distance_transform
 from common.runtime import Service, ServiceSpec
 from services.mapping.config import MappingConfig
 from services.mapping.core import Mapper, MatchResult, ScanError
-from services.planner.search import distance_transform
 
 PoseTuple = tuple[float, float, float]
 

@@ -1,15 +1,18 @@
 """Frontier exploration driven entirely in the cores, with no network and no physics: the robot
-"teleports" along the planner's path, taking a scan every `step_m`. The mapping tests and the
-mapping benchmark use it to judge the mapper and the explorer on a known world."""
+"teleports" along a path from the caller's `plan` (the tests and the benchmark pass the planner
+core's, so that mapping imports no other service), taking a scan every `step_m`. The mapping
+tests and the mapping benchmark use it to judge the mapper and the explorer on a known world."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
 
+from common.messages import OccupancyGrid
 from services.mapping.core import Mapper
 from services.mapping.explore import Explorer
 
@@ -32,10 +35,16 @@ class OfflineRun:
     """True when exploration ended for want of a reachable frontier (not the goal limit)."""
 
 
+PlanFn = Callable[[OccupancyGrid, tuple[float, float], tuple[float, float]], np.ndarray]
+"""(map, start xy, goal xy) -> [n, 2] world path from start to goal."""
+
+
 def explore_offline(spawn: tuple[float, float, float], mapper: Mapper, lidar: ScanSource,
-                    max_goals: int = 60, step_m: float = 0.15, range_min_m: float = 0.12,
-                    range_max_m: float = 3.5, **explorer_kw: Any) -> OfflineRun:
-    """Look around at `spawn`, then go to frontier after frontier until none is reachable."""
+                    plan: PlanFn, max_goals: int = 60, step_m: float = 0.15,
+                    range_min_m: float = 0.12, range_max_m: float = 3.5,
+                    **explorer_kw: Any) -> OfflineRun:
+    """Look around at `spawn`, then go to frontier after frontier until none is reachable,
+    along the paths `plan` returns."""
     run = OfflineRun()
 
     def look(pose: tuple[float, float, float]) -> None:
@@ -49,13 +58,14 @@ def explore_offline(spawn: tuple[float, float, float], mapper: Mapper, lidar: Sc
         look((x, y, th + k * math.pi / 2))
     tried: list[tuple[float, float]] = []
     for _ in range(max_goals):
-        ex = Explorer(mapper.to_grid(), **explorer_kw)
+        grid = mapper.to_grid()
+        ex = Explorer(grid, **explorer_kw)
         goal = ex.next_goal(x, y, tried)
         if goal is None:
             run.finished = True
             break
         tried.append((goal.x, goal.y))
-        path = ex.planner.plan((x, y), (goal.x, goal.y)).poses
+        path = plan(grid, (x, y), (goal.x, goal.y))
         for (x0, y0), (x1, y1) in zip(path, path[1:]):
             th = math.atan2(y1 - y0, x1 - x0)
             d = math.hypot(x1 - x0, y1 - y0)

@@ -7,10 +7,9 @@ from dataclasses import dataclass
 from common.config import require
 from common.messages import HEURISTICS, PLANNERS
 
-ROBOT_RADIUS_M = 0.105
-"""TurtleBot3 Burger footprint radius (ARCHITECTURE.md, "The robot")."""
-SAFETY_MARGIN_M = 0.05
-PLANNER_NAMES = (*PLANNERS, "jps")
+from common.gridops import ROBOT_RADIUS_M, SAFETY_MARGIN_M
+
+PLANNER_NAMES = (*PLANNERS, "jps", "jps+")
 """The algorithms this planner registers (`services.planner.core.SEARCHES`)."""
 
 
@@ -19,8 +18,8 @@ class PlannerConfig:
     """Search, configuration space, goals and replanning; validated once at start-up."""
 
     planner: str = "astar"
-    """Default algorithm when a goal names none: "astar", "dijkstra" or "jps" (Jump Point
-    Search: A*'s result, uniform costs only)."""
+    """Default algorithm when a goal names none: "astar", "dijkstra", "jps" (Jump Point
+    Search: A*'s cost, uniform costs only) or "jps+" (JPS with precomputed jumps)."""
     heuristic: str = "diagonal"
     """Default A* heuristic: "manhattan", "diagonal" (octile) or "euclidean"."""
     connectivity: int = 8
@@ -56,11 +55,11 @@ class PlannerConfig:
                 f"must be >= 0, got {self.inflation_radius_m}")
         require(self.cost_weight >= 0.0, "planner.cost_weight",
                 f"must be >= 0, got {self.cost_weight}")
-        require(not (self.planner == "jps" and self.cost_weight > 0.0), "planner.planner",
-                "jps assumes uniform move costs and cannot honour planner.cost_weight > 0 (the "
+        require(not (self.planner in ("jps", "jps+") and self.cost_weight > 0.0), "planner.planner",
+                f"{self.planner} assumes uniform move costs and cannot honour planner.cost_weight > 0 (the "
                 "clearance cost): choose astar or dijkstra, or set cost_weight = 0")
-        require(not (self.planner == "jps" and self.connectivity != 8), "planner.planner",
-                "jps needs planner.connectivity = 8: choose astar or dijkstra for 4")
+        require(not (self.planner in ("jps", "jps+") and self.connectivity != 8), "planner.planner",
+                f"{self.planner} needs planner.connectivity = 8: choose astar or dijkstra for 4")
         require(self.cost_decay_m > 0.0, "planner.cost_decay_m",
                 f"must be > 0, got {self.cost_decay_m}")
         require(self.goal_tolerance_m >= 0.0, "planner.goal_tolerance_m",

@@ -37,15 +37,18 @@ from dataclasses import dataclass
 import numpy as np
 
 from common import grid as gridlib
+from common import gridops
 from common.messages import OccupancyGrid
-from services.planner import jps
+from services.planner import jps, jps_plus
 from services.planner import search as k
 from services.planner.config import PlannerConfig
 
 log = logging.getLogger(__name__)
 
-SEARCHES = {"astar": k.astar_query, "dijkstra": k.astar_query, "jps": jps.jps_query}
-"""The search kernels by planner name; all take `search.astar_query`'s arguments."""
+SEARCHES = ("astar", "dijkstra", "jps", "jps+")
+"""The search algorithms by name (`Planner._query` calls their kernels)."""
+UNIFORM_ONLY = ("jps", "jps+")
+"""Algorithms exact only with uniform costs on an 8-connected grid (else A* runs instead)."""
 
 SLICE_EXPANSIONS = 1 << 14
 """Nodes expanded between two checks of the time limit and the cancel request."""
@@ -166,17 +169,15 @@ class Planner:
     def __init__(self, grid: OccupancyGrid, config: PlannerConfig | None = None) -> None:
         self.grid = grid
         self.config = cfg = config or PlannerConfig()
-        res = grid.resolution
         data = np.asarray(grid.data)
         self.height, self.width = h, w = data.shape
-        self.obstacle = gridlib.occupied_mask(grid, unknown_is_occupied=not cfg.unknown_is_free)
-        self.clearance_m = k.distance_transform(self.obstacle) * res
+        self.cspace = cs = gridops.build_cspace(grid, cfg)
+        self.obstacle = cs.obstacle
+        self.clearance_m = cs.clearance_m
         """Distance from each cell centre to the nearest obstacle cell centre (m)."""
-        self.blocked = self.clearance_m <= cfg.inflation_radius_m
+        self.blocked = cs.blocked
         """The configuration-space obstacles: obstacles grown by the inflation radius."""
         free = ~self.blocked
-        self.free_distance_m = k.distance_transform(free) * res
-        """Distance from each cell centre to the nearest free cell centre (m), for reasons."""
         self.has_free = bool(free.any())
 
         worst_cost = float(free.sum()) * k.SQRT2 * (1.0 + cfg.cost_weight)
@@ -185,9 +186,7 @@ class Planner:
                              f"path could cost up to {worst_cost:.3g} cells, more than the "
                              f"search key holds ({k.F_MAX_CELLS:.3g})")
         self._w2 = w + 2
-        padded = np.ones((h + 2, w + 2), np.uint8)
-        padded[1:-1, 1:-1] = self.blocked
-        self._blocked_flat = padded.ravel()
+        self._blocked_flat = cs.padded
         self.use_penalty = cfg.cost_weight > 0.0
         penalty = np.zeros((h + 2, w + 2), np.float64)
         if self.use_penalty:
@@ -196,9 +195,15 @@ class Planner:
                 free, cfg.cost_weight * np.exp(-excess_m / cfg.cost_decay_m), 0.0)
         self.penalty = penalty[1:-1, 1:-1]
         self._penalty_flat = penalty.ravel()
-        self._labels = k.label_components(self._blocked_flat, self._w2,
-                                          cfg.connectivity == 8)
+        self._labels = cs.labels
         self._ws = k.make_workspace(self._blocked_flat.size)
+        self._jumps: np.ndarray | None = None
+        """The JPS+ jump table, built by the first "jps+" query on this map."""
+
+    @property
+    def free_distance_m(self) -> np.ndarray:
+        """Distance from each cell centre to the nearest free cell centre (m), for reasons."""
+        return self.cspace.free_distance_m
 
     # -- cells ---------------------------------------------------------------------------------
 
@@ -223,11 +228,11 @@ class Planner:
                 raise ValueError(f"{name} cell {(r, c)} is blocked")
         if planner not in SEARCHES:
             raise ValueError(f"planner {planner!r}: expected one of {', '.join(SEARCHES)}")
-        if planner == "jps" and (self.use_penalty or self.config.connectivity != 8):
+        if planner in UNIFORM_ONLY and (self.use_penalty or self.config.connectivity != 8):
             why = ("planner.cost_weight > 0 (non-uniform costs)" if self.use_penalty
                    else "planner.connectivity = 4")
-            log.warning("jps assumes uniform costs on an 8-connected grid; with %s it would "
-                        "not be optimal: planning with astar instead", why)
+            log.warning("%s assumes uniform costs on an 8-connected grid; with %s it would "
+                        "not be optimal: planning with astar instead", planner, why)
             planner = "astar"
         kind = k.H_ZERO if planner == "dijkstra" else k.HEURISTIC_CODES.get(heuristic, -1)
         if kind < 0 or (planner == "astar" and heuristic == "none"):
@@ -240,12 +245,8 @@ class Planner:
         ws = self._ws
         conn8 = self.config.connectivity == 8
         resume = False
-        query = SEARCHES[planner]
         while True:
-            status, cells = query(self._blocked_flat, self._penalty_flat,
-                                          self.use_penalty, self._w2, s, g, kind, conn8,
-                                          ws["g"], ws["ints"], ws["heap_k"], ws["state"],
-                                          SLICE_EXPANSIONS, resume)
+            status, cells = self._query(planner, s, g, kind, conn8, resume)
             if status != k.RUNNING:
                 break
             resume = True
@@ -258,9 +259,24 @@ class Planner:
         expanded = int(ws["state"][k.S_EXPANDED])
         if status == k.EXHAUSTED:  # cannot happen when the labels agree; kept as a guard
             raise NoPath(f"no path: the search exhausted {expanded} reachable cells")
-        touched = int(ws["state"][k.S_TOUCHED]) if planner == "jps" else 0
+        touched = int(ws["state"][k.S_TOUCHED]) if planner in UNIFORM_ONLY else 0
         return SearchResult(cells=cells, cost_cells=float(ws["g"][g]), expanded=expanded,
                             planner=planner, touched=touched)
+
+    def _query(self, planner: str, s: int, g: int, kind: int, conn8: bool, resume: bool
+               ) -> tuple[int, np.ndarray]:
+        """One slice of the named search (see `search.astar_query`)."""
+        ws = self._ws
+        if planner == "jps+":
+            if self._jumps is None:
+                self._jumps = jps_plus.build_table(self._blocked_flat, self._w2)
+            return jps_plus.jps_plus_query(self._blocked_flat, self._jumps, self._w2, s, g,
+                                           kind, ws["g"], ws["ints"], ws["heap_k"],
+                                           ws["state"], SLICE_EXPANSIONS, resume)
+        query = jps.jps_query if planner == "jps" else k.astar_query
+        return query(self._blocked_flat, self._penalty_flat, self.use_penalty, self._w2, s, g,
+                     kind, conn8, ws["g"], ws["ints"], ws["heap_k"], ws["state"],
+                     SLICE_EXPANSIONS, resume)
 
     # -- world ---------------------------------------------------------------------------------
 
@@ -282,20 +298,10 @@ class Planner:
         row, col = gridlib.world_to_cell(self.grid, x, y)
         if not gridlib.in_bounds(self.grid, row, col):
             raise outside(f"{what} ({x:.2f}, {y:.2f}) is outside the map ({self._bounds_text()})")
-        if not self.blocked[row, col]:
-            return row, col, 0.0
-        res = self.grid.resolution
         tol = self.config.goal_tolerance_m
-        reach = int(math.ceil(tol / res)) + 1
-        r0, r1 = max(0, row - reach), min(self.height, row + reach + 1)
-        c0, c1 = max(0, col - reach), min(self.width, col + reach + 1)
-        rr, cc = np.mgrid[r0:r1, c0:c1]
-        cx, cy = gridlib.cell_center(self.grid, rr, cc)
-        dist = np.hypot(cx - x, cy - y)
-        dist[self.blocked[r0:r1, c0:c1]] = np.inf
-        best = int(np.argmin(dist))  # first minimum in row-major order: deterministic ties
-        if dist.flat[best] <= tol:
-            return int(rr.flat[best]), int(cc.flat[best]), float(dist.flat[best])
+        r, c, moved, in_window = self.cspace.nearest_free(x, y, tol)
+        if r >= 0:
+            return r, c, moved
         value = int(self.grid.data[row, col])
         if value >= gridlib.OCCUPIED_THRESHOLD:
             why = "inside an obstacle (an occupied cell)"
@@ -308,9 +314,8 @@ class Planner:
         if not self.has_free:
             nearest = "the map has no free cell at all"
         else:
-            in_window = float(np.min(dist))  # exact from the point, when within the window
             nearest_m = in_window if math.isfinite(in_window) else float(
-                self.free_distance_m[row, col])
+                self.cspace.free_distance_m[row, col])
             nearest = (f"the nearest free cell is {nearest_m:.2f} m away, beyond the goal "
                        f"tolerance of {tol:.2f} m")
         hint = ("move the robot or lower planner.inflation_radius_m" if role == "start"
@@ -372,6 +377,6 @@ def warm_up() -> float:
     for weight in (0.0, 1.0):
         p = Planner(grid, PlannerConfig(cost_weight=weight, inflation_radius_m=0.05))
         for planner, heuristic in (("astar", "diagonal"), ("dijkstra", None),
-                                   ("jps", "diagonal")):
+                                   ("jps", "diagonal"), ("jps+", "diagonal")):
             result = p.plan((0.1, 0.1), (0.5, 0.5), planner, heuristic)
     return result.cost_m

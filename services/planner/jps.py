@@ -94,7 +94,50 @@ def _jump_diagonal(blocked, x, dr, dc, w2, goal):
 
 
 @njit(cache=True, nogil=True)
-def _relax(x, j, gx, steps_straight, steps_diag, goal_r, goal_c, w2, kind, g, parent, seen,
+def successor_directions(blocked, x, p, w2, dirs):
+    """The directions (dr, dc) to jump in from x reached from its parent p (-1: the start, all
+    eight), written to `dirs`; returns how many. See "Pruning" above."""
+    m = 0
+    if p < 0:
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                if dr != 0 or dc != 0:
+                    dirs[m, 0] = dr
+                    dirs[m, 1] = dc
+                    m += 1
+        return m
+    pr = p // w2
+    xr = x // w2
+    dr = (xr > pr) - (xr < pr)
+    xc = x - xr * w2
+    pc = p - pr * w2
+    dc = (xc > pc) - (xc < pc)
+    if dr != 0 and dc != 0:  # diagonal: natural neighbours only
+        dirs[0, 0], dirs[0, 1] = dr, 0
+        dirs[1, 0], dirs[1, 1] = 0, dc
+        dirs[2, 0], dirs[2, 1] = dr, dc
+        return 3
+    if dr == 0:  # horizontal
+        dirs[0, 0], dirs[0, 1] = 0, dc
+        m = 1
+        for sr in (-1, 1):
+            if blocked[x + sr * w2] == 0 and blocked[x - dc + sr * w2] != 0:
+                dirs[m, 0], dirs[m, 1] = sr, 0
+                dirs[m + 1, 0], dirs[m + 1, 1] = sr, dc
+                m += 2
+        return m
+    dirs[0, 0], dirs[0, 1] = dr, 0  # vertical
+    m = 1
+    for sc in (-1, 1):
+        if blocked[x + sc] == 0 and blocked[x - dr * w2 + sc] != 0:
+            dirs[m, 0], dirs[m, 1] = 0, sc
+            dirs[m + 1, 0], dirs[m + 1, 1] = dr, sc
+            m += 2
+    return m
+
+
+@njit(cache=True, nogil=True)
+def relax(x, j, gx, steps_straight, steps_diag, goal_r, goal_c, w2, kind, g, parent, seen,
            hpos, heap_k, heap_n, size, gen, touched):
     """Offer jump point j reached from x at cost gx + the line's length; returns the new heap
     size and touched count."""
@@ -169,43 +212,7 @@ def jps_run(blocked, w2, g, parent, seen, hpos, heap_k, heap_n, state, budget):
             status = FOUND
             break
         gx = g[x]
-        p = parent[x]
-        m = 0
-        if p < 0:  # the start: every direction
-            for dr in (-1, 0, 1):
-                for dc in (-1, 0, 1):
-                    if dr != 0 or dc != 0:
-                        dirs[m, 0] = dr
-                        dirs[m, 1] = dc
-                        m += 1
-        else:
-            pr = p // w2
-            xr = x // w2
-            dr = (xr > pr) - (xr < pr)
-            xc = x - xr * w2
-            pc = p - pr * w2
-            dc = (xc > pc) - (xc < pc)
-            if dr != 0 and dc != 0:  # diagonal: natural neighbours only
-                dirs[0, 0], dirs[0, 1] = dr, 0
-                dirs[1, 0], dirs[1, 1] = 0, dc
-                dirs[2, 0], dirs[2, 1] = dr, dc
-                m = 3
-            elif dr == 0:  # horizontal
-                dirs[0, 0], dirs[0, 1] = 0, dc
-                m = 1
-                for sr in (-1, 1):
-                    if blocked[x + sr * w2] == 0 and blocked[x - dc + sr * w2] != 0:
-                        dirs[m, 0], dirs[m, 1] = sr, 0
-                        dirs[m + 1, 0], dirs[m + 1, 1] = sr, dc
-                        m += 2
-            else:  # vertical
-                dirs[0, 0], dirs[0, 1] = dr, 0
-                m = 1
-                for sc in (-1, 1):
-                    if blocked[x + sc] == 0 and blocked[x - dr * w2 + sc] != 0:
-                        dirs[m, 0], dirs[m, 1] = 0, sc
-                        dirs[m + 1, 0], dirs[m + 1, 1] = dr, sc
-                        m += 2
+        m = successor_directions(blocked, x, parent[x], w2, dirs)
         for i in range(m):
             dr = dirs[i, 0]
             dc = dirs[i, 1]
@@ -222,11 +229,11 @@ def jps_run(blocked, w2, g, parent, seen, hpos, heap_k, heap_n, state, budget):
             n_rows = abs(jr - xr)
             n_cols = abs((j - jr * w2) - (x - xr * w2))
             if dr != 0 and dc != 0:
-                size, touched = _relax(x, j, gx, 0.0, float(n_rows), goal_r, goal_c, w2, kind,
+                size, touched = relax(x, j, gx, 0.0, float(n_rows), goal_r, goal_c, w2, kind,
                                        g, parent, seen, hpos, heap_k, heap_n, size, gen,
                                        touched)
             else:
-                size, touched = _relax(x, j, gx, float(n_rows + n_cols), 0.0, goal_r, goal_c,
+                size, touched = relax(x, j, gx, float(n_rows + n_cols), 0.0, goal_r, goal_c,
                                        w2, kind, g, parent, seen, hpos, heap_k, heap_n, size,
                                        gen, touched)
     state[S_SIZE] = size

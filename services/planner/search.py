@@ -1,4 +1,4 @@
-"""Grid search kernels: one A* for A* and Dijkstra, plus the grid transforms the planner needs.
+"""Grid search kernels: one A* for A* and Dijkstra (the grid transforms are in common.gridops).
 
 Everything here is compiled with numba (``cache=True``, so a process pays the compile once per
 machine, and the node warms it up at start). The functions take flat numpy arrays and plain
@@ -87,7 +87,6 @@ H_ZERO, H_MANHATTAN, H_DIAGONAL, H_EUCLIDEAN = 0, 1, 2, 3
 HEURISTIC_CODES = {"none": H_ZERO, "manhattan": H_MANHATTAN, "diagonal": H_DIAGONAL,
                    "euclidean": H_EUCLIDEAN}
 
-_BIG = 1e300
 
 RUNNING, FOUND, EXHAUSTED = 0, 1, 2
 """`astar_run` results: budget spent (call again), goal reached, open list empty (no path)."""
@@ -470,124 +469,3 @@ def shortcut(blocked, penalty, use_penalty, w2, xs, ys):
         keep[m] = n - 1
         m += 1
     return keep[:m]
-
-
-@njit(cache=True, nogil=True)
-def _edt_1d(f, out, v, z):
-    """Felzenszwalb & Huttenlocher (2012) 1D squared distance transform of sampled f:
-    out[q] = min_p (q - p)^2 + f[p], by the lower envelope of the parabolas rooted at the
-    finite samples (f >= _BIG means no sample there)."""
-    n = f.shape[0]
-    k = -1
-    for q in range(n):
-        if f[q] >= _BIG:
-            continue
-        s = -np.inf
-        while k >= 0:
-            p = v[k]
-            s = ((f[q] + q * q) - (f[p] + p * p)) / (2.0 * (q - p))
-            if s <= z[k]:
-                k -= 1
-                s = -np.inf
-            else:
-                break
-        k += 1
-        v[k] = q
-        z[k] = s
-        z[k + 1] = np.inf
-    if k < 0:
-        for q in range(n):
-            out[q] = _BIG
-        return
-    k = 0
-    for q in range(n):
-        while z[k + 1] < q:
-            k += 1
-        p = v[k]
-        out[q] = (q - p) * (q - p) + f[p]
-
-
-@njit(cache=True, nogil=True)
-def distance_transform(mask):
-    """Exact Euclidean distance, in cells, from every cell centre to the nearest True cell's
-    centre (0 on True cells; 1e150 everywhere when there is none). Two passes of `_edt_1d`:
-    columns, then rows (the squared EDT is separable)."""
-    h, w = mask.shape
-    big = _BIG
-    d2 = np.empty((h, w), np.float64)
-    n = max(h, w)
-    f = np.empty(n, np.float64)
-    out = np.empty(n, np.float64)
-    v = np.empty(n, np.int64)
-    z = np.empty(n + 1, np.float64)
-    for c in range(w):
-        for r in range(h):
-            f[r] = 0.0 if mask[r, c] else big
-        _edt_1d(f[:h], out[:h], v, z)
-        for r in range(h):
-            d2[r, c] = out[r]
-    for r in range(h):
-        for c in range(w):
-            f[c] = d2[r, c]
-        _edt_1d(f[:w], out[:w], v, z)
-        for c in range(w):
-            d2[r, c] = out[c]
-    res = np.empty((h, w), np.float64)
-    for r in range(h):
-        for c in range(w):
-            res[r, c] = math.sqrt(d2[r, c]) if d2[r, c] < _BIG else 1e150
-    return res
-
-
-@njit(cache=True, nogil=True)
-def label_components(blocked, w2, conn8):
-    """Connected components of the free cells under the search's move rule (padded, flat).
-
-    Returns int32 labels: 0 on blocked cells, 1.. per component, so "no path" between two
-    free cells is a label comparison, answered before any search.
-    """
-    n = blocked.shape[0]
-    labels = np.zeros(n, np.int32)
-    stack = np.empty(n, np.int64)
-    current = 0
-    for s in range(n):
-        if blocked[s] != 0 or labels[s] != 0:
-            continue
-        current += 1
-        labels[s] = current
-        top = 0
-        stack[0] = s
-        top = 1
-        while top > 0:
-            top -= 1
-            u = stack[top]
-            n_free = blocked[u - w2] == 0
-            s_free = blocked[u + w2] == 0
-            e_free = blocked[u + 1] == 0
-            w_free = blocked[u - 1] == 0
-            for k in range(8):
-                if k == 0:
-                    ok, v = n_free, u - w2
-                elif k == 1:
-                    ok, v = s_free, u + w2
-                elif k == 2:
-                    ok, v = e_free, u + 1
-                elif k == 3:
-                    ok, v = w_free, u - 1
-                else:
-                    if not conn8:
-                        break
-                    if k == 4:
-                        ok, v = n_free and e_free, u - w2 + 1
-                    elif k == 5:
-                        ok, v = n_free and w_free, u - w2 - 1
-                    elif k == 6:
-                        ok, v = s_free and e_free, u + w2 + 1
-                    else:
-                        ok, v = s_free and w_free, u + w2 - 1
-                    ok = ok and blocked[v] == 0
-                if ok and labels[v] == 0:
-                    labels[v] = current
-                    stack[top] = v
-                    top += 1
-    return labels

@@ -17,9 +17,15 @@ from services.mapping.quality import reachable_known_fraction
 from services.mapping.explore import (ExploreParams, Explorer, components, frontier_mask,
                                       known_free_area_m2, wavefront)
 from services.planner.config import PlannerConfig
+from services.planner.core import Planner
 from services.sim.config import LidarConfig
 from services.sim.sensors import Lidar, NumpyCaster
 from services.sim.worlds import load_world
+
+
+def plan_with_planner(grid, start, goal):
+    """The planner core's path, as the navigator would get it."""
+    return Planner(grid).plan(start, goal).poses
 
 
 def test_frontier_cells_are_free_cells_beside_unknown() -> None:
@@ -83,7 +89,7 @@ def test_exploring_the_house_on_the_cores_knows_the_reachable_area() -> None:
     lidar = Lidar(LidarConfig(), NumpyCaster(world.polygons, world.circles),
                   np.random.default_rng(3))
     mapper = Mapper(MappingConfig())
-    run = explore_offline(world.spawn, mapper, lidar, max_goals=40)
+    run = explore_offline(world.spawn, mapper, lidar, plan_with_planner, max_goals=40)
     if not run.finished:
         pytest.fail("exploration did not end within 40 goals")
     grid = mapper.to_grid()

@@ -54,19 +54,6 @@ def cells_of(grid, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 # -- configuration space -----------------------------------------------------------------------
 
-@pytest.mark.parametrize("seed", range(4))
-def test_distance_transform_is_exact(seed):
-    rng = np.random.default_rng(seed)
-    mask = rng.random((23 + seed, 31)) < 0.05
-    mask[rng.integers(0, mask.shape[0]), rng.integers(0, 31)] = True
-    np.testing.assert_allclose(search.distance_transform(mask), brute_clearance(mask),
-                               rtol=0, atol=1e-9)
-
-
-def test_distance_transform_without_obstacles_is_far():
-    assert (search.distance_transform(np.zeros((4, 5), bool)) > 1e100).all()
-
-
 def test_inflation_blocks_exactly_the_disc_around_an_obstacle():
     data = np.zeros((30, 30), np.int8)
     data[15, 12] = 100

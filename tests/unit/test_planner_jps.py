@@ -21,11 +21,13 @@ from tests.unit.test_planner_search import (PURE, SCENARIOS_PER_MAP, SQRT2, chec
                                             free_pairs, random_grid, reference_dijkstra)
 
 MOVINGAI = SHARED_DATA / "movingai"
+ALGOS = ("jps", "jps+")
 
 
+@pytest.mark.parametrize("algo", ALGOS)
 @pytest.mark.parametrize("seed", range(8))
 @pytest.mark.parametrize("density", [0.1, 0.3])
-def test_random_grids_match_reference_dijkstra(seed, density):
+def test_random_grids_match_reference_dijkstra(seed, density, algo):
     rng = np.random.default_rng(1000 + seed)
     blocked = random_grid(rng, 30 + 7 * seed, 45, density)
     planner = Planner(movingai.as_grid(blocked), PURE)
@@ -34,10 +36,10 @@ def test_random_grids_match_reference_dijkstra(seed, density):
         truth = reference_dijkstra(blocked, start)[goal]
         if not np.isfinite(truth):
             with pytest.raises(NoPath):
-                planner.search_cells(start, goal, "jps")
+                planner.search_cells(start, goal, algo)
             continue
-        r = planner.search_cells(start, goal, "jps")
-        assert r.planner == "jps"
+        r = planner.search_cells(start, goal, algo)
+        assert r.planner == algo
         assert check_path(blocked, r.cells, start, goal) == pytest.approx(r.cost_cells,
                                                                          rel=1e-12)
         assert r.cost_cells == pytest.approx(truth, rel=1e-9), (start, goal)
@@ -46,7 +48,8 @@ def test_random_grids_match_reference_dijkstra(seed, density):
     assert checked >= 10
 
 
-def test_rooms_and_pillars_match_reference():
+@pytest.mark.parametrize("algo", ALGOS)
+def test_rooms_and_pillars_match_reference(algo):
     """Sparse maps with long open runs and many corners, where the forced-neighbour rules do
     the work (random noise alone rarely leaves long straight jumps)."""
     rng = np.random.default_rng(7)
@@ -62,34 +65,37 @@ def test_rooms_and_pillars_match_reference():
             truth = reference_dijkstra(blocked, start)[goal]
             if not np.isfinite(truth):
                 continue
-            r = planner.search_cells(start, goal, "jps")
+            r = planner.search_cells(start, goal, algo)
             check_path(blocked, r.cells, start, goal)
             assert r.cost_cells == pytest.approx(truth, rel=1e-9), (start, goal)
 
 
-def test_open_grid_expands_a_handful_of_jump_points():
+@pytest.mark.parametrize("algo", ALGOS)
+def test_open_grid_expands_a_handful_of_jump_points(algo):
     planner = Planner(movingai.as_grid(np.zeros((200, 200), bool)), PURE)
-    r = planner.search_cells((5, 3), (150, 141), "jps")
+    r = planner.search_cells((5, 3), (150, 141), algo)
     assert r.cost_cells == pytest.approx(138 * SQRT2 + 7)
     assert len(r.cells) == 146 and r.expanded <= 3
     astar = planner.search_cells((5, 3), (150, 141), "astar")
     assert astar.expanded == len(astar.cells)  # A* walks the plateau cell by cell
 
 
-def test_start_equals_goal():
+@pytest.mark.parametrize("algo", ALGOS)
+def test_start_equals_goal(algo):
     planner = Planner(movingai.as_grid(np.zeros((5, 5), bool)), PURE)
-    r = planner.search_cells((2, 2), (2, 2), "jps")
+    r = planner.search_cells((2, 2), (2, 2), algo)
     assert r.cost_cells == 0.0 and len(r.cells) == 1
 
 
-def test_clearance_cost_falls_back_to_astar_and_says_so(caplog):
+@pytest.mark.parametrize("algo", ALGOS)
+def test_clearance_cost_falls_back_to_astar_and_says_so(caplog, algo):
     blocked = np.zeros((30, 30), bool)
     blocked[10:20, 15] = True
     cfg = PlannerConfig(inflation_radius_m=0.0, shortcut=False, cost_weight=2.0)
     planner = Planner(movingai.as_grid(blocked), cfg)
     with caplog.at_level(logging.WARNING):
-        r = planner.search_cells((15, 2), (15, 28), "jps")
-        plan = planner.plan((2.5, 15.5), (28.5, 15.5), "jps")
+        r = planner.search_cells((15, 2), (15, 28), algo)
+        plan = planner.plan((2.5, 15.5), (28.5, 15.5), algo)
     assert r.planner == "astar" and plan.planner == "astar"
     assert "planning with astar instead" in caplog.text
     astar = planner.search_cells((15, 2), (15, 28), "astar")
@@ -99,6 +105,8 @@ def test_clearance_cost_falls_back_to_astar_and_says_so(caplog):
 def test_config_refuses_jps_with_a_clearance_cost():
     with pytest.raises(ConfigError, match="cost_weight"):
         PlannerConfig(planner="jps", cost_weight=1.0)
+    with pytest.raises(ConfigError, match="cost_weight"):
+        PlannerConfig(planner="jps+", cost_weight=1.0)
     with pytest.raises(ConfigError, match="connectivity"):
         PlannerConfig(planner="jps", connectivity=4)
     assert PlannerConfig(planner="jps").planner == "jps"
@@ -116,8 +124,10 @@ def test_movingai_optimal(name):
     planner = Planner(movingai.as_grid(blocked), PURE)
     for s in scenarios:
         start, goal = (s.start_y, s.start_x), (s.goal_y, s.goal_x)
-        r = planner.search_cells(start, goal, "jps")
-        where = f"{name} bucket {s.bucket} {start}->{goal}"
-        assert check_path(blocked, r.cells, start, goal) == pytest.approx(r.cost_cells,
-                                                                         rel=1e-12), where
-        assert r.cost_cells == pytest.approx(s.optimal_length, rel=1e-5), where
+        for algo in ALGOS:
+            r = planner.search_cells(start, goal, algo)
+            where = f"{algo} {name} bucket {s.bucket} {start}->{goal}"
+            assert check_path(blocked, r.cells, start, goal) == pytest.approx(
+                r.cost_cells, rel=1e-12), where
+            assert r.cost_cells == pytest.approx(s.optimal_length, rel=1e-5), where
+            assert r.planner == algo

@@ -1,0 +1,204 @@
+"""JPS+: Jump Point Search with the jumps precomputed, for a map that stays put.
+
+Rabin (2015), "JPS+: An Extreme A* Speed Optimization for Static Uniform Cost Grids", Game AI
+Pro 2, ch. 14 (the variant without corner cutting, as Harabor & Grastien 2014 also precompute
+it). The search is `services.planner.jps`'s, move for move: the same pruning
+(`jps.successor_directions`), the same jump points, the same costs; only a jump is a table
+look-up instead of a walk over the cells.
+
+The table
+---------
+For each free cell x and each of the 8 directions d, ``J[x, d]``:
+
+* ``k > 0``: the jump in d from x (ignoring the goal) stops at the jump point x + k d;
+* ``k <= 0``: it meets a dead end after -k legal steps (no jump point).
+
+Built backwards along each direction in one sweep of the flat grid (a cell's entry depends
+only on the next cell's), cardinal directions first: with y = x + d,
+
+    cardinal:  J = 0 if y blocked; 1 if y has a forced neighbour (the straight rule);
+               else J[y] + 1 if J[y] > 0 else J[y] - 1
+    diagonal:  J = 0 if the move x -> y is illegal (y or a side cell blocked); 1 if either
+               cardinal component of d has J[y, .] > 0; else as above
+
+Goal checks at query time (the goal is not in the table): a cardinal jump meets the goal if it
+lies on the line within |J| steps; a diagonal jump whose quadrant holds the goal stops, if
+m = min(|goal_row - row|, |goal_col - col|) <= |J|, at the *target jump point* x + m d, the
+first cell on the diagonal that shares the goal's row or column (from there the cardinal jump
+toward the goal is a natural successor). That cell is pushed even when a wall lies between it
+and the goal, which only adds a node; every jump point of `jps` is still generated, so the
+cost is the same optimum.
+
+Memory: 8 int16 per cell (16 bytes; int32 beyond 32 766 cells a side), built once per map in
+one pass per direction; the planner rebuilds it with every new map (a new `Planner`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from services.planner.jps import relax, successor_directions, trace_cells
+from services.planner.search import (EXHAUSTED, FOUND, RUNNING, S_EXPANDED, S_GEN, S_GOAL,
+                                     S_HEURISTIC, S_SIZE, S_TOUCHED, _pop)
+from services.planner.jps import jps_start
+
+# Direction index of (dr, dc): (dr + 1) * 3 + (dc + 1), the centre (4) left out.
+DIRECTIONS = tuple((dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if dr or dc)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _dir_index(dr, dc):
+    i = (dr + 1) * 3 + (dc + 1)
+    return i - 1 if i > 4 else i
+
+
+@njit(cache=True, nogil=True)
+def _fill_direction(blocked, w2, dr, dc, table):
+    n = blocked.shape[0]
+    d = dr * w2 + dc
+    k = _dir_index(dr, dc)
+    diagonal = dr != 0 and dc != 0
+    kr = _dir_index(dr, 0)
+    kc = _dir_index(0, dc)
+    side = w2 if dr == 0 else 1  # perpendicular to a cardinal d
+    lo = w2 + 1
+    hi = n - w2 - 1
+    if d > 0:
+        start, stop, step = hi - 1, lo - 1, -1
+    else:
+        start, stop, step = lo, hi, 1
+    for x in range(start, stop, step):
+        if blocked[x] != 0:
+            table[x, k] = 0
+            continue
+        y = x + d
+        if diagonal:
+            if blocked[y] != 0 or blocked[x + dr * w2] != 0 or blocked[x + dc] != 0:
+                table[x, k] = 0
+                continue
+            if table[y, kr] > 0 or table[y, kc] > 0:
+                table[x, k] = 1
+                continue
+        else:
+            if blocked[y] != 0:
+                table[x, k] = 0
+                continue
+            if ((blocked[y + side] == 0 and blocked[x + side] != 0)
+                    or (blocked[y - side] == 0 and blocked[x - side] != 0)):
+                table[x, k] = 1
+                continue
+        nxt = table[y, k]
+        table[x, k] = nxt + 1 if nxt > 0 else nxt - 1
+
+
+@njit(cache=True, nogil=True)
+def _fill(blocked, w2, table):
+    for dr, dc in ((0, 1), (0, -1), (1, 0), (-1, 0)):
+        _fill_direction(blocked, w2, dr, dc, table)
+    for dr, dc in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
+        _fill_direction(blocked, w2, dr, dc, table)
+
+
+def build_table(blocked: np.ndarray, w2: int) -> np.ndarray:
+    """The jump table [cells, 8] of a padded flat grid (see the module docstring)."""
+    dtype = np.int16 if w2 < 32767 and blocked.shape[0] // w2 < 32767 else np.int32
+    table = np.zeros((blocked.shape[0], 8), dtype)
+    _fill(blocked, w2, table)
+    return table
+
+
+@njit(cache=True, nogil=True)
+def _jump(table, x, dr, dc, w2, goal_r, goal_c, goal):
+    """The jump point from x in (dr, dc) with the goal checks, or -1."""
+    k = table[x, _dir_index(dr, dc)]
+    reach = k if k > 0 else -k
+    xr = x // w2
+    xc = x - xr * w2
+    if dr == 0:
+        if goal_r == xr and (goal_c - xc) * dc > 0 and (goal_c - xc) * dc <= reach:
+            return goal
+    elif dc == 0:
+        if goal_c == xc and (goal_r - xr) * dr > 0 and (goal_r - xr) * dr <= reach:
+            return goal
+    else:
+        ar = (goal_r - xr) * dr
+        ac = (goal_c - xc) * dc
+        if ar > 0 and ac > 0:
+            m = min(ar, ac)
+            if m <= reach:
+                return x + m * (dr * w2 + dc)
+    if k > 0:
+        return x + k * (dr * w2 + dc)
+    return -1
+
+
+@njit(cache=True, nogil=True)
+def jps_plus_run(blocked, table, w2, g, parent, seen, hpos, heap_k, heap_n, state, budget):
+    """`jps.jps_run` with table look-ups for the jumps."""
+    gen = state[S_GEN]
+    size = state[S_SIZE]
+    goal = state[S_GOAL]
+    kind = state[S_HEURISTIC]
+    goal_r = goal // w2
+    goal_c = goal - goal_r * w2
+    expanded = state[S_EXPANDED]
+    touched = state[S_TOUCHED]
+    stop_at = expanded + budget
+    status = RUNNING
+    dirs = np.empty((8, 2), np.int64)
+    while True:
+        if size == 0:
+            status = EXHAUSTED
+            break
+        if expanded >= stop_at:
+            break
+        x = heap_n[0]
+        size = _pop(size, heap_k, heap_n, hpos)
+        hpos[x] = -1
+        expanded += 1
+        if x == goal:
+            status = FOUND
+            break
+        gx = g[x]
+        m = successor_directions(blocked, x, parent[x], w2, dirs)
+        xr = x // w2
+        xc = x - xr * w2
+        for i in range(m):
+            dr = dirs[i, 0]
+            dc = dirs[i, 1]
+            j = _jump(table, x, dr, dc, w2, goal_r, goal_c, goal)
+            if j < 0:
+                continue
+            jr = j // w2
+            n_rows = abs(jr - xr)
+            n_cols = abs(j - jr * w2 - xc)
+            if dr != 0 and dc != 0:
+                size, touched = relax(x, j, gx, 0.0, float(n_rows), goal_r, goal_c, w2, kind,
+                                      g, parent, seen, hpos, heap_k, heap_n, size, gen, touched)
+            else:
+                size, touched = relax(x, j, gx, float(n_rows + n_cols), 0.0, goal_r, goal_c,
+                                      w2, kind, g, parent, seen, hpos, heap_k, heap_n, size,
+                                      gen, touched)
+    state[S_SIZE] = size
+    state[S_EXPANDED] = expanded
+    state[S_TOUCHED] = touched
+    return status
+
+
+@njit(cache=True, nogil=True)
+def jps_plus_query(blocked, table, w2, start, goal, heuristic, g, ints, heap_k, state,
+                   budget, resume):
+    """`jps.jps_query` on a jump table from `build_table` (same results)."""
+    parent = ints[0]
+    seen = ints[1]
+    hpos = ints[2]
+    heap_n = ints[3]
+    if not resume:
+        jps_start(start, goal, heuristic, True, w2, g, parent, seen, hpos, heap_k, heap_n,
+                  state)
+    status = jps_plus_run(blocked, table, w2, g, parent, seen, hpos, heap_k, heap_n, state,
+                          budget)
+    if status != FOUND:
+        return status, np.empty((0, 2), np.int64)
+    return status, trace_cells(parent, goal, w2)
