@@ -11,11 +11,11 @@ The squared distance from cell centre (r, c) to the nearest marked cell centre,
 
     D(r, c) = min over marked (r', c') of (r - r')^2 + (c - c')^2,
 
-is separable: D(r, c) = min_r' [ (r - r')^2 + G(r', c) ] with G(r', c) the squared distance
-along row r' alone. Pass 1 computes G along each row by two linear sweeps (nearest mark to the
-left and to the right); pass 2, along each column, takes the lower envelope of the parabolas
-q -> (q - r')^2 + G(r', c), O(n) per column. Both passes run over contiguous memory (pass 2
-over the transposed G), so the whole transform is a few linear sweeps of the grid.
+is separable: D(r, c) = min_c' [ (c - c')^2 + G(r, c') ] with G(r, c') the squared distance
+along column c' alone. Pass 1 computes G by two sweeps over the rows (down, then up), each
+carrying the last mark seen in every column; pass 2, along each row, takes the lower envelope of
+the parabolas q -> (q - c')^2 + G(r, c'), O(w) per row. Every sweep runs over contiguous
+memory in row-major order, so the whole transform is three linear passes over the grid.
 
 Connected components
 --------------------
@@ -85,34 +85,30 @@ def distance_transform(mask):
     """Exact Euclidean distance, in cells, from every cell centre to the nearest True cell's
     centre (0 on True cells; `NO_MARK` everywhere when there is none)."""
     h, w = mask.shape
-    gt = np.empty((w, h), np.float64)  # pass 1 result, transposed: column c is row gt[c]
-    row = np.empty(w, np.float64)
-    for r in range(h):
-        last = -1
-        for c in range(w):  # nearest mark at or left of c
-            if mask[r, c]:
-                last = c
-            row[c] = (c - last) if last >= 0 else _BIG
-        last = -1
-        for c in range(w - 1, -1, -1):  # or right of it
-            if mask[r, c]:
-                last = c
-            if last >= 0 and last - c < row[c]:
-                row[c] = last - c
+    g = np.empty((h, w), np.float64)  # pass 1: rows to the nearest mark in the same column
+    last = np.full(w, -1, np.int64)
+    for r in range(h):  # downwards: the nearest mark at or above
         for c in range(w):
-            d = row[c]
-            gt[c, r] = d * d if d < _BIG else _BIG
+            if mask[r, c]:
+                last[c] = r
+            g[r, c] = (r - last[c]) if last[c] >= 0 else _BIG
+    last[:] = -1
+    for r in range(h - 1, -1, -1):  # upwards: or below; then squared
+        for c in range(w):
+            if mask[r, c]:
+                last[c] = r
+            d = g[r, c]
+            if last[c] >= 0 and last[c] - r < d:
+                d = last[c] - r
+            g[r, c] = d * d if d < _BIG else _BIG
     res = np.empty((h, w), np.float64)
-    f = np.empty(h, np.float64)
-    out = np.empty(h, np.float64)
-    v = np.empty(h, np.int64)
-    z = np.empty(h + 1, np.float64)
-    for c in range(w):
-        for r in range(h):
-            f[r] = gt[c, r]
-        _envelope(f, h, out, v, z)
-        for r in range(h):
-            d2 = out[r]
+    out = np.empty(w, np.float64)
+    v = np.empty(w, np.int64)
+    z = np.empty(w + 1, np.float64)
+    for r in range(h):  # pass 2, along each row: the lower envelope of the parabolas
+        _envelope(g[r], w, out, v, z)
+        for c in range(w):
+            d2 = out[c]
             res[r, c] = math.sqrt(d2) if d2 < _BIG else NO_MARK
     return res
 

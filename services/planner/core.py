@@ -198,7 +198,10 @@ class Planner:
         self._labels = cs.labels
         self._ws = k.make_workspace(self._blocked_flat.size)
         self._jumps: np.ndarray | None = None
-        """The JPS+ jump table, built by the first "jps+" query on this map."""
+        """The JPS+ jump table: built here when "jps+" is the default planner, else by the
+        first "jps+" query on this map (a new map is a new Planner, hence a new table)."""
+        if cfg.planner == "jps+" and not self.use_penalty and cfg.connectivity == 8:
+            self._jumps = jps_plus.build_table(self._blocked_flat, self._w2)
 
     @property
     def free_distance_m(self) -> np.ndarray:
@@ -376,7 +379,6 @@ def warm_up() -> float:
     grid = gridlib.make_grid(data, 0.05, 0.0, 0.0)
     for weight in (0.0, 1.0):
         p = Planner(grid, PlannerConfig(cost_weight=weight, inflation_radius_m=0.05))
-        for planner, heuristic in (("astar", "diagonal"), ("dijkstra", None),
-                                   ("jps", "diagonal"), ("jps+", "diagonal")):
-            result = p.plan((0.1, 0.1), (0.5, 0.5), planner, heuristic)
+        for planner in SEARCHES if weight == 0.0 else ("astar", "dijkstra"):
+            result = p.plan((0.1, 0.1), (0.5, 0.5), planner, "diagonal")
     return result.cost_m

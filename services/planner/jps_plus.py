@@ -8,7 +8,7 @@ look-up instead of a walk over the cells.
 
 The table
 ---------
-For each free cell x and each of the 8 directions d, ``J[x, d]``:
+For each free cell x and each of the 8 directions d, ``J[d, x]``:
 
 * ``k > 0``: the jump in d from x (ignoring the goal) stops at the jump point x + k d;
 * ``k <= 0``: it meets a dead end after -k legal steps (no jump point).
@@ -70,26 +70,26 @@ def _fill_direction(blocked, w2, dr, dc, table):
         start, stop, step = lo, hi, 1
     for x in range(start, stop, step):
         if blocked[x] != 0:
-            table[x, k] = 0
+            table[k, x] = 0
             continue
         y = x + d
         if diagonal:
             if blocked[y] != 0 or blocked[x + dr * w2] != 0 or blocked[x + dc] != 0:
-                table[x, k] = 0
+                table[k, x] = 0
                 continue
-            if table[y, kr] > 0 or table[y, kc] > 0:
-                table[x, k] = 1
+            if table[kr, y] > 0 or table[kc, y] > 0:
+                table[k, x] = 1
                 continue
         else:
             if blocked[y] != 0:
-                table[x, k] = 0
+                table[k, x] = 0
                 continue
             if ((blocked[y + side] == 0 and blocked[x + side] != 0)
                     or (blocked[y - side] == 0 and blocked[x - side] != 0)):
-                table[x, k] = 1
+                table[k, x] = 1
                 continue
-        nxt = table[y, k]
-        table[x, k] = nxt + 1 if nxt > 0 else nxt - 1
+        nxt = table[k, y]
+        table[k, x] = nxt + 1 if nxt > 0 else nxt - 1
 
 
 @njit(cache=True, nogil=True)
@@ -101,9 +101,10 @@ def _fill(blocked, w2, table):
 
 
 def build_table(blocked: np.ndarray, w2: int) -> np.ndarray:
-    """The jump table [cells, 8] of a padded flat grid (see the module docstring)."""
+    """The jump table [8, cells] of a padded flat grid (see the module docstring): one row per
+    direction, so each sweep of the build runs over contiguous memory."""
     dtype = np.int16 if w2 < 32767 and blocked.shape[0] // w2 < 32767 else np.int32
-    table = np.zeros((blocked.shape[0], 8), dtype)
+    table = np.zeros((8, blocked.shape[0]), dtype)
     _fill(blocked, w2, table)
     return table
 
@@ -111,7 +112,7 @@ def build_table(blocked: np.ndarray, w2: int) -> np.ndarray:
 @njit(cache=True, nogil=True)
 def _jump(table, x, dr, dc, w2, goal_r, goal_c, goal):
     """The jump point from x in (dr, dc) with the goal checks, or -1."""
-    k = table[x, _dir_index(dr, dc)]
+    k = table[_dir_index(dr, dc), x]
     reach = k if k > 0 else -k
     xr = x // w2
     xc = x - xr * w2
