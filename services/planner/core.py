@@ -39,7 +39,7 @@ import numpy as np
 from common import grid as gridlib
 from common import gridops
 from common.messages import OccupancyGrid
-from services.planner import jps, jps_plus
+from services.planner import deadends, jps, jps_plus
 from services.planner import search as k
 from services.planner.config import PlannerConfig
 
@@ -159,6 +159,37 @@ def distance_to_polyline(points: np.ndarray, x: float, y: float) -> float:
 # The planner
 # ------------------------------------------------------------------------------------------
 
+class _StaticJPS:
+    """What "jps+" precomputes for one map: the grid with its dead ends pruned
+    (`services.planner.deadends`) and the JPS+ jump table of that grid (`jps_plus`).
+
+    A query whose start or goal lies in a dead end opens the dead-end chains of both ends in
+    the pruned grid; the jump table does not describe that grid, so such a query runs online
+    JPS on it (on a perfect maze, every query: the pruned grid is the tree path itself).
+    """
+
+    def __init__(self, blocked: np.ndarray, w2: int) -> None:
+        self.pruned, self.peeled, self.up = deadends.pruned_grid(blocked, w2)
+        self.table = jps_plus.build_table(self.pruned, w2)
+        self.pruned_cells = int(self.peeled.sum())
+        self._opened: np.ndarray | None = None
+        self.opened_count = 0
+
+    def open(self, s: int, g: int) -> None:
+        if self.peeled[s] == 0 and self.peeled[g] == 0:
+            self.opened_count = 0
+            return
+        if self._opened is None:
+            self._opened = np.empty(self.pruned.size, np.int32)
+        self.opened_count = deadends.open_chains(self.pruned, self.peeled, self.up, s, g,
+                                                 self._opened)
+
+    def close(self) -> None:
+        if self.opened_count and self._opened is not None:
+            deadends.close_chains(self.pruned, self._opened, self.opened_count)
+        self.opened_count = 0
+
+
 class Planner:
     """A* / Dijkstra on the configuration space of one occupancy grid.
 
@@ -197,11 +228,11 @@ class Planner:
         self._penalty_flat = penalty.ravel()
         self._labels = cs.labels
         self._ws = k.make_workspace(self._blocked_flat.size)
-        self._jumps: np.ndarray | None = None
-        """The JPS+ jump table: built here when "jps+" is the default planner, else by the
-        first "jps+" query on this map (a new map is a new Planner, hence a new table)."""
+        self._static: _StaticJPS | None = None
+        """JPS+'s precomputation: built here when "jps+" is the default planner, else by the
+        first "jps+" query on this map (a new map is a new Planner, hence new tables)."""
         if cfg.planner == "jps+" and not self.use_penalty and cfg.connectivity == 8:
-            self._jumps = jps_plus.build_table(self._blocked_flat, self._w2)
+            self._static = _StaticJPS(self._blocked_flat, self._w2)
 
     @property
     def free_distance_m(self) -> np.ndarray:
@@ -231,9 +262,11 @@ class Planner:
                 raise ValueError(f"{name} cell {(r, c)} is blocked")
         if planner not in SEARCHES:
             raise ValueError(f"planner {planner!r}: expected one of {', '.join(SEARCHES)}")
-        if planner in UNIFORM_ONLY and (self.use_penalty or self.config.connectivity != 8):
+        if planner in UNIFORM_ONLY and (self.use_penalty or self.config.connectivity != 8
+                                        or self._blocked_flat.size >= jps.MAX_CELLS):
             why = ("planner.cost_weight > 0 (non-uniform costs)" if self.use_penalty
-                   else "planner.connectivity = 4")
+                   else "planner.connectivity = 4" if self.config.connectivity != 8
+                   else f"a grid of {self._blocked_flat.size} cells (at most {jps.MAX_CELLS})")
             log.warning("%s assumes uniform costs on an 8-connected grid; with %s it would "
                         "not be optimal: planning with astar instead", planner, why)
             planner = "astar"
@@ -248,17 +281,25 @@ class Planner:
         ws = self._ws
         conn8 = self.config.connectivity == 8
         resume = False
-        while True:
-            status, cells = self._query(planner, s, g, kind, conn8, resume)
-            if status != k.RUNNING:
-                break
-            resume = True
-            if elapsed_s is not None and elapsed_s() > self.config.time_limit_s:
-                raise PlanTimeout(f"planning exceeded its time limit of "
-                                  f"{self.config.time_limit_s:g} s after expanding "
-                                  f"{int(ws['state'][k.S_EXPANDED])} cells")
-            if cancelled is not None and cancelled():
-                raise PlanCanceled("planning was canceled")
+        if planner == "jps+":
+            if self._static is None:
+                self._static = _StaticJPS(self._blocked_flat, self._w2)
+            self._static.open(s, g)
+        try:
+            while True:
+                status, cells = self._query(planner, s, g, kind, conn8, resume)
+                if status != k.RUNNING:
+                    break
+                resume = True
+                if elapsed_s is not None and elapsed_s() > self.config.time_limit_s:
+                    raise PlanTimeout(f"planning exceeded its time limit of "
+                                      f"{self.config.time_limit_s:g} s after expanding "
+                                      f"{int(ws['state'][k.S_EXPANDED])} cells")
+                if cancelled is not None and cancelled():
+                    raise PlanCanceled("planning was canceled")
+        finally:
+            if planner == "jps+" and self._static is not None:
+                self._static.close()
         expanded = int(ws["state"][k.S_EXPANDED])
         if status == k.EXHAUSTED:  # cannot happen when the labels agree; kept as a guard
             raise NoPath(f"no path: the search exhausted {expanded} reachable cells")
@@ -271,11 +312,15 @@ class Planner:
         """One slice of the named search (see `search.astar_query`)."""
         ws = self._ws
         if planner == "jps+":
-            if self._jumps is None:
-                self._jumps = jps_plus.build_table(self._blocked_flat, self._w2)
-            return jps_plus.jps_plus_query(self._blocked_flat, self._jumps, self._w2, s, g,
-                                           kind, ws["g"], ws["ints"], ws["heap_k"],
-                                           ws["state"], SLICE_EXPANSIONS, resume)
+            st = self._static
+            assert st is not None  # made by search_cells
+            if st.opened_count == 0:  # neither end in a dead end: the jump table holds
+                return jps_plus.jps_plus_query(st.pruned, st.table, self._w2, s, g, kind,
+                                               ws["g"], ws["ints"], ws["heap_k"], ws["state"],
+                                               SLICE_EXPANSIONS, resume)
+            return jps.jps_query(st.pruned, self._penalty_flat, False, self._w2, s, g, kind,
+                                 True, ws["g"], ws["ints"], ws["heap_k"], ws["state"],
+                                 SLICE_EXPANSIONS, resume)
         query = jps.jps_query if planner == "jps" else k.astar_query
         return query(self._blocked_flat, self._penalty_flat, self.use_penalty, self._w2, s, g,
                      kind, conn8, ws["g"], ws["ints"], ws["heap_k"], ws["state"],

@@ -49,56 +49,88 @@ counts jump points expanded, ``state[S_TOUCHED]`` jump points generated (pushed 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
-from services.planner.search import (EXHAUSTED, FOUND, RUNNING, S_CONN8, S_EXPANDED, S_GEN,
-                                     S_GOAL, S_HEURISTIC, S_SIZE, S_TOUCHED, SQRT2, _heuristic,
-                                     _key, _pop, _sift_up)
+from services.planner.search import (EXHAUSTED, FOUND, H_DIAGONAL, H_MANHATTAN, H_ZERO,
+                                     RUNNING, S_CONN8, S_EXPANDED, S_GEN, S_GOAL, S_HEURISTIC,
+                                     S_SIZE, S_TOUCHED, SQRT2, _heuristic, _key, _pop, _sift_up)
+
+
+NODE_BITS = 27
+"""``parent[j]`` packs the parent node (low 27 bits) and the direction of the move into j
+(``(dr + 1) * 3 + (dc + 1)``, above them), so expanding j needs no division to know where it
+came from; grids up to 2^27 cells (`MAX_CELLS`)."""
+NODE_MASK = (1 << NODE_BITS) - 1
+MAX_CELLS = 1 << NODE_BITS
+
+
+@njit(cache=True, nogil=True, inline="always")
+def octile(dy, dx, kind):
+    """`search._heuristic` from the row and column distances (no division)."""
+    if kind == H_ZERO:
+        return 0.0
+    if kind == H_DIAGONAL:
+        return dx + dy + (SQRT2 - 2.0) * min(dx, dy)
+    if kind == H_MANHATTAN:
+        return float(dx + dy)
+    return math.sqrt(dx * dx + dy * dy)
 
 
 @njit(cache=True, nogil=True, inline="always")
 def _jump_straight(blocked, x, d, side, goal):
     """From node x, step by d (a cardinal offset) until the goal or a node with a forced
-    neighbour (returned), or a blocked cell (-1). `side` is the offset perpendicular to d."""
+    neighbour: the number of steps to it, or 0 at a blocked cell. `side` is the offset
+    perpendicular to d; the side cells of the previous step are carried along."""
+    a = blocked[x + side]
+    b = blocked[x - side]
     y = x + d
+    k = 1
     while blocked[y] == 0:
         if y == goal:
-            return y
-        if blocked[y + side] == 0 and blocked[y - d + side] != 0:
-            return y
-        if blocked[y - side] == 0 and blocked[y - d - side] != 0:
-            return y
+            return k
+        na = blocked[y + side]
+        nb = blocked[y - side]
+        if (na == 0 and a != 0) or (nb == 0 and b != 0):
+            return k
+        a = na
+        b = nb
         y += d
-    return -1
+        k += 1
+    return 0
 
 
 @njit(cache=True, nogil=True)
 def _jump_diagonal(blocked, x, dr, dc, w2, goal):
     """From node x, step diagonally by (dr, dc) while the move is legal (both side cells and
-    the target free) until the goal or a node from which a straight jump finds a jump point."""
+    the target free) until the goal or a node from which a straight jump finds a jump point:
+    the number of steps, or 0."""
     vert = dr * w2
     d = vert + dc
-    side_h = w2  # perpendicular to a horizontal jump
     y = x
+    k = 0
     while True:
         if blocked[y + vert] != 0 or blocked[y + dc] != 0 or blocked[y + d] != 0:
-            return -1
+            return 0
         y += d
+        k += 1
         if y == goal:
-            return y
-        if _jump_straight(blocked, y, dc, side_h, goal) >= 0:
-            return y
-        if _jump_straight(blocked, y, vert, 1, goal) >= 0:
-            return y
+            return k
+        if _jump_straight(blocked, y, dc, w2, goal) > 0:
+            return k
+        if _jump_straight(blocked, y, vert, 1, goal) > 0:
+            return k
 
 
 @njit(cache=True, nogil=True)
-def successor_directions(blocked, x, p, w2, dirs):
-    """The directions (dr, dc) to jump in from x reached from its parent p (-1: the start, all
-    eight), written to `dirs`; returns how many. See "Pruning" above."""
+def successor_directions(blocked, x, code, w2, dirs):
+    """The directions (dr, dc) to jump in from x entered by the move `code` ((dr + 1) * 3 +
+    (dc + 1); 4: x is the start, all eight), written to `dirs`; returns how many. See
+    "Pruning" above."""
     m = 0
-    if p < 0:
+    if code == 4:
         for dr in (-1, 0, 1):
             for dc in (-1, 0, 1):
                 if dr != 0 or dc != 0:
@@ -106,12 +138,8 @@ def successor_directions(blocked, x, p, w2, dirs):
                     dirs[m, 1] = dc
                     m += 1
         return m
-    pr = p // w2
-    xr = x // w2
-    dr = (xr > pr) - (xr < pr)
-    xc = x - xr * w2
-    pc = p - pr * w2
-    dc = (xc > pc) - (xc < pc)
+    dr = code // 3 - 1
+    dc = code - (dr + 1) * 3 - 1
     if dr != 0 and dc != 0:  # diagonal: natural neighbours only
         dirs[0, 0], dirs[0, 1] = dr, 0
         dirs[1, 0], dirs[1, 1] = 0, dc
@@ -137,14 +165,15 @@ def successor_directions(blocked, x, p, w2, dirs):
 
 
 @njit(cache=True, nogil=True)
-def relax(x, j, gx, steps_straight, steps_diag, goal_r, goal_c, w2, kind, g, parent, seen,
-           hpos, heap_k, heap_n, size, gen, touched):
-    """Offer jump point j reached from x at cost gx + the line's length; returns the new heap
-    size and touched count."""
+def relax(x, xr, xc, k, dr, dc, gx, goal_r, goal_c, w2, kind, g, parent, seen, hpos, heap_k,
+          heap_n, size, gen, touched):
+    """Offer the jump point k steps from x (row xr, col xc) in (dr, dc) at cost gx + the
+    line's length; returns the new heap size and touched count."""
+    j = x + k * (dr * w2 + dc)
     fresh = seen[j] != gen
     if not fresh and hpos[j] < 0:
         return size, touched  # closed
-    ng = gx + steps_straight + SQRT2 * steps_diag
+    ng = gx + (SQRT2 * k if dr != 0 and dc != 0 else float(k))
     if fresh:
         seen[j] = gen
         pos = size
@@ -155,8 +184,9 @@ def relax(x, j, gx, steps_straight, steps_diag, goal_r, goal_c, w2, kind, g, par
         return size, touched
     touched += 1
     g[j] = ng
-    parent[j] = x
-    _sift_up(pos, _key(ng, _heuristic(j, goal_r, goal_c, w2, kind)), j, heap_k, heap_n, hpos)
+    parent[j] = x | (((dr + 1) * 3 + dc + 1) << NODE_BITS)
+    h = octile(abs(xr + k * dr - goal_r), abs(xc + k * dc - goal_c), kind)
+    _sift_up(pos, _key(ng, h), j, heap_k, heap_n, hpos)
     return size, touched
 
 
@@ -212,30 +242,22 @@ def jps_run(blocked, w2, g, parent, seen, hpos, heap_k, heap_n, state, budget):
             status = FOUND
             break
         gx = g[x]
-        m = successor_directions(blocked, x, parent[x], w2, dirs)
+        px = parent[x]
+        m = successor_directions(blocked, x, 4 if px < 0 else px >> NODE_BITS, w2, dirs)
+        xr = x // w2
+        xc = x - xr * w2
         for i in range(m):
             dr = dirs[i, 0]
             dc = dirs[i, 1]
             if dr != 0 and dc != 0:
-                j = _jump_diagonal(blocked, x, dr, dc, w2, goal)
+                k = _jump_diagonal(blocked, x, dr, dc, w2, goal)
             elif dr == 0:
-                j = _jump_straight(blocked, x, dc, w2, goal)
+                k = _jump_straight(blocked, x, dc, w2, goal)
             else:
-                j = _jump_straight(blocked, x, dr * w2, 1, goal)
-            if j < 0:
-                continue
-            jr = j // w2
-            xr = x // w2
-            n_rows = abs(jr - xr)
-            n_cols = abs((j - jr * w2) - (x - xr * w2))
-            if dr != 0 and dc != 0:
-                size, touched = relax(x, j, gx, 0.0, float(n_rows), goal_r, goal_c, w2, kind,
-                                       g, parent, seen, hpos, heap_k, heap_n, size, gen,
-                                       touched)
-            else:
-                size, touched = relax(x, j, gx, float(n_rows + n_cols), 0.0, goal_r, goal_c,
-                                       w2, kind, g, parent, seen, hpos, heap_k, heap_n, size,
-                                       gen, touched)
+                k = _jump_straight(blocked, x, dr * w2, 1, goal)
+            if k > 0:
+                size, touched = relax(x, xr, xc, k, dr, dc, gx, goal_r, goal_c, w2, kind, g,
+                                      parent, seen, hpos, heap_k, heap_n, size, gen, touched)
     state[S_SIZE] = size
     state[S_EXPANDED] = expanded
     state[S_TOUCHED] = touched
@@ -249,7 +271,7 @@ def trace_cells(parent, goal, w2):
     count = 1
     n = goal
     while parent[n] >= 0:
-        p = parent[n]
+        p = parent[n] & NODE_MASK
         nr, pr = n // w2, p // w2
         count += max(abs(nr - pr), abs((n - nr * w2) - (p - pr * w2)))
         n = p
@@ -259,7 +281,7 @@ def trace_cells(parent, goal, w2):
     r, c = n // w2, n - (n // w2) * w2
     cells[i, 0], cells[i, 1] = r - 1, c - 1
     while parent[n] >= 0:
-        p = parent[n]
+        p = parent[n] & NODE_MASK
         pr = p // w2
         pc = p - pr * w2
         sr = (pr > r) - (pr < r)
@@ -279,7 +301,7 @@ def jps_query(blocked, penalty, use_penalty, w2, start, goal, heuristic, conn8, 
     """`search.astar_query`'s call for JPS: begin (unless `resume`), expand up to `budget` jump
     points, and when the goal is reached return (FOUND, [m, 2] cells). `penalty` and
     `use_penalty` are accepted for the common signature and must be unused (uniform costs:
-    the caller refuses penalties), `conn8` must be true."""
+    the caller refuses penalties), `conn8` must be true, and the grid below `MAX_CELLS`."""
     parent = ints[0]
     seen = ints[1]
     hpos = ints[2]

@@ -38,10 +38,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from services.planner.jps import relax, successor_directions, trace_cells
+from services.planner.jps import (NODE_BITS, jps_start, relax, successor_directions,
+                                  trace_cells)
 from services.planner.search import (EXHAUSTED, FOUND, RUNNING, S_EXPANDED, S_GEN, S_GOAL,
                                      S_HEURISTIC, S_SIZE, S_TOUCHED, _pop)
-from services.planner.jps import jps_start
 
 # Direction index of (dr, dc): (dr + 1) * 3 + (dc + 1), the centre (4) left out.
 DIRECTIONS = tuple((dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if dr or dc)
@@ -109,29 +109,27 @@ def build_table(blocked: np.ndarray, w2: int) -> np.ndarray:
     return table
 
 
-@njit(cache=True, nogil=True)
-def _jump(table, x, dr, dc, w2, goal_r, goal_c, goal):
-    """The jump point from x in (dr, dc) with the goal checks, or -1."""
+@njit(cache=True, nogil=True, inline="always")
+def _jump(table, x, xr, xc, dr, dc, goal_r, goal_c):
+    """Steps from x (row xr, col xc) in (dr, dc) to its jump point with the goal checks, or 0."""
     k = table[_dir_index(dr, dc), x]
     reach = k if k > 0 else -k
-    xr = x // w2
-    xc = x - xr * w2
     if dr == 0:
-        if goal_r == xr and (goal_c - xc) * dc > 0 and (goal_c - xc) * dc <= reach:
-            return goal
+        ac = (goal_c - xc) * dc
+        if goal_r == xr and 0 < ac <= reach:
+            return ac
     elif dc == 0:
-        if goal_c == xc and (goal_r - xr) * dr > 0 and (goal_r - xr) * dr <= reach:
-            return goal
+        ar = (goal_r - xr) * dr
+        if goal_c == xc and 0 < ar <= reach:
+            return ar
     else:
         ar = (goal_r - xr) * dr
         ac = (goal_c - xc) * dc
         if ar > 0 and ac > 0:
             m = min(ar, ac)
             if m <= reach:
-                return x + m * (dr * w2 + dc)
-    if k > 0:
-        return x + k * (dr * w2 + dc)
-    return -1
+                return m
+    return k if k > 0 else 0
 
 
 @njit(cache=True, nogil=True)
@@ -162,25 +160,17 @@ def jps_plus_run(blocked, table, w2, g, parent, seen, hpos, heap_k, heap_n, stat
             status = FOUND
             break
         gx = g[x]
-        m = successor_directions(blocked, x, parent[x], w2, dirs)
+        px = parent[x]
+        m = successor_directions(blocked, x, 4 if px < 0 else px >> NODE_BITS, w2, dirs)
         xr = x // w2
         xc = x - xr * w2
         for i in range(m):
             dr = dirs[i, 0]
             dc = dirs[i, 1]
-            j = _jump(table, x, dr, dc, w2, goal_r, goal_c, goal)
-            if j < 0:
-                continue
-            jr = j // w2
-            n_rows = abs(jr - xr)
-            n_cols = abs(j - jr * w2 - xc)
-            if dr != 0 and dc != 0:
-                size, touched = relax(x, j, gx, 0.0, float(n_rows), goal_r, goal_c, w2, kind,
-                                      g, parent, seen, hpos, heap_k, heap_n, size, gen, touched)
-            else:
-                size, touched = relax(x, j, gx, float(n_rows + n_cols), 0.0, goal_r, goal_c,
-                                      w2, kind, g, parent, seen, hpos, heap_k, heap_n, size,
-                                      gen, touched)
+            k = _jump(table, x, xr, xc, dr, dc, goal_r, goal_c)
+            if k > 0:
+                size, touched = relax(x, xr, xc, k, dr, dc, gx, goal_r, goal_c, w2, kind, g,
+                                      parent, seen, hpos, heap_k, heap_n, size, gen, touched)
     state[S_SIZE] = size
     state[S_EXPANDED] = expanded
     state[S_TOUCHED] = touched

@@ -131,3 +131,52 @@ def test_movingai_optimal(name):
                 r.cost_cells, rel=1e-12), where
             assert r.cost_cells == pytest.approx(s.optimal_length, rel=1e-5), where
             assert r.planner == algo
+
+
+def perfect_maze(rng: np.random.Generator, cells_r: int, cells_c: int) -> np.ndarray:
+    """A maze with exactly one path between any two cells (randomised depth-first search),
+    corridors one cell wide: every cell is a dead end for the pruning."""
+    h, w = 2 * cells_r + 1, 2 * cells_c + 1
+    blocked = np.ones((h, w), bool)
+    stack = [(0, 0)]
+    seen = {(0, 0)}
+    blocked[1, 1] = False
+    while stack:
+        r, c = stack[-1]
+        nxt = [(r + dr, c + dc) for dr, dc in ((0, 1), (1, 0), (0, -1), (-1, 0))
+               if 0 <= r + dr < cells_r and 0 <= c + dc < cells_c and (r + dr, c + dc) not in seen]
+        if not nxt:
+            stack.pop()
+            continue
+        nr, nc = nxt[rng.integers(len(nxt))]
+        blocked[2 * nr + 1, 2 * nc + 1] = False
+        blocked[r + nr + 1, c + nc + 1] = False
+        seen.add((nr, nc))
+        stack.append((nr, nc))
+    return blocked
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_dead_end_pruning_is_exact_on_mazes_and_pockets(seed):
+    """jps+ prunes dead ends: on a perfect maze all of it, every query opening the chains of
+    both ends; with a loop or two cut in, a core remains and pockets hang off it."""
+    from services.planner import deadends
+
+    rng = np.random.default_rng(300 + seed)
+    blocked = perfect_maze(rng, 15, 20)
+    if seed > 0:  # loops: knock out some walls
+        walls = np.argwhere(blocked[1:-1, 1:-1]) + 1
+        for r, c in walls[rng.integers(len(walls), size=10 * seed)]:
+            blocked[r, c] = False
+    planner = Planner(movingai.as_grid(blocked), PURE)
+    padded = np.ones((blocked.shape[0] + 2, blocked.shape[1] + 2), np.uint8)
+    padded[1:-1, 1:-1] = blocked
+    peeled, _up = deadends.peel(padded.ravel(), blocked.shape[1] + 2)
+    share = peeled.sum() / (~blocked).sum()
+    assert share == 1.0 if seed == 0 else 0.0 < share < 1.0
+    for start, goal in free_pairs(rng, blocked, 30):
+        truth = reference_dijkstra(blocked, start)[goal]
+        r = planner.search_cells(start, goal, "jps+")
+        check_path(blocked, r.cells, start, goal)
+        assert r.cost_cells == pytest.approx(truth, rel=1e-9), (start, goal)
+    assert (planner._static.pruned == (padded.ravel() | peeled)).all()  # chains closed again
