@@ -1,24 +1,38 @@
-"""The planner's search against the fastest Python-usable peers, on the Moving AI maps.
+"""The planner's searches against the fastest Python-usable peers: Moving AI maps and a
+4-million-cell warehouse, every figure from one run.
 
-    python bench/bench_planner.py [--queries 200] [--scipy-queries 40] [--maps arena,...]
+    python bench/bench_planner.py [--queries 200] [--maps arena,...] [--scale-queries 20]
+                                  [--no-scale]
 
-For each map of ../shared/data/movingai, `--queries` scenarios spread over every bucket; for each
-algorithm and heuristic: median planning ms, nodes expanded and path cost, the share of queries
-whose cost equals the scenario's optimum (relative 1e-5), and, in the same run on the same
-queries (each query timed for ours and the peer back to back), the peer's median ms and the
-ratio ours / peer (below 1: ours is faster).
+**Moving AI maps** (../shared/data/movingai): `--queries` scenarios per map spread over every
+bucket. **Warehouse** (bench/warehouse.py, seed 0): 100 m x 100 m at 0.05 m = 2000 x 2000 cells,
+the planner's default inflation (0.155 m), `--scale-queries` seeded start/goal pairs at least
+70 m apart; its intake (occupancy grid -> C-space: obstacles, exact EDT, inflation,
+components; and jps+'s precomputation) is timed too.
 
-Peers, all with the Moving AI move rule (8-connected, sqrt(2) diagonals, no corner cutting):
+For each algorithm: median planning ms, nodes expanded (jump points for jps / jps+) and path
+cost, the share of queries whose cost equals the optimum (relative 1e-5: the scenario's
+optimum on Moving AI, our Dijkstra's on the warehouse, where A* runs with the octile heuristic
+only), and, timed back to back with ours on
+every query, the peer's median ms and the ratio ours / peer (below 1: ours is faster).
 
-* nano-astar (PyPI; a C++ A* with a 4-ary heap, nanobind, GIL released), same heuristics
-  (our "diagonal" is its "octile"); its expanded count comes from ``return_history``, in a
-  separate untimed call;
-* SciPy ``scipy.sparse.csgraph.dijkstra`` on the same graph as a CSR matrix built once per map;
-  it has no single-target early exit, so it solves single-source shortest paths to every cell
-  (on `--scipy-queries` queries only); our Dijkstra is compared with it.
+Peers, all on the same graph (8-connected, sqrt(2) diagonals, no corner cutting):
 
-Ours is ``Planner.search_cells``: the compiled search plus the Python wrapper and the path
-extraction, i.e. what a caller pays. Timings are wall clock (perf_counter), after a warm-up.
+* **nano-astar** (PyPI; a C++ A* with a 4-ary heap, nanobind, GIL released), called as
+  ``nano_astar.astar(grid_u8, start, goal, heuristic=...)`` on the blocked grid (the C-space on
+  the warehouse) with our heuristic (our "diagonal" is its "octile"; jps and jps+ are compared
+  with its octile A*); its expanded count comes from ``return_history=True`` in a separate,
+  untimed call.
+* **SciPy** ``scipy.sparse.csgraph.dijkstra`` on the grid as a CSR matrix built once per map
+  (untimed), called as ``dijkstra(graph, indices=start, min_only=True,
+  return_predecessors=True, limit=C)`` with C the goal's optimal cost (times 1 + 1e-9): it
+  stops once every node closer than the goal is settled, the early exit our Dijkstra has when
+  the goal leaves the open list, so the ratio compares the searches and not the exit.
+
+Ours is ``Planner.search_cells``: the compiled search plus the Python wrapper and the full cell
+path, i.e. what a caller pays. jps+ includes its dead-end pruning and jump table, built before
+the timed queries (as at map intake). Timings are wall clock (perf_counter) after a warm-up,
+on a shared machine: compare ratios from the same run, not absolute ms across runs.
 """
 
 from __future__ import annotations
@@ -33,17 +47,23 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench.warehouse import far_pairs, warehouse  # noqa: E402
 from services.planner import movingai  # noqa: E402
 from services.planner.config import PlannerConfig  # noqa: E402
-from services.planner.core import Planner  # noqa: E402
+from services.planner.core import Planner, warm_up  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "movingai"
 SQRT2 = float(np.sqrt(2.0))
 NANO_HEURISTIC = {"diagonal": "octile", "euclidean": "euclidean", "manhattan": "manhattan"}
+ALGORITHMS = (("astar", "diagonal"), ("astar", "euclidean"), ("astar", "manhattan"),
+              ("jps", "diagonal"), ("jps+", "diagonal"), ("dijkstra", "none"))
+
+Query = tuple[tuple[int, int], tuple[int, int], float]
+"""(start, goal, optimal cost)."""
 
 
 def csr_graph(blocked: np.ndarray):
-    """The Moving AI grid graph as a SciPy CSR matrix over all cells (row-major index)."""
+    """The grid graph as a SciPy CSR matrix over all cells (row-major index)."""
     from scipy.sparse import csr_matrix
 
     h, w = blocked.shape
@@ -69,111 +89,146 @@ def optimal(cost: float, truth: float) -> bool:
     return abs(cost - truth) <= 1e-5 * max(1.0, truth)
 
 
-def bench_map(name: str, n_queries: int, n_scipy: int) -> list[dict]:
+def bench_queries(name: str, planner: Planner, blocked: np.ndarray, queries: list[Query],
+                  algorithms=ALGORITHMS) -> list[dict]:
     import nano_astar
     from scipy.sparse.csgraph import dijkstra as scipy_dijkstra
 
-    blocked = movingai.load_map(DATA / f"{name}.map")
-    scen = movingai.spread(movingai.load_scenarios(DATA / f"{name}.map.scen"), n_queries)
-    planner = Planner(movingai.as_grid(blocked), PlannerConfig(inflation_radius_m=0.0,
-                                                               shortcut=False))
     grid_u8 = np.ascontiguousarray(blocked.astype(np.uint8))
     graph = csr_graph(blocked)
     width = blocked.shape[1]
-    # Warm-up: compiled code loaded, caches touched, for every contestant.
-    s0 = scen[0]
-    planner.search_cells((s0.start_y, s0.start_x), (s0.goal_y, s0.goal_x))
-    nano_astar.astar(grid_u8, (s0.start_y, s0.start_x), (s0.goal_y, s0.goal_x))
-    scipy_dijkstra(graph, indices=s0.start_y * width + s0.start_x)
+    s0, g0, _ = queries[0]
+    for planner_name, heuristic in algorithms:  # warm-up: compiled code, tables, caches
+        planner.search_cells(s0, g0, planner_name, heuristic)
+    nano_astar.astar(grid_u8, s0, g0)
+    scipy_dijkstra(graph, indices=s0[0] * width + s0[1], min_only=True, limit=1.0)
 
     rows = []
-    for heuristic in ("diagonal", "euclidean", "manhattan"):
-        ours_ms, peer_ms, ours_exp, peer_exp, ours_cost, peer_cost = [], [], [], [], [], []
+    for planner_name, heuristic in algorithms:
+        ours_ms, peer_ms, exp, touched, costs, peer_exp = [], [], [], [], [], []
         ours_opt = peer_opt = 0
-        for s in scen:
-            start, goal = (s.start_y, s.start_x), (s.goal_y, s.goal_x)
+        for start, goal, truth in queries:
             t = time.perf_counter()
-            r = planner.search_cells(start, goal, "astar", heuristic)
+            r = planner.search_cells(start, goal, planner_name, heuristic)
             ours_ms.append((time.perf_counter() - t) * 1e3)
-            t = time.perf_counter()
-            _path, cost = nano_astar.astar(grid_u8, start, goal, heuristic=NANO_HEURISTIC[heuristic])
-            peer_ms.append((time.perf_counter() - t) * 1e3)
-            history = nano_astar.astar(grid_u8, start, goal, heuristic=NANO_HEURISTIC[heuristic],
-                                       return_history=True)[2]
-            ours_exp.append(r.expanded)
-            peer_exp.append(len(history))
-            ours_cost.append(r.cost_cells)
-            peer_cost.append(cost)
-            ours_opt += optimal(r.cost_cells, s.optimal_length)
-            peer_opt += optimal(cost, s.optimal_length)
-        rows.append(dict(map=name, planner="astar", heuristic=heuristic, n=len(scen),
-                         ms=np.median(ours_ms), expanded=np.median(ours_exp),
-                         cost=np.median(ours_cost), opt=ours_opt / len(scen),
-                         peer="nano-astar", peer_ms=np.median(peer_ms),
-                         peer_expanded=np.median(peer_exp), peer_opt=peer_opt / len(scen),
+            assert r.planner == planner_name
+            if planner_name == "dijkstra":
+                limit = r.cost_cells * (1.0 + 1e-9) + 1e-9  # the goal's cost: SciPy's exit
+                t = time.perf_counter()
+                dist, _pred, _src = scipy_dijkstra(graph, indices=start[0] * width + start[1],
+                                                   min_only=True, return_predecessors=True,
+                                                   limit=limit)
+                peer_ms.append((time.perf_counter() - t) * 1e3)
+                peer_cost = float(dist[goal[0] * width + goal[1]])
+            else:
+                nano_h = NANO_HEURISTIC[heuristic]
+                t = time.perf_counter()
+                _path, peer_cost = nano_astar.astar(grid_u8, start, goal, heuristic=nano_h)
+                peer_ms.append((time.perf_counter() - t) * 1e3)
+                if planner_name == "astar":
+                    history = nano_astar.astar(grid_u8, start, goal, heuristic=nano_h,
+                                               return_history=True)[2]
+                    peer_exp.append(len(history))
+            exp.append(r.expanded)
+            touched.append(r.touched)
+            costs.append(r.cost_cells)
+            ours_opt += optimal(r.cost_cells, truth)
+            peer_opt += optimal(peer_cost, truth)
+        n = len(queries)
+        peer = "scipy dijkstra" if planner_name == "dijkstra" else "nano-astar"
+        rows.append(dict(map=name, planner=planner_name, heuristic=heuristic, n=n,
+                         ms=float(np.median(ours_ms)), expanded=float(np.median(exp)),
+                         touched=float(np.median(touched)), cost=float(np.median(costs)),
+                         opt=ours_opt / n, peer=peer, peer_ms=float(np.median(peer_ms)),
+                         peer_expanded=float(np.median(peer_exp)) if peer_exp else float("nan"),
+                         peer_opt=peer_opt / n,
+                         ratio=float(np.median(ours_ms)) / float(np.median(peer_ms)),
                          total_ratio=sum(ours_ms) / sum(peer_ms)))
-
-    ours_ms, peer_ms, ours_exp, ours_cost = [], [], [], []
-    ours_opt = peer_opt = 0
-    scipy_set = set(range(0, len(scen), max(1, len(scen) // max(1, n_scipy))))
-    ours_sub, ours_all = [], []
-    for i, s in enumerate(scen):
-        start, goal = (s.start_y, s.start_x), (s.goal_y, s.goal_x)
-        t = time.perf_counter()
-        r = planner.search_cells(start, goal, "dijkstra")
-        dt = (time.perf_counter() - t) * 1e3
-        ours_all.append(dt)
-        ours_exp.append(r.expanded)
-        ours_cost.append(r.cost_cells)
-        ours_opt += optimal(r.cost_cells, s.optimal_length)
-        if i in scipy_set:
-            ours_sub.append(dt)
-            t = time.perf_counter()
-            dist = scipy_dijkstra(graph, indices=s.start_y * width + s.start_x)
-            peer_ms.append((time.perf_counter() - t) * 1e3)
-            peer_opt += optimal(float(dist[s.goal_y * width + s.goal_x]), s.optimal_length)
-    rows.append(dict(map=name, planner="dijkstra", heuristic="none", n=len(scen),
-                     ms=np.median(ours_all), expanded=np.median(ours_exp),
-                     cost=np.median(ours_cost), opt=ours_opt / len(scen),
-                     peer=f"scipy csgraph ({len(peer_ms)} q)", peer_ms=np.median(peer_ms),
-                     peer_expanded=float("nan"), peer_opt=peer_opt / max(1, len(peer_ms)),
-                     total_ratio=sum(ours_sub) / sum(peer_ms), sub_ms=np.median(ours_sub)))
     return rows
+
+
+def movingai_queries(name: str, n_queries: int) -> tuple[np.ndarray, list[Query]]:
+    blocked = movingai.load_map(DATA / f"{name}.map")
+    scen = movingai.spread(movingai.load_scenarios(DATA / f"{name}.map.scen"), n_queries)
+    return blocked, [((s.start_y, s.start_x), (s.goal_y, s.goal_x), s.optimal_length)
+                     for s in scen]
+
+
+def bench_warehouse(n_queries: int) -> tuple[list[dict], dict]:
+    grid = warehouse(0)
+    intake: dict[str, float] = {}
+    for label, cfg in (("cspace", PlannerConfig(shortcut=False)),
+                       ("cspace + jps+", PlannerConfig(shortcut=False, planner="jps+"))):
+        times = []
+        for _ in range(5):
+            t = time.perf_counter()
+            planner = Planner(grid, cfg)
+            times.append((time.perf_counter() - t) * 1e3)
+            del planner
+        intake[label] = float(np.median(times))
+    planner = Planner(grid, PlannerConfig(shortcut=False, planner="jps+"))
+    h, w = planner.blocked.shape
+    labels = planner.cspace.labels.reshape(h + 2, w + 2)[1:-1, 1:-1]
+    pairs = far_pairs(planner.blocked, labels, n_queries, min_cells=int(70 / 0.05))
+    # the optimum of each query: our Dijkstra's cost (checked against SciPy's in the table)
+    queries = [(a, b, planner.search_cells(a, b, "dijkstra").cost_cells) for a, b in pairs]
+    intake["cells"] = float(h * w)
+    intake["pruned"] = float(planner._static.pruned_cells) if planner._static else 0.0
+    algorithms = [a for a in ALGORITHMS if a[0] != "astar" or a[1] == "diagonal"]
+    return bench_queries("warehouse", planner, planner.blocked, queries, algorithms), intake
+
+
+def print_rows(rows: list[dict]) -> None:
+    for r in rows:
+        print(f"{r['map']:<15} {r['planner']:<8} {r['heuristic']:<9} {r['n']:>4} "
+              f"{r['ms']:>8.3f} {r['expanded']:>9.0f} {r['touched']:>8.0f} {r['cost']:>8.2f} "
+              f"{100 * r['opt']:>5.1f} | {r['peer']:<14} {r['peer_ms']:>8.3f} "
+              f"{r['peer_expanded']:>9.0f} {100 * r['peer_opt']:>5.1f} "
+              f"{r['ratio']:>6.3f} {r['total_ratio']:>6.3f}", flush=True)
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--queries", type=int, default=200)
-    ap.add_argument("--scipy-queries", type=int, default=40)
     ap.add_argument("--maps", default=",".join(movingai.MAPS))
+    ap.add_argument("--scale-queries", type=int, default=20)
+    ap.add_argument("--no-scale", action="store_true", help="skip the warehouse")
     args = ap.parse_args()
     # nano-astar warns that Manhattan is inadmissible on 8-connected grids: measured on purpose.
     warnings.filterwarnings("ignore", message="manhattan is inadmissible")
-    if not DATA.exists():
-        print(f"Moving AI data absent ({DATA}): nothing to measure")
-        return 0
     try:
         import nano_astar  # noqa: F401
         import scipy  # noqa: F401
     except ImportError as exc:
         print(f"peers missing ({exc}): pip install -e '.[bench]'")
         return 1
+    warm_up()
     head = (f"{'map':<15} {'planner':<8} {'heuristic':<9} {'n':>4} {'ms':>8} {'expanded':>9} "
-            f"{'cost':>8} {'opt%':>5} | {'peer':<21} {'peer ms':>8} {'peer exp':>9} "
-            f"{'opt%':>5} {'ratio':>6} {'tot.r':>6}")
+            f"{'touched':>8} {'cost':>8} {'opt%':>5} | {'peer':<14} {'peer ms':>8} "
+            f"{'peer exp':>9} {'opt%':>5} {'ratio':>6} {'tot.r':>6}")
     print(head)
     print("-" * len(head))
-    for name in args.maps.split(","):
-        for r in bench_map(name, args.queries, args.scipy_queries):
-            base_ms = r.get("sub_ms", r["ms"])  # scipy ran on a subset: compare on it
-            print(f"{r['map']:<15} {r['planner']:<8} {r['heuristic']:<9} {r['n']:>4} "
-                  f"{r['ms']:>8.3f} {r['expanded']:>9.0f} {r['cost']:>8.2f} "
-                  f"{100 * r['opt']:>5.1f} | {r['peer']:<21} {r['peer_ms']:>8.3f} "
-                  f"{r['peer_expanded']:>9.0f} {100 * r['peer_opt']:>5.1f} "
-                  f"{base_ms / r['peer_ms']:>6.2f} {r['total_ratio']:>6.2f}", flush=True)
-    print("\nms, expanded, cost: medians over the queries; opt%: cost equal to the scenario's "
-          "optimum (rel 1e-5);\nratio: median ms ours / peer on the same queries; tot.r: total "
-          "time ours / peer. Dijkstra vs SciPy on the SciPy subset.")
+    if DATA.exists():
+        for name in args.maps.split(","):
+            blocked, queries = movingai_queries(name, args.queries)
+            planner = Planner(movingai.as_grid(blocked),
+                              PlannerConfig(inflation_radius_m=0.0, shortcut=False))
+            print_rows(bench_queries(name, planner, blocked, queries))
+    else:
+        print(f"Moving AI data absent ({DATA}): Moving AI maps skipped")
+    if not args.no_scale:
+        rows, intake = bench_warehouse(args.scale_queries)
+        print_rows(rows)
+        print(f"\nwarehouse intake ({intake['cells']:.0f} cells, median of 5): C-space "
+              f"{intake['cspace']:.0f} ms; with jps+'s precomputation (dead-end pruning, "
+              f"{intake['pruned']:.0f} cells pruned, and jump table) "
+              f"{intake['cspace + jps+']:.0f} ms")
+    print("\nms, expanded, touched, cost: medians over the queries (expanded: jump points for "
+          "jps/jps+; touched: jump points generated);\nopt%: cost equal to the optimum (rel "
+          "1e-5); ratio: median ms ours / peer on the same queries; tot.r: total time ours / "
+          "peer.\nPeers: nano-astar with the same heuristic (octile for jps, jps+); SciPy "
+          "csgraph.dijkstra(indices=start, min_only=True, return_predecessors=True, limit=goal "
+          "cost) for dijkstra.")
     return 0
 
 

@@ -52,11 +52,19 @@ def peel(blocked, w2):
     for x in range(w2, n - w2):
         if blocked[x] != 0:
             continue
-        d = 0
-        for dr in (-1, 0, 1):
-            for dc in (-1, 0, 1):
-                if (dr != 0 or dc != 0) and _legal(blocked, x, dr, dc, w2):
-                    d += 1
+        nf = blocked[x - w2] == 0
+        sf = blocked[x + w2] == 0
+        ef = blocked[x + 1] == 0
+        wf = blocked[x - 1] == 0
+        d = nf + sf + ef + wf
+        if nf and ef and blocked[x - w2 + 1] == 0:
+            d += 1
+        if nf and wf and blocked[x - w2 - 1] == 0:
+            d += 1
+        if sf and ef and blocked[x + w2 + 1] == 0:
+            d += 1
+        if sf and wf and blocked[x + w2 - 1] == 0:
+            d += 1
         degree[x] = d
         if d <= 1:
             queue[tail] = x
