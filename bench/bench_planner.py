@@ -8,9 +8,9 @@
 bucket. **Warehouse** (bench/warehouse.py, seed 0): 100 m x 100 m at 0.05 m = 2000 x 2000 cells,
 the planner's default inflation (0.155 m), `--scale-queries` seeded start/goal pairs at least
 70 m apart; its intake (occupancy grid -> C-space: obstacles, exact EDT, inflation,
-components; and jps+'s precomputation) is timed too.
+components; and jps_plus's precomputation) is timed too.
 
-For each algorithm: median planning ms, nodes expanded (jump points for jps / jps+) and path
+For each algorithm: median planning ms, nodes expanded (jump points for jps / jps_plus) and path
 cost, the share of queries whose cost equals the optimum (relative 1e-5: the scenario's
 optimum on Moving AI, our Dijkstra's on the warehouse, where A* runs with the octile heuristic
 only), and, timed back to back with ours on
@@ -20,7 +20,7 @@ Peers, all on the same graph (8-connected, sqrt(2) diagonals, no corner cutting)
 
 * **nano-astar** (PyPI; a C++ A* with a 4-ary heap, nanobind, GIL released), called as
   ``nano_astar.astar(grid_u8, start, goal, heuristic=...)`` on the blocked grid (the C-space on
-  the warehouse) with our heuristic (our "diagonal" is its "octile"; jps and jps+ are compared
+  the warehouse) with our heuristic (our "diagonal" is its "octile"; jps and jps_plus are compared
   with its octile A*); its expanded count comes from ``return_history=True`` in a separate,
   untimed call.
 * **SciPy** ``scipy.sparse.csgraph.dijkstra`` on the grid as a CSR matrix built once per map
@@ -30,7 +30,7 @@ Peers, all on the same graph (8-connected, sqrt(2) diagonals, no corner cutting)
   the goal leaves the open list, so the ratio compares the searches and not the exit.
 
 Ours is ``Planner.search_cells``: the compiled search plus the Python wrapper and the full cell
-path, i.e. what a caller pays. jps+ includes its dead-end pruning and jump table, built before
+path, i.e. what a caller pays. jps_plus includes its dead-end pruning and jump table, built before
 the timed queries (as at map intake). Timings are wall clock (perf_counter) after a warm-up,
 on a shared machine: compare ratios from the same run, not absolute ms across runs.
 """
@@ -56,7 +56,7 @@ DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "movingai"
 SQRT2 = float(np.sqrt(2.0))
 NANO_HEURISTIC = {"diagonal": "octile", "euclidean": "euclidean", "manhattan": "manhattan"}
 ALGORITHMS = (("astar", "diagonal"), ("astar", "euclidean"), ("astar", "manhattan"),
-              ("jps", "diagonal"), ("jps+", "diagonal"), ("dijkstra", "none"))
+              ("jps", "diagonal"), ("jps_plus", "diagonal"), ("dijkstra", "none"))
 
 Query = tuple[tuple[int, int], tuple[int, int], float]
 """(start, goal, optimal cost)."""
@@ -158,7 +158,7 @@ def bench_warehouse(n_queries: int) -> tuple[list[dict], dict]:
     grid = warehouse(0)
     intake: dict[str, float] = {}
     for label, cfg in (("cspace", PlannerConfig(shortcut=False)),
-                       ("cspace + jps+", PlannerConfig(shortcut=False, planner="jps+"))):
+                       ("cspace + jps_plus", PlannerConfig(shortcut=False, planner="jps_plus"))):
         times = []
         for _ in range(5):
             t = time.perf_counter()
@@ -166,7 +166,7 @@ def bench_warehouse(n_queries: int) -> tuple[list[dict], dict]:
             times.append((time.perf_counter() - t) * 1e3)
             del planner
         intake[label] = float(np.median(times))
-    planner = Planner(grid, PlannerConfig(shortcut=False, planner="jps+"))
+    planner = Planner(grid, PlannerConfig(shortcut=False, planner="jps_plus"))
     h, w = planner.blocked.shape
     labels = planner.cspace.labels.reshape(h + 2, w + 2)[1:-1, 1:-1]
     pairs = far_pairs(planner.blocked, labels, n_queries, min_cells=int(70 / 0.05))
@@ -220,13 +220,13 @@ def main() -> int:
         rows, intake = bench_warehouse(args.scale_queries)
         print_rows(rows)
         print(f"\nwarehouse intake ({intake['cells']:.0f} cells, median of 5): C-space "
-              f"{intake['cspace']:.0f} ms; with jps+'s precomputation (dead-end pruning, "
+              f"{intake['cspace']:.0f} ms; with jps_plus's precomputation (dead-end pruning, "
               f"{intake['pruned']:.0f} cells pruned, and jump table) "
-              f"{intake['cspace + jps+']:.0f} ms")
+              f"{intake['cspace + jps_plus']:.0f} ms")
     print("\nms, expanded, touched, cost: medians over the queries (expanded: jump points for "
-          "jps/jps+; touched: jump points generated);\nopt%: cost equal to the optimum (rel "
+          "jps/jps_plus; touched: jump points generated);\nopt%: cost equal to the optimum (rel "
           "1e-5); ratio: median ms ours / peer on the same queries; tot.r: total time ours / "
-          "peer.\nPeers: nano-astar with the same heuristic (octile for jps, jps+); SciPy "
+          "peer.\nPeers: nano-astar with the same heuristic (octile for jps, jps_plus); SciPy "
           "csgraph.dijkstra(indices=start, min_only=True, return_predecessors=True, limit=goal "
           "cost) for dijkstra.")
     return 0

@@ -9,7 +9,7 @@ from common.messages import HEURISTICS, PLANNERS
 
 from common.gridops import ROBOT_RADIUS_M, SAFETY_MARGIN_M
 
-PLANNER_NAMES = (*PLANNERS, "jps", "jps+")
+PLANNER_NAMES = (*PLANNERS, "jps", "jps_plus")
 """The algorithms this planner registers (`services.planner.core.SEARCHES`)."""
 
 
@@ -19,7 +19,7 @@ class PlannerConfig:
 
     planner: str = "astar"
     """Default algorithm when a goal names none: "astar", "dijkstra", "jps" (Jump Point
-    Search: A*'s cost, uniform costs only) or "jps+" (JPS with precomputed jumps)."""
+    Search: A*'s cost, uniform costs only) or "jps_plus" (JPS with precomputed jumps)."""
     heuristic: str = "diagonal"
     """Default A* heuristic: "manhattan", "diagonal" (octile) or "euclidean"."""
     connectivity: int = 8
@@ -55,10 +55,10 @@ class PlannerConfig:
                 f"must be >= 0, got {self.inflation_radius_m}")
         require(self.cost_weight >= 0.0, "planner.cost_weight",
                 f"must be >= 0, got {self.cost_weight}")
-        require(not (self.planner in ("jps", "jps+") and self.cost_weight > 0.0), "planner.planner",
+        require(not (self.planner in ("jps", "jps_plus") and self.cost_weight > 0.0), "planner.planner",
                 f"{self.planner} assumes uniform move costs and cannot honour planner.cost_weight > 0 (the "
                 "clearance cost): choose astar or dijkstra, or set cost_weight = 0")
-        require(not (self.planner in ("jps", "jps+") and self.connectivity != 8), "planner.planner",
+        require(not (self.planner in ("jps", "jps_plus") and self.connectivity != 8), "planner.planner",
                 f"{self.planner} needs planner.connectivity = 8: choose astar or dijkstra for 4")
         require(self.cost_decay_m > 0.0, "planner.cost_decay_m",
                 f"must be > 0, got {self.cost_decay_m}")

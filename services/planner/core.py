@@ -45,9 +45,9 @@ from services.planner.config import PlannerConfig
 
 log = logging.getLogger(__name__)
 
-SEARCHES = ("astar", "dijkstra", "jps", "jps+")
+SEARCHES = ("astar", "dijkstra", "jps", "jps_plus")
 """The search algorithms by name (`Planner._query` calls their kernels)."""
-UNIFORM_ONLY = ("jps", "jps+")
+UNIFORM_ONLY = ("jps", "jps_plus")
 """Algorithms exact only with uniform costs on an 8-connected grid (else A* runs instead)."""
 
 SLICE_EXPANSIONS = 1 << 14
@@ -160,7 +160,7 @@ def distance_to_polyline(points: np.ndarray, x: float, y: float) -> float:
 # ------------------------------------------------------------------------------------------
 
 class _StaticJPS:
-    """What "jps+" precomputes for one map: the grid with its dead ends pruned
+    """What "jps_plus" precomputes for one map: the grid with its dead ends pruned
     (`services.planner.deadends`) and the JPS+ jump table of that grid (`jps_plus`).
 
     A query whose start or goal lies in a dead end opens the dead-end chains of both ends in
@@ -229,9 +229,9 @@ class Planner:
         self._labels = cs.labels
         self._ws = k.make_workspace(self._blocked_flat.size)
         self._static: _StaticJPS | None = None
-        """JPS+'s precomputation: built here when "jps+" is the default planner, else by the
-        first "jps+" query on this map (a new map is a new Planner, hence new tables)."""
-        if cfg.planner == "jps+" and not self.use_penalty and cfg.connectivity == 8:
+        """JPS+'s precomputation: built here when "jps_plus" is the default planner, else by the
+        first "jps_plus" query on this map (a new map is a new Planner, hence new tables)."""
+        if cfg.planner == "jps_plus" and not self.use_penalty and cfg.connectivity == 8:
             self._static = _StaticJPS(self._blocked_flat, self._w2)
 
     @property
@@ -281,7 +281,7 @@ class Planner:
         ws = self._ws
         conn8 = self.config.connectivity == 8
         resume = False
-        if planner == "jps+":
+        if planner == "jps_plus":
             if self._static is None:
                 self._static = _StaticJPS(self._blocked_flat, self._w2)
             self._static.open(s, g)
@@ -298,7 +298,7 @@ class Planner:
                 if cancelled is not None and cancelled():
                     raise PlanCanceled("planning was canceled")
         finally:
-            if planner == "jps+" and self._static is not None:
+            if planner == "jps_plus" and self._static is not None:
                 self._static.close()
         expanded = int(ws["state"][k.S_EXPANDED])
         if status == k.EXHAUSTED:  # cannot happen when the labels agree; kept as a guard
@@ -311,7 +311,7 @@ class Planner:
                ) -> tuple[int, np.ndarray]:
         """One slice of the named search (see `search.astar_query`)."""
         ws = self._ws
-        if planner == "jps+":
+        if planner == "jps_plus":
             st = self._static
             assert st is not None  # made by search_cells
             if st.opened_count == 0:  # neither end in a dead end: the jump table holds

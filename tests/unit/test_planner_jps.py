@@ -21,7 +21,7 @@ from tests.unit.test_planner_search import (PURE, SCENARIOS_PER_MAP, SQRT2, chec
                                             free_pairs, random_grid, reference_dijkstra)
 
 MOVINGAI = SHARED_DATA / "movingai"
-ALGOS = ("jps", "jps+")
+ALGOS = ("jps", "jps_plus")
 
 
 @pytest.mark.parametrize("algo", ALGOS)
@@ -106,7 +106,7 @@ def test_config_refuses_jps_with_a_clearance_cost():
     with pytest.raises(ConfigError, match="cost_weight"):
         PlannerConfig(planner="jps", cost_weight=1.0)
     with pytest.raises(ConfigError, match="cost_weight"):
-        PlannerConfig(planner="jps+", cost_weight=1.0)
+        PlannerConfig(planner="jps_plus", cost_weight=1.0)
     with pytest.raises(ConfigError, match="connectivity"):
         PlannerConfig(planner="jps", connectivity=4)
     assert PlannerConfig(planner="jps").planner == "jps"
@@ -158,7 +158,7 @@ def perfect_maze(rng: np.random.Generator, cells_r: int, cells_c: int) -> np.nda
 
 @pytest.mark.parametrize("seed", range(3))
 def test_dead_end_pruning_is_exact_on_mazes_and_pockets(seed):
-    """jps+ prunes dead ends: on a perfect maze all of it, every query opening the chains of
+    """jps_plus prunes dead ends: on a perfect maze all of it, every query opening the chains of
     both ends; with a loop or two cut in, a core remains and pockets hang off it."""
     from services.planner import deadends
 
@@ -176,7 +176,7 @@ def test_dead_end_pruning_is_exact_on_mazes_and_pockets(seed):
     assert share == 1.0 if seed == 0 else 0.0 < share < 1.0
     for start, goal in free_pairs(rng, blocked, 30):
         truth = reference_dijkstra(blocked, start)[goal]
-        r = planner.search_cells(start, goal, "jps+")
+        r = planner.search_cells(start, goal, "jps_plus")
         check_path(blocked, r.cells, start, goal)
         assert r.cost_cells == pytest.approx(truth, rel=1e-9), (start, goal)
     assert (planner._static.pruned == (padded.ravel() | peeled)).all()  # chains closed again
