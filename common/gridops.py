@@ -253,11 +253,14 @@ class CSpace:
         return -1, -1, math.inf, d
 
 
-def build_cspace(grid: OccupancyGrid, spec: CSpaceSpec) -> CSpace:
-    """Obstacles (value >= 50, unknown too unless ``unknown_is_free``), their exact clearance,
-    the inflated obstacles and the components of the free space."""
+def build_cspace(grid: OccupancyGrid, spec: CSpaceSpec, obstacle: np.ndarray | None = None
+                 ) -> CSpace:
+    """Obstacles (value >= 50, unknown too unless ``unknown_is_free``; or the given `obstacle`
+    mask, e.g. with live obstacles OR-ed in), their exact clearance, the inflated obstacles and
+    the components of the free space."""
     res = grid.resolution
-    obstacle = gridlib.occupied_mask(grid, unknown_is_occupied=not spec.unknown_is_free)
+    if obstacle is None:
+        obstacle = gridlib.occupied_mask(grid, unknown_is_occupied=not spec.unknown_is_free)
     clearance_m = distance_transform(obstacle)
     clearance_m *= res
     blocked = clearance_m <= spec.inflation_radius_m

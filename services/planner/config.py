@@ -5,21 +5,18 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from common.config import require
-from common.messages import HEURISTICS, PLANNERS
-
 from common.gridops import ROBOT_RADIUS_M, SAFETY_MARGIN_M
-
-PLANNER_NAMES = (*PLANNERS, "jps", "jps_plus")
-"""The algorithms this planner registers (`services.planner.core.SEARCHES`)."""
+from common.messages import HEURISTICS
+from services.planner import registry
 
 
 @dataclass(frozen=True)
 class PlannerConfig:
-    """Search, configuration space, goals and replanning; validated once at start-up."""
+    """Search, configuration space, costmap and snapping; validated once at start-up."""
 
     planner: str = "astar"
-    """Default algorithm when a goal names none: "astar", "dijkstra", "jps" (Jump Point
-    Search: A*'s cost, uniform costs only) or "jps_plus" (JPS with precomputed jumps)."""
+    """Default algorithm when a request names none: a registered name
+    (`services.planner.registry`: "astar", "dijkstra", ...)."""
     heuristic: str = "diagonal"
     """Default A* heuristic: "manhattan", "diagonal" (octile) or "euclidean"."""
     connectivity: int = 8
@@ -36,17 +33,22 @@ class PlannerConfig:
     goal_tolerance_m: float = 0.2
     """A goal (or start) in a blocked cell snaps to the nearest free cell within this range."""
     time_limit_s: float = 1.0
-    """Compute-time budget of one plan; beyond it the goal ends as no_path (PlanTimeout)."""
+    """Compute-time budget of one plan; beyond it the answer is no_path (PlanTimeout)."""
     shortcut: bool = True
     """Line-of-sight shortcutting of the grid path (never through a blocked cell)."""
-    replan_distance_m: float = 0.5
-    """Replan when the robot is farther than this from its path while the goal is active."""
+    costmap_period_s: float = 0.5
+    """Publish ``<ns>/costmap`` at most this often (sim time) while it changes (2 Hz)."""
     map_wait_log_s: float = 5.0
     """While no map has arrived, log that the planner waits at most this often (wall time)."""
 
     def __post_init__(self) -> None:
-        require(self.planner in PLANNER_NAMES, "planner.planner",
-                f"expected one of {', '.join(PLANNER_NAMES)}, got {self.planner!r}")
+        known = registry.names()
+        require(self.planner in known, "planner.planner",
+                f"expected one of the registered planners {', '.join(known)}, got "
+                f"{self.planner!r}")
+        if self.planner in known:
+            why = registry.get(self.planner).unsupported(self.cost_weight, self.connectivity)
+            require(why is None, "planner.planner", why or "")
         require(self.heuristic in HEURISTICS, "planner.heuristic",
                 f"expected one of {', '.join(HEURISTICS)}, got {self.heuristic!r}")
         require(self.connectivity in (4, 8), "planner.connectivity",
@@ -55,18 +57,13 @@ class PlannerConfig:
                 f"must be >= 0, got {self.inflation_radius_m}")
         require(self.cost_weight >= 0.0, "planner.cost_weight",
                 f"must be >= 0, got {self.cost_weight}")
-        require(not (self.planner in ("jps", "jps_plus") and self.cost_weight > 0.0), "planner.planner",
-                f"{self.planner} assumes uniform move costs and cannot honour planner.cost_weight > 0 (the "
-                "clearance cost): choose astar or dijkstra, or set cost_weight = 0")
-        require(not (self.planner in ("jps", "jps_plus") and self.connectivity != 8), "planner.planner",
-                f"{self.planner} needs planner.connectivity = 8: choose astar or dijkstra for 4")
         require(self.cost_decay_m > 0.0, "planner.cost_decay_m",
                 f"must be > 0, got {self.cost_decay_m}")
         require(self.goal_tolerance_m >= 0.0, "planner.goal_tolerance_m",
                 f"must be >= 0, got {self.goal_tolerance_m}")
         require(self.time_limit_s > 0.0, "planner.time_limit_s",
                 f"must be > 0, got {self.time_limit_s}")
-        require(self.replan_distance_m > 0.0, "planner.replan_distance_m",
-                f"must be > 0, got {self.replan_distance_m}")
+        require(self.costmap_period_s > 0.0, "planner.costmap_period_s",
+                f"must be > 0, got {self.costmap_period_s}")
         require(self.map_wait_log_s > 0.0, "planner.map_wait_log_s",
                 f"must be > 0, got {self.map_wait_log_s}")

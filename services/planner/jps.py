@@ -54,6 +54,7 @@ import math
 import numpy as np
 from numba import njit
 
+from services.planner.registry import register
 from services.planner.search import (EXHAUSTED, FOUND, H_DIAGONAL, H_MANHATTAN, H_ZERO,
                                      RUNNING, S_CONN8, S_EXPANDED, S_GEN, S_GOAL, S_HEURISTIC,
                                      S_SIZE, S_TOUCHED, SQRT2, _heuristic, _key, _pop, _sift_up)
@@ -302,6 +303,8 @@ def jps_query(blocked, penalty, use_penalty, w2, start, goal, heuristic, conn8, 
     points, and when the goal is reached return (FOUND, [m, 2] cells). `penalty` and
     `use_penalty` are accepted for the common signature and must be unused (uniform costs:
     the caller refuses penalties), `conn8` must be true, and the grid below `MAX_CELLS`."""
+    if blocked.shape[0] > MAX_CELLS:
+        raise ValueError("jps: the grid has more than 2^27 cells; plan with astar")
     parent = ints[0]
     seen = ints[1]
     hpos = ints[2]
@@ -313,3 +316,8 @@ def jps_query(blocked, penalty, use_penalty, w2, start, goal, heuristic, conn8, 
     if status != FOUND:
         return status, np.empty((0, 2), np.int64)
     return status, trace_cells(parent, goal, w2)
+
+
+register("jps", uniform_costs_only=True, conn8_only=True,
+         description="Jump Point Search: A*'s optimal cost, far fewer expansions (uniform costs, "
+                     "8-connected)")(jps_query)

@@ -29,17 +29,33 @@ toward the goal is a natural successor). That cell is pushed even when a wall li
 and the goal, which only adds a node; every jump point of `jps` is still generated, so the
 cost is the same optimum.
 
-Memory: 8 int16 per cell (16 bytes; int32 beyond 32 766 cells a side), built once per map in
-one pass per direction; the planner rebuilds it with every new map (a new `Planner`).
+Dead ends first
+---------------
+Before the table, the grid's dead ends are pruned (`services.planner.deadends`: exact; a perfect
+maze prunes away entirely), and the table describes the pruned grid. A query whose start or goal
+lies in a pruned dead end opens the dead-end chains of both ends; the table does not describe
+that grid, so such a query runs online JPS (`jps.jps_query`) on it, and the chains are closed
+again when the next query begins.
+
+Memory: 8 int16 per cell (16 bytes; int32 beyond 32 766 cells a side) plus the pruned grid and
+the chains (5 bytes), built once per C-space (`prepare`, at map intake when jps_plus is the
+default planner, else on the first query); the planner builds a new C-space with every new map.
 """
 
 from __future__ import annotations
 
+import threading
+import weakref
+
 import numpy as np
 from numba import njit
 
+from services.planner import deadends
+
 from services.planner.jps import (NODE_BITS, jps_start, relax, successor_directions,
                                   trace_cells)
+from services.planner.jps import jps_query
+from services.planner.registry import register
 from services.planner.search import (EXHAUSTED, FOUND, RUNNING, S_EXPANDED, S_GEN, S_GOAL,
                                      S_HEURISTIC, S_SIZE, S_TOUCHED, _pop)
 
@@ -193,3 +209,72 @@ def jps_plus_query(blocked, table, w2, start, goal, heuristic, g, ints, heap_k, 
     if status != FOUND:
         return status, np.empty((0, 2), np.int64)
     return status, trace_cells(parent, goal, w2)
+
+
+class StaticTables:
+    """What jps_plus precomputes for one C-space: the pruned grid and its jump table."""
+
+    def __init__(self, blocked: np.ndarray, w2: int) -> None:
+        self.pruned, self.peeled, self.up = deadends.pruned_grid(blocked, w2)
+        self.table = build_table(self.pruned, w2)
+        self.pruned_cells = int(self.peeled.sum())
+        self._opened = np.empty(0, np.int32)
+        self.opened_count = 0
+
+    def open(self, s: int, g: int) -> None:
+        """Open the dead-end chains of s and g (closing those of the previous query)."""
+        self.close()
+        if self.peeled[s] == 0 and self.peeled[g] == 0:
+            return
+        if self._opened.size == 0:
+            self._opened = np.empty(self.pruned.size, np.int32)
+        self.opened_count = deadends.open_chains(self.pruned, self.peeled, self.up, s, g,
+                                                 self._opened)
+
+    def close(self) -> None:
+        if self.opened_count:
+            deadends.close_chains(self.pruned, self._opened, self.opened_count)
+            self.opened_count = 0
+
+
+class JpsPlus:
+    """The registered kernel: `search.astar_query`'s call, with the tables of each C-space kept
+    while its ``blocked`` array lives (a C-space is never changed in place: a new map is a new
+    array). Calls for one C-space must not overlap (the planner runs one plan at a time)."""
+
+    KEEP = 4
+    """C-spaces whose tables are kept at once (a planner and an explorer, old and new map)."""
+
+    def __init__(self) -> None:
+        self._tables: list[tuple[weakref.ref, StaticTables]] = []
+        self._lock = threading.Lock()
+
+    def tables(self, blocked: np.ndarray, w2: int) -> StaticTables:
+        with self._lock:
+            self._tables = [(ref, t) for ref, t in self._tables if ref() is not None]
+            for ref, t in self._tables:
+                if ref() is blocked:
+                    return t
+            t = StaticTables(blocked, w2)
+            self._tables = [(weakref.ref(blocked), t), *self._tables][:self.KEEP]
+            return t
+
+    def prepare(self, blocked: np.ndarray, w2: int) -> None:
+        self.tables(blocked, w2)
+
+    def __call__(self, blocked, penalty, use_penalty, w2, start, goal, heuristic, conn8, g,
+                 ints, heap_k, state, budget, resume):
+        t = self.tables(blocked, w2)
+        if not resume:
+            t.open(start, goal)
+        if t.opened_count == 0:  # neither end in a dead end: the table holds
+            return jps_plus_query(t.pruned, t.table, w2, start, goal, heuristic, g, ints,
+                                  heap_k, state, budget, resume)
+        return jps_query(t.pruned, penalty, False, w2, start, goal, heuristic, True, g, ints,
+                         heap_k, state, budget, resume)
+
+
+KERNEL = JpsPlus()
+register("jps_plus", uniform_costs_only=True, conn8_only=True, prepare=KERNEL.prepare,
+         description="JPS+ on the grid with its dead ends pruned: precomputed once per map, "
+                     "then jumps by table look-up (uniform costs, 8-connected)")(KERNEL)

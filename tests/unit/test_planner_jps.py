@@ -7,15 +7,14 @@ seeded random grids; the path checker is the same independent one.
 
 from __future__ import annotations
 
-import logging
-
 import numpy as np
 import pytest
 
 from common.config import ConfigError
 from services.planner import movingai
 from services.planner.config import PlannerConfig
-from services.planner.core import NoPath, Planner
+from services.planner import deadends, jps_plus, registry
+from services.planner.core import NoPath, Planner, UnknownPlanner
 from tests.support import SHARED_DATA
 from tests.unit.test_planner_search import (PURE, SCENARIOS_PER_MAP, SQRT2, check_path,
                                             free_pairs, random_grid, reference_dijkstra)
@@ -39,7 +38,6 @@ def test_random_grids_match_reference_dijkstra(seed, density, algo):
                 planner.search_cells(start, goal, algo)
             continue
         r = planner.search_cells(start, goal, algo)
-        assert r.planner == algo
         assert check_path(blocked, r.cells, start, goal) == pytest.approx(r.cost_cells,
                                                                          rel=1e-12)
         assert r.cost_cells == pytest.approx(truth, rel=1e-9), (start, goal)
@@ -88,28 +86,29 @@ def test_start_equals_goal(algo):
 
 
 @pytest.mark.parametrize("algo", ALGOS)
-def test_clearance_cost_falls_back_to_astar_and_says_so(caplog, algo):
+def test_clearance_cost_and_four_connectivity_are_refused(algo):
+    """JPS's pruning assumes uniform costs on 8 moves: refused with the reason, at start-up
+    (the config) and per request (a planner configured otherwise)."""
+    with pytest.raises(ConfigError, match="cost_weight"):
+        PlannerConfig(planner=algo, cost_weight=1.0)
+    with pytest.raises(ConfigError, match="connectivity"):
+        PlannerConfig(planner=algo, connectivity=4)
+    assert PlannerConfig(planner=algo).planner == algo
     blocked = np.zeros((30, 30), bool)
     blocked[10:20, 15] = True
-    cfg = PlannerConfig(inflation_radius_m=0.0, shortcut=False, cost_weight=2.0)
-    planner = Planner(movingai.as_grid(blocked), cfg)
-    with caplog.at_level(logging.WARNING):
-        r = planner.search_cells((15, 2), (15, 28), algo)
-        plan = planner.plan((2.5, 15.5), (28.5, 15.5), algo)
-    assert r.planner == "astar" and plan.planner == "astar"
-    assert "planning with astar instead" in caplog.text
-    astar = planner.search_cells((15, 2), (15, 28), "astar")
-    assert r.cost_cells == astar.cost_cells
+    for cfg in (PlannerConfig(inflation_radius_m=0.0, cost_weight=2.0),
+                PlannerConfig(inflation_radius_m=0.0, connectivity=4)):
+        planner = Planner(movingai.as_grid(blocked), cfg)
+        with pytest.raises(UnknownPlanner, match="cost_weight|connectivity"):
+            planner.plan((2.5, 15.5), (28.5, 15.5), algo)
+        assert planner.plan((2.5, 15.5), (28.5, 15.5), "astar").planner == "astar"
 
 
-def test_config_refuses_jps_with_a_clearance_cost():
-    with pytest.raises(ConfigError, match="cost_weight"):
-        PlannerConfig(planner="jps", cost_weight=1.0)
-    with pytest.raises(ConfigError, match="cost_weight"):
-        PlannerConfig(planner="jps_plus", cost_weight=1.0)
-    with pytest.raises(ConfigError, match="connectivity"):
-        PlannerConfig(planner="jps", connectivity=4)
-    assert PlannerConfig(planner="jps").planner == "jps"
+def test_registered_with_their_limits():
+    for name in ALGOS:
+        algorithm = registry.get(name)
+        assert algorithm.informed and algorithm.uniform_costs_only and algorithm.conn8_only
+    assert registry.get("jps_plus").prepare is not None
 
 
 @pytest.mark.timeout(60)
@@ -130,7 +129,6 @@ def test_movingai_optimal(name):
             assert check_path(blocked, r.cells, start, goal) == pytest.approx(
                 r.cost_cells, rel=1e-12), where
             assert r.cost_cells == pytest.approx(s.optimal_length, rel=1e-5), where
-            assert r.planner == algo
 
 
 def perfect_maze(rng: np.random.Generator, cells_r: int, cells_c: int) -> np.ndarray:
@@ -160,8 +158,6 @@ def perfect_maze(rng: np.random.Generator, cells_r: int, cells_c: int) -> np.nda
 def test_dead_end_pruning_is_exact_on_mazes_and_pockets(seed):
     """jps_plus prunes dead ends: on a perfect maze all of it, every query opening the chains of
     both ends; with a loop or two cut in, a core remains and pockets hang off it."""
-    from services.planner import deadends
-
     rng = np.random.default_rng(300 + seed)
     blocked = perfect_maze(rng, 15, 20)
     if seed > 0:  # loops: knock out some walls
@@ -179,4 +175,6 @@ def test_dead_end_pruning_is_exact_on_mazes_and_pockets(seed):
         r = planner.search_cells(start, goal, "jps_plus")
         check_path(blocked, r.cells, start, goal)
         assert r.cost_cells == pytest.approx(truth, rel=1e-9), (start, goal)
-    assert (planner._static.pruned == (padded.ravel() | peeled)).all()  # chains closed again
+    tables = jps_plus.KERNEL.tables(planner.cspace.padded, planner.cspace.w2)
+    tables.close()  # the next query's open() does this
+    assert (tables.pruned == (padded.ravel() | peeled)).all()
