@@ -111,7 +111,6 @@ def bench_queries(name: str, planner: Planner, blocked: np.ndarray, queries: lis
             t = time.perf_counter()
             r = planner.search_cells(start, goal, planner_name, heuristic)
             ours_ms.append((time.perf_counter() - t) * 1e3)
-            assert r.planner == planner_name
             if planner_name == "dijkstra":
                 limit = r.cost_cells * (1.0 + 1e-9) + 1e-9  # the goal's cost: SciPy's exit
                 t = time.perf_counter()

@@ -223,8 +223,9 @@ class StaticTables:
 
     def open(self, s: int, g: int) -> None:
         """Open the dead-end chains of s and g (closing those of the previous query)."""
-        self.close()
-        if self.peeled[s] == 0 and self.peeled[g] == 0:
+        if self.opened_count:
+            self.close()
+        if not (self.peeled[s] or self.peeled[g]):
             return
         if self._opened.size == 0:
             self._opened = np.empty(self.pruned.size, np.int32)
@@ -248,6 +249,7 @@ class JpsPlus:
     def __init__(self) -> None:
         self._tables: list[tuple[weakref.ref, StaticTables]] = []
         self._lock = threading.Lock()
+        self._last: tuple[weakref.ref, StaticTables] | None = None
 
     def tables(self, blocked: np.ndarray, w2: int) -> StaticTables:
         with self._lock:
@@ -264,7 +266,12 @@ class JpsPlus:
 
     def __call__(self, blocked, penalty, use_penalty, w2, start, goal, heuristic, conn8, g,
                  ints, heap_k, state, budget, resume):
-        t = self.tables(blocked, w2)
+        last = self._last  # the usual case, one C-space query after query: no lock, no scan
+        if last is not None and last[0]() is blocked:
+            t = last[1]
+        else:
+            t = self.tables(blocked, w2)
+            self._last = (weakref.ref(blocked), t)
         if not resume:
             t.open(start, goal)
         if t.opened_count == 0:  # neither end in a dead end: the table holds
