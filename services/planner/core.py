@@ -14,7 +14,7 @@ Pipeline (`Planner`, built once per map):
    cell centre is farther than ``inflation_radius_m`` (robot radius + safety margin, 0.105 +
    0.05 m by default) from every obstacle cell centre. The clearance d(v) of each cell is an
    exact Euclidean distance transform (Felzenszwalb & Huttenlocher 2012), so inflation is
-   ``blocked = d <= inflation_radius_m``.
+   ``blocked = d <= inflation_radius_m`` (`common.gridops.build_cspace`, shared with mapping).
 3. **Clearance cost** (optional, like Nav2's inflation layer): each move into a free cell v is
    charged ``step * (1 + p(v))`` with ``p(v) = cost_weight * exp(-(d(v) - inflation_radius_m) /
    cost_decay_m)``, so paths keep away from walls where that is cheap. ``cost_weight = 0``
@@ -24,7 +24,8 @@ Pipeline (`Planner`, built once per map):
    the map, inside an obstacle / the inflated zone / unknown space, and how far the nearest free
    cell is). The start (the robot) snaps likewise.
 5. **Search.** The algorithm the request names, from the registry (`services.planner.registry`:
-   "astar", "dijkstra", and whatever other modules register), after a constant-time check that
+   "astar", "dijkstra", "jps", "jps_plus", and whatever other modules register; an algorithm's
+   ``prepare`` runs here at intake when it is the default), after a constant-time check that
    both cells lie in the same connected component (else `NoPath` at once). The time limit and
    the cancel check run here, between slices of the search, so every algorithm obeys them.
 6. **Path.** Cell centres in world coordinates, the last one replaced by the goal itself (when it
