@@ -176,7 +176,9 @@ class CSpaceSpec(Protocol):
     """What the configuration space needs to know (PlannerConfig is one)."""
 
     @property
-    def inflation_radius_m(self) -> float: ...
+    def inflation_m(self) -> float:
+        """The inflation radius in use (m)."""
+        ...
 
     @property
     def unknown_is_free(self) -> bool: ...
@@ -186,7 +188,7 @@ class CSpaceSpec(Protocol):
 class CSpaceParams:
     """A plain `CSpaceSpec`, with the planner's defaults."""
 
-    inflation_radius_m: float = ROBOT_RADIUS_M + SAFETY_MARGIN_M
+    inflation_m: float = ROBOT_RADIUS_M + SAFETY_MARGIN_M
     unknown_is_free: bool = False
 
 
@@ -200,7 +202,7 @@ class CSpace:
     clearance_m: np.ndarray
     """[h, w] distance from each cell centre to the nearest obstacle cell centre (m)."""
     blocked: np.ndarray
-    """[h, w] bool: ``clearance_m <= inflation_radius_m``, where the robot's centre may not be."""
+    """[h, w] bool: ``clearance_m <= inflation_m``, where the robot's centre may not be."""
     padded: np.ndarray
     """Flat uint8 copy of `blocked` with a blocked border, width ``w + 2`` (the search grid)."""
     labels: np.ndarray
@@ -263,7 +265,7 @@ def build_cspace(grid: OccupancyGrid, spec: CSpaceSpec, obstacle: np.ndarray | N
         obstacle = gridlib.occupied_mask(grid, unknown_is_occupied=not spec.unknown_is_free)
     clearance_m = distance_transform(obstacle)
     clearance_m *= res
-    blocked = clearance_m <= spec.inflation_radius_m
+    blocked = clearance_m <= spec.inflation_m
     h, w = blocked.shape
     padded = np.ones((h + 2, w + 2), np.uint8)
     padded[1:-1, 1:-1] = blocked

@@ -150,9 +150,9 @@ class Explorer:
         self.params = p = params or ExploreParams()
         self.config = cfg = planner_config or CSpaceDefaults()
         self.cspace = gridops.build_cspace(grid, cfg)
-        if p.approach_m <= cfg.inflation_radius_m:
+        if p.approach_m <= cfg.inflation_m:
             raise ValueError(f"approach_m {p.approach_m} must exceed the planner's inflation "
-                             f"radius {cfg.inflation_radius_m}")
+                             f"radius {cfg.inflation_m}")
         self.frontier = frontier_mask(grid)
         # cluster on the frontier grown by a cell and a half: at long range the beams diverge
         # (1 degree is 6 cm at 3.5 m) and the frontier between them is a dotted line

@@ -41,6 +41,11 @@ class PlannerConfig:
     map_wait_log_s: float = 5.0
     """While no map has arrived, log that the planner waits at most this often (wall time)."""
 
+    @property
+    def inflation_m(self) -> float:
+        """The inflation radius in use (the name `common.gridops.CSpaceSpec` reads)."""
+        return self.inflation_radius_m
+
     def __post_init__(self) -> None:
         known = registry.names()
         require(self.planner in known, "planner.planner",

@@ -93,7 +93,7 @@ def test_cspace_inflates_and_snaps():
     data[15, 12] = 100
     data[0, :] = -1
     grid = make_grid(data, 0.05, 0.0, 0.0)
-    cs = gridops.build_cspace(grid, gridops.CSpaceParams(inflation_radius_m=0.155))
+    cs = gridops.build_cspace(grid, gridops.CSpaceParams(inflation_m=0.155))
     expected = brute_distance((data >= 50) | (data < 0)) * 0.05 <= 0.155
     np.testing.assert_array_equal(cs.blocked, expected)
     assert not cs.blocked[15, 16] and cs.blocked[15, 15]
