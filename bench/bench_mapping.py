@@ -42,7 +42,7 @@ from services.mapping.core import (LogOddsMap, Mapper, _transform, match,  # noq
 from services.mapping import quality  # noqa: E402
 from services.mapping.offline import explore_offline  # noqa: E402
 from services.planner.core import Planner  # noqa: E402
-from services.sim.config import LidarConfig  # noqa: E402
+from common.robot import LidarModel  # noqa: E402
 from services.sim.sensors import Lidar, NumpyCaster  # noqa: E402
 from services.sim.worlds import load_world  # noqa: E402
 
@@ -52,7 +52,7 @@ NOISE = (0.05, math.radians(3.0))
 
 def explore(world_name: str, seed: int = 3) -> dict:
     world = load_world(world_name)
-    lidar = Lidar(LidarConfig(), NumpyCaster(world.polygons, world.circles),
+    lidar = Lidar(LidarModel(), NumpyCaster(world.polygons, world.circles),
                   np.random.default_rng(seed))
     mapper = Mapper(MappingConfig(match_enabled=False))
     run = explore_offline(world.spawn, mapper, lidar,

@@ -48,7 +48,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.warehouse import far_pairs, warehouse  # noqa: E402
-from services.planner import jps_plus, movingai  # noqa: E402
+from services.planner import movingai, registry  # noqa: E402
 from services.planner.config import PlannerConfig  # noqa: E402
 from services.planner.core import Planner, warm_up  # noqa: E402
 
@@ -172,8 +172,8 @@ def bench_warehouse(n_queries: int) -> tuple[list[dict], dict]:
     # the optimum of each query: our Dijkstra's cost (checked against SciPy's in the table)
     queries = [(a, b, planner.search_cells(a, b, "dijkstra").cost_cells) for a, b in pairs]
     intake["cells"] = float(h * w)
-    intake["pruned"] = float(jps_plus.KERNEL.tables(planner.cspace.padded,
-                                                    planner.cspace.w2).pruned_cells)
+    intake["pruned"] = float(registry.get("jps_plus").planner.tables(planner.space)
+                             .pruned_cells)
     algorithms = [a for a in ALGORITHMS if a[0] != "astar" or a[1] == "diagonal"]
     return bench_queries("warehouse", planner, planner.blocked, queries, algorithms), intake
 

@@ -36,10 +36,10 @@ from numba import njit
 
 from common import grid as gridlib
 from common.messages import OccupancyGrid
+from common.robot import RobotModel
 
-ROBOT_RADIUS_M = 0.105
-"""TurtleBot3 Burger footprint radius (ARCHITECTURE.md, "The robot")."""
 SAFETY_MARGIN_M = 0.05
+"""Clearance beyond the footprint when nothing else is said (as ``[planner] safety_margin_m``)."""
 NO_MARK = 1e150
 """`distance_transform`'s value everywhere when nothing is marked."""
 
@@ -184,11 +184,15 @@ class CSpaceSpec(Protocol):
     def unknown_is_free(self) -> bool: ...
 
 
+def _default_inflation_m() -> float:
+    return RobotModel().footprint_radius_m + SAFETY_MARGIN_M
+
+
 @dataclass(frozen=True)
 class CSpaceParams:
-    """A plain `CSpaceSpec`, with the planner's defaults."""
+    """A plain `CSpaceSpec`, with the planner's defaults (the [robot] footprint + margin)."""
 
-    inflation_m: float = ROBOT_RADIUS_M + SAFETY_MARGIN_M
+    inflation_m: float = field(default_factory=_default_inflation_m)
     unknown_is_free: bool = False
 
 

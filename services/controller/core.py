@@ -105,7 +105,8 @@ def rotate_to_heading(angle_error_rad: float, cfg: ControllerConfig) -> float:
     turn at e = 0; the proportional term settles the last few degrees.
     """
     e = abs(angle_error_rad)
-    w = min(cfg.max_angular_rps, math.sqrt(2.0 * 0.8 * cfg.max_angular_accel_rps2 * e),
+    w = min(cfg.robot.max_angular_radps,
+            math.sqrt(2.0 * 0.8 * cfg.robot.max_angular_accel_radps2 * e),
             cfg.rotate_gain_per_s * e)
     return math.copysign(w, angle_error_rad)
 
@@ -113,8 +114,8 @@ def rotate_to_heading(angle_error_rad: float, cfg: ControllerConfig) -> float:
 def limit_acceleration(v: float, w: float, v_prev: float, w_prev: float, dt_s: float,
                        cfg: ControllerConfig) -> tuple[float, float]:
     """Clamp (v, w) to within a_max * dt and alpha_max * dt of the previous command."""
-    dv = cfg.max_accel_mps2 * dt_s
-    dw = cfg.max_angular_accel_rps2 * dt_s
+    dv = cfg.robot.max_linear_accel_mps2 * dt_s
+    dw = cfg.robot.max_angular_accel_radps2 * dt_s
     return (min(max(v, v_prev - dv), v_prev + dv), min(max(w, w_prev - dw), w_prev + dw))
 
 
@@ -213,6 +214,8 @@ class PathFollower:
         self._progress_ref: tuple[float, float] | None = None
         self._progress_t = 0.0
         self._outage_since: float | None = None
+        self._started_s: float | None = None
+        """Stamp of the first compute for this goal's path: an outage counts from then at most."""
         self._remaining = math.inf
 
     # -- helpers ---------------------------------------------------------------------------------
@@ -278,14 +281,19 @@ class PathFollower:
         if self.path is None:
             return Command(0.0, 0.0, IDLE)
         dt = self._dt(stamp)
+        if self._started_s is None or stamp < self._started_s:
+            self._started_s = stamp
 
         # Pose watchdog (sim time).
         age = math.inf if pose_xytheta is None else (
             0.0 if pose_stamp is None else stamp - pose_stamp)
         if pose_xytheta is None or not (-POSE_AHEAD_LIMIT_S <= age <= cfg.pose_timeout_s):
             if self._outage_since is None:
-                self._outage_since = (pose_stamp if pose_stamp is not None and 0.0 <= age
-                                      < math.inf else stamp)
+                # Since the last pose, but never before this path began: a path that arrives
+                # during an outage gets the whole pose_outage_timeout_s.
+                since = (pose_stamp if pose_stamp is not None and 0.0 <= age < math.inf
+                         else stamp)
+                self._outage_since = max(since, self._started_s)
             outage = stamp - self._outage_since
             self._progress_ref = None  # an outage is not a stall: restart the progress window
             if outage >= cfg.pose_outage_timeout_s:
@@ -302,7 +310,7 @@ class PathFollower:
         goal = path.goal
 
         # Where are we on the path?
-        window = 2.0 * cfg.max_lookahead_m + cfg.max_speed_mps * 2.0
+        window = 2.0 * cfg.max_lookahead_m + cfg.robot.max_linear_mps * 2.0
         self._s, _ = path.project(p, self._s, window)
         d_goal = float(np.hypot(*(goal - p)))
         self._remaining = max(path.length - self._s, d_goal)

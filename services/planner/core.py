@@ -11,12 +11,13 @@ Pipeline (`Planner`, built once per map):
    (optional, ``obstacles``): cells marked from live sensing, OR-ed in. `costmap_grid` renders
    the result, inflation included, as the OccupancyGrid of costs on ``<ns>/costmap``.
 2. **Configuration space.** For a disc robot, the robot's centre may stand in a cell only if the
-   cell centre is farther than ``inflation_radius_m`` (robot radius + safety margin, 0.105 +
-   0.05 m by default) from every obstacle cell centre. The clearance d(v) of each cell is an
+   cell centre is farther than the inflation radius (``inflation_radius_m``; by default the
+   robot's footprint radius + ``safety_margin_m``, 0.105 + 0.05 m) from every obstacle cell
+   centre. The clearance d(v) of each cell is an
    exact Euclidean distance transform (Felzenszwalb & Huttenlocher 2012), so inflation is
-   ``blocked = d <= inflation_radius_m`` (`common.gridops.build_cspace`, shared with mapping).
+   ``blocked = d <= inflation`` (`common.gridops.build_cspace`, shared with mapping).
 3. **Clearance cost** (optional, like Nav2's inflation layer): each move into a free cell v is
-   charged ``step * (1 + p(v))`` with ``p(v) = cost_weight * exp(-(d(v) - inflation_radius_m) /
+   charged ``step * (1 + p(v))`` with ``p(v) = cost_weight * exp(-(d(v) - inflation) /
    cost_decay_m)``, so paths keep away from walls where that is cheap. ``cost_weight = 0``
    (default) is the paper's pure shortest path.
 4. **Goals and start.** A goal in a blocked cell snaps to the nearest free cell centre within
@@ -24,8 +25,8 @@ Pipeline (`Planner`, built once per map):
    the map, inside an obstacle / the inflated zone / unknown space, and how far the nearest free
    cell is). The start (the robot) snaps likewise.
 5. **Search.** The algorithm the request names, from the registry (`services.planner.registry`:
-   "astar", "dijkstra", "jps", "jps_plus", and whatever other modules register; an algorithm's
-   ``prepare`` runs here at intake when it is the default), after a constant-time check that
+   "astar", "dijkstra", "jps", "jps_plus", and whatever other modules register), after a
+   constant-time check that
    both cells lie in the same connected component (else `NoPath` at once). The time limit and
    the cancel check run here, between slices of the search, so every algorithm obeys them.
 6. **Path.** Cell centres in world coordinates, the last one replaced by the goal itself (when it
@@ -44,7 +45,7 @@ from common import grid as gridlib
 from common import gridops
 from common.messages import HEURISTICS, OccupancyGrid
 from services.planner import registry
-from services.planner import search as k
+from services.planner import search
 from services.planner.config import PlannerConfig
 
 MAX_COORDINATE_M = 1e6
@@ -199,27 +200,31 @@ class Planner:
         free = ~self.blocked
         self.has_free = bool(free.any())
 
-        worst_cost = float(free.sum()) * k.SQRT2 * (1.0 + cfg.cost_weight)
-        if worst_cost >= k.F_MAX_CELLS:
+        worst_cost = float(free.sum()) * search.SQRT2 * (1.0 + cfg.cost_weight)
+        if worst_cost >= search.F_MAX_CELLS:
             raise ValueError(f"grid of {h} x {w} cells with cost_weight {cfg.cost_weight:g}: a "
                              f"path could cost up to {worst_cost:.3g} cells, more than the "
-                             f"search key holds ({k.F_MAX_CELLS:.3g})")
+                             f"search key holds ({search.F_MAX_CELLS:.3g})")
         self._w2 = w + 2
         self._blocked_flat = cs.padded
         self.use_penalty = cfg.cost_weight > 0.0
         penalty = np.zeros((h + 2, w + 2), np.float64)
         if self.use_penalty:
-            excess_m = np.maximum(self.clearance_m - cfg.inflation_radius_m, 0.0)
+            excess_m = np.maximum(self.clearance_m - cfg.inflation_m, 0.0)
             penalty[1:-1, 1:-1] = np.where(
                 free, cfg.cost_weight * np.exp(-excess_m / cfg.cost_decay_m), 0.0)
         self.penalty = penalty[1:-1, 1:-1]
         self._penalty_flat = penalty.ravel()
         self._labels = cs.labels
-        self._ws = k.make_workspace(self._blocked_flat.size)
-        default = registry.get(cfg.planner)
-        if default.prepare is not None and default.unsupported(cfg.cost_weight,
-                                                              cfg.connectivity) is None:
-            default.prepare(self._blocked_flat, self._w2)  # e.g. jps_plus's tables, at intake
+        self._ws = search.make_workspace(self._blocked_flat.size)
+        self.space = registry.SearchSpace(self._blocked_flat, self._penalty_flat,
+                                          self.use_penalty, self._w2, cfg.connectivity == 8,
+                                          self._ws)
+        """What every registered search gets (its `cache` lives as long as this map)."""
+        prepare = getattr(registry.get(cfg.planner).planner, "prepare", None)
+        if prepare is not None and registry.get(cfg.planner).unsupported(
+                cfg.cost_weight, cfg.connectivity, self.space.n_cells) is None:
+            prepare(self.space)  # the default planner's per-map precomputation, at intake
 
     @property
     def free_distance_m(self) -> np.ndarray:
@@ -235,7 +240,7 @@ class Planner:
         map is unknown (when unknown cells count as obstacles they are -1, not 100).
         """
         cfg = self.config
-        excess_m = np.maximum(self.clearance_m - cfg.inflation_radius_m, 0.0)
+        excess_m = np.maximum(self.clearance_m - cfg.inflation_m, 0.0)
         cost = np.rint(98.0 * np.exp(-excess_m / cfg.cost_decay_m))
         data = np.where(self.blocked, 99, cost).astype(np.int8)
         data[self.obstacle] = 100
@@ -258,7 +263,8 @@ class Planner:
         except registry.UnknownPlanner as exc:
             raise UnknownPlanner(f"{exc}: name one of those in the goal, or leave it out for "
                                  f"the default ({self.config.planner})") from None
-        why = algorithm.unsupported(self.config.cost_weight, self.config.connectivity)
+        why = algorithm.unsupported(self.config.cost_weight, self.config.connectivity,
+                                    self.space.n_cells)
         if why is not None:
             raise UnknownPlanner(why)
         return algorithm
@@ -267,9 +273,9 @@ class Planner:
     def heuristic_code(algorithm: registry.Algorithm, heuristic: str | None) -> int:
         """The kernel's heuristic code; h = 0 for an uninformed algorithm (`UnknownHeuristic`)."""
         if not algorithm.informed:
-            return k.H_ZERO
-        kind = k.HEURISTIC_CODES.get(heuristic or "", -1)
-        if kind <= k.H_ZERO:
+            return search.H_ZERO
+        kind = search.HEURISTIC_CODES.get(heuristic or "", -1)
+        if kind <= search.H_ZERO:
             raise UnknownHeuristic(f"unknown heuristic {heuristic!r} for {algorithm.name}: "
                                    f"expected one of {', '.join(HEURISTICS)}")
         return kind
@@ -297,28 +303,28 @@ class Planner:
             raise NoPath("the goal lies in a region of free space not connected to the start "
                          "(walls or the inflated zone separate them)")
         ws = self._ws
-        conn8 = self.config.connectivity == 8
+        impl = algorithm.planner
         resume = False
-        ws["state"][k.S_TOUCHED] = 0
-        while True:
-            status, cells = algorithm.kernel(self._blocked_flat, self._penalty_flat,
-                                             self.use_penalty, self._w2, s, g, kind, conn8,
-                                             ws["g"], ws["ints"], ws["heap_k"], ws["state"],
-                                             SLICE_EXPANSIONS, resume)
-            if status != k.RUNNING:
-                break
-            resume = True
-            if elapsed_s is not None and elapsed_s() > self.config.time_limit_s:
-                raise PlanTimeout(f"planning exceeded its time limit of "
-                                  f"{self.config.time_limit_s:g} s after expanding "
-                                  f"{int(ws['state'][k.S_EXPANDED])} cells")
-            if cancelled is not None and cancelled():
-                raise PlanCanceled("planning was canceled")
-        expanded = int(ws["state"][k.S_EXPANDED])
-        if status == k.EXHAUSTED:  # cannot happen when the labels agree; kept as a guard
+        ws["state"][search.S_TOUCHED] = 0
+        try:
+            while True:
+                status, cells = impl.search(self.space, s, g, kind, SLICE_EXPANSIONS, resume)
+                if status != search.RUNNING:
+                    break
+                resume = True
+                if elapsed_s is not None and elapsed_s() > self.config.time_limit_s:
+                    raise PlanTimeout(f"planning exceeded its time limit of "
+                                      f"{self.config.time_limit_s:g} s after expanding "
+                                      f"{int(ws['state'][search.S_EXPANDED])} cells")
+                if cancelled is not None and cancelled():
+                    raise PlanCanceled("planning was canceled")
+        finally:
+            impl.finish(self.space)
+        expanded = int(ws["state"][search.S_EXPANDED])
+        if status == search.EXHAUSTED:  # cannot happen when the labels agree; kept as a guard
             raise NoPath(f"no path: the search exhausted {expanded} reachable cells")
         return SearchResult(cells=cells, cost_cells=float(ws["g"][g]), expanded=expanded,
-                            touched=int(ws["state"][k.S_TOUCHED]))
+                            touched=int(ws["state"][search.S_TOUCHED]))
 
     # -- world ---------------------------------------------------------------------------------
 
@@ -352,7 +358,7 @@ class Planner:
         else:
             why = (f"inside the inflated zone: {self.clearance_m[row, col]:.2f} m from an "
                    f"obstacle, closer than the inflation radius "
-                   f"{self.config.inflation_radius_m:.3f} m")
+                   f"{self.config.inflation_m:.3f} m")
         if not self.has_free:
             nearest = "the map has no free cell at all"
         else:
@@ -402,7 +408,7 @@ class Planner:
             px[-1] = (gx - self.grid.origin_x) / res + 1.0
             py[-1] = (gy - self.grid.origin_y) / res + 1.0
         if self.config.shortcut and len(px) > 2:
-            keep = k.shortcut(self._blocked_flat, self._penalty_flat, self.use_penalty,
+            keep = search.shortcut(self._blocked_flat, self._penalty_flat, self.use_penalty,
                               self._w2, px, py)
             px, py = px[keep], py[keep]
         poses = np.stack([self.grid.origin_x + (px - 1.0) * res,

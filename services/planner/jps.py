@@ -318,6 +318,6 @@ def jps_query(blocked, penalty, use_penalty, w2, start, goal, heuristic, conn8, 
     return status, trace_cells(parent, goal, w2)
 
 
-register("jps", uniform_costs_only=True, conn8_only=True,
+register("jps", uniform_costs_only=True, conn8_only=True, max_cells=MAX_CELLS,
          description="Jump Point Search: A*'s optimal cost, far fewer expansions (uniform costs, "
                      "8-connected)")(jps_query)

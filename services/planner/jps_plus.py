@@ -35,27 +35,23 @@ Before the table, the grid's dead ends are pruned (`services.planner.deadends`: 
 maze prunes away entirely), and the table describes the pruned grid. A query whose start or goal
 lies in a pruned dead end opens the dead-end chains of both ends; the table does not describe
 that grid, so such a query runs online JPS (`jps.jps_query`) on it, and the chains are closed
-again when the next query begins.
+again when the query ends (`JpsPlus.finish`).
 
 Memory: 8 int16 per cell (16 bytes; int32 beyond 32 766 cells a side) plus the pruned grid and
-the chains (5 bytes), built once per C-space (`prepare`, at map intake when jps_plus is the
-default planner, else on the first query); the planner builds a new C-space with every new map.
+the chains (5 bytes), built once per map (kept in the SearchSpace's cache: at map intake when
+jps_plus is the default planner, else on its first query); a new map is a new SearchSpace.
 """
 
 from __future__ import annotations
-
-import threading
-import weakref
 
 import numpy as np
 from numba import njit
 
 from services.planner import deadends
 
-from services.planner.jps import (NODE_BITS, jps_start, relax, successor_directions,
-                                  trace_cells)
-from services.planner.jps import jps_query
-from services.planner.registry import register
+from services.planner.jps import (MAX_CELLS, NODE_BITS, jps_query, jps_start, relax,
+                                  successor_directions, trace_cells)
+from services.planner.registry import SearchSpace, register
 from services.planner.search import (EXHAUSTED, FOUND, RUNNING, S_EXPANDED, S_GEN, S_GOAL,
                                      S_HEURISTIC, S_SIZE, S_TOUCHED, _pop)
 
@@ -224,7 +220,7 @@ class StaticTables:
         self.opened_count = 0
 
     def open(self, s: int, g: int) -> None:
-        """Open the dead-end chains of s and g (closing those of the previous query)."""
+        """Open the dead-end chains of s and g (closing any left open)."""
         if self.opened_count:
             self.close()
         if not (self.peeled[s] or self.peeled[g]):
@@ -241,49 +237,41 @@ class StaticTables:
 
 
 class JpsPlus:
-    """The registered kernel: `search.astar_query`'s call, with the tables of each C-space kept
-    while its ``blocked`` array lives (a C-space is never changed in place: a new map is a new
-    array). Calls for one C-space must not overlap (the planner runs one plan at a time)."""
+    """The registered `registry.Planner`: the tables live in the map's ``space.cache`` (a new
+    map is a new SearchSpace, so they are rebuilt with it); `finish` closes the chains a query
+    opened."""
 
-    KEEP = 4
-    """C-spaces whose tables are kept at once (a planner and an explorer, old and new map)."""
+    NAME = "jps_plus"
 
-    def __init__(self) -> None:
-        self._tables: list[tuple[weakref.ref, StaticTables]] = []
-        self._lock = threading.Lock()
-        self._last: tuple[weakref.ref, StaticTables] | None = None
+    def tables(self, space: SearchSpace) -> StaticTables:
+        t = space.cache.get(self.NAME)
+        if t is None:
+            t = space.cache[self.NAME] = StaticTables(space.blocked, space.w2)
+        return t
 
-    def tables(self, blocked: np.ndarray, w2: int) -> StaticTables:
-        with self._lock:
-            self._tables = [(ref, t) for ref, t in self._tables if ref() is not None]
-            for ref, t in self._tables:
-                if ref() is blocked:
-                    return t
-            t = StaticTables(blocked, w2)
-            self._tables = [(weakref.ref(blocked), t), *self._tables][:self.KEEP]
-            return t
+    def prepare(self, space: SearchSpace) -> None:
+        """Build the tables now (the planner calls this at map intake when jps_plus is the
+        default), not on the first query."""
+        self.tables(space)
 
-    def prepare(self, blocked: np.ndarray, w2: int) -> None:
-        self.tables(blocked, w2)
-
-    def __call__(self, blocked, penalty, use_penalty, w2, start, goal, heuristic, conn8, g,
-                 ints, heap_k, state, budget, resume):
-        last = self._last  # the usual case, one C-space query after query: no lock, no scan
-        if last is not None and last[0]() is blocked:
-            t = last[1]
-        else:
-            t = self.tables(blocked, w2)
-            self._last = (weakref.ref(blocked), t)
+    def search(self, space: SearchSpace, start: int, goal: int, heuristic: int, budget: int,
+               resume: bool) -> tuple[int, np.ndarray]:
+        t = self.tables(space)
         if not resume:
             t.open(start, goal)
+        ws = space.workspace
         if t.opened_count == 0:  # neither end in a dead end: the table holds
-            return jps_plus_query(t.pruned, t.table, w2, start, goal, heuristic, g, ints,
-                                  heap_k, state, budget, resume)
-        return jps_query(t.pruned, penalty, False, w2, start, goal, heuristic, True, g, ints,
-                         heap_k, state, budget, resume)
+            return jps_plus_query(t.pruned, t.table, space.w2, start, goal, heuristic, ws["g"],
+                                  ws["ints"], ws["heap_k"], ws["state"], budget, resume)
+        return jps_query(t.pruned, space.penalty, False, space.w2, start, goal, heuristic, True,
+                         ws["g"], ws["ints"], ws["heap_k"], ws["state"], budget, resume)
+
+    def finish(self, space: SearchSpace) -> None:
+        t = space.cache.get(self.NAME)
+        if t is not None:
+            t.close()
 
 
-KERNEL = JpsPlus()
-register("jps_plus", uniform_costs_only=True, conn8_only=True, prepare=KERNEL.prepare,
+register(JpsPlus.NAME, uniform_costs_only=True, conn8_only=True, max_cells=MAX_CELLS,
          description="JPS+ on the grid with its dead ends pruned: precomputed once per map, "
-                     "then jumps by table look-up (uniform costs, 8-connected)")(KERNEL)
+                     "then jumps by table look-up (uniform costs, 8-connected)")(JpsPlus())

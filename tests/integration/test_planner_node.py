@@ -206,6 +206,10 @@ def test_plans_and_rejects_and_answers_after_every_bad_request(router, zsession,
     values = set(np.unique(cm.data).tolist())
     assert {100, 99} <= values and any(0 <= v < 99 for v in values), values
     assert (cm.data[np.asarray(grid.data) >= 50] == 100).all()
+    got = [r.ok for r in zsession.get(KEYS.costmap, timeout=5) if r.ok is not None]
+    assert len(got) == 1  # a late joiner `get`s it
+    late = m.decode(m.OccupancyGrid, got[0].payload.to_bytes())
+    assert np.array_equal(late.data, cm.data)
 
     def still_plans(tag: str) -> None:
         ok = ask(zsession, request(f"after-{tag}", 0.55, 0.55, planner="dijkstra"))
@@ -321,3 +325,18 @@ def test_bad_configuration_stops_the_planner_naming_the_key(router, start_servic
         assert wait_until(lambda: not proc.alive(), 30), proc.text()
         assert proc.proc.returncode == 2
         assert needle in proc.text()
+
+
+@pytest.mark.timeout(60)
+def test_a_wildcard_get_reaches_both_queryables(router, zsession, start_service, world):
+    """A client that asks `<ns>/planner/*` gets concrete keys back: the plan and the clear."""
+    world(walled(), pose=(0.5, 0.5))
+    proc = start_planner(start_service, zsession)
+    assert proc.wait_for_output("configuration space ready", 20), proc.text()
+    time.sleep(0.3)
+    t0 = time.monotonic()
+    replies = list(zsession.get(f"{NS}/planner/*", payload=m.encode(request("w", 1.0, 1.0)),
+                                timeout=10))
+    assert time.monotonic() - t0 < 5  # each query finalised once answered, not at the timeout
+    keys = sorted(str(r.ok.key_expr) if r.ok is not None else "err" for r in replies)
+    assert keys == sorted([KEYS.plan, KEYS.planner_clear]), keys

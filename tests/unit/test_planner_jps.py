@@ -13,7 +13,7 @@ import pytest
 from common.config import ConfigError
 from services.planner import movingai
 from services.planner.config import PlannerConfig
-from services.planner import deadends, jps_plus, registry
+from services.planner import deadends, jps, registry
 from services.planner.core import NoPath, Planner, UnknownPlanner
 from tests.support import SHARED_DATA
 from tests.unit.test_planner_search import (PURE, SCENARIOS_PER_MAP, SQRT2, check_path,
@@ -108,7 +108,8 @@ def test_registered_with_their_limits():
     for name in ALGOS:
         algorithm = registry.get(name)
         assert algorithm.informed and algorithm.uniform_costs_only and algorithm.conn8_only
-    assert registry.get("jps_plus").prepare is not None
+    assert registry.get("jps_plus").planner.prepare is not None
+    assert registry.get("jps").max_cells == registry.get("jps_plus").max_cells == jps.MAX_CELLS
 
 
 @pytest.mark.timeout(60)
@@ -175,6 +176,5 @@ def test_dead_end_pruning_is_exact_on_mazes_and_pockets(seed):
         r = planner.search_cells(start, goal, "jps_plus")
         check_path(blocked, r.cells, start, goal)
         assert r.cost_cells == pytest.approx(truth, rel=1e-9), (start, goal)
-    tables = jps_plus.KERNEL.tables(planner.cspace.padded, planner.cspace.w2)
-    tables.close()  # the next query's open() does this
-    assert (tables.pruned == (padded.ravel() | peeled)).all()
+    tables = registry.get("jps_plus").planner.tables(planner.space)
+    assert (tables.pruned == (padded.ravel() | peeled)).all()  # finish() closed the chains
