@@ -1,6 +1,8 @@
-"""Benchmark of the localization core: throughput and pose error on a standard trajectory.
+"""Benchmark of the localization core: throughput and pose error on a standard trajectory, and
+the EKF judged on the real sim.
 
     python bench/bench_localization.py [--seeds 20] [--repeat 5]
+    python bench/bench_localization.py --real-sim [--goals 8] [--worlds paper house ...]
 
 1. Throughput: predict+update steps per second of `core.PoseFilter` (filterpy's EKF doing the
    algebra) beside a plain-numpy EKF with the same equations (the peer: what filterpy costs),
@@ -9,7 +11,23 @@
    bottleneck at 50 Hz odometry times any real-time factor a test uses.
 2. Accuracy: pose error over `--seeds` seeded runs of the standard trajectory (two laps of a
    1 m square past eight landmarks, the sim's noise levels): the EKF beside odometry alone,
-   plus the mean NEES (3 is consistent).
+   plus the mean NEES (3 is consistent). This generator shares the filter's noise model, so
+   these figures say the filter is right about the model, not that the model is right.
+3. ``--real-sim``: the EKF against ``<ns>/sim/truth`` over the navigation benchmark's runs
+   (bench/bench_navigation.py: the whole stack through the launcher, seeded goals drawn from the
+   reachable free space), per world, with the motor drive (and the kinematic one beside it):
+   position RMSE and max error, mean NEES over (x, y, theta), and the NEES band share: the
+   share of poses whose NEES lies inside the two-sided 95 % interval of chi-square with 3
+   degrees of freedom, [0.216, 9.35] (95 % for a consistent filter; far below with an
+   overconfident one, and a share above the upper end says where).
+4. ``--odometry-noise``: the process noise measured on the sim's own odometry, the figure the
+   filter's ``wheel_noise_m2_per_m`` is tuned to. The sim core (no Zenoh) drives a nav-like
+   script in an open room (2 s pieces, seeded: full speed ahead, in-place turns up to
+   2.84 rad/s, arcs), and per wheel the odometry's travel (from the published v, w) is compared
+   with the contact point's true travel (from the body's motion): over windows of 0.1, 1 and
+   5 s, ``k_eff = E[(error over the window)^2] / E[|travel over the window|]`` (m^2 per m, the
+   model's random walk). With the kinematic drive it recovers the encoder noise set in the sim
+   (2e-5): the check of the method. With the motor drive slip adds to it.
 """
 
 from __future__ import annotations
@@ -31,6 +49,54 @@ from services.localization.config import LocalizationConfig  # noqa: E402
 from services.localization.core import Localizer, PoseFilter  # noqa: E402
 
 TARGET_HZ = 5000.0
+NEES_BAND = (0.2158, 9.3484)
+"""Two-sided 95 % interval of chi-square with 3 degrees of freedom (the NEES of a consistent
+3-state filter, per sample)."""
+
+
+def ekf_figures(truth: list, poses: list, after_s: float = 0.0) -> dict[str, float]:
+    """EKF against ground truth: each PoseWithCovariance matched to the Pose2D of the same stamp
+    (within 11 ms; both run at 50 Hz off the same clock). Position RMSE and max (m), heading
+    RMSE (deg), mean NEES, the share inside NEES_BAND and the share above it."""
+    ts = np.array([t.stamp for t in truth])
+    order = np.argsort(ts)
+    ts = ts[order]
+    tr = np.array([[t.x, t.y, t.theta] for t in truth])[order]
+    errs, nees = [], []
+    for p in poses:
+        if p.stamp < after_s:
+            continue
+        i = int(np.clip(np.searchsorted(ts, p.stamp), 0, len(ts) - 1))
+        if abs(ts[i] - p.stamp) > 0.011:
+            continue
+        e = np.array([p.x - tr[i, 0], p.y - tr[i, 1], wrap_angle(p.theta - tr[i, 2])])
+        cov = np.asarray(p.cov, dtype=float).reshape(3, 3)
+        errs.append(e)
+        nees.append(float(e @ np.linalg.solve(cov, e)))
+    if not errs:
+        return {"n": 0}
+    err, nv = np.array(errs), np.array(nees)
+    pos = np.hypot(err[:, 0], err[:, 1])
+    return {"n": len(nv), "rmse_m": float(np.sqrt(np.mean(pos ** 2))), "max_m": float(pos.max()),
+            "head_rmse_deg": math.degrees(float(np.sqrt(np.mean(err[:, 2] ** 2)))),
+            "nees_mean": float(nv.mean()), "nees_median": float(np.median(nv)),
+            "band": float(np.mean((nv >= NEES_BAND[0]) & (nv <= NEES_BAND[1]))),
+            "above": float(np.mean(nv > NEES_BAND[1]))}
+
+
+def print_ekf_table(rows: list[tuple[str, str, dict[str, float]]]) -> None:
+    """rows: (world, drive, ekf_figures)."""
+    print(f"{'world':<18}{'drive':<11}{'poses':>7}{'RMSE m':>9}{'max m':>8}{'head deg':>10}"
+          f"{'NEES mean':>11}{'median':>8}{'in band':>9}{'above':>7}")
+    for world, drive, f in rows:
+        if not f.get("n"):
+            print(f"{world:<18}{drive:<11}{0:>7}")
+            continue
+        print(f"{world:<18}{drive:<11}{f['n']:>7}{f['rmse_m']:>9.4f}{f['max_m']:>8.4f}"
+              f"{f['head_rmse_deg']:>10.2f}{f['nees_mean']:>11.2f}{f['nees_median']:>8.2f}"
+              f"{f['band']:>9.1%}{f['above']:>7.1%}")
+    print(f"(in band: NEES inside {NEES_BAND}, the 95 % interval of chi-square(3); 95 % is "
+          "consistent)")
 
 
 class NumpyEKF:
@@ -148,11 +214,102 @@ def _accuracy(seeds: int) -> dict[str, np.ndarray]:
     return {k: np.array(v) for k, v in rows.items()}
 
 
+def effective_wheel_noise(drive: str, seed: int, seconds: float, windows_s: list[float]
+                          ) -> list[float]:
+    """k_eff (m^2/m) per window for one seeded run of the nav-like script (section 4)."""
+    from services.sim.config import SimConfig
+    from services.sim.core import SimCore
+    from services.sim.worlds import parse_world
+
+    room = {"spawn": [0.0, 0.0, 0.0], "walls": [{"points": [[-60, -60], [60, -60], [60, 60],
+                                                              [-60, 60]],
+                                                   "thickness_m": 0.1, "closed": True}]}
+    core = SimCore(parse_world(room, "open", Path(".")), SimConfig(drive=drive, seed=seed))
+    b = core.cfg.robot.wheel_separation_m
+    odom_dt = 1.0 / core.cfg.odom.rate_hz
+    true_lr, odom_lr, rows = [0.0, 0.0], [0.0, 0.0], []
+    while core.time_s < seconds:
+        if core.steps % 10 == 0:
+            piece = np.random.default_rng([seed, int(core.time_s // 2.0)])
+            kind = piece.integers(3)
+            v, w = ((0.22, 0.0) if kind == 0 else (0.0, piece.uniform(-2.84, 2.84))
+                    if kind == 1 else (piece.uniform(0.05, 0.22), piece.uniform(-1.5, 1.5)))
+            core.command(float(v), float(w))
+        (x0, y0), th0 = core.body.position, core.body.angle
+        core.step()
+        (x1, y1), th1 = core.body.position, core.body.angle
+        mid = (th0 + th1) / 2
+        ds = (x1 - x0) * math.cos(mid) + (y1 - y0) * math.sin(mid)
+        true_lr[0] += ds - (th1 - th0) * b / 2
+        true_lr[1] += ds + (th1 - th0) * b / 2
+        if core.is_due(core.cfg.odom.rate_hz):
+            o = core.odometry()
+            odom_lr[0] += (o.v_mps - o.w_radps * b / 2) * odom_dt
+            odom_lr[1] += (o.v_mps + o.w_radps * b / 2) * odom_dt
+            rows.append((*true_lr, *odom_lr))
+    a = np.array(rows)
+    out = []
+    for window_s in windows_s:
+        n = int(round(window_s / odom_dt))
+        num = den = 0.0
+        for side in (0, 1):
+            err = a[:, 2 + side] - a[:, side]
+            num += float(np.mean((err[n:] - err[:-n]) ** 2))
+            den += float(np.mean(np.abs(a[n:, side] - a[:-n, side])))
+        out.append(num / den)
+    return out
+
+
+def odometry_noise(seeds: int) -> None:
+    windows = [0.1, 1.0, 5.0]
+    print(f"Effective wheel noise k_eff (m^2/m) of the sim's odometry, nav-like script, "
+          f"{seeds} seeds x 120 s")
+    print(f"{'drive':<11}" + "".join(f"{f'{w:g} s window':>14}" for w in windows))
+    base = None
+    for drive in ("kinematic", "motor"):
+        k = np.mean([effective_wheel_noise(drive, s, 120.0, windows) for s in range(seeds)],
+                    axis=0)
+        print(f"{drive:<11}" + "".join(f"{x:>14.3g}" for x in k))
+        if base is None:
+            base = k
+        else:
+            print(f"{'motor/kin.':<11}" + "".join(f"{x:>14.2f}" for x in k / base))
+    print(f"filter: wheel_noise_m2_per_m = {LocalizationConfig().wheel_noise_m2_per_m:g}")
+
+
+def real_sim(worlds: list[str], goals: int, rtf: float, seed: int, drives: list[str]) -> None:
+    from bench.bench_navigation import run_world
+
+    rows = []
+    for world in worlds:
+        for drive in drives:
+            print(f"{world}, {drive} drive: {goals} goals, rtf {rtf}, seed {seed}", flush=True)
+            r = run_world(world, goals, rtf, seed, drive, latency=False)
+            rows.append((world, drive, r["ekf"]))
+    print("\nEKF on the real sim (pose against <ns>/sim/truth over the navigation runs)")
+    print_ekf_table(rows)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--real-sim", action="store_true",
+                    help="only section 3: the EKF on the real sim over navigation runs")
+    ap.add_argument("--goals", type=int, default=8, help="goals per world (--real-sim)")
+    ap.add_argument("--rtf", type=float, default=6.0)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--worlds", nargs="+", default=["paper", "turtlebot3_world", "house"])
+    ap.add_argument("--drives", nargs="+", default=["motor", "kinematic"])
+    ap.add_argument("--odometry-noise", action="store_true",
+                    help="only section 4: the sim odometry's effective wheel noise")
     args = ap.parse_args()
+    if args.odometry_noise:
+        odometry_noise(min(args.seeds, 3))
+        return
+    if args.real_sim:
+        real_sim(args.worlds, args.goals, args.rtf, args.seed, args.drives)
+        return
     cfg = LocalizationConfig()
 
     print("Throughput (best of %d; steps per second)" % args.repeat)

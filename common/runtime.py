@@ -12,10 +12,11 @@ the sim's stepping loop) and ``close()`` (called once on stop). `run_service` do
   message naming the key; the robot model of the same file's ``[robot]`` table
   (common/robot.py) as ``svc.robot``, also set as the config's ``robot`` field when it has one;
 * the Zenoh session and the liveliness token ``<ns>/alive/<service>``;
-* subscriptions whose callbacks decode and validate; a bad payload is dropped with one log line
-  naming the key and the problem (rate-limited per key); a callback may raise `MessageError` for a
-  message that decodes but makes no sense (an empty path) and gets the same treatment; any other
-  exception in a callback is logged with its traceback, never fatal;
+* subscriptions whose callbacks decode and validate within the key's caps (common/limits.py:
+  bytes before decoding, then structure); a bad payload, whatever the failure, is dropped with one
+  log line naming the key and the problem (rate-limited per key); a callback may raise
+  `MessageError` for a message that decodes but makes no sense (an empty path) and gets the same
+  treatment; any other exception in a callback is logged with its traceback, never fatal;
 * callbacks and timers run one at a time on one executor thread, under ``svc.lock`` (as in a ROS
   single-threaded executor), so a node's state needs no locking of its own between callbacks;
   Zenoh's threads only decode and enqueue, so a callback may publish to a key its own service
@@ -41,6 +42,7 @@ from typing import Any, Generic, TypeVar
 
 import zenoh
 
+from common import limits
 from common import messages as m
 from common.cli_args import add_common_arguments, join_pose_values
 from common.config import ConfigError
@@ -195,10 +197,11 @@ class Service(Generic[C]):
             if sample.kind != zenoh.SampleKind.PUT or self.stopping.is_set():
                 return
             k = str(sample.key_expr)
-            try:
-                msg: Any = m.decode(msg_type, sample.payload.to_bytes())
-            except m.MessageError as exc:
-                self._drops.dropped(k, str(exc))
+            try:  # the key's byte cap first, then the capped decoders (common/limits.py)
+                limit = limits.check_size(k, len(sample.payload))
+                msg: Any = m.decode(msg_type, sample.payload.to_bytes(), limit)
+            except Exception as exc:  # any failure to decode, of any kind, is a drop
+                self._drops.dropped(k, limits.describe(exc))
                 return
             self._enqueue(k, lambda: callback(msg))
 
@@ -207,26 +210,25 @@ class Service(Generic[C]):
 
     def subscribe_raw(self, key: str, callback: Callable[[str, bytes], None]) -> None:
         """Call ``callback(key, payload)`` for every sample on a key expression (viz, echo)."""
-
-        def on_sample(sample: zenoh.Sample) -> None:
-            if sample.kind != zenoh.SampleKind.PUT or self.stopping.is_set():
-                return
-            k, payload = str(sample.key_expr), sample.payload.to_bytes()
-            self._enqueue(k, lambda: callback(k, payload))
-
-        self._declared.append(self.session.declare_subscriber(key, on_sample))
-        self.listens.append(key)
+        self.subscribe_attached(key, lambda k, payload, _att: callback(k, payload))
 
     def subscribe_attached(self, key: str,
                            callback: Callable[[str, bytes, bytes | None], None]) -> None:
         """Call ``callback(key, payload, attachment)`` for every sample on `key` (foreign
         layouts such as ROS 2's, whose metadata travels in the attachment). The callback runs
-        on the executor; a `MessageError` it raises is the usual one 'dropped' line per key."""
+        on the executor; a `MessageError` it raises is the usual one 'dropped' line per key.
+        The key's byte cap is checked first (common/limits.py)."""
 
         def on_sample(sample: zenoh.Sample) -> None:
             if sample.kind != zenoh.SampleKind.PUT or self.stopping.is_set():
                 return
-            k, payload = str(sample.key_expr), sample.payload.to_bytes()
+            k = str(sample.key_expr)
+            try:
+                limits.check_size(k, len(sample.payload))
+            except limits.PayloadError as exc:
+                self._drops.dropped(k, str(exc))
+                return
+            payload = sample.payload.to_bytes()
             att = sample.attachment.to_bytes() if sample.attachment is not None else None
             self._enqueue(k, lambda: callback(k, payload, att))
 
@@ -241,9 +243,10 @@ class Service(Generic[C]):
                 if reply.ok is None:
                     continue
                 try:
-                    return m.decode(msg_type, reply.ok.payload.to_bytes())
-                except m.MessageError as exc:
-                    self._drops.dropped(key, f"reply: {exc}")
+                    limit = limits.check_size(key, len(reply.ok.payload))
+                    return m.decode(msg_type, reply.ok.payload.to_bytes(), limit)
+                except Exception as exc:
+                    self._drops.dropped(key, f"reply: {limits.describe(exc)}")
         except zenoh.ZError as exc:
             self.log.warning("%s: get failed: %s", key, exc)
         return None

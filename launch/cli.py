@@ -6,6 +6,7 @@
     navstack goal X Y [--theta T] [--wait] [--timeout S]
     navstack cancel [--id ID]
     navstack demo                    the whole stack, one goal, a summary
+    navstack secure DIR              certificates and configs for a locked bus (compose)
 
 KEY may be relative to the namespace (``pose``) or a full key expression (``tb3/pose``,
 ``tb3/**``). Every subcommand takes ``--connect``, ``--ns`` and ``--zenoh-config``.
@@ -25,7 +26,7 @@ import zenoh
 
 from common import messages as m
 from common.config import ConfigError
-from common.keys import Keys
+from common.keys import DEFAULT_NS, Keys
 from common.cli_args import add_common_arguments, join_pose_values, pose_triple
 from common.client import Client
 from common.runtime import setup_logging
@@ -80,8 +81,21 @@ def cmd_up(args: argparse.Namespace) -> int:
             return 2
         ros2_args = ["--record-mcap", os.path.abspath(args.record_mcap)]
     endpoint = args.listen if not args.no_router else (args.connect or [DEFAULT_ENDPOINT])[0]
+    zenoh_config: str | None = args.zenoh_config
+    service_configs: dict[str, str] = {}
+    if args.secure:
+        if args.zenoh_config:
+            print("navstack up: --secure writes each service's Zenoh config; do not give "
+                  "--zenoh-config as well", file=sys.stderr)
+            return 2
+        try:
+            endpoint, zenoh_config, service_configs = _secure_setup(args, profile, endpoint)
+        except ValueError as exc:
+            print(f"navstack up: --secure: {exc}", file=sys.stderr)
+            return 2
     opts = LaunchOptions(endpoint=endpoint, start_router=not args.no_router,
-                         zenoh_config=args.zenoh_config, ns=args.ns_override,
+                         zenoh_config=zenoh_config, service_configs=service_configs,
+                         ns=args.ns_override,
                          service_args={"sim": sim_args,
                                        "viz": ["--save", args.record] if args.record else [],
                                        "ros2": ros2_args},
@@ -90,6 +104,43 @@ def cmd_up(args: argparse.Namespace) -> int:
                          log_level=args.log_level, only=args.only,
                          skip=("ros2",) if args.no_ros2 else ())
     return Launcher(profile, opts).run()
+
+
+def _secure_setup(args: argparse.Namespace, profile: Any, endpoint: str
+                  ) -> tuple[str, str, dict[str, str]]:
+    """`up --secure DIR`: certificates (made once), the router's and each service's config."""
+    from launch import secure
+
+    names = [e.name for e in profile.services if not args.only or e.name in args.only]
+    unknown = [n for n in names if n not in secure.ROLES]
+    if unknown:
+        raise ValueError(f"no role for service(s) {', '.join(unknown)} (roles: "
+                         f"{', '.join(secure.ROLES)}; see launch/secure.py)")
+    ns = args.ns_override or profile.ns
+    setup = secure.prepare(args.secure, ns, endpoint, router_hosts=args.secure_host or ())
+    if setup.made:
+        print(f"navstack up: made in {setup.directory}: {', '.join(setup.made)}", file=sys.stderr)
+    print(f"navstack up: locked bus (TLS, mutual certificates, ACL) in {setup.directory}; "
+          f"a user connects with --zenoh-config {setup.roles['user']}", file=sys.stderr)
+    own = setup.router if not args.no_router else setup.roles["user"]
+    return (secure.tls_endpoint(endpoint), str(own),
+            {n: str(setup.roles[n]) for n in names})
+
+
+def cmd_secure(args: argparse.Namespace) -> int:
+    """`navstack secure DIR`: the locked bus's certificates and configs, without starting
+    anything (for docker-compose.secure.yml, or a router elsewhere)."""
+    from launch import secure
+
+    try:
+        setup = secure.prepare(args.directory, args.ns, args.listen, args.connect_to,
+                               router_hosts=args.host or (), mount=args.mount)
+    except ValueError as exc:
+        print(f"navstack secure: {exc}", file=sys.stderr)
+        return 2
+    made = ", ".join(setup.made) or "nothing (every certificate reused)"
+    print(f"{setup.directory}: made {made}; configs for the router and {', '.join(setup.roles)}")
+    return 0
 
 
 def _spawn_of(profile: Any, args: argparse.Namespace) -> tuple[float, float, float] | None:
@@ -265,7 +316,28 @@ def build_parser() -> argparse.ArgumentParser:
                     help="seconds to wait for every service to come up (default: %(default)s)")
     up.add_argument("--max-restarts", type=int, default=5,
                     help="restarts per service before giving up (default: %(default)s)")
+    up.add_argument("--secure", metavar="DIR",
+                    help="lock the bus: TLS with mutual certificates and the access-control list "
+                         "by role; the CA, certificates and configs are made in DIR once and "
+                         "reused (docs/deploy.md)")
+    up.add_argument("--secure-host", action="append", metavar="HOST",
+                    help="with --secure: a further name or address the router's certificate "
+                         "carries (repeatable; the --listen host is always there)")
     up.set_defaults(func=cmd_up)
+
+    se = sub.add_parser("secure", help="make the locked bus's CA, certificates and Zenoh "
+                        "configs in DIR (once; later runs reuse them)")
+    se.add_argument("directory", metavar="DIR")
+    se.add_argument("--ns", default=DEFAULT_NS, help="namespace the ACL is written for")
+    se.add_argument("--listen", default="tls/[::]:7447",
+                    help="the router's endpoint (default: %(default)s)")
+    se.add_argument("--connect-to", metavar="ENDPOINT", default="tls/router:7447",
+                    help="the endpoint the services connect to (default: %(default)s)")
+    se.add_argument("--host", action="append", metavar="HOST",
+                    help="a further name or address for the router's certificate (repeatable)")
+    se.add_argument("--mount", metavar="PATH", default=None,
+                    help="the path the processes see DIR at (compose: /secure)")
+    se.set_defaults(func=cmd_secure, log_level="info")
 
     st = add("status", "list the services alive in the namespace (from liveliness tokens)")
     st.add_argument("--timeout", type=float, default=1.0, help="seconds to wait for replies")

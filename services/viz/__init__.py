@@ -8,6 +8,7 @@ localization error and the planning time (see `services.viz.scene` for every ent
     python -m services.viz --connect tcp/127.0.0.1:7447 --save run.rrd   # then: rerun run.rrd
     python -m services.viz --viewer rerun+http://127.0.0.1:9876/proxy    # a running viewer
     python -m services.viz --serve                                       # the web viewer
+    python -m services.viz --serve --serve-address 0.0.0.0               # ... on every interface
 
 The pieces: `core` (the maths, pure numpy), `scene` (messages -> rerun entities), `node` (Zenoh
 -> bounded queue -> one logging thread, and the `SPEC`), `config` (the ``[viz]`` table).

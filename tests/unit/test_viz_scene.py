@@ -95,6 +95,23 @@ def test_map_is_a_grid_map_at_its_origin_with_rows_flipped_to_a_raster(tmp_path)
                                                                     -ROOM_HALF_M, 0.0])
 
 
+def test_wheels_are_set_point_measured_and_effort_series_per_wheel(tmp_path):
+    sc = make_scene(tmp_path, pose_period_s=0.0)
+    for i in range(20):
+        t = i * 0.02
+        sc.on_wheels(m.WheelState(stamp=t, left=m.WheelSample(4.0, 3.9 + i * 0.005, 0.4),
+                                  right=m.WheelSample(-4.0, -3.9, -0.45)), t)
+    ent = close(sc)
+    assert [v[0] for _, v in timed(ent["/plots/wheels/left/setpoint"], "Scalars:scalars")] == [
+        4.0] * 20
+    measured = [v[0] for _, v in timed(ent["/plots/wheels/left/measured"], "Scalars:scalars")]
+    assert measured == pytest.approx([3.9 + i * 0.005 for i in range(20)])
+    assert [v[0] for _, v in timed(ent["/plots/wheels/right/effort"], "Scalars:scalars")] == [
+        pytest.approx(-0.45)] * 20
+    assert sim_times_s(ent["/plots/wheels/right/measured"]) == pytest.approx(
+        [i * 0.02 for i in range(20)], abs=1e-6)
+
+
 @pytest.mark.parametrize("flush_every", [10, 1000], ids=["row-by-row", "as-columns"])
 def test_localization_error_and_speeds_are_time_series_on_sim_time(tmp_path, flush_every):
     sc = make_scene(tmp_path, pose_period_s=0.0)
@@ -150,6 +167,7 @@ def test_default_config_is_valid_and_logs_every_contract_key():
     ("keys", ("scan", "lidar"), "viz.keys"),
     ("grpc_port", 0, "viz.grpc_port"),
     ("batch_period_s", 5.0, "viz.batch_period_s"),
+    ("serve_address", "localhost", "viz.serve_address"),
 ])
 def test_bad_config_names_the_key(field, value, key):
     with pytest.raises(ConfigError, match=key):
@@ -165,7 +183,10 @@ def test_profile_table_and_cli_flags_map_onto_the_config(tmp_path):
     assert cfg.keys == ("map", "scan") and cfg.trail_max_points == 100
     assert cfg.save_path == "x.rrd"
     assert cfg.viewer_url == "rerun+http://127.0.0.1:9876/proxy"
-    assert cfg.serve is False
+    assert cfg.serve is False and cfg.serve_address == "127.0.0.1"  # loopback by default
+    args = build_parser(SPEC).parse_args(["--serve", "--serve-address", "0.0.0.0"])
+    cfg = load_service_config(VizConfig, "viz", None, SPEC.overrides(args))
+    assert cfg.serve and cfg.serve_address == "0.0.0.0"
     profile.write_text("[viz]\nqueue = 5\n")
     with pytest.raises(ConfigError, match="unknown key"):
         load_service_config(VizConfig, "viz", str(profile))
