@@ -15,7 +15,7 @@ Pipeline (`Planner`, built once per map):
    robot's footprint radius + ``safety_margin_m``, 0.105 + 0.05 m) from every obstacle cell
    centre. The clearance d(v) of each cell is an
    exact Euclidean distance transform (Felzenszwalb & Huttenlocher 2012), so inflation is
-   ``blocked = d <= inflation``.
+   ``blocked = d <= inflation`` (`common.gridops.build_cspace`, shared with mapping).
 3. **Clearance cost** (optional, like Nav2's inflation layer): each move into a free cell v is
    charged ``step * (1 + p(v))`` with ``p(v) = cost_weight * exp(-(d(v) - inflation) /
    cost_decay_m)``, so paths keep away from walls where that is cheap. ``cost_weight = 0``
@@ -25,7 +25,8 @@ Pipeline (`Planner`, built once per map):
    the map, inside an obstacle / the inflated zone / unknown space, and how far the nearest free
    cell is). The start (the robot) snaps likewise.
 5. **Search.** The algorithm the request names, from the registry (`services.planner.registry`:
-   "astar", "dijkstra", and whatever other modules register), after a constant-time check that
+   "astar", "dijkstra", "jps", "jps_plus", and whatever other modules register), after a
+   constant-time check that
    both cells lie in the same connected component (else `NoPath` at once). The time limit and
    the cancel check run here, between slices of the search, so every algorithm obeys them.
 6. **Path.** Cell centres in world coordinates, the last one replaced by the goal itself (when it
@@ -41,6 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from common import grid as gridlib
+from common import gridops
 from common.messages import HEURISTICS, OccupancyGrid
 from services.planner import registry
 from services.planner import search
@@ -116,6 +118,8 @@ class SearchResult:
     cells: np.ndarray
     cost_cells: float
     expanded: int
+    touched: int = 0
+    """Nodes generated, for the algorithms that count them (jps, jps_plus: jump points)."""
 
 
 @dataclass(frozen=True)
@@ -176,7 +180,6 @@ class Planner:
                  obstacles: np.ndarray | None = None) -> None:
         self.grid = grid
         self.config = cfg = config or PlannerConfig()
-        res = grid.resolution
         data = np.asarray(grid.data)
         self.height, self.width = h, w = data.shape
         self.static = gridlib.occupied_mask(grid, unknown_is_occupied=not cfg.unknown_is_free)
@@ -187,15 +190,14 @@ class Planner:
         self.live = (np.zeros((h, w), bool) if obstacles is None
                      else np.asarray(obstacles, bool))
         """Obstacle layer: cells marked from live sensing (none until that layer exists)."""
-        self.obstacle = self.static | self.live
+        self.cspace = cs = gridops.build_cspace(grid, cfg, obstacle=self.static | self.live)
+        self.obstacle = cs.obstacle
         """Every obstacle cell: the static layer OR the obstacle layer (live sensing)."""
-        self.clearance_m = search.distance_transform(self.obstacle) * res
+        self.clearance_m = cs.clearance_m
         """Distance from each cell centre to the nearest obstacle cell centre (m)."""
-        self.blocked = self.clearance_m <= cfg.inflation_m
+        self.blocked = cs.blocked
         """The configuration-space obstacles: obstacles grown by the inflation radius."""
         free = ~self.blocked
-        self.free_distance_m = search.distance_transform(free) * res
-        """Distance from each cell centre to the nearest free cell centre (m), for reasons."""
         self.has_free = bool(free.any())
 
         worst_cost = float(free.sum()) * search.SQRT2 * (1.0 + cfg.cost_weight)
@@ -204,9 +206,7 @@ class Planner:
                              f"path could cost up to {worst_cost:.3g} cells, more than the "
                              f"search key holds ({search.F_MAX_CELLS:.3g})")
         self._w2 = w + 2
-        padded = np.ones((h + 2, w + 2), np.uint8)
-        padded[1:-1, 1:-1] = self.blocked
-        self._blocked_flat = padded.ravel()
+        self._blocked_flat = cs.padded
         self.use_penalty = cfg.cost_weight > 0.0
         penalty = np.zeros((h + 2, w + 2), np.float64)
         if self.use_penalty:
@@ -215,13 +215,21 @@ class Planner:
                 free, cfg.cost_weight * np.exp(-excess_m / cfg.cost_decay_m), 0.0)
         self.penalty = penalty[1:-1, 1:-1]
         self._penalty_flat = penalty.ravel()
-        self._labels = search.label_components(self._blocked_flat, self._w2,
-                                          cfg.connectivity == 8)
+        self._labels = cs.labels
         self._ws = search.make_workspace(self._blocked_flat.size)
         self.space = registry.SearchSpace(self._blocked_flat, self._penalty_flat,
                                           self.use_penalty, self._w2, cfg.connectivity == 8,
                                           self._ws)
         """What every registered search gets (its `cache` lives as long as this map)."""
+        prepare = getattr(registry.get(cfg.planner).planner, "prepare", None)
+        if prepare is not None and registry.get(cfg.planner).unsupported(
+                cfg.cost_weight, cfg.connectivity, self.space.n_cells) is None:
+            prepare(self.space)  # the default planner's per-map precomputation, at intake
+
+    @property
+    def free_distance_m(self) -> np.ndarray:
+        """Distance from each cell centre to the nearest free cell centre (m), for reasons."""
+        return self.cspace.free_distance_m
 
     def costmap_grid(self, stamp: float = 0.0) -> OccupancyGrid:
         """The costmap as an OccupancyGrid of costs, as Nav2 publishes its own.
@@ -297,6 +305,7 @@ class Planner:
         ws = self._ws
         impl = algorithm.planner
         resume = False
+        ws["state"][search.S_TOUCHED] = 0
         try:
             while True:
                 status, cells = impl.search(self.space, s, g, kind, SLICE_EXPANSIONS, resume)
@@ -314,7 +323,8 @@ class Planner:
         expanded = int(ws["state"][search.S_EXPANDED])
         if status == search.EXHAUSTED:  # cannot happen when the labels agree; kept as a guard
             raise NoPath(f"no path: the search exhausted {expanded} reachable cells")
-        return SearchResult(cells=cells, cost_cells=float(ws["g"][g]), expanded=expanded)
+        return SearchResult(cells=cells, cost_cells=float(ws["g"][g]), expanded=expanded,
+                            touched=int(ws["state"][search.S_TOUCHED]))
 
     # -- world ---------------------------------------------------------------------------------
 
@@ -336,20 +346,10 @@ class Planner:
         row, col = gridlib.world_to_cell(self.grid, x, y)
         if not gridlib.in_bounds(self.grid, row, col):
             raise outside(f"{what} ({x:.2f}, {y:.2f}) is outside the map ({self._bounds_text()})")
-        if not self.blocked[row, col]:
-            return row, col, 0.0
-        res = self.grid.resolution
         tol = self.config.goal_tolerance_m
-        reach = int(math.ceil(tol / res)) + 1
-        r0, r1 = max(0, row - reach), min(self.height, row + reach + 1)
-        c0, c1 = max(0, col - reach), min(self.width, col + reach + 1)
-        rr, cc = np.mgrid[r0:r1, c0:c1]
-        cx, cy = gridlib.cell_center(self.grid, rr, cc)
-        dist = np.hypot(cx - x, cy - y)
-        dist[self.blocked[r0:r1, c0:c1]] = np.inf
-        best = int(np.argmin(dist))  # first minimum in row-major order: deterministic ties
-        if dist.flat[best] <= tol:
-            return int(rr.flat[best]), int(cc.flat[best]), float(dist.flat[best])
+        r, c, moved, in_window = self.cspace.nearest_free(x, y, tol)
+        if r >= 0:
+            return r, c, moved
         value = int(self.grid.data[row, col])
         if value >= gridlib.OCCUPIED_THRESHOLD:
             why = "inside an obstacle (an occupied cell)"
@@ -362,9 +362,8 @@ class Planner:
         if not self.has_free:
             nearest = "the map has no free cell at all"
         else:
-            in_window = float(np.min(dist))  # exact from the point, when within the window
             nearest_m = in_window if math.isfinite(in_window) else float(
-                self.free_distance_m[row, col])
+                self.cspace.free_distance_m[row, col])
             nearest = (f"the nearest free cell is {nearest_m:.2f} m away, beyond the goal "
                        f"tolerance of {tol:.2f} m")
         hint = ("move the robot or lower planner.inflation_radius_m" if role == "start"
@@ -421,7 +420,8 @@ class Planner:
             cx, cy = gridlib.cell_center(self.grid, start_r, start_c)
             poses[0] = (cx, cy)
         plan_ms = elapsed_s() * 1e3 if elapsed_s is not None else 0.0
-        return PlanResult(poses=poses, cells=found.cells, planner=planner, heuristic=heuristic,
+        return PlanResult(poses=poses, cells=found.cells, planner=planner,
+                          heuristic=heuristic,
                           expanded=found.expanded, length_m=polyline_length(poses),
                           cost_m=found.cost_cells * res, plan_ms=plan_ms,
                           start_snap_m=start_snap, goal_snap_m=goal_snap)
@@ -435,6 +435,7 @@ def warm_up() -> float:
     grid = gridlib.make_grid(data, 0.05, 0.0, 0.0)
     for weight in (0.0, 1.0):
         p = Planner(grid, PlannerConfig(cost_weight=weight, inflation_radius_m=0.05))
-        for planner, heuristic in (("astar", "diagonal"), ("dijkstra", None)):
-            result = p.plan((0.1, 0.1), (0.5, 0.5), planner, heuristic)
+        for name, algorithm in registry.algorithms().items():
+            if algorithm.unsupported(weight, 8) is None:
+                result = p.plan((0.1, 0.1), (0.5, 0.5), name, "diagonal")
     return result.cost_m
