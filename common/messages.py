@@ -45,6 +45,10 @@ PLANNERS = ("astar", "dijkstra")
 """The planners every planner server registers; a server may register more (a Goal or
 PlanRequest naming one it lacks is rejected by the planner, not by the codec)."""
 HEURISTICS = ("manhattan", "diagonal", "euclidean")
+DEFAULT_PLANNER = "astar"
+DEFAULT_HEURISTIC = "diagonal"
+"""What a goal naming no planner or heuristic gets, unless the profile's `[planner]` table
+(or the `[navigator]` table) says otherwise."""
 
 
 class NavState(StrEnum):

@@ -35,7 +35,7 @@ import zenoh
 from py_trees.common import Status
 
 from common import messages as m
-from common.config import ConfigError, load_service_config
+from common.config import ConfigError, read_toml
 from common.messages import NavState
 from common.runtime import Service, ServiceSpec
 from services.navigator import core
@@ -44,7 +44,6 @@ from services.navigator.ledger import Ledger, Leg, Transition
 from services.navigator.tree import (ClearCall, LegContext, LegTree, PlanCall, Reply, SendBehavior,
                                      SendPath)
 
-FALLBACK_PLANNER = ("astar", "diagonal")
 INTERNAL_ERROR_EXIT = 70
 PATH_BLOCKED_SKIP_M = 0.1
 """The first 0.1 m of the path ahead is not checked against the costmap (the robot's own cell)."""
@@ -52,18 +51,18 @@ PATH_BLOCKED_SKIP_M = 0.1
 
 def planner_defaults(cfg: NavigatorConfig, profile: str | None) -> tuple[str, str]:
     """The planner and heuristic to ask for when a goal names none: the `[navigator]` table's,
-    else the `[planner]` table's defaults (one home), else astar / diagonal."""
+    else the `planner` and `heuristic` of the profile's `[planner]` table (read as data: no
+    service imports another), else the contract's defaults. The planner validates the names."""
     planner, heuristic = cfg.planner, cfg.heuristic
-    if planner and heuristic:
-        return planner, heuristic
-    try:
-        from services.planner.config import PlannerConfig
-
-        pc = load_service_config(PlannerConfig, "planner", profile)
-        planner = planner or str(getattr(pc, "planner", "") or FALLBACK_PLANNER[0])
-        heuristic = heuristic or str(getattr(pc, "heuristic", "") or FALLBACK_PLANNER[1])
-    except (ImportError, ConfigError):
-        planner, heuristic = planner or FALLBACK_PLANNER[0], heuristic or FALLBACK_PLANNER[1]
+    table: dict[str, Any] = {}
+    if profile and not (planner and heuristic):
+        try:
+            raw = read_toml(profile).get("planner", {})
+            table = raw if isinstance(raw, dict) else {}
+        except ConfigError:
+            table = {}
+    planner = planner or str(table.get("planner") or m.DEFAULT_PLANNER)
+    heuristic = heuristic or str(table.get("heuristic") or m.DEFAULT_HEURISTIC)
     return planner, heuristic
 
 

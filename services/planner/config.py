@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from common.config import require, require_non_negative, require_one_of, require_positive
+from common import messages as m
 from common.messages import HEURISTICS
 from common.robot import RobotModel
 from services.planner import registry
@@ -14,10 +15,10 @@ from services.planner import registry
 class PlannerConfig:
     """Search, configuration space, costmap and snapping; validated once at start-up."""
 
-    planner: str = "astar"
+    planner: str = m.DEFAULT_PLANNER
     """Default algorithm when a request names none: a registered name
     (`services.planner.registry`: "astar", "dijkstra", ...)."""
-    heuristic: str = "diagonal"
+    heuristic: str = m.DEFAULT_HEURISTIC
     """Default A* heuristic: "manhattan", "diagonal" (octile) or "euclidean"."""
     connectivity: int = 8
     """8 (cardinal + diagonal moves, no corner cutting) or 4 (cardinal moves only)."""

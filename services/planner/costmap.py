@@ -52,10 +52,10 @@ import numpy as np
 from numba import njit
 
 from common.config import require
+from common.gridops import distance_transform
 from common.grid import OCCUPIED_THRESHOLD, make_grid
 from common.messages import LaserScan, OccupancyGrid
 from services.planner.config import PlannerConfig
-from services.planner.search import distance_transform
 
 LETHAL = 100
 INSCRIBED = 99
