@@ -61,9 +61,9 @@ def test_real_sim_nees_stays_in_its_band(zsession, start_service) -> None:
     odoms = Recorder(zsession, keys.odom, m.Odometry)
     scans = Recorder(zsession, keys.landmarks, m.LandmarkObservations)
     collisions = Recorder(zsession, keys.collision, m.Collision)
-    # rtf 3: one lap in about 12 s of wall time, with room for a loaded machine's delays
+    # rtf 2: one lap in about 18 s of wall time, with room for a loaded machine's delays
     sim = start_service("services.sim", ["--world", "turtlebot3_world", f"--spawn={start}",
-                                         "--rtf", "3", "--seed", "7", "--drive", "motor"],
+                                         "--rtf", "2", "--seed", "7", "--drive", "motor"],
                         ns=keys.ns)
     loc = start_service("services.localization", ["--initial-pose", start], ns=keys.ns)
     assert wait_alive(zsession, keys.ns, ["sim", "localization"], timeout_s=30), (
@@ -92,10 +92,15 @@ def test_real_sim_nees_stays_in_its_band(zsession, start_service) -> None:
     clock.undeclare()
 
     truth_at = {round(t.stamp, 4): np.array([t.x, t.y, t.theta]) for t in truths.messages}
+    # A contact makes the wheels slip against what they push (odometry wrong by design, issue
+    # 17): the band is the filter's claim for driving, so the poses after a first contact (an
+    # open-loop square knocked off course when a loaded machine delays the script's commands
+    # past the sim's watchdog) are not judged, and most of the lap must come before it.
+    first_contact = min((c.stamp for c in collisions.messages), default=math.inf)
     pairs = [(np.array([p.x, p.y, p.theta]), np.asarray(p.cov, float).reshape(3, 3),
               truth_at[round(p.stamp, 4)]) for p in poses.messages
-             if p.stamp >= t_begin[0] and round(p.stamp, 4) in truth_at]
-    assert len(pairs) > 0.8 * 50 * LAP_S, len(pairs)
+             if t_begin[0] <= p.stamp < first_contact and round(p.stamp, 4) in truth_at]
+    assert len(pairs) > 0.6 * 50 * LAP_S, (len(pairs), first_contact)
     moved = np.array([t for _, _, t in pairs])
     assert np.ptp(moved[:, 0]) > 0.8 and np.ptp(moved[:, 1]) > 0.8  # it drove the square
     mean, share = nees_check(pairs)

@@ -148,7 +148,7 @@ def _movingai_files():
     return [pytest.param(name, id=name) for name in movingai.MAPS]
 
 
-@pytest.mark.timeout(60)
+@pytest.mark.timeout(240)  # a hang guard, not a speed limit: maze512 takes 20-60 s on a loaded 2-core machine
 @pytest.mark.parametrize("name", _movingai_files())
 def test_movingai_optimal(name):
     map_path = MOVINGAI / f"{name}.map"
