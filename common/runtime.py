@@ -109,19 +109,19 @@ class DropLog:
             self._window[key] = (start, logged, suppressed)
 
 
-def _on_zenoh_thread(fn: Callable[[Any], None]) -> zenoh.handlers.Callback[Any]:
-    """`fn` as a handler Zenoh calls on its own receiving thread (``indirect=False``).
-
-    A plain Python callable given to ``declare_subscriber`` gets ``indirect=True``: zenoh-python
-    puts each sample in a bounded channel read by one extra Python thread per subscriber, which
-    then calls `fn` -- a thread wake-up per message before the executor's own. The runtime's
-    handlers only check, decode and enqueue (they never wait on svc.lock nor call into Zenoh),
-    so they can run where the sample arrives: on the receiving thread, or for a sample this
-    session publishes itself, on the publishing thread (a callback publishing to a key its own
-    service subscribes to enqueues and returns). Zenoh's blocking calls release the GIL, so the
-    receiving thread's wait for it is bounded by Python's switch interval.
+def _handler(fn: Callable[[Any], None], on_zenoh_thread: bool) -> Any:
+    """`fn` as a Zenoh handler: by default zenoh-python's for a plain callable (``indirect=True``:
+    each sample goes through a bounded channel to one extra Python thread per subscriber, which
+    calls `fn`); with `on_zenoh_thread`, called on Zenoh's receiving thread itself
+    (``indirect=False``), saving that thread wake-up. Only for the handlers of `now_if_idle`
+    subscriptions: the receiving thread then waits for the GIL on each sample, which on a
+    process busy in Python (a planner's search) delays every later sample of the session, so
+    the busy streams keep the default. The runtime's handlers never wait on svc.lock nor call
+    into Zenoh; a sample the session publishes itself is handled on the publishing thread
+    (it enqueues, or runs at once if idle, and returns), and Zenoh's blocking calls release
+    the GIL.
     """
-    return zenoh.handlers.Callback(fn, indirect=False)
+    return zenoh.handlers.Callback(fn, indirect=False) if on_zenoh_thread else fn
 
 
 @dataclass
@@ -252,7 +252,7 @@ class Service(Generic[C]):
     def subscribe(self, key: str, msg_type: type, callback: Callable[[Any], None]) -> None:
         """Call ``callback(msg)`` for each valid `msg_type` message on `key`; drop bad ones.
 
-        Decoding and validation run on Zenoh's receiving thread; the callback on the executor.
+        Decoding and validation run on Zenoh's thread; the callback runs on the executor.
         """
 
         def on_sample(sample: zenoh.Sample) -> None:
@@ -267,7 +267,7 @@ class Service(Generic[C]):
                 return
             self._enqueue(k, lambda: callback(msg))
 
-        self._declared.append(self.session.declare_subscriber(key, _on_zenoh_thread(on_sample)))
+        self._declared.append(self.session.declare_subscriber(key, on_sample))
         self.listens.append(key)
 
     def subscribe_raw(self, key: str, callback: Callable[[str, bytes], None],
@@ -299,7 +299,7 @@ class Service(Generic[C]):
             self._enqueue(k, lambda: callback(k, up))
 
         self._declared.append(self.session.liveliness().declare_subscriber(
-            key, _on_zenoh_thread(on_sample), history=True))
+            key, on_sample, history=True))
         self.listens.append(f"{key} (liveliness)")
 
     def subscribe_attached(self, key: str,
@@ -323,7 +323,8 @@ class Service(Generic[C]):
             att = sample.attachment.to_bytes() if sample.attachment is not None else None
             self._enqueue(k, lambda: callback(k, payload, att), now_if_idle)
 
-        self._declared.append(self.session.declare_subscriber(key, _on_zenoh_thread(on_sample)))
+        self._declared.append(self.session.declare_subscriber(
+            key, _handler(on_sample, now_if_idle)))
         self.listens.append(key)
 
     def get(self, key: str, msg_type: type, timeout_s: float = 2.0) -> Any | None:
