@@ -157,7 +157,7 @@ def bench_warehouse(n_queries: int) -> tuple[list[dict], dict]:
     grid = warehouse(0)
     intake: dict[str, float] = {}
     for label, cfg in (("cspace", PlannerConfig(shortcut=False)),
-                       ("cspace + jps_plus", PlannerConfig(shortcut=False, planner="jps_plus"))):
+                       ("cspace + jps_plus", PlannerConfig(shortcut=False, algorithm="jps_plus"))):
         times = []
         for _ in range(5):
             t = time.perf_counter()
@@ -165,7 +165,7 @@ def bench_warehouse(n_queries: int) -> tuple[list[dict], dict]:
             times.append((time.perf_counter() - t) * 1e3)
             del planner
         intake[label] = float(np.median(times))
-    planner = Planner(grid, PlannerConfig(shortcut=False, planner="jps_plus"))
+    planner = Planner(grid, PlannerConfig(shortcut=False, algorithm="jps_plus"))
     h, w = planner.blocked.shape
     labels = planner.cspace.labels.reshape(h + 2, w + 2)[1:-1, 1:-1]
     pairs = far_pairs(planner.blocked, labels, n_queries, min_cells=int(70 / 0.05))

@@ -51,7 +51,7 @@ PATH_BLOCKED_SKIP_M = 0.1
 
 def planner_defaults(cfg: NavigatorConfig, profile: str | None) -> tuple[str, str]:
     """The planner and heuristic to ask for when a goal names none: the `[navigator]` table's,
-    else the `planner` and `heuristic` of the profile's `[planner]` table (read as data: no
+    else the `algorithm` and `heuristic` of the profile's `[planner]` table (read as data: no
     service imports another), else the contract's defaults. The planner validates the names."""
     planner, heuristic = cfg.planner, cfg.heuristic
     table: dict[str, Any] = {}
@@ -61,7 +61,7 @@ def planner_defaults(cfg: NavigatorConfig, profile: str | None) -> tuple[str, st
             table = raw if isinstance(raw, dict) else {}
         except ConfigError:
             table = {}
-    planner = planner or str(table.get("planner") or m.DEFAULT_PLANNER)
+    planner = planner or str(table.get("algorithm") or m.DEFAULT_PLANNER)
     heuristic = heuristic or str(table.get("heuristic") or m.DEFAULT_HEURISTIC)
     return planner, heuristic
 

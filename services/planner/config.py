@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 from common.config import require, require_non_negative, require_one_of, require_positive
 from common import messages as m
@@ -15,9 +16,12 @@ from services.planner import registry
 class PlannerConfig:
     """Search, configuration space, costmap and snapping; validated once at start-up."""
 
-    planner: str = m.DEFAULT_PLANNER
+    RENAMED: ClassVar[dict[str, str]] = {"planner": "algorithm"}
+    """Keys refused with a message saying the new name (``[planner] planner`` until issue 12)."""
+
+    algorithm: str = m.DEFAULT_PLANNER
     """Default algorithm when a request names none: a registered name
-    (`services.planner.registry`: "astar", "dijkstra", ...)."""
+    (`services.planner.registry`: "astar", "dijkstra", "jps", "jps_plus")."""
     heuristic: str = m.DEFAULT_HEURISTIC
     """Default A* heuristic: "manhattan", "diagonal" (octile) or "euclidean"."""
     connectivity: int = 8
@@ -55,12 +59,12 @@ class PlannerConfig:
     def __post_init__(self) -> None:
         w = "planner"
         known = registry.names()
-        require(self.planner in known, "planner.planner",
+        require(self.algorithm in known, "planner.algorithm",
                 f"expected one of the registered planners {', '.join(known)}, got "
-                f"{self.planner!r}")
-        if self.planner in known:
-            why = registry.get(self.planner).unsupported(self.cost_weight, self.connectivity)
-            require(why is None, "planner.planner", why or "")
+                f"{self.algorithm!r}")
+        if self.algorithm in known:
+            why = registry.get(self.algorithm).unsupported(self.cost_weight, self.connectivity)
+            require(why is None, "planner.algorithm", why or "")
         require_one_of(self, w, "heuristic", HEURISTICS)
         require_one_of(self, w, "connectivity", (4, 8))
         if self.inflation_radius_m is not None:

@@ -221,8 +221,8 @@ class Planner:
                                           self.use_penalty, self._w2, cfg.connectivity == 8,
                                           self._ws)
         """What every registered search gets (its `cache` lives as long as this map)."""
-        prepare = getattr(registry.get(cfg.planner).planner, "prepare", None)
-        if prepare is not None and registry.get(cfg.planner).unsupported(
+        prepare = getattr(registry.get(cfg.algorithm).planner, "prepare", None)
+        if prepare is not None and registry.get(cfg.algorithm).unsupported(
                 cfg.cost_weight, cfg.connectivity, self.space.n_cells) is None:
             prepare(self.space)  # the default planner's per-map precomputation, at intake
 
@@ -262,7 +262,7 @@ class Planner:
             algorithm = registry.get(name)
         except registry.UnknownPlanner as exc:
             raise UnknownPlanner(f"{exc}: name one of those in the goal, or leave it out for "
-                                 f"the default ({self.config.planner})") from None
+                                 f"the default ({self.config.algorithm})") from None
         why = algorithm.unsupported(self.config.cost_weight, self.config.connectivity,
                                     self.space.n_cells)
         if why is not None:
@@ -382,7 +382,7 @@ class Planner:
         UnknownHeuristic, BadCoordinates, GoalOutsideMap, GoalInObstacle, StartOutsideMap,
         StartInObstacle, NoPath; all are PlanningError.
         """
-        planner = planner or self.config.planner
+        planner = planner or self.config.algorithm
         algorithm = self.algorithm(planner)
         heuristic = heuristic or self.config.heuristic
         self.heuristic_code(algorithm, heuristic)

@@ -37,7 +37,7 @@ after each query however it ended (found, no path, time limit, stop).
 
 Adding a planner (docs/planner.md, "Adding a planner"): one module in ``services/planner/``
 that calls `register` at import, plus its tests. The registry imports every module of the
-package (`common.plugins`), so nothing else changes; the profile's ``[planner] planner`` and a
+package (`common.plugins`), so nothing else changes; the profile's ``[planner] algorithm`` and a
 PlanRequest's ``planner`` may then name it.
 """
 

@@ -317,8 +317,9 @@ def test_no_map_no_pose_no_path_and_time_limit(router, zsession, start_service, 
 @pytest.mark.timeout(60)
 def test_bad_configuration_stops_the_planner_naming_the_key(router, start_service, tmp_path):
     for text, needle in (("inflation_radius_m = -1.0", "planner.inflation_radius_m: must be >= 0"),
-                         ('planner = "bogo"', "planner.planner: expected one of the registered "
-                                              "planners astar, dijkstra")):
+                         ('algorithm = "bogo"', "planner.algorithm: expected one of the "
+                                                "registered planners astar, dijkstra"),
+                         ('planner = "astar"', "planner.planner: renamed planner.algorithm")):
         profile = tmp_path / "bad.toml"
         profile.write_text(f"[planner]\n{text}\n")
         proc = start_service("services.planner", args=["--config", str(profile)], ns=NS)

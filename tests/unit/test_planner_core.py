@@ -308,7 +308,9 @@ def test_planner_and_heuristic_are_reported():
 # -- configuration -----------------------------------------------------------------------------
 
 @pytest.mark.parametrize("table, key", [
-    ({"planner": "rrt"}, "planner.planner"),
+    ({"algorithm": "rrt"}, "planner.algorithm: expected one of the registered planners"),
+    ({"planner": "astar"}, r"planner.planner: renamed planner.algorithm"),
+    ({"astar": {"w": 1}}, "planner: unknown key"),
     ({"heuristic": "chebyshev"}, "planner.heuristic"),
     ({"connectivity": 6}, "planner.connectivity"),
     ({"inflation_radius_m": -0.1}, "planner.inflation_radius_m"),

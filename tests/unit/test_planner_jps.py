@@ -90,10 +90,10 @@ def test_clearance_cost_and_four_connectivity_are_refused(algo):
     """JPS's pruning assumes uniform costs on 8 moves: refused with the reason, at start-up
     (the config) and per request (a planner configured otherwise)."""
     with pytest.raises(ConfigError, match="cost_weight"):
-        PlannerConfig(planner=algo, cost_weight=1.0)
+        PlannerConfig(algorithm=algo, cost_weight=1.0)
     with pytest.raises(ConfigError, match="connectivity"):
-        PlannerConfig(planner=algo, connectivity=4)
-    assert PlannerConfig(planner=algo).planner == algo
+        PlannerConfig(algorithm=algo, connectivity=4)
+    assert PlannerConfig(algorithm=algo).algorithm == algo
     blocked = np.zeros((30, 30), bool)
     blocked[10:20, 15] = True
     for cfg in (PlannerConfig(inflation_radius_m=0.0, cost_weight=2.0),
