@@ -31,14 +31,19 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from common.geometry import wrap_angle  # noqa: E402
 from services.controller.config import ControllerConfig  # noqa: E402
 from services.controller.core import PathFollower, PolylinePath  # noqa: E402
+from services.controller.rpp import RppConfig  # noqa: E402
 
 BASE = ControllerConfig()
+RPP = RppConfig()
+"""The peers differ in RPP's own table ([controller.rpp]) alone."""
 PEERS = {
     "navstack": BASE,
-    "nav2-rpp": replace(BASE, corner_angle_rad=3.1, min_turning_radius_m=0.9,
-                        approach_distance_m=0.6, approach_profile="linear"),
-    "pure-pp": replace(BASE, corner_angle_rad=3.1, lookahead_time_s=0.0, lookahead_m=0.3,
-                       min_turning_radius_m=1e-3, approach_distance_m=0.0),
+    "nav2-rpp": replace(BASE, tables={"rpp": replace(
+        RPP, corner_angle_rad=3.1, min_turning_radius_m=0.9, approach_distance_m=0.6,
+        approach_profile="linear")}),
+    "pure-pp": replace(BASE, tables={"rpp": replace(
+        RPP, corner_angle_rad=3.1, lookahead_time_s=0.0, lookahead_m=0.3,
+        min_turning_radius_m=1e-3, approach_distance_m=0.0)}),
 }
 
 PATHS = {

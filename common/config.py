@@ -8,6 +8,13 @@ sub-tables, then runs the class's ``__post_init__``, where range checks raise `C
 `require_non_negative`, `require_negative`, `require_finite`, `require_one_of`, and `require` for anything else). A
 bad value is an error at start-up, never a strange run.
 
+A class may name keys it renamed, ``RENAMED: ClassVar[dict[str, str]] = {"old": "new"}``: an old
+key is refused with a message saying what to write instead. A field whose metadata holds
+``TABLES_OF`` (a function: algorithm name -> its parameter dataclass, or None) collects the
+sub-tables named after registered algorithms (``[controller.rpp]``), each loaded into that
+algorithm's own dataclass (errors name ``controller.rpp.key``); `algorithm_tables` completes
+them in ``__post_init__``.
+
 ``--config FILE`` on any service names a TOML file; the service reads the table named after
 itself (``[planner]``), so one stack profile carries every service's settings.
 """
@@ -18,11 +25,17 @@ import dataclasses
 import math
 import tomllib
 import typing
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any, TypeVar
 
 C = TypeVar("C")
+
+TABLES_OF = "tables_of"
+"""Field metadata key: a function giving every registered algorithm's parameter class by name
+(None for an algorithm without parameters of its own)."""
+ParamsOf = Callable[[], Mapping[str, "type | None"]]
 
 
 class ConfigError(ValueError):
@@ -154,6 +167,27 @@ def load_config(cls: type[C], table: dict[str, Any] | None, where: str,
     for key in sorted(set(table) & set(given)):
         raise ConfigError(f"{where}.{key}: not configurable here; it comes from the [{key}] "
                           "table of the profile")
+    for f in dataclasses.fields(cls):
+        params_of: ParamsOf | None = f.metadata.get(TABLES_OF)
+        if params_of is not None and f.name not in given:
+            classes = params_of()
+            tables = {key: _algorithm_table(where, key, classes[key], table.pop(key))
+                      for key in sorted(set(table) & set(classes))}
+            if f.name in table:
+                raise ConfigError(f"{where}.{f.name}: not a key; write each algorithm's "
+                                  f"parameters in its own table [{where}.<algorithm>]")
+            if tables:
+                table[f.name] = tables
+            for key in sorted(set(table) - names):
+                owners = [n for n, c in classes.items() if c is not None
+                          and key in {g.name for g in dataclasses.fields(c)}]
+                if owners:
+                    raise ConfigError(f"{where}.{key}: a parameter of the {where} algorithm "
+                                      f"{owners[0]!r}: set it under [{where}.{owners[0]}]")
+    renamed: dict[str, str] = getattr(cls, "RENAMED", {})
+    for key in sorted(set(table) & set(renamed) - names):
+        raise ConfigError(f"{where}.{key}: renamed {where}.{renamed[key]}; write "
+                          f"`{renamed[key]} = ...` under [{where}]")
     unknown = sorted(set(table) - names)
     if unknown:
         raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)}; "
@@ -167,6 +201,33 @@ def load_config(cls: type[C], table: dict[str, Any] | None, where: str,
         raise
     except TypeError as exc:
         raise ConfigError(f"{where}: {exc}") from None
+
+
+def _algorithm_table(where: str, name: str, params: type | None, value: Any) -> Any:
+    if params is None:
+        raise ConfigError(f"{where}.{name}: the {where} algorithm {name!r} has no parameters "
+                          "of its own")
+    if not isinstance(value, dict):
+        raise ConfigError(f"{where}.{name}: expected a table [{where}.{name}], got "
+                          f"{type(value).__name__}")
+    return load_config(params, value, f"{where}.{name}")
+
+
+def algorithm_tables(where: str, selected: str, tables: Mapping[str, Any],
+                     params_of: ParamsOf) -> Mapping[str, Any]:
+    """The algorithms' own parameter tables (read-only), with the selected algorithm's
+    defaults added when the profile gave none; each must be of its algorithm's class."""
+    classes = params_of()
+    out = dict(tables)
+    for name, value in out.items():
+        cls = classes.get(name)
+        require(cls is not None and isinstance(value, cls), f"{where}.{name}",
+                f"expected the parameters of the registered {where} algorithm {name!r}"
+                + (f" ({cls.__name__})" if cls is not None else "") + f", got {value!r}")
+    cls = classes.get(selected)
+    if cls is not None and selected not in out:
+        out[selected] = cls()
+    return MappingProxyType(out)
 
 
 def load_service_config(cls: type[C], service: str, path: str | Path | None,

@@ -1,17 +1,21 @@
 """Controller configuration: one frozen dataclass, read from the `[controller]` profile table.
 
-The robot's footprint and its speed and acceleration limits are the profile's ``[robot]`` table
+`[controller]` holds what every controller uses (rates, goal tolerance, progress, stale pose,
+collision monitor, behaviors); the chosen algorithm's own parameters sit in its table beneath,
+``[controller.<algorithm>]`` (``[controller.rpp]``: `services.controller.rpp.RppConfig`), in
+`ControllerConfig.tables`. The robot's footprint and its speed and acceleration limits are the profile's ``[robot]`` table
 (common/robot.py), set as ``ControllerConfig.robot`` by the runtime. Every value is validated
 once, at start-up, with the key's name.
 """
 
 from __future__ import annotations
 
-import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
+from typing import Any
 
-from common.config import require, require_finite, require_non_negative, require_one_of, \
-    require_positive
+from common.config import TABLES_OF, algorithm_tables, require, require_finite, \
+    require_non_negative, require_positive
 from common.robot import RobotModel
 from services.controller.collision_monitor import CollisionMonitorConfig
 
@@ -25,48 +29,12 @@ class ControllerConfig:
     state_rate_hz: float = 10.0
     """FollowState rate on `<ns>/controller/state` while not idle (sim time)."""
 
-    # -- lookahead ---------------------------------------------------------------------------
-    lookahead_m: float = 0.3
-    """Fixed lookahead distance, used when `lookahead_time_s` is 0."""
-    lookahead_time_s: float = 1.4
-    """Velocity-scaled lookahead L = |v| * lookahead_time_s (0.31 m at 0.22 m/s), clamped to
-    [min_lookahead_m, max_lookahead_m]; 0 disables scaling."""
-    min_lookahead_m: float = 0.15
-    max_lookahead_m: float = 0.35
-
-    # -- regulation ----------------------------------------------------------------------------
-    rotate_to_heading_threshold_rad: float = math.pi / 4.0
-    """Rotate in place when the carrot is more than this off the heading (45 deg)."""
-    rotate_to_heading_exit_rad: float = 0.05
-    """... and keep rotating until it is within this (hysteresis: drive off nearly aligned)."""
     rotate_gain_per_s: float = 4.0
-    """Proportional gain of in-place rotation near the target heading (w = gain * error)."""
-    min_turning_radius_m: float = 0.4
-    """Curvature regulation: below this radius of curvature, v scales with radius/this."""
-    min_regulated_speed_mps: float = 0.05
-    """Floor of the curvature and obstacle regulation (never crawl slower than this)."""
-    approach_distance_m: float = 0.3
-    """Slow down over the last approach_distance_m of the path (v_max sqrt(d / d_a)) ..."""
-    min_approach_speed_mps: float = 0.05
-    """... but not below this."""
-    approach_profile: str = "sqrt"
-    """"sqrt": v_max sqrt(d / d_a), a constant deceleration; "linear": Nav2's v_max d / d_a."""
-    corner_angle_rad: float = 0.35
-    """A vertex where the path turns by more than this (20 deg) is a corner: the carrot stops at
-    it instead of cutting across (planner paths are a few straight segments whose vertices graze
-    inflated obstacles)."""
-    corner_simplify_m: float = 0.04
-    """Corners are found on the path simplified to this tolerance (Ramer-Douglas-Peucker), so
-    grid staircases are not corners."""
-    corner_release_m: float = 0.02
-    """The carrot moves past a corner once the robot is within this of it (along the path)."""
-    corner_decel_mps2: float = 0.5
-    """Brake into a corner at this deceleration (v = sqrt(2 a d) at distance d) ..."""
-    min_corner_speed_mps: float = 0.08
-    """... but not below this."""
-    obstacle_slowdown_distance_m: float = 0.4
-    """Slow down when a scan return in the corridor ahead is closer than this to the footprint."""
-    min_obstacle_speed_mps: float = 0.06
+    """Proportional gain of in-place rotation near the target heading (w = gain * error), for
+    every in-place turn: the algorithm's, the final alignment, spins."""
+    projection_window_m: float = 0.7
+    """The robot's projection on the path is searched this far along it beyond the last one
+    (plus two seconds at full speed), so a path that doubles back is not short-cut."""
 
     # -- goal ----------------------------------------------------------------------------------
     goal_tolerance_m: float = 0.10
@@ -124,6 +92,11 @@ class ControllerConfig:
     max_behavior_amount: float = 100.0
     """Largest |amount| a Behavior may ask (rad, m or s); more is refused (failed)."""
 
+    tables: Mapping[str, Any] = field(default_factory=dict,
+                                      metadata={TABLES_OF: lambda: _params_classes()})
+    """The algorithms' own parameters by name, from ``[controller.<name>]`` (each its
+    algorithm's frozen dataclass; the selected one's defaults when the profile gives none)."""
+
     robot: RobotModel = field(default_factory=RobotModel)
     """The profile's ``[robot]`` table: footprint and limits (set by the runtime; not
     configurable under [controller])."""
@@ -137,48 +110,32 @@ class ControllerConfig:
         require(self.algorithm in known, "controller.algorithm",
                 f"expected one of the registered controllers {', '.join(known)}, got "
                 f"{self.algorithm!r}")
-        require_one_of(self, w, "approach_profile", ("sqrt", "linear"))
+        object.__setattr__(self, "tables", algorithm_tables(w, self.algorithm, self.tables,
+                                                            registry.params_classes))
+        for params in self.tables.values():
+            check = getattr(params, "check", None)
+            if check is not None:
+                check(self)  # the algorithm's limits against the robot's and the shared keys
         require(self.obstacle_min_returns >= 1, "controller.obstacle_min_returns",
                 f"must be >= 1, got {self.obstacle_min_returns}")
         require(self.scan_median_window >= 1 and self.scan_median_window % 2 == 1,
                 "controller.scan_median_window",
                 f"must be an odd number >= 1, got {self.scan_median_window}")
-        require_positive(self, w, "rate_hz", "state_rate_hz", "lookahead_m", "min_lookahead_m",
-                         "max_lookahead_m", "corner_decel_mps2", "rotate_gain_per_s",
-                         "min_turning_radius_m", "corner_angle_rad", "corner_simplify_m",
-                         "goal_tolerance_m", "yaw_tolerance_rad", "goal_stop_distance_m",
+        require_positive(self, w, "rate_hz", "state_rate_hz", "rotate_gain_per_s",
+                         "projection_window_m", "goal_tolerance_m", "yaw_tolerance_rad", "goal_stop_distance_m",
                          "yaw_stop_tolerance_rad", "pose_timeout_s", "pose_outage_timeout_s",
                          "scan_timeout_s", "progress_distance_m", "progress_timeout_s",
                          "backup_speed_mps", "spin_speed_rps", "behavior_time_factor",
                          "spin_tolerance_rad", "max_behavior_amount")
-        require_non_negative(self, w, "lookahead_time_s", "min_regulated_speed_mps",
-                             "approach_distance_m", "min_approach_speed_mps", "corner_release_m",
-                             "min_corner_speed_mps", "obstacle_slowdown_distance_m",
-                             "min_obstacle_speed_mps", "stop_margin_m",
+        require_non_negative(self, w, "stop_margin_m",
                              "behavior_time_margin_s", "spin_clearance_m",
                              "monitor_stop_time_s", "monitor_slow_margin_m",
                              "monitor_slow_time_s")
         require(0.0 < self.monitor_min_scale <= 1.0, "controller.monitor_min_scale",
                 f"must be in (0, 1], got {self.monitor_min_scale}")
-        require(self.min_lookahead_m <= self.max_lookahead_m, "controller.min_lookahead_m",
-                f"must be <= max_lookahead_m ({self.max_lookahead_m}), got {self.min_lookahead_m}")
-        require(self.min_lookahead_m <= self.lookahead_m <= self.max_lookahead_m,
-                "controller.lookahead_m",
-                f"must lie in [min_lookahead_m, max_lookahead_m] = [{self.min_lookahead_m}, "
-                f"{self.max_lookahead_m}], got {self.lookahead_m}")
-        require(0.0 < self.rotate_to_heading_threshold_rad < math.pi,
-                "controller.rotate_to_heading_threshold_rad",
-                f"must lie in (0, pi), got {self.rotate_to_heading_threshold_rad}")
-        require(0.0 < self.rotate_to_heading_exit_rad <= self.rotate_to_heading_threshold_rad,
-                "controller.rotate_to_heading_exit_rad",
-                "must lie in (0, rotate_to_heading_threshold_rad], got "
-                f"{self.rotate_to_heading_exit_rad}")
-        for name in ("min_regulated_speed_mps", "min_approach_speed_mps",
-                     "min_corner_speed_mps", "min_obstacle_speed_mps", "backup_speed_mps"):
-            value = getattr(self, name)
-            require(value <= self.robot.max_linear_mps, f"controller.{name}",
-                    f"must be <= robot.max_linear_mps ({self.robot.max_linear_mps}), got "
-                    f"{value}")
+        require(self.backup_speed_mps <= self.robot.max_linear_mps, "controller.backup_speed_mps",
+                f"must be <= robot.max_linear_mps ({self.robot.max_linear_mps}), got "
+                f"{self.backup_speed_mps}")
         require(self.spin_speed_rps <= self.robot.max_angular_radps,
                 "controller.spin_speed_rps",
                 f"must be <= robot.max_angular_radps ({self.robot.max_angular_radps}), got "
@@ -195,6 +152,11 @@ class ControllerConfig:
                 f"must be < pose_outage_timeout_s ({self.pose_outage_timeout_s}), got "
                 f"{self.pose_timeout_s}")
 
+    @property
+    def params(self) -> Any:
+        """The selected algorithm's own parameters (None when it has none)."""
+        return self.tables.get(self.algorithm)
+
     def monitor_config(self) -> CollisionMonitorConfig:
         """The collision monitor's zones from this table and the robot's footprint."""
         return CollisionMonitorConfig(
@@ -207,3 +169,8 @@ class ControllerConfig:
     @property
     def period_s(self) -> float:
         return 1.0 / self.rate_hz
+
+
+def _params_classes() -> dict[str, type | None]:
+    from services.controller import registry  # the registry imports this module
+    return registry.params_classes()

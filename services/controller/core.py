@@ -321,7 +321,7 @@ class PathFollower:
         goal = path.goal
 
         # Where are we on the path?
-        window = 2.0 * cfg.max_lookahead_m + cfg.robot.max_linear_mps * 2.0
+        window = cfg.projection_window_m + cfg.robot.max_linear_mps * 2.0
         self._s, _ = path.project(p, self._s, window)
         d_goal = float(np.hypot(*(goal - p)))
         self._remaining = max(path.length - self._s, d_goal)

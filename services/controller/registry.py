@@ -9,16 +9,18 @@ report, the acceleration limits) sits in `services.controller.core.PathFollower`
 algorithm, so a new controller reuses all of it.
 
 Adding a controller (docs/controller.md, "Adding a controller"): one module in
-``services/controller/`` that calls ``register("name")`` on a factory ``(ControllerConfig) ->
-Controller``, plus its tests; the profile's ``[controller] algorithm`` may then name it. The
-registry imports every module of the package (`common.plugins`), so nothing else changes.
+``services/controller/`` that calls ``register("name", params=NameConfig)`` on a factory
+``(ControllerConfig, NameConfig) -> Controller``, plus its tests; the profile's
+``[controller] algorithm`` may then name it, and its own parameters (a frozen dataclass, validated
+once) sit in ``[controller.name]``. The registry imports every module of the package
+(`common.plugins`), so nothing else changes.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -71,17 +73,27 @@ class Controller(Protocol):
         """The velocity for this tick (before the collision stop and acceleration limits)."""
 
 
-Factory = Callable[["ControllerConfig"], Controller]
+Factory = Callable[["ControllerConfig", Any], Controller]
+"""``(config, params) -> Controller``: `params` is the algorithm's own table (None without)."""
 UnknownController = UnknownName
 
-_REGISTRY: Registry[Factory] = Registry("controller", "services.controller")
+
+@dataclass(frozen=True)
+class Entry:
+    factory: Factory
+    params: type | None = None
+    """The frozen dataclass of the algorithm's own parameters, ``[controller.<name>]``."""
 
 
-def register(name: str) -> Callable[[Factory], Factory]:
-    """Register a controller factory (a class taking the config does) under `name`."""
+_REGISTRY: Registry[Entry] = Registry("controller", "services.controller")
+
+
+def register(name: str, params: type | None = None) -> Callable[[Factory], Factory]:
+    """Register a controller factory (a class taking the config and its params does) under
+    `name`, with `params` the dataclass of its ``[controller.<name>]`` table."""
 
     def add(factory: Factory) -> Factory:
-        _REGISTRY.add(name, factory)
+        _REGISTRY.add(name, Entry(factory, params))
         return factory
 
     return add
@@ -95,6 +107,16 @@ def names() -> tuple[str, ...]:
     return _REGISTRY.names()
 
 
+def params_classes() -> dict[str, type | None]:
+    """Each registered controller's parameter class (None: it has none), by name."""
+    return {name: entry.params for name, entry in _REGISTRY.entries().items()}
+
+
 def create(name: str, config: ControllerConfig) -> Controller:
-    """A new instance of the controller registered as `name` (`UnknownController` otherwise)."""
-    return _REGISTRY.get(name)(config)
+    """A new instance of the controller registered as `name` (`UnknownController` otherwise),
+    given its own parameters from `config` (their defaults when the profile set none)."""
+    entry = _REGISTRY.get(name)
+    params = config.tables.get(name)
+    if params is None and entry.params is not None:
+        params = entry.params()
+    return entry.factory(config, params)

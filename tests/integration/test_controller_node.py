@@ -430,11 +430,19 @@ def test_pose_outage_fails_and_garbage_leaves_it_running(controller, robot_facto
     assert proc.alive()
 
 
-@pytest.mark.timeout(60)
-def test_unknown_algorithm_stops_the_controller_naming_the_key(start_service, tmp_path):
-    toml = tmp_path / "bad.toml"
-    toml.write_text('[controller]\nalgorithm = "dwa"\n')
-    proc = start_service("services.controller", args=["--config", str(toml)], ns=NS)
-    assert wait_until(lambda: not proc.alive(), 30), proc.text()
-    assert proc.proc.returncode == 2
-    assert "controller.algorithm: expected one of the registered controllers rpp" in proc.text()
+@pytest.mark.timeout(90)
+def test_bad_algorithm_or_table_stops_the_controller_naming_the_key(start_service, tmp_path):
+    for text, needle in (
+            ('[controller]\nalgorithm = "dwa"\n',
+             "controller.algorithm: expected one of the registered controllers rpp"),
+            ('[controller]\nalgorithm = "rpp"\n[controller.rpp]\nlookahead_m = 2.0\n',
+             "controller.rpp.lookahead_m: must lie in [min_lookahead_m, max_lookahead_m]"),
+            ('[controller]\nlookahead_m = 0.3\n',  # RPP's keys live in [controller.rpp]
+             "controller.lookahead_m: a parameter of the controller algorithm 'rpp': set it "
+             "under [controller.rpp]")):
+        toml = tmp_path / "bad.toml"
+        toml.write_text(text)
+        proc = start_service("services.controller", args=["--config", str(toml)], ns=NS)
+        assert wait_until(lambda: not proc.alive(), 30), proc.text()
+        assert proc.proc.returncode == 2
+        assert needle in proc.text()

@@ -13,8 +13,11 @@ from common.geometry import wrap_angle
 from services.controller import core, rpp
 from services.controller.config import ControllerConfig
 from services.controller.core import Command, PathFollower, PolylinePath
+from services.controller.rpp import RppConfig
 
 CFG = ControllerConfig()
+RPP = RppConfig()
+"""RPP's own table, `[controller.rpp]`: the default CFG uses it."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -126,12 +129,13 @@ STAIRS = [(0.05 * ((i + 1) // 2), 0.05 * (i // 2)) for i in range(61)]
 
 
 def test_lookahead_scales_with_speed_and_is_clamped():
-    assert rpp.lookahead_distance(0.0, CFG) == CFG.min_lookahead_m
-    assert rpp.lookahead_distance(0.22, CFG) == pytest.approx(0.22 * CFG.lookahead_time_s)
-    assert 0.25 <= rpp.lookahead_distance(0.22, CFG) <= 0.35  # "about 0.3 m" at full speed
-    assert rpp.lookahead_distance(5.0, CFG) == CFG.max_lookahead_m
-    assert rpp.lookahead_distance(-0.22, CFG) == rpp.lookahead_distance(0.22, CFG)
-    fixed = replace(CFG, lookahead_time_s=0.0)
+    assert CFG.params is RPP or CFG.params == RPP
+    assert rpp.lookahead_distance(0.0, RPP) == RPP.min_lookahead_m
+    assert rpp.lookahead_distance(0.22, RPP) == pytest.approx(0.22 * RPP.lookahead_time_s)
+    assert 0.25 <= rpp.lookahead_distance(0.22, RPP) <= 0.35  # "about 0.3 m" at full speed
+    assert rpp.lookahead_distance(5.0, RPP) == RPP.max_lookahead_m
+    assert rpp.lookahead_distance(-0.22, RPP) == rpp.lookahead_distance(0.22, RPP)
+    fixed = replace(RPP, lookahead_time_s=0.0)
     assert rpp.lookahead_distance(0.1, fixed) == fixed.lookahead_m
 
 
@@ -149,29 +153,33 @@ def test_curvature_is_that_of_the_arc_through_the_carrot():
 
 def test_regulation_caps_curvature_obstacles_corners_and_approach():
     v_max = CFG.robot.max_linear_mps
-    assert rpp.regulated_linear_velocity(0.0, 10.0, math.inf, CFG) == v_max
+    assert rpp.regulated_linear_velocity(0.0, 10.0, math.inf, RPP, CFG) == v_max
     # Curvature: radius 0.2 m below r_min = 0.4 m halves the speed.
-    assert rpp.regulated_linear_velocity(5.0, 10.0, math.inf, CFG) == pytest.approx(v_max / 2)
-    assert rpp.regulated_linear_velocity(1e6, 10.0, math.inf, CFG) == CFG.min_regulated_speed_mps
+    assert rpp.regulated_linear_velocity(5.0, 10.0, math.inf, RPP, CFG) == pytest.approx(
+        v_max / 2)
+    assert rpp.regulated_linear_velocity(1e6, 10.0, math.inf, RPP,
+                                         CFG) == RPP.min_regulated_speed_mps
     # Approach: constant deceleration, v_max sqrt(d / d_a); never below the floor.
-    quarter = rpp.regulated_linear_velocity(0.0, CFG.approach_distance_m / 4, math.inf, CFG)
+    quarter = rpp.regulated_linear_velocity(0.0, RPP.approach_distance_m / 4, math.inf, RPP,
+                                            CFG)
     assert quarter == pytest.approx(v_max / 2)
-    assert rpp.regulated_linear_velocity(0.0, 1e-4, math.inf, CFG) == CFG.min_approach_speed_mps
-    linear = replace(CFG, approach_profile="linear")
-    assert rpp.regulated_linear_velocity(0.0, CFG.approach_distance_m / 4, math.inf,
-                                          linear) == pytest.approx(v_max / 4)
+    assert rpp.regulated_linear_velocity(0.0, 1e-4, math.inf, RPP,
+                                         CFG) == RPP.min_approach_speed_mps
+    linear = replace(RPP, approach_profile="linear")
+    assert rpp.regulated_linear_velocity(0.0, RPP.approach_distance_m / 4, math.inf,
+                                          linear, CFG) == pytest.approx(v_max / 4)
     # Obstacles: slower as the clearance shrinks, full speed beyond the slow-down distance.
-    speeds = [rpp.obstacle_speed(c, CFG) for c in (0.06, 0.15, 0.3, 0.39, 0.5)]
+    speeds = [rpp.obstacle_speed(c, RPP, CFG) for c in (0.06, 0.15, 0.3, 0.39, 0.5)]
     assert speeds == sorted(speeds) and speeds[-1] == v_max
-    assert speeds[0] >= CFG.min_obstacle_speed_mps
-    assert rpp.regulated_linear_velocity(0.0, 10.0, 0.15, CFG) == pytest.approx(speeds[1])
+    assert speeds[0] >= RPP.min_obstacle_speed_mps
+    assert rpp.regulated_linear_velocity(0.0, 10.0, 0.15, RPP, CFG) == pytest.approx(speeds[1])
     # Corners: a constant-deceleration profile that stops at the corner (down to the floor).
-    a = CFG.corner_decel_mps2
-    assert rpp.regulated_linear_velocity(0.0, 10.0, math.inf, CFG, 0.02) == pytest.approx(
+    a = RPP.corner_decel_mps2
+    assert rpp.regulated_linear_velocity(0.0, 10.0, math.inf, RPP, CFG, 0.02) == pytest.approx(
         math.sqrt(2 * a * 0.02))
-    assert rpp.regulated_linear_velocity(0.0, 10.0, math.inf, CFG, 0.2) == v_max
-    assert rpp.corner_speed(0.0, CFG) == CFG.min_corner_speed_mps
-    assert rpp.corner_speed(math.inf, CFG) == v_max
+    assert rpp.regulated_linear_velocity(0.0, 10.0, math.inf, RPP, CFG, 0.2) == v_max
+    assert rpp.corner_speed(0.0, RPP, v_max) == RPP.min_corner_speed_mps
+    assert rpp.corner_speed(math.inf, RPP, v_max) == v_max
 
 
 def test_rotate_to_heading_never_overshoots_under_the_acceleration_limit():
@@ -318,21 +326,21 @@ def test_lookahead_point_on_the_circle_capped_at_corner_and_goal():
 
 
 def test_corners_are_real_bends_not_grid_steps():
-    assert PolylinePath(np.array(L_SHAPE)).corners(CFG.corner_angle_rad,
-                                                   CFG.corner_simplify_m) == pytest.approx([1.5])
+    assert PolylinePath(np.array(L_SHAPE)).corners(RPP.corner_angle_rad,
+                                                   RPP.corner_simplify_m) == pytest.approx([1.5])
     assert len(PolylinePath(np.array([(0, 0), (1, 0), (2, 0.1)])).corners(
-        CFG.corner_angle_rad, CFG.corner_simplify_m)) == 0  # a 6 degree bend
+        RPP.corner_angle_rad, RPP.corner_simplify_m)) == 0  # a 6 degree bend
     # A staircase of 5 cm grid steps (4-connected) along a diagonal reads as straight, and so
     # does an 8-connected line at 26.6 deg (east, north-east, east, ...).
     stairs = [(0.05 * ((i + 1) // 2), 0.05 * (i // 2)) for i in range(41)]
     knight = [(0.05 * i, 0.05 * (i // 2)) for i in range(31)]
     for pts in (stairs, knight):
-        assert len(PolylinePath(np.array(pts)).corners(CFG.corner_angle_rad,
-                                                       CFG.corner_simplify_m)) == 0
+        assert len(PolylinePath(np.array(pts)).corners(RPP.corner_angle_rad,
+                                                       RPP.corner_simplify_m)) == 0
     # A right-angle bend drawn in grid cells is one corner, at the bend.
     dense_l = [(0.05 * i, 0.0) for i in range(30)] + [(1.45, 0.05 * i) for i in range(1, 20)]
-    assert PolylinePath(np.array(dense_l)).corners(CFG.corner_angle_rad,
-                                                   CFG.corner_simplify_m) == pytest.approx([1.45])
+    assert PolylinePath(np.array(dense_l)).corners(RPP.corner_angle_rad,
+                                                   RPP.corner_simplify_m) == pytest.approx([1.45])
 
 
 # --------------------------------------------------------------------------------------------
@@ -397,7 +405,7 @@ def test_rotates_in_place_first_when_the_path_is_behind():
     # It does not translate until the heading error is below the threshold.
     for (t, c), (_, x, y, th) in zip(run.commands, run.truth):
         if c.v > 0:
-            assert abs(wrap_angle(math.pi - th)) <= CFG.rotate_to_heading_threshold_rad
+            assert abs(wrap_angle(math.pi - th)) <= RPP.rotate_to_heading_threshold_rad
             break
         assert math.hypot(x, y) < 1e-9
 
