@@ -679,6 +679,62 @@ def test_a_new_controller_gets_the_goal_collision_and_pose_checks_for_free():
     assert 0.0 < cmd.v <= CFG.robot.max_linear_accel_mps2 * CFG.period_s + 1e-12
 
 
+@dataclass(frozen=True)
+class StraightParams:
+    """A registered controller's own table, ``[controller.straight_test]``."""
+
+    speed_mps: float = 0.2
+
+    def __post_init__(self) -> None:
+        from common.config import require_positive
+        require_positive(self, "controller.straight_test", "speed_mps")
+
+
+class StraightWithParams(StraightAhead):
+    def __init__(self, config, params):
+        super().__init__(config)
+        self.params = params
+
+    def compute(self, tick):
+        from services.controller.registry import Proposal
+        return Proposal(self.params.speed_mps, 0.0)
+
+
+def test_a_registered_controller_reads_its_own_table_beneath_controller():
+    from common.config import ConfigError, load_config
+    from common.robot import RobotModel
+    from services.controller import registry
+
+    def load(table):
+        return load_config(ControllerConfig, table, "controller", {"robot": RobotModel()})
+
+    registry.register("straight_test", params=StraightParams)(StraightWithParams)
+    try:
+        cfg = load({"algorithm": "straight_test", "straight_test": {"speed_mps": 0.1},
+                    "rpp": {"lookahead_time_s": 0.0}})
+        assert cfg.params == StraightParams(0.1)
+        assert cfg.tables["rpp"] == RppConfig(lookahead_time_s=0.0)  # validated, unused
+        f = PathFollower(cfg)
+        assert isinstance(f.algorithm, StraightWithParams) and f.algorithm.params is cfg.params
+        assert load({"algorithm": "straight_test"}).params == StraightParams()
+        with pytest.raises(ConfigError, match="^controller.straight_test.speed_mps: must be > 0"):
+            load({"algorithm": "rpp", "straight_test": {"speed_mps": -1.0}})
+        with pytest.raises(ConfigError, match="^controller.speed_mps: a parameter of the "
+                                              "controller algorithm 'straight_test'"):
+            load({"algorithm": "straight_test", "speed_mps": 0.1})
+    finally:
+        registry.unregister("straight_test")
+    # An algorithm without parameters of its own: a table for it is refused.
+    registry.register("plain_test")(lambda config, params: StraightAhead(config))
+    try:
+        assert load({"algorithm": "plain_test"}).params is None
+        with pytest.raises(ConfigError, match="^controller.plain_test: the controller algorithm "
+                                              "'plain_test' has no parameters of its own"):
+            load({"plain_test": {}})
+    finally:
+        registry.unregister("plain_test")
+
+
 def test_a_path_sent_during_an_outage_gets_the_whole_outage_time():
     cfg = ControllerConfig(pose_outage_timeout_s=1.5)
     f = PathFollower(cfg)
