@@ -392,3 +392,19 @@ def test_a_goal_times_out_on_sim_time(zsession, world, navigator, statuses, conf
     assert end is not None and end.state == m.NavState.FAILED and "timed out after 3 s" in end.reason
     assert end.stamp - t0 >= 3.0
     assert wait_until(lambda: world.paths_for("slow", nonempty=False), 5)
+
+
+def test_planner_defaults_come_from_the_planner_tables_algorithm(tmp_path: Path):
+    """The navigator reads `[planner] algorithm` and `heuristic` as data (issue 12); its own
+    `[navigator]` keys win; without either, the contract's defaults."""
+    from services.navigator.config import NavigatorConfig
+    from services.navigator.node import planner_defaults
+
+    profile = tmp_path / "p.toml"
+    profile.write_text('[planner]\nalgorithm = "jps"\nheuristic = "euclidean"\n')
+    assert planner_defaults(NavigatorConfig(), str(profile)) == ("jps", "euclidean")
+    assert planner_defaults(NavigatorConfig(planner="dijkstra"), str(profile)) == (
+        "dijkstra", "euclidean")
+    assert planner_defaults(NavigatorConfig(), None) == (m.DEFAULT_PLANNER, m.DEFAULT_HEURISTIC)
+    profile.write_text('[planner]\nplanner = "jps"\n')  # the old key: the planner refuses it
+    assert planner_defaults(NavigatorConfig(), str(profile))[0] == m.DEFAULT_PLANNER
