@@ -92,7 +92,7 @@ class ControllerConfig:
     max_behavior_amount: float = 100.0
     """Largest |amount| a Behavior may ask (rad, m or s); more is refused (failed)."""
 
-    tables: Mapping[str, Any] = field(default_factory=dict,
+    tables: Mapping[str, Any] = field(default_factory=dict, hash=False,
                                       metadata={TABLES_OF: lambda: _params_classes()})
     """The algorithms' own parameters by name, from ``[controller.<name>]`` (each its
     algorithm's frozen dataclass; the selected one's defaults when the profile gives none)."""
