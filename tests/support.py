@@ -53,6 +53,50 @@ class Router:
         self.session.close()
 
 
+class RouterProcess:
+    """A Zenoh router in a process of its own (`open_router` in a ``python -c``), for killing
+    the router apart from the stack (tests/integration/test_faults.py). `start()` again after a
+    kill reopens it on the same endpoint."""
+
+    CODE = ("import signal, sys; from common.session import open_router; "
+            "s = open_router([sys.argv[1]]); print('router listening', flush=True); "
+            "signal.sigwait({signal.SIGTERM, signal.SIGINT}); s.close()")
+
+    def __init__(self, port: int | None = None) -> None:
+        self.port = port or free_port()
+        self.endpoint = endpoint_for(self.port)
+        self.proc: subprocess.Popen[bytes] | None = None
+        self.start()
+
+    def start(self, timeout_s: float = 20.0) -> None:
+        self.proc = subprocess.Popen([sys.executable, "-u", "-c", self.CODE, self.endpoint],
+                                     cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                     start_new_session=True)
+        assert self.proc.stdout is not None
+        line = self.proc.stdout.readline()  # blocks until it listens (or dies: b"")
+        if b"router listening" not in line:
+            raise RuntimeError(f"the router did not start: {line!r}")
+
+    @property
+    def pid(self) -> int:
+        assert self.proc is not None
+        return self.proc.pid
+
+    def kill(self) -> None:
+        assert self.proc is not None
+        self.proc.kill()
+        self.proc.wait(timeout=10)
+
+    def close(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=5)
+
+
 def client(endpoint: str) -> zenoh.Session:
     """A client session connected to `endpoint` (multicast scouting off)."""
     return open_session("client", [endpoint])
@@ -203,12 +247,17 @@ class Stack:
     observed from a client session; `goal()` sends one and returns its measured Summary."""
 
     def __init__(self, world: str | None = None, rtf: float = 4.0, profile: str = "headless",
-                 extra: Sequence[str] = (), ready_timeout_s: float = 90.0) -> None:
+                 extra: Sequence[str] = (), ready_timeout_s: float = 90.0,
+                 router: str | None = None) -> None:
+        """`router`: the endpoint of a router already running (``--no-router --connect``);
+        default: the launcher opens one on a free port."""
         from common.keys import Keys
         from launch.demo import Run
 
-        self.endpoint = endpoint_for(free_port())
-        args = ["up", "--profile", profile, "--listen", self.endpoint, "--rtf", str(rtf),
+        self.endpoint = router or endpoint_for(free_port())
+        where = (["--no-router", "--connect", self.endpoint] if router
+                 else ["--listen", self.endpoint])
+        args = ["up", "--profile", profile, *where, "--rtf", str(rtf),
                 "--ready-timeout", str(ready_timeout_s)]
         if world:
             args += ["--world", world]

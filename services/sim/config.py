@@ -33,8 +33,10 @@ class RobotConfig:
     max_angular_radps: float = 2.84
     max_linear_accel_mps2: float = 2.5
     max_angular_accel_radps2: float = 3.2
-    cmd_timeout_s: float = 0.5
-    """With no Twist for this long (sim time), the robot brakes to a stop by itself."""
+    cmd_timeout_s: float = 0.3
+    """With no Twist for this long (sim time), the robot brakes to a stop by itself: six
+    controller periods at 20 Hz, so with the braking (0.09 s from full speed) a robot nobody
+    drives is at rest within 0.4 s (the fault matrix's bound is 0.5 s)."""
 
     def __post_init__(self) -> None:
         for name in ("radius_m", "mass_kg", "wheel_separation_m", "wheel_radius_m",
