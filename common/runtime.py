@@ -238,11 +238,22 @@ class Service(Generic[C]):
                 key, fn = self._work.popleft()
             self._guarded(key, fn)
 
-    def subscribe(self, key: str, msg_type: type, callback: Callable[[Any], None]) -> None:
+    def subscribe(self, key: str, msg_type: type, callback: Callable[[Any], None],
+                  latest_only: bool = False) -> None:
         """Call ``callback(msg)`` for each valid `msg_type` message on `key`; drop bad ones.
 
         Decoding and validation run on Zenoh's thread; the callback runs on the executor.
+        `latest_only`: while one message of this key waits on the executor, a newer one takes
+        its place instead of queueing behind it (the clock: a burst of stamps that arrived
+        while the executor was busy is one step, not thousands of timer runs in a row).
         """
+        pending: list[Any] = [None]
+        pending_lock = threading.Lock()
+
+        def take_latest() -> None:
+            with pending_lock:
+                msg, pending[0] = pending[0], None
+            callback(msg)
 
         def on_sample(sample: zenoh.Sample) -> None:
             if sample.kind != zenoh.SampleKind.PUT or self.stopping.is_set():
@@ -252,6 +263,13 @@ class Service(Generic[C]):
                 msg: Any = m.decode(msg_type, sample.payload.to_bytes())
             except m.MessageError as exc:
                 self._drops.dropped(k, str(exc))
+                return
+            if latest_only:
+                with pending_lock:
+                    queued = pending[0] is not None
+                    pending[0] = msg
+                if not queued:
+                    self._enqueue(k, take_latest)
                 return
             self._enqueue(k, lambda: callback(msg))
 
@@ -266,6 +284,36 @@ class Service(Generic[C]):
                 return
             k, payload = str(sample.key_expr), sample.payload.to_bytes()
             self._enqueue(k, lambda: callback(k, payload))
+
+        self._declared.append(self.session.declare_subscriber(key, on_sample))
+        self.listens.append(key)
+
+    def subscribe_raw_batch(self, key: str,
+                            callback: Callable[[list[tuple[str, bytes]]], None]) -> None:
+        """Call ``callback([(key, payload), ...])`` with every sample that arrived on `key`
+        since the last call, in arrival order: one executor entry however many samples a burst
+        brings, so a flood neither fills the executor's queue (whose overflow drops the oldest
+        entries, whatever their key) nor costs one full callback per sample (the navigator's
+        goals: only the newest of a burst is worth planning for)."""
+        pending: list[tuple[str, bytes]] = []
+        pending_lock = threading.Lock()
+
+        def take_all() -> None:
+            with pending_lock:
+                batch = pending[:]
+                pending.clear()
+            if batch:
+                callback(batch)
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            if sample.kind != zenoh.SampleKind.PUT or self.stopping.is_set():
+                return
+            item = (str(sample.key_expr), sample.payload.to_bytes())
+            with pending_lock:
+                queued = bool(pending)
+                pending.append(item)
+            if not queued:
+                self._enqueue(item[0], take_all)
 
         self._declared.append(self.session.declare_subscriber(key, on_sample))
         self.listens.append(key)
@@ -351,7 +399,7 @@ class Service(Generic[C]):
     def _ensure_clock(self) -> None:
         if not self._clock_subscribed:
             self._clock_subscribed = True
-            self.subscribe(self.keys.clock, m.Clock, self._on_clock)
+            self.subscribe(self.keys.clock, m.Clock, self._on_clock, latest_only=True)
 
     def _on_clock(self, msg: m.Clock) -> None:
         stamp = msg.stamp

@@ -106,7 +106,7 @@ class NavigatorNode:
         self.behavior_pub = svc.publisher(k.behavior, reliable=True)
         self._restore()
 
-        svc.subscribe_raw(k.goal, self.on_goal_raw)
+        svc.subscribe_raw_batch(k.goal, self.on_goals_raw)
         svc.subscribe(k.goal_cancel, m.Cancel, self.on_cancel)
         svc.subscribe(k.controller_state, m.FollowState, self.on_follow)
         svc.subscribe(k.costmap, m.OccupancyGrid, self.on_costmap)
@@ -299,20 +299,49 @@ class NavigatorNode:
 
     # -- inputs ------------------------------------------------------------------------------
 
+    def on_goals_raw(self, batch: list[tuple[str, bytes]]) -> None:
+        """The goals that arrived since the last call (a flood comes in bursts). Each one is
+        answered; every usable goal but the newest is accepted and at once preempted by the
+        next (`accepted`, then `canceled` "preempted"), without a tree or a plan query; the
+        newest gets the full treatment of `on_goal_raw`."""
+        goals = [(key, self._usable_goal(key, payload)) for key, payload in batch]
+        last = max((i for i, (_, g) in enumerate(goals) if g is not None), default=-1)
+        for i, (key, usable) in enumerate(goals):
+            if usable is None:
+                continue
+            gid, goal = usable
+            if i == last:
+                self.on_goal(key, gid, goal)
+                continue
+            old = self.ledger.active
+            if old is not None and self.tree is not None and old.goal_id != gid:
+                self._drop_tree(False, old.goal_id)  # a newer goal follows: no stop in between
+            for tr in self.ledger.accept(gid, core.legs_of(goal), self.clock.now_s):
+                self.publish(tr)
+
     def on_goal_raw(self, key: str, payload: bytes) -> None:
+        usable = self._usable_goal(key, payload)
+        if usable is not None:
+            self.on_goal(key, *usable)
+
+    def _usable_goal(self, key: str, payload: bytes) -> tuple[str, m.Goal] | None:
+        """(id, goal), or None when it was rejected (the `rejected` status published)."""
         try:
             goal = m.decode(m.Goal, payload)
         except m.MessageError as exc:
             gid = core.goal_id_of(payload)
             self.log.warning("%s: goal %r rejected: %s", key, gid, exc)
             self.publish(self.ledger.reject(gid, f"undecodable goal: {exc}"))
-            return
+            return None
         gid = goal.id or f"nav-{os.urandom(4).hex()}"
         why = core.check_goal(goal, self.cfg.max_coordinate_m)
         if why is not None:
             self.log.warning("%s: goal %s rejected: %s", key, gid, why)
             self.publish(self.ledger.reject(gid, why))
-            return
+            return None
+        return gid, goal
+
+    def on_goal(self, key: str, gid: str, goal: m.Goal) -> None:
         old = self.ledger.active
         update = old is not None and old.goal_id == gid
         if old is not None:

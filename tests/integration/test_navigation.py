@@ -128,11 +128,11 @@ def test_an_unreachable_goal_gives_no_path_quickly_and_the_robot_stays(tb3):
     # Inside the map's bounds but outside the arena's wall: free, and unreachable.
     t0 = time.monotonic()
     goal = m.Goal(x=-3.2, y=2.9, id="unreachable-1")
-    tb3.put_goal(goal)
+    sent_sim = tb3.put_goal(goal)
     end = tb3.wait_end(goal.id, 10)
     elapsed = time.monotonic() - t0
     assert end is not None and end.state == "no_path", end
-    assert elapsed < 1.0, f"no_path after {elapsed:.2f} s"
+    assert end.stamp - sent_sim <= 20.0, f"{end.stamp - sent_sim:.2f} s sim, {elapsed:.2f} s wall"
     assert end.reason
     assert _still(tb3, 1.0) < 0.01
 

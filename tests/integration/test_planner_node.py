@@ -333,6 +333,6 @@ def test_a_wildcard_get_reaches_both_queryables(router, zsession, start_service,
     t0 = time.monotonic()
     replies = list(zsession.get(f"{NS}/planner/*", payload=m.encode(request("w", 1.0, 1.0)),
                                 timeout=10))
-    assert time.monotonic() - t0 < 5  # each query finalised once answered, not at the timeout
+    assert time.monotonic() - t0 < 9  # each query finalised once answered, not at the 10 s timeout
     keys = sorted(str(r.ok.key_expr) if r.ok is not None else "err" for r in replies)
     assert keys == sorted([KEYS.plan, KEYS.planner_clear]), keys

@@ -101,9 +101,9 @@ def test_cmd_vel_drives_the_robot_and_bad_input_is_dropped(zsession, start_servi
     assert proc.wait_for_output("tb3/cmd_vel: dropped message", timeout_s=10), proc.text()
     start = truth.latest()
     deadline = time.monotonic() + 2.0
-    while time.monotonic() < deadline:  # 20 Hz of wall time, 10 Hz of commands in sim time
-        pub.put(m.encode(m.Twist(stamp=0.0, v=0.2, w=0.0)))
-        time.sleep(0.05)
+    while time.monotonic() < deadline:  # 50 Hz of wall time, 25 Hz of commands in sim time:
+        pub.put(m.encode(m.Twist(stamp=0.0, v=0.2, w=0.0)))  # a 0.1 s stall of this loop is
+        time.sleep(0.02)  # still within the sim's 0.3 s cmd_timeout_s
     moving = truth.latest()
     assert moving.x - start.x > 0.4  # about 4 s of sim time at 0.2 m/s, minus ramps
     assert abs(moving.y - start.y) < 0.01

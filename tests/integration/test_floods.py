@@ -1,0 +1,214 @@
+"""Floods (issue 15): a goal flood from one client, and a rogue publisher on the sensor keys,
+on the headless stack through the launcher.
+
+* 1000 goals/s for 10 s of wall time (the rate achieved is printed: one Python client on a
+  loaded machine may fall short): the newest goal wins (it succeeds, at its place), every goal
+  ends with exactly one terminal NavStatus (each put is reliable and blocking, so none is lost
+  on the way; the check is per goal id over every NavStatus seen), and the navigator's and the
+  planner's resident memory stays within `RSS_BOUND_MB` of its value before the flood.
+* A second publisher puts 5x the sim's scan and odom rates on `<ns>/scan` and `<ns>/odom`
+  (garbage: random ranges, odometry that jumps) while a goal is driven: no service crashes or
+  restarts, the goal ends exactly once, and a goal after the rogue stops succeeds. What the
+  goal did under the rogue is printed (``pytest -s``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import random
+import threading
+import time
+from collections import Counter
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from common import messages as m
+from tests.support import Stack, pids_with, wait_alive, wait_until
+
+pytestmark = pytest.mark.integration
+
+RTF = float(os.environ.get("NAVSTACK_TEST_RTF", "4"))
+FLOOD_RATE_HZ = 1000.0
+FLOOD_S = float(os.environ.get("NAVSTACK_FLOOD_S", "10"))
+RSS_BOUND_MB = 25.0
+"""Growth of VmRSS allowed over the flood (10 000 goals): flat is a few MB of allocator slack."""
+SERVICES = ["sim", "localization", "planner", "controller", "navigator"]
+A, B = (-1.1, -0.5), (0.55, -1.6)
+
+
+@pytest.fixture(scope="module")
+def stack():
+    s = Stack(world="turtlebot3_world", rtf=RTF)
+    try:
+        yield s
+    finally:
+        s.close()
+
+
+def rss_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    raise AssertionError(f"no VmRSS for pid {pid}")
+
+
+def pid_of(stack: Stack, name: str) -> int:
+    pids = pids_with(f"services.{name}", stack.endpoint)
+    assert len(pids) == 1, (name, pids)
+    return pids[0]
+
+
+def terminal_counts(stack: Stack) -> Counter[str]:
+    with stack.run.lock:
+        return Counter(s.goal_id for s in stack.run.statuses if s.state in m.TERMINAL_STATES)
+
+
+@pytest.mark.timeout(300)
+def test_a_goal_flood_newest_wins_each_goal_ends_once_memory_flat(stack):
+    warm = stack.goal(*A, goal_id="flood-warm-up", timeout_s=120)
+    assert warm.state == "succeeded", warm
+    pids = {n: pid_of(stack, n) for n in ("navigator", "planner")}
+    before = {n: rss_mb(p) for n, p in pids.items()}
+    assert stack.session is not None
+    pub = stack.session.declare_publisher(stack.keys.goal,
+                                          congestion_control=zenoh.CongestionControl.BLOCK)
+    ids: list[str] = []
+    t0 = time.monotonic()
+    try:
+        while (now := time.monotonic()) - t0 < FLOOD_S:
+            due = int((now - t0) * FLOOD_RATE_HZ) + 1
+            while len(ids) < due:
+                i = len(ids)
+                x, y = (A, B)[i % 2]
+                goal = m.Goal(x=x, y=y, id=f"flood-{i:05d}")
+                pub.put(m.encode(goal))
+                ids.append(goal.id)
+            time.sleep(0.001)
+        # the newest goal: to B, so the robot has to drive there
+        last = m.Goal(x=B[0], y=B[1], id=f"flood-{len(ids):05d}")
+        pub.put(m.encode(last))
+        ids.append(last.id)
+    finally:
+        pub.undeclare()
+    sent_s = time.monotonic() - t0
+    rate = len(ids) / sent_s
+    print(f"flood | {len(ids)} goals in {sent_s:.2f} s wall: {rate:.0f} goals/s "
+          f"(target {FLOOD_RATE_HZ:.0f})")
+    end = stack.wait_end(last.id, 200)
+    assert end is not None and end.state == "succeeded", (end, stack.launcher.text()[-3000:])
+    assert wait_until(lambda: set(ids) <= set(terminal_counts(stack)), 60), \
+        f"{len(set(ids) - set(terminal_counts(stack)))} goals without an end"
+    time.sleep(1.0)
+    counts = terminal_counts(stack)
+    twice = {g: c for g, c in counts.items() if g in set(ids) and c != 1}
+    assert not twice, dict(list(twice.items())[:10])
+    with stack.run.lock:
+        ends = {s.goal_id: s for s in stack.run.statuses if s.state in m.TERMINAL_STATES}
+    kinds = Counter((ends[g].state, ends[g].reason) for g in ids[:-1])
+    print(f"flood | terminal states of the {len(ids) - 1} older goals: {dict(kinds)}")
+    # An older goal may only have succeeded where the robot stood when the flood began (A: the
+    # warm-up's goal; within tolerance at once): none to B, where only the newest took it.
+    won = [g for g in ids[:-1] if ends[g].state == "succeeded"]
+    assert all(int(g.split("-")[1]) % 2 == 0 for g in won), f"an old goal to B won: {won[:5]}"
+    truth = stack.truth()
+    assert truth is not None and math.hypot(truth.x - B[0], truth.y - B[1]) <= 0.15, truth
+    after = {n: rss_mb(p) for n, p in pids.items()}
+    print("flood | VmRSS before -> after: " + ", ".join(
+        f"{n} {before[n]:.1f} -> {after[n]:.1f} MB" for n in pids))
+    for n in pids:
+        assert pid_of(stack, n) == pids[n], f"{n} restarted during the flood"
+        assert after[n] - before[n] <= RSS_BOUND_MB, (n, before[n], after[n])
+
+
+class Rogue:
+    """Puts garbage LaserScan and Odometry on the stack's keys at 5x the sim's rates (sim time,
+    so 5x the wall rates at this rtf), stamped with the current clock."""
+
+    def __init__(self, stack: Stack, factor: float = 5.0) -> None:
+        self.stack = stack
+        self.session = zenoh.open(self._config(stack.endpoint))
+        self.scan_hz = 5.0 * factor * RTF  # wall
+        self.odom_hz = 50.0 * factor * RTF
+        self.sent = Counter[str]()
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    @staticmethod
+    def _config(endpoint: str) -> zenoh.Config:
+        from common.session import make_config
+
+        return make_config("client", [endpoint])
+
+    def _run(self) -> None:
+        rng = random.Random(15)
+        k = self.stack.keys
+        t0 = time.monotonic()
+        n_scan = n_odom = 0
+        while not self.stop.is_set():
+            el = time.monotonic() - t0
+            stamp = self.stack.run.clock
+            while n_odom < el * self.odom_hz:
+                self.session.put(k.odom, m.encode(m.Odometry(
+                    stamp=stamp, x=rng.uniform(-3, 3), y=rng.uniform(-3, 3),
+                    theta=rng.uniform(-math.pi, math.pi), v=rng.uniform(-1, 1),
+                    w=rng.uniform(-3, 3))))
+                n_odom += 1
+            while n_scan < el * self.scan_hz:
+                self.session.put(k.scan, m.encode(m.LaserScan(
+                    stamp=stamp, angle_min=0.0, angle_increment=2 * math.pi / 360,
+                    range_min=0.12, range_max=3.5,
+                    ranges=[rng.uniform(0.0, 4.0) for _ in range(360)])))
+                n_scan += 1
+            time.sleep(0.002)
+        self.sent.update(odom=n_odom, scan=n_scan)
+
+    def __enter__(self) -> "Rogue":
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop.set()
+        self.thread.join(timeout=5)
+        self.session.close()
+
+
+@pytest.mark.timeout(300)
+def test_a_rogue_scan_and_odom_publisher_at_5x_crashes_nothing(stack):
+    assert wait_alive(stack.session, "tb3", SERVICES, 30)
+    pids = {n: pid_of(stack, n) for n in SERVICES}
+    here = stack.truth()
+    assert here is not None
+    far = max((A, B), key=lambda p: math.hypot(p[0] - here.x, p[1] - here.y))
+    near = A if far == B else B
+    goal = m.Goal(x=far[0], y=far[1], id="rogue-goal")
+    t0 = time.monotonic()
+    with Rogue(stack) as rogue:
+        start = stack.put_goal(goal)
+        end = stack.wait_end(goal.id, 60)
+        # keep the rogue on for at least 10 s wall
+        time.sleep(max(0.0, t0 + 10.0 - time.monotonic()))
+    wall = time.monotonic() - t0
+    print(f"rogue | {rogue.sent['odom']} odom and {rogue.sent['scan']} scans in {wall:.1f} s "
+          f"wall ({rogue.sent['odom'] / wall:.0f} and {rogue.sent['scan'] / wall:.0f} /s)")
+    truth = stack.truth()
+    assert truth is not None
+    off_m = math.hypot(truth.x - far[0], truth.y - far[1])
+    print(f"rogue | goal under the rogue: {end and (end.state, end.reason)}; "
+          f"{end and end.stamp - start:.1f} s sim; robot {off_m:.2f} m from the goal")
+    assert end is not None, "the goal never ended under the rogue"
+    if end.state != "succeeded":
+        assert end.reason, end
+    time.sleep(1.0)
+    assert terminal_counts(stack)[goal.id] == 1
+    assert {n: pid_of(stack, n) for n in SERVICES} == pids, "a service restarted"
+    assert "exited with code" not in stack.launcher.text()
+    # the stack still works once the rogue is gone: set the EKF on the truth, drive somewhere
+    assert stack.session is not None
+    stack.session.put(stack.keys.initialpose,
+                      m.encode(m.Pose2D(stamp=0.0, x=truth.x, y=truth.y, theta=truth.theta)))
+    time.sleep(1.0)
+    nxt = stack.goal(*near, goal_id="after-rogue", timeout_s=150)
+    assert nxt.state == "succeeded", (nxt, stack.launcher.text()[-3000:])
