@@ -7,6 +7,7 @@
                   [--wait] [--timeout S]
     navstack cancel [ID]             the goal ID, or the active goal
     navstack demo                    the whole stack, one goal, a summary
+    navstack secure DIR              certificates and configs for a locked bus (compose)
 
 KEY may be relative to the namespace (``pose``) or a full key expression (``tb3/pose``,
 ``tb3/**``). Every subcommand takes ``--connect``, ``--ns`` and ``--zenoh-config``.
@@ -27,19 +28,20 @@ import zenoh
 
 from common import messages as m
 from common.config import ConfigError
-from common.keys import Keys
-from common.runtime import (add_common_arguments, alive_services, join_pose_values, pose_triple,
-                            setup_logging)
-from common.session import DEFAULT_ENDPOINT, open_session
+from common.keys import DEFAULT_NS, Keys
+from common.cli_args import add_common_arguments, join_pose_values, pose_triple
+from common.client import Client
+from common.runtime import setup_logging
+from common.session import DEFAULT_ENDPOINT
 
 
 class NoRouter(Exception):
     """No Zenoh router answered at the endpoint a client command was pointed at."""
 
 
-def _session(args: argparse.Namespace) -> zenoh.Session:
+def _client(args: argparse.Namespace) -> Client:
     try:
-        return open_session(args.mode, args.connect, None, args.zenoh_config)
+        return Client.open(args.ns, args.mode, args.connect, args.zenoh_config)
     except zenoh.ZError as exc:
         where = ", ".join(args.connect or [DEFAULT_ENDPOINT])
         reason = str(exc).split("  at ")[0]
@@ -81,8 +83,21 @@ def cmd_up(args: argparse.Namespace) -> int:
             return 2
         ros2_args = ["--record-mcap", os.path.abspath(args.record_mcap)]
     endpoint = args.listen if not args.no_router else (args.connect or [DEFAULT_ENDPOINT])[0]
+    zenoh_config: str | None = args.zenoh_config
+    service_configs: dict[str, str] = {}
+    if args.secure:
+        if args.zenoh_config:
+            print("navstack up: --secure writes each service's Zenoh config; do not give "
+                  "--zenoh-config as well", file=sys.stderr)
+            return 2
+        try:
+            endpoint, zenoh_config, service_configs = _secure_setup(args, profile, endpoint)
+        except ValueError as exc:
+            print(f"navstack up: --secure: {exc}", file=sys.stderr)
+            return 2
     opts = LaunchOptions(endpoint=endpoint, start_router=not args.no_router,
-                         zenoh_config=args.zenoh_config, ns=args.ns_override,
+                         zenoh_config=zenoh_config, service_configs=service_configs,
+                         ns=args.ns_override,
                          service_args={"sim": sim_args,
                                        "viz": ["--save", args.record] if args.record else [],
                                        "ros2": ros2_args},
@@ -91,6 +106,43 @@ def cmd_up(args: argparse.Namespace) -> int:
                          log_level=args.log_level, only=args.only,
                          skip=("ros2",) if args.no_ros2 else ())
     return Launcher(profile, opts).run()
+
+
+def _secure_setup(args: argparse.Namespace, profile: Any, endpoint: str
+                  ) -> tuple[str, str, dict[str, str]]:
+    """`up --secure DIR`: certificates (made once), the router's and each service's config."""
+    from launch import secure
+
+    names = [e.name for e in profile.services if not args.only or e.name in args.only]
+    unknown = [n for n in names if n not in secure.ROLES]
+    if unknown:
+        raise ValueError(f"no role for service(s) {', '.join(unknown)} (roles: "
+                         f"{', '.join(secure.ROLES)}; see launch/secure.py)")
+    ns = args.ns_override or profile.ns
+    setup = secure.prepare(args.secure, ns, endpoint, router_hosts=args.secure_host or ())
+    if setup.made:
+        print(f"navstack up: made in {setup.directory}: {', '.join(setup.made)}", file=sys.stderr)
+    print(f"navstack up: locked bus (TLS, mutual certificates, ACL) in {setup.directory}; "
+          f"a user connects with --zenoh-config {setup.roles['user']}", file=sys.stderr)
+    own = setup.router if not args.no_router else setup.roles["user"]
+    return (secure.tls_endpoint(endpoint), str(own),
+            {n: str(setup.roles[n]) for n in names})
+
+
+def cmd_secure(args: argparse.Namespace) -> int:
+    """`navstack secure DIR`: the locked bus's certificates and configs, without starting
+    anything (for docker-compose.secure.yml, or a router elsewhere)."""
+    from launch import secure
+
+    try:
+        setup = secure.prepare(args.directory, args.ns, args.listen, args.connect_to,
+                               router_hosts=args.host or (), mount=args.mount)
+    except ValueError as exc:
+        print(f"navstack secure: {exc}", file=sys.stderr)
+        return 2
+    made = ", ".join(setup.made) or "nothing (every certificate reused)"
+    print(f"{setup.directory}: made {made}; configs for the router and {', '.join(setup.roles)}")
+    return 0
 
 
 def _spawn_of(profile: Any, args: argparse.Namespace) -> tuple[float, float, float] | None:
@@ -134,9 +186,9 @@ def cmd_status(args: argparse.Namespace) -> int:
     from services.navigator.tree import ascii_tree
 
     keys = Keys(args.ns)
-    with _session(args) as s:
-        names = sorted(alive_services(s, keys.ns, args.timeout))
-        info = navigator_tree(s, keys, args.timeout) if "navigator" in names else None
+    with _client(args) as c:
+        names = sorted(c.alive_services(args.timeout))
+        info = navigator_tree(c.session, keys, args.timeout) if "navigator" in names else None
     if not names:
         print(f"no navstack service alive in namespace {keys.ns}")
         return 1
@@ -195,8 +247,8 @@ def cmd_echo(args: argparse.Namespace) -> int:
         if args.count and count[0] >= args.count:
             done[0] = True
 
-    with _session(args) as s:
-        sub = s.declare_subscriber(key, on_sample)
+    with _client(args) as c:
+        sub = c.session.declare_subscriber(key, on_sample)
         deadline = time.monotonic() + args.timeout if args.timeout else None
         try:
             while not done[0] and (deadline is None or time.monotonic() < deadline):
@@ -212,7 +264,7 @@ def cmd_echo(args: argparse.Namespace) -> int:
 
 def _status_line(st: m.NavStatus) -> str:
     line = f"[{st.stamp:8.2f}] {st.goal_id}: {st.state}"
-    if st.state == "following":
+    if st.state == m.NavState.FOLLOWING:
         line += f" ({st.distance_remaining:.2f} m to go)"
     if st.waypoint:
         line += f" [waypoint {st.waypoint}]"
@@ -221,45 +273,31 @@ def _status_line(st: m.NavStatus) -> str:
     return line
 
 
-def send_goal(session: zenoh.Session, keys: Keys, goal: m.Goal, wait: bool, timeout_s: float,
+def send_goal(client: Client, goal: m.Goal, wait: bool, timeout_s: float,
               out: Any = sys.stdout) -> tuple[int, list[m.NavStatus]]:
     """Put `goal`; with `wait`, follow its NavStatus to an end state. (exit code, statuses)."""
     statuses: list[m.NavStatus] = []
-    last_state: list[tuple[str, int] | None] = [None]
 
-    def on_status(sample: zenoh.Sample) -> None:
-        try:
-            st = m.decode(m.NavStatus, sample.payload.to_bytes())
-        except m.MessageError:
-            return
-        if st.goal_id != goal.id:
-            return
-        statuses.append(st)
-        if (st.state, st.waypoint) != last_state[0] or st.state == "following":
+    def on_status(st: m.NavStatus) -> None:
+        if (not statuses or (st.state, st.waypoint) != (statuses[-1].state, statuses[-1].waypoint)
+                or st.state == m.NavState.FOLLOWING):
             print(_status_line(st), file=out, flush=True)
-        last_state[0] = (st.state, st.waypoint)
+        statuses.append(st)
 
-    sub = session.declare_subscriber(keys.nav_status, on_status) if wait else None
-    if sub is not None:
-        time.sleep(0.2)  # let the subscription reach the router before the goal goes out
-    session.put(keys.goal, m.encode(goal))
-    print(f"goal {goal.id} sent: x={goal.x} y={goal.y}"
-          + (f" theta={goal.theta}" if goal.theta is not None else "")
-          + (f" via {len(goal.via)} waypoint(s)" if goal.via else ""), file=out, flush=True)
-    if sub is None:
+    def put() -> None:
+        client.put(client.keys.goal, goal)
+        print(f"goal {goal.id} sent: x={goal.x} y={goal.y}"
+              + (f" theta={goal.theta}" if goal.theta is not None else "")
+              + (f" via {len(goal.via)} waypoint(s)" if goal.via else ""), file=out, flush=True)
+
+    if not wait:
+        put()
         return 0, statuses
-    deadline = time.monotonic() + timeout_s
-    try:
-        while time.monotonic() < deadline:
-            if statuses and statuses[-1].state in m.TERMINAL_STATES:
-                break
-            time.sleep(0.02)
-    finally:
-        sub.undeclare()
-    if not statuses or statuses[-1].state not in m.TERMINAL_STATES:
+    end = client.wait_terminal(goal.id or "", timeout_s, on_status=on_status, send=put)
+    if end is None:
         print(f"goal {goal.id}: no end state within {timeout_s:.0f} s", file=out, flush=True)
         return 3, statuses
-    return (0 if statuses[-1].state == "succeeded" else 1), statuses
+    return (0 if end.state == m.NavState.SUCCEEDED else 1), statuses
 
 
 def waypoint(text: str) -> tuple[float, ...]:
@@ -274,20 +312,19 @@ def waypoint(text: str) -> tuple[float, ...]:
 
 
 def cmd_goal(args: argparse.Namespace) -> int:
-    keys = Keys(args.ns)
     goal = m.Goal(x=args.x, y=args.y, theta=args.theta, id=args.id or f"cli-{uuid.uuid4().hex[:8]}",
                   via=list(args.via) if args.via else None, planner=args.planner,
                   heuristic=args.heuristic)
-    with _session(args) as s:
-        code, _ = send_goal(s, keys, goal, args.wait, args.timeout)
+    with _client(args) as c:
+        code, _ = send_goal(c, goal, args.wait, args.timeout)
     return code
 
 
 def cmd_cancel(args: argparse.Namespace) -> int:
     keys = Keys(args.ns)
     goal_id = args.goal_id or args.id
-    with _session(args) as s:
-        s.put(keys.goal_cancel, m.encode(m.Cancel(id=goal_id)))
+    with _client(args) as c:
+        c.put(keys.goal_cancel, m.Cancel(id=goal_id))
     print(f"cancel sent{' for ' + goal_id if goal_id else ' for the active goal'}")
     return 0
 
@@ -329,7 +366,28 @@ def build_parser() -> argparse.ArgumentParser:
                     help="seconds to wait for every service to come up (default: %(default)s)")
     up.add_argument("--max-restarts", type=int, default=5,
                     help="restarts per service before giving up (default: %(default)s)")
+    up.add_argument("--secure", metavar="DIR",
+                    help="lock the bus: TLS with mutual certificates and the access-control list "
+                         "by role; the CA, certificates and configs are made in DIR once and "
+                         "reused (docs/deploy.md)")
+    up.add_argument("--secure-host", action="append", metavar="HOST",
+                    help="with --secure: a further name or address the router's certificate "
+                         "carries (repeatable; the --listen host is always there)")
     up.set_defaults(func=cmd_up)
+
+    se = sub.add_parser("secure", help="make the locked bus's CA, certificates and Zenoh "
+                        "configs in DIR (once; later runs reuse them)")
+    se.add_argument("directory", metavar="DIR")
+    se.add_argument("--ns", default=DEFAULT_NS, help="namespace the ACL is written for")
+    se.add_argument("--listen", default="tls/[::]:7447",
+                    help="the router's endpoint (default: %(default)s)")
+    se.add_argument("--connect-to", metavar="ENDPOINT", default="tls/router:7447",
+                    help="the endpoint the services connect to (default: %(default)s)")
+    se.add_argument("--host", action="append", metavar="HOST",
+                    help="a further name or address for the router's certificate (repeatable)")
+    se.add_argument("--mount", metavar="PATH", default=None,
+                    help="the path the processes see DIR at (compose: /secure)")
+    se.set_defaults(func=cmd_secure, log_level="info")
 
     st = add("status", "list the services alive in the namespace (from liveliness tokens), the "
                        "active goal and the running node of the navigator's tree")

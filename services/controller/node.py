@@ -1,4 +1,5 @@
-"""The controller server: follows `<ns>/path`, runs `<ns>/controller/behavior`, drives `<ns>/cmd_vel`.
+"""The controller server: follows `<ns>/path`, runs `<ns>/controller/behavior`, drives
+`<ns>/cmd_vel`.
 
 Inputs: `<ns>/path` (Path: the one to follow now; an empty `poses` means stop and drop it),
 `<ns>/controller/behavior` (Behavior: spin, backup, wait, or stop), `<ns>/pose`
@@ -218,7 +219,8 @@ class ControllerNode:
                 None if pose is None else _pose_tuple(pose), stamp,
                 self.scan_points(stamp, pose), None if pose is None else pose.stamp)
         except Exception as exc:  # never drive on with the last command after a bug
-            self.log.exception("%s for goal %s: the %s failed", self.activity, self.goal_id,
+            key = self.svc.keys.path if runner is self.follower else self.svc.keys.behavior
+            self.log.exception("%s: goal %s: the %s failed", key, self.goal_id,
                                "path follower" if runner is self.follower else "behavior")
             self.end(FollowPhase.FAILED, f"controller error: {type(exc).__name__}: {exc}",
                      stamp=stamp)

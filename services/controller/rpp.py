@@ -113,9 +113,9 @@ def obstacle_speed(clearance_m: float, cfg: ControllerConfig) -> float:
     """
     d_o, margin = cfg.obstacle_slowdown_distance_m, cfg.stop_margin_m
     if not math.isfinite(clearance_m) or clearance_m >= d_o or d_o <= margin:
-        return cfg.max_speed_mps
+        return cfg.robot.max_linear_mps
     ratio = (clearance_m - margin) / (d_o - margin)
-    return max(cfg.max_speed_mps * ratio, cfg.min_obstacle_speed_mps)
+    return max(cfg.robot.max_linear_mps * ratio, cfg.min_obstacle_speed_mps)
 
 
 def corner_speed(distance_to_corner_m: float, cfg: ControllerConfig) -> float:
@@ -126,9 +126,9 @@ def corner_speed(distance_to_corner_m: float, cfg: ControllerConfig) -> float:
     centimetres (0.05 m at 0.22 m/s and 0.5 m/s^2).
     """
     if not math.isfinite(distance_to_corner_m):
-        return cfg.max_speed_mps
+        return cfg.robot.max_linear_mps
     v = math.sqrt(2.0 * cfg.corner_decel_mps2 * max(distance_to_corner_m, 0.0))
-    return min(cfg.max_speed_mps, max(v, cfg.min_corner_speed_mps))
+    return min(cfg.robot.max_linear_mps, max(v, cfg.min_corner_speed_mps))
 
 
 def regulated_linear_velocity(kappa: float, distance_remaining_m: float, clearance_m: float,
@@ -136,7 +136,7 @@ def regulated_linear_velocity(kappa: float, distance_remaining_m: float, clearan
                               ) -> float:
     """The regulated forward speed: v_max under the curvature, proximity, corner and approach
     rules (each a cap; the tightest wins)."""
-    v = cfg.max_speed_mps
+    v = cfg.robot.max_linear_mps
     v_curv = v * curvature_scale(kappa, cfg)
     v = min(v, max(v_curv, cfg.min_regulated_speed_mps))
     v = min(v, obstacle_speed(clearance_m, cfg), corner_speed(distance_to_corner_m, cfg))
@@ -200,7 +200,7 @@ class RegulatedPurePursuit:
         to_corner = s_corner - s if len(ahead) else math.inf
         v = regulated_linear_velocity(kappa, tick.remaining_m, clearance, cfg, to_corner)
         w = v * kappa
-        if abs(w) > cfg.max_angular_rps:  # keep the arc: slow down rather than turn wider
-            v = cfg.max_angular_rps / abs(kappa)
-            w = math.copysign(cfg.max_angular_rps, w)
+        if abs(w) > cfg.robot.max_angular_radps:  # keep the arc: slow down rather than turn wider
+            v = cfg.robot.max_angular_radps / abs(kappa)
+            w = math.copysign(cfg.robot.max_angular_radps, w)
         return Proposal(v, w)

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import ipaddress
+from dataclasses import dataclass, field
 
-from common.config import require
+from common.config import require, require_non_negative, require_one_of, require_positive
+from common.robot import RobotModel
 
 LOGGABLE_KEYS: tuple[str, ...] = (
     "clock", "sim/truth", "sim/collision", "odom", "scan", "landmarks", "map", "landmark_map",
-    "pose", "initialpose", "goal", "goal/cancel", "path", "cmd_vel", "nav/status",
+    "pose", "initialpose", "goal", "goal/cancel", "path", "cmd_vel", "nav/status", "wheels",
 )
 """Every contract key viz understands, as the suffix after ``<ns>/`` (ARCHITECTURE.md)."""
 
@@ -21,7 +23,8 @@ class VizConfig:
 
     Sinks (any combination; with none, ``navstack.rrd`` in the working directory):
     ``save_path`` writes a .rrd recording, ``viewer_url`` streams to a running rerun viewer,
-    ``serve`` hosts a gRPC server on ``grpc_port`` plus the web viewer on ``web_port``.
+    ``serve`` hosts a gRPC server on ``grpc_port`` plus the web viewer on ``web_port``, both bound
+    to ``serve_address`` (loopback by default).
     """
 
     save_path: str = ""
@@ -30,6 +33,9 @@ class VizConfig:
     """Stream to a running viewer, e.g. ``rerun+http://127.0.0.1:9876/proxy`` (``--viewer``)."""
     serve: bool = False
     """Host a gRPC server and the web viewer (``--serve``)."""
+    serve_address: str = "127.0.0.1"
+    """The address ``serve`` binds its gRPC server and web viewer to (``--serve-address``):
+    loopback unless told otherwise; ``0.0.0.0`` is every interface, without authentication."""
     grpc_port: int = 9876
     web_port: int = 9090
     application_id: str = "navstack"
@@ -60,36 +66,37 @@ class VizConfig:
     smaller file); live sinks keep rerun's default of 0.2 s."""
     flush_timeout_s: float = 1.0
     """How long stopping may wait for the recording to reach its sinks."""
+    robot: RobotModel = field(default_factory=RobotModel)
+    """The profile's ``[robot]`` table: the footprint drawn (set by the runtime)."""
 
     def __post_init__(self) -> None:
         for name in ("grpc_port", "web_port"):
             port = getattr(self, name)
             require(0 < port < 65536, f"viz.{name}", f"must be a TCP port, got {port}")
+        try:
+            ipaddress.ip_address(self.serve_address)
+            address_ok = True
+        except ValueError:
+            address_ok = False
+        require(address_ok, "viz.serve_address",
+                f"must be an IP address (127.0.0.1, 0.0.0.0, ...), got {self.serve_address!r}")
         require(bool(self.application_id), "viz.application_id", "must not be empty")
         unknown = sorted(set(self.keys) - set(LOGGABLE_KEYS))
         require(not unknown, "viz.keys",
                 f"unknown key(s) {', '.join(unknown)}; known: {', '.join(LOGGABLE_KEYS)}")
         require(self.max_queue_len >= 16, "viz.max_queue_len",
                 f"must be >= 16, got {self.max_queue_len}")
-        require(0.0 <= self.batch_period_s <= 1.0, "viz.batch_period_s",
-                f"must be in [0, 1] s, got {self.batch_period_s}")
-        require(self.pose_period_s >= 0.0, "viz.pose_period_s",
-                f"must be >= 0, got {self.pose_period_s}")
-        require(self.trail_min_step_m >= 0.0, "viz.trail_min_step_m",
-                f"must be >= 0, got {self.trail_min_step_m}")
         require(self.trail_max_points >= 2, "viz.trail_max_points",
                 f"must be >= 2, got {self.trail_max_points}")
-        require(self.trail_period_s >= 0.0, "viz.trail_period_s",
-                f"must be >= 0, got {self.trail_period_s}")
-        require(self.history_s > 0.0, "viz.history_s", f"must be > 0, got {self.history_s}")
-        require(self.match_max_dt_s > 0.0, "viz.match_max_dt_s",
-                f"must be > 0, got {self.match_max_dt_s}")
-        require(self.scan_pose in SCAN_POSE_SOURCES, "viz.scan_pose",
-                f"must be one of {', '.join(SCAN_POSE_SOURCES)}, got {self.scan_pose!r}")
-        require(0.0 < self.file_chunk_s <= 10.0, "viz.file_chunk_s",
+        require_non_negative(self, "viz", "batch_period_s", "pose_period_s", "trail_min_step_m",
+                             "trail_period_s")
+        require(self.batch_period_s <= 1.0, "viz.batch_period_s",
+                f"must be in [0, 1] s, got {self.batch_period_s}")
+        require_positive(self, "viz", "history_s", "match_max_dt_s", "file_chunk_s",
+                         "flush_timeout_s")
+        require(self.file_chunk_s <= 10.0, "viz.file_chunk_s",
                 f"must be in (0, 10] s, got {self.file_chunk_s}")
-        require(self.flush_timeout_s > 0.0, "viz.flush_timeout_s",
-                f"must be > 0, got {self.flush_timeout_s}")
+        require_one_of(self, "viz", "scan_pose", SCAN_POSE_SOURCES)
 
     @property
     def has_sink(self) -> bool:

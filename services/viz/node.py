@@ -17,15 +17,18 @@ docs/viz.md has the entities, the maths and the measurements.
 
 from __future__ import annotations
 
+import argparse
 import threading
 from collections import deque
 from collections.abc import Callable
 from typing import Any
 
+from common import limits
 from common import messages as m
-from common.runtime import Service
+from common.runtime import Service, ServiceSpec
 from services.viz.config import VizConfig
 from services.viz.scene import Scene, open_recording
+from services.viz.serve import RerunServer
 
 HEAVY_SLOTS = {"map": 1, "landmark_map": 1, "scan": 32}
 """Large messages wait in a short per-key line of their own, the newest kept: one map (only the
@@ -40,7 +43,9 @@ class VizNode:
     def __init__(self, svc: Service[VizConfig]) -> None:
         self.svc = svc
         cfg = svc.config
-        self.rec, sinks = open_recording(cfg)
+        self.server = (RerunServer(cfg.serve_address, cfg.grpc_port, cfg.web_port)
+                       if cfg.serve else None)
+        self.rec, sinks = open_recording(cfg, server=self.server)
         self.scene = Scene(self.rec, cfg)
         prefix = f"{svc.ns}/"
         self._routes: dict[str, tuple[str, type]] = {}
@@ -55,6 +60,7 @@ class VizNode:
             "cmd_vel": s.on_cmd_vel, "scan": s.on_scan, "landmarks": s.on_landmarks,
             "path": s.on_path, "goal": s.on_goal, "goal/cancel": s.on_cancel,
             "nav/status": s.on_nav_status, "sim/collision": s.on_collision,
+            "wheels": s.on_wheels,
         }
         self._queue: deque[tuple[str, Any, float]] = deque()
         self._heavy: dict[str, deque[tuple[Any, float]]] = {
@@ -82,7 +88,7 @@ class VizNode:
             return  # the clock, or a key outside the contract: not ours to draw
         suffix, cls = route
         try:
-            msg: Any = m.decode(cls, payload)
+            msg: Any = m.decode(cls, payload, limits.for_key(key))
             _check(suffix, msg)
         except m.MessageError:
             self.bad += 1
@@ -197,16 +203,41 @@ class VizNode:
             self.rec.flush(timeout_sec=self.svc.config.flush_timeout_s)
         finally:
             self.rec.disconnect()
+            if self.server is not None:
+                self.server.stop()
         self.svc.log.info("recording closed: %s", self._summary())
 
 
 def _check(suffix: str, msg: Any) -> None:
     """Semantic checks the codec cannot make; a failure is a MessageError like a bad payload."""
-    if suffix == "scan":
-        if not msg.range_min <= msg.range_max:
-            raise m.MessageError(f"LaserScan: range_min {msg.range_min} > range_max "
-                                 f"{msg.range_max}")
-    elif suffix == "pose":
+    # (a LaserScan checks its own angles and range limits when it is decoded)
+    if suffix == "pose":
         cov = msg.cov
         if not (cov[0, 0] >= 0.0 and cov[1, 1] >= 0.0 and cov[2, 2] >= 0.0):
             raise m.MessageError("PoseWithCovariance.cov: negative variance on the diagonal")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    g = parser.add_argument_group("rerun sinks (any combination; none: save to navstack.rrd)")
+    g.add_argument("--save", metavar="FILE.rrd", default=None,
+                   help="write the recording to this file (open it with `rerun FILE.rrd`)")
+    # `--connect` already names the Zenoh endpoint (every navstack process has it), so the
+    # viewer's URL gets its own flag.
+    g.add_argument("--viewer", "--rerun-connect", dest="viewer", metavar="URL", nargs="?",
+                   const="rerun+http://127.0.0.1:9876/proxy", default=None,
+                   help="stream to a running rerun viewer (default URL: %(const)s)")
+    g.add_argument("--serve", action="store_true", default=None,
+                   help="host a gRPC server and the rerun web viewer (ports from [viz]), on "
+                        "loopback unless --serve-address says otherwise")
+    g.add_argument("--serve-address", metavar="IP", default=None,
+                   help="with --serve: the address to bind to (default 127.0.0.1; 0.0.0.0 is "
+                        "every interface, with no authentication)")
+
+
+def overrides(args: argparse.Namespace) -> dict[str, Any]:
+    return {"save_path": args.save, "viewer_url": args.viewer, "serve": args.serve,
+            "serve_address": args.serve_address}
+
+
+SPEC = ServiceSpec("viz", VizConfig, VizNode, add_arguments=add_arguments, overrides=overrides,
+                   description="Record the navstack to rerun (.rrd file, viewer or web viewer).")

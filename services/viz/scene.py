@@ -41,10 +41,9 @@ import rerun.blueprint as rrb
 from common import messages as m
 from services.viz import core
 from services.viz.config import VizConfig
+from services.viz.serve import RerunServer
 
 TIMELINE = "sim_time"
-FOOTPRINT_RADIUS_M = 0.105
-"""TurtleBot3 Burger footprint (ARCHITECTURE.md)."""
 HEADING_LENGTH_M = 0.18
 ELLIPSE_POINTS = 36
 """Vertices of the covariance ellipse (every 10 degrees): smooth on screen, small on disk."""
@@ -96,13 +95,15 @@ def blueprint() -> rrb.Blueprint:
     )
 
 
-def open_recording(config: VizConfig, recording_id: str | None = None
+def open_recording(config: VizConfig, recording_id: str | None = None,
+                   server: RerunServer | None = None
                    ) -> tuple[rr.RecordingStream, list[str]]:
     """A recording stream with the sinks `config` asks for; and a description of each sink.
 
     With no sink configured, the recording goes to ``navstack.rrd`` in the working directory.
+    `server`: the running ``--serve`` server (services/viz/serve.py) to stream to.
     """
-    live = bool(config.viewer_url or config.serve)
+    live = bool(config.viewer_url or server is not None)
     # Only a file: rerun's batcher may hold rows longer, so chunks are bigger and fewer (each
     # chunk carries its own schema; 0.2 s chunks tripled the file at rtf 1). Live: its default.
     batcher = None if live else rr.ChunkBatcherConfig(flush_tick=config.file_chunk_s)
@@ -118,16 +119,12 @@ def open_recording(config: VizConfig, recording_id: str | None = None
     if config.viewer_url:
         sinks.append(rr.GrpcSink(config.viewer_url))
         described.append(f"streaming to the viewer at {config.viewer_url}")
-    server = None
-    if config.serve:
-        server = rr.GrpcServerSink(port=config.grpc_port)
-        sinks.append(server)
-    rec.set_sinks(*sinks, default_blueprint=blueprint())
     if server is not None:
-        rr.serve_web_viewer(web_port=config.web_port, open_browser=False, connect_to=server.uri)
-        uri = server.uri.replace("0.0.0.0", "localhost")  # bound on every interface
-        described.append(f"serving gRPC at {uri} (all interfaces) and the web viewer at "
-                         f"http://localhost:{config.web_port}/?url={uri}")
+        sinks.append(rr.GrpcSink(server.grpc_uri))
+        where = ("every interface" if server.bind in ("0.0.0.0", "::") else server.bind)
+        described.append(f"serving gRPC at {server.grpc_uri} and the web viewer at "
+                         f"{server.web_url} (bound to {where})")
+    rec.set_sinks(*sinks, default_blueprint=blueprint())
     return rec, described
 
 
@@ -223,7 +220,7 @@ class Scene:
                                    config.trail_period_s),
         }
         self._gates = {name: core.RateGate(config.pose_period_s)
-                       for name in ("truth", "estimate", "odom", "loc_error")}
+                       for name in ("truth", "estimate", "odom", "loc_error", "wheels")}
         self._waiting: deque[_Waiting] = deque(maxlen=8)
         self._collisions: deque[tuple[float, float]] = deque(maxlen=MAX_COLLISIONS)
         self._last_status: tuple[str, str, str] | None = None
@@ -243,10 +240,14 @@ class Scene:
     def _count(self, what: str) -> None:
         self.counts[what] = self.counts.get(what, 0) + 1
 
+    def footprint_outline(self) -> np.ndarray:
+        """The robot's footprint ([robot] footprint_radius_m) as a closed 3D polyline."""
+        return _xyz(core.circle(self.config.robot.footprint_radius_m), 0.0)
+
     def _log_static(self) -> None:
         rec = self.rec
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        outline = _xyz(core.circle(FOOTPRINT_RADIUS_M), 0.0)
+        outline = self.footprint_outline()
         for name, color in (("truth", TRUTH_COLOR), ("estimate", ESTIMATE_COLOR)):
             rec.log(f"world/{name}/footprint", rr.LineStrips3D([outline], colors=[color],
                                                                radii=0.004), static=True)
@@ -375,6 +376,15 @@ class Scene:
             self._columns.scalar("plots/v/odom", msg.stamp, msg.v)
             self._columns.scalar("plots/w/odom", msg.stamp, msg.w)
 
+    def on_wheels(self, msg: m.WheelState, stamp: float) -> None:
+        """Each wheel's PID as time series: set-point against measured speed, and effort."""
+        self._advance(msg.stamp)
+        if self._gates["wheels"].allow(msg.stamp):
+            for side, w in (("left", msg.left), ("right", msg.right)):
+                self._columns.scalar(f"plots/wheels/{side}/setpoint", msg.stamp, w.setpoint)
+                self._columns.scalar(f"plots/wheels/{side}/measured", msg.stamp, w.measured)
+                self._columns.scalar(f"plots/wheels/{side}/effort", msg.stamp, w.effort)
+
     def on_cmd_vel(self, msg: m.Twist, stamp: float) -> None:
         self._columns.scalar("plots/v/cmd", msg.stamp, msg.v)
         self._columns.scalar("plots/w/cmd", msg.stamp, msg.w)
@@ -443,7 +453,8 @@ class Scene:
         key = (st.goal_id, st.state, st.reason)
         if key != self._last_status:  # 2 Hz repeats while active would drown the log
             self._last_status = key
-            level = "ERROR" if st.state in ("rejected", "no_path", "failed") else "INFO"
+            level = "ERROR" if st.state in (m.NavState.REJECTED, m.NavState.NO_PATH,
+                                            m.NavState.FAILED) else "INFO"
             reason = f": {st.reason}" if st.reason else ""
             self.rec.log("log/nav", rr.TextLog(f"{st.goal_id} {st.state}{reason}", level=level))
 

@@ -14,6 +14,7 @@ import threading
 import time
 from pathlib import Path
 
+import msgpack
 import numpy as np
 import pytest
 import zenoh
@@ -397,11 +398,18 @@ def test_stale_pose_gives_zero_twists_and_resumes(controller, robot_factory, zse
 def test_pose_outage_fails_and_garbage_leaves_it_running(controller, robot_factory, zsession):
     proc = controller(pose_outage_timeout_s=1.5)
     rec = states(zsession)
+    zsession.put(KEYS.scan, msgpack.packb({  # LaserScan refuses to be built this way
+        "stamp": 0.0, "angle_min": 0.0, "angle_increment": 0.0, "range_min": 0.12,
+        "range_max": 3.5, "ranges": {"dtype": "<f4", "shape": [4],
+                                     "data": np.ones(4, dtype="<f4").tobytes()}}))
+    zsession.put(KEYS.behavior, msgpack.packb({"goal_id": "x", "kind": "dance", "amount": 1.0}))
     garbage = [b"\xc1", b"not msgpack at all", m.encode(m.Clock(stamp=1.0)), b"{\"x\": 1}",
                m.encode(m.Twist(stamp=0.0, v=math.nan, w=0.0))]
     for key in (KEYS.path, KEYS.pose, KEYS.scan, KEYS.behavior, KEYS.clock):
         for payload in garbage:
             zsession.put(key, payload)
+    assert proc.wait_for_output("LaserScan.angle_increment: 0.0 rad does not make a scan", 5)
+    assert proc.wait_for_output("Behavior.kind", 5)
     assert proc.wait_for_output("not MessagePack", 5)
     assert proc.alive()
     robot = robot_factory()

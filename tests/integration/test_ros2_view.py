@@ -26,7 +26,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 from common import messages as m
-from common.runtime import alive_services
+from common.client import alive_services
 from services.ros2 import convert as c
 from services.ros2 import topics as T
 from services.ros2.layout import Attachment, topic_key

@@ -76,7 +76,7 @@ def test_backup_drives_the_amount_straight_back():
 def test_backup_never_drives_into_what_is_behind():
     last, (x, _, _), _ = run("backup", 1.0, walls_x=(-0.5,))
     assert last.state == "failed" and "behind the footprint" in last.reason
-    assert x - CFG.footprint_radius_m > -0.5  # stopped before touching
+    assert x - CFG.robot.footprint_radius_m > -0.5  # stopped before touching
     assert (last.v, last.w) == (0.0, 0.0)
 
 

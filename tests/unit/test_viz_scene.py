@@ -13,7 +13,7 @@ import pytest
 from common import messages as m
 from common.config import ConfigError, load_service_config
 from common.runtime import build_parser
-from services.viz import SPEC
+from services.viz.node import SPEC
 from services.viz.config import LOGGABLE_KEYS, VizConfig
 from services.viz.scene import Scene, open_recording
 from tests.integration.test_viz import (ROOM_HALF_M, column, read_entities, room_grid,
@@ -95,6 +95,23 @@ def test_map_is_a_grid_map_at_its_origin_with_rows_flipped_to_a_raster(tmp_path)
                                                                     -ROOM_HALF_M, 0.0])
 
 
+def test_wheels_are_set_point_measured_and_effort_series_per_wheel(tmp_path):
+    sc = make_scene(tmp_path, pose_period_s=0.0)
+    for i in range(20):
+        t = i * 0.02
+        sc.on_wheels(m.WheelState(stamp=t, left=m.WheelSample(4.0, 3.9 + i * 0.005, 0.4),
+                                  right=m.WheelSample(-4.0, -3.9, -0.45)), t)
+    ent = close(sc)
+    assert [v[0] for _, v in timed(ent["/plots/wheels/left/setpoint"], "Scalars:scalars")] == [
+        4.0] * 20
+    measured = [v[0] for _, v in timed(ent["/plots/wheels/left/measured"], "Scalars:scalars")]
+    assert measured == pytest.approx([3.9 + i * 0.005 for i in range(20)])
+    assert [v[0] for _, v in timed(ent["/plots/wheels/right/effort"], "Scalars:scalars")] == [
+        pytest.approx(-0.45)] * 20
+    assert sim_times_s(ent["/plots/wheels/right/measured"]) == pytest.approx(
+        [i * 0.02 for i in range(20)], abs=1e-6)
+
+
 @pytest.mark.parametrize("flush_every", [10, 1000], ids=["row-by-row", "as-columns"])
 def test_localization_error_and_speeds_are_time_series_on_sim_time(tmp_path, flush_every):
     sc = make_scene(tmp_path, pose_period_s=0.0)
@@ -127,9 +144,10 @@ def test_status_log_keeps_changes_only_and_goal_uses_the_given_time(tmp_path):
     sc = make_scene(tmp_path)
     sc.on_goal(m.Goal(x=1.0, y=2.0, id="g7"), 3.4)
     for i in range(5):
-        sc.on_nav_status(m.NavStatus(stamp=3.5 + i * 0.5, goal_id="g7", state="following",
+        sc.on_nav_status(m.NavStatus(stamp=3.5 + i * 0.5, goal_id="g7", state=m.NavState.FOLLOWING,
                                      distance_remaining=2.0 - i * 0.1), 0.0)
-    sc.on_nav_status(m.NavStatus(stamp=6.0, goal_id="g7", state="failed", reason="stuck"), 0.0)
+    sc.on_nav_status(m.NavStatus(stamp=6.0, goal_id="g7",
+                                 state=m.NavState.FAILED, reason="stuck"), 0.0)
     ent = close(sc)
     texts = [t for _, row in timed(ent["/log/nav"], "TextLog:text") for t in row]
     assert texts == ["goal g7 at (1.00, 2.00), any heading", "g7 following", "g7 failed: stuck"]
@@ -149,6 +167,7 @@ def test_default_config_is_valid_and_logs_every_contract_key():
     ("keys", ("scan", "lidar"), "viz.keys"),
     ("grpc_port", 0, "viz.grpc_port"),
     ("batch_period_s", 5.0, "viz.batch_period_s"),
+    ("serve_address", "localhost", "viz.serve_address"),
 ])
 def test_bad_config_names_the_key(field, value, key):
     with pytest.raises(ConfigError, match=key):
@@ -164,7 +183,10 @@ def test_profile_table_and_cli_flags_map_onto_the_config(tmp_path):
     assert cfg.keys == ("map", "scan") and cfg.trail_max_points == 100
     assert cfg.save_path == "x.rrd"
     assert cfg.viewer_url == "rerun+http://127.0.0.1:9876/proxy"
-    assert cfg.serve is False
+    assert cfg.serve is False and cfg.serve_address == "127.0.0.1"  # loopback by default
+    args = build_parser(SPEC).parse_args(["--serve", "--serve-address", "0.0.0.0"])
+    cfg = load_service_config(VizConfig, "viz", None, SPEC.overrides(args))
+    assert cfg.serve and cfg.serve_address == "0.0.0.0"
     profile.write_text("[viz]\nqueue = 5\n")
     with pytest.raises(ConfigError, match="unknown key"):
         load_service_config(VizConfig, "viz", str(profile))
