@@ -77,6 +77,10 @@ def main(argv: list[str] | None = None) -> int:
                 reference = service_rss(stack)
                 print(f"soak: warm-up done at {stack.run.clock - sim0:.0f} s sim: " + ", ".join(
                     f"{n} {r:.1f} MB" for n, (_, r) in reference.items()), flush=True)
+            elif reference and i % 10 == 0:
+                now = service_rss(stack)
+                print(f"soak: {stack.run.clock - sim0:.0f} s sim, {i} goals: " + ", ".join(
+                    f"{n} {r:.1f} MB" for n, (_, r) in now.items()), flush=True)
             x, y = PLACES[i % len(PLACES)]
             goal = m.Goal(x=x, y=y, id=f"soak-{i:05d}")
             stack.put_goal(goal)
