@@ -187,22 +187,11 @@ class Service(Generic[C]):
                 key, fn = self._work.popleft()
             self._guarded(key, fn)
 
-    def subscribe(self, key: str, msg_type: type, callback: Callable[[Any], None],
-                  latest_only: bool = False) -> None:
+    def subscribe(self, key: str, msg_type: type, callback: Callable[[Any], None]) -> None:
         """Call ``callback(msg)`` for each valid `msg_type` message on `key`; drop bad ones.
 
         Decoding and validation run on Zenoh's thread; the callback runs on the executor.
-        `latest_only`: while one message of this key waits on the executor, a newer one takes
-        its place instead of queueing behind it (the clock: a burst of stamps that arrived
-        while the executor was busy is one step, not thousands of timer runs in a row).
         """
-        pending: list[Any] = [None]
-        pending_lock = threading.Lock()
-
-        def take_latest() -> None:
-            with pending_lock:
-                msg, pending[0] = pending[0], None
-            callback(msg)
 
         def on_sample(sample: zenoh.Sample) -> None:
             if sample.kind != zenoh.SampleKind.PUT or self.stopping.is_set():
@@ -213,13 +202,6 @@ class Service(Generic[C]):
                 msg: Any = m.decode(msg_type, sample.payload.to_bytes(), limit)
             except Exception as exc:  # any failure to decode, of any kind, is a drop
                 self._drops.dropped(k, limits.describe(exc))
-                return
-            if latest_only:
-                with pending_lock:
-                    queued = pending[0] is not None
-                    pending[0] = msg
-                if not queued:
-                    self._enqueue(k, take_latest)
                 return
             self._enqueue(k, lambda: callback(msg))
 
@@ -356,7 +338,7 @@ class Service(Generic[C]):
     def _ensure_clock(self) -> None:
         if not self._clock_subscribed:
             self._clock_subscribed = True
-            self.subscribe(self.keys.clock, m.Clock, self._on_clock, latest_only=True)
+            self.subscribe(self.keys.clock, m.Clock, self._on_clock)
 
     def _on_clock(self, msg: m.Clock) -> None:
         stamp = msg.stamp
