@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from common.config import require, require_non_negative, require_one_of, require_positive
+from common import messages as m
 from common.messages import HEURISTICS
 from common.robot import RobotModel
 from services.planner import registry
@@ -14,10 +15,10 @@ from services.planner import registry
 class PlannerConfig:
     """Search, configuration space, costmap and snapping; validated once at start-up."""
 
-    planner: str = "astar"
+    planner: str = m.DEFAULT_PLANNER
     """Default algorithm when a request names none: a registered name
     (`services.planner.registry`: "astar", "dijkstra", ...)."""
-    heuristic: str = "diagonal"
+    heuristic: str = m.DEFAULT_HEURISTIC
     """Default A* heuristic: "manhattan", "diagonal" (octile) or "euclidean"."""
     connectivity: int = 8
     """8 (cardinal + diagonal moves, no corner cutting) or 4 (cardinal moves only)."""
@@ -39,6 +40,11 @@ class PlannerConfig:
     """Compute-time budget of one plan; beyond it the answer is no_path (PlanTimeout)."""
     shortcut: bool = True
     """Line-of-sight shortcutting of the grid path (never through a blocked cell)."""
+    obstacle_layer: bool = True
+    """Mark and clear live lidar returns in the costmap (services/planner/costmap.py), so
+    plans go round what the map does not show; false: the planner sees the map alone."""
+    costmap_reach_m: float = 0.6
+    """How far the obstacle-layer costmap's decaying cost reaches round lethal cells."""
     costmap_period_s: float = 0.5
     """Publish ``<ns>/costmap`` at most this often (sim time) while it changes (2 Hz)."""
     map_wait_log_s: float = 5.0
@@ -62,6 +68,9 @@ class PlannerConfig:
         require_non_negative(self, w, "safety_margin_m", "cost_weight", "goal_tolerance_m")
         require_positive(self, w, "cost_decay_m", "time_limit_s", "costmap_period_s",
                          "map_wait_log_s")
+        require(self.costmap_reach_m >= self.inflation_m, "planner.costmap_reach_m",
+                f"must be >= the inflation radius ({self.inflation_m:.3f} m), got "
+                f"{self.costmap_reach_m}")
 
     @property
     def inflation_m(self) -> float:

@@ -10,6 +10,11 @@ Pacing: sim time follows ``wall time x rtf`` from the start; between steps the l
 (at least `MIN_SLEEP_S`, so at high rtf it wakes for a few steps at a time rather than spin).
 When it cannot keep up it runs flat out, logs the factor it achieves (at most every
 `lag_log_period_s`), and never bursts to repay more than `MAX_DEBT_WALL_S` of lag.
+
+What the map does not show: a world's ``[[unmapped]]`` obstacles and ``[[actors]]`` are in the
+physics and the lidar, not in ``<ns>/map``; a Collision says what was hit (``with`` = "map" or
+the actor's id) and the robot's speed; a world with actors publishes their true state on
+``<ns>/sim/actors`` (10 Hz; services/sim/actors.py).
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ from typing import Any
 from common import messages as m
 from common.cli_args import pose_triple
 from common.runtime import Service, ServiceSpec
+from services.sim.actors import ACTORS_RATE_HZ, ActorState
 from services.sim.config import SimConfig
 from services.sim.core import SimCore, SpawnBlocked
 from services.sim.worlds import WorldError, select_world
@@ -78,6 +84,8 @@ class SimNode:
         # the map is the sim's unless a mapping service owns <ns>/map (publish_map = false)
         self.pub_map = svc.publisher(k.map) if cfg.publish_map else None
         self.pub_landmark_map = svc.publisher(k.landmark_map)
+        # <ns>/sim/actors only for a world with actors
+        self.pub_actors = svc.publisher(k.actors) if len(world.actors) else None
 
         grid = self.core.occupancy_grid()
         self.map_msg = grid
@@ -87,6 +95,10 @@ class SimNode:
             svc.queryable(k.map, lambda: self.map_msg)
         svc.queryable(k.landmark_map, lambda: self.landmark_map_msg)
 
+        if world.actors or world.unmapped_polygons or world.unmapped_circles:
+            svc.log.info("not on the map: %d unmapped obstacles, %d actors (%s)",
+                         len(world.unmapped_polygons) + len(world.unmapped_circles),
+                         len(world.actors), ", ".join(a.id for a in world.actors) or "-")
         self._pending_cmd: tuple[float, float] | None = None
         svc.subscribe(k.cmd_vel, m.Twist, self._on_cmd)
         x, y, th = self.core.spawn
@@ -115,7 +127,10 @@ class SimNode:
                                  core.drive.watchdog_stops)
         if collision is not None:
             self.pub_collision.put(m.Collision(stamp=collision.stamp, x=collision.x,
-                                               y=collision.y))
+                                               y=collision.y, with_=collision.with_,
+                                               robot_speed=collision.robot_speed_mps))
+        if self.pub_actors is not None and core.is_due(ACTORS_RATE_HZ):
+            self.pub_actors.put(actors_message(t, core.actors()))
         if core.is_due(cfg.clock_rate_hz):
             self.pub_clock.put(m.Clock(stamp=t))
         if core.is_due(cfg.truth_rate_hz):
@@ -179,6 +194,12 @@ class SimNode:
                 wait_s = wall0 + (core.time_s + dt - sim0) / rtf - time.monotonic()
                 if wait_s > 0:
                     svc.stopping.wait(max(wait_s, MIN_SLEEP_S))
+
+
+def actors_message(stamp: float, states: list[ActorState]) -> m.Actors:
+    return m.Actors(stamp=stamp, actors=[m.Actor(id=a.id, x=a.x, y=a.y, theta=a.theta,
+                                                 radius=a.radius_m, vx=a.vx, vy=a.vy)
+                                         for a in states])
 
 
 SPEC = ServiceSpec("sim", SimConfig, SimNode, add_arguments=add_arguments, overrides=overrides,
