@@ -54,6 +54,12 @@ class ControllerConfig:
     collision_monitor: bool = True
     """Stop and slow-down zones along the path ahead, scaled with speed
     (services/controller/collision_monitor.py); false: the straight stop margin alone."""
+    monitor_slow_lateral_margin_m: float = 0.02
+    """How far beside the swept band a return still slows the robot. The planner keeps paths
+    footprint + 0.05 m from mapped obstacles' cell centres (about 0.025 m from their surface),
+    so a wider margin slows the robot beside every pillar and wall it passes (a 0.25 m margin
+    made goals in turtlebot3_world take 3x as long); a return in the way slows it regardless."""
+
     monitor_stop_time_s: float = 0.4
     """Stop zone growth with speed: stop_margin_m + |v| monitor_stop_time_s of travel."""
     monitor_slow_margin_m: float = 0.25
@@ -130,6 +136,7 @@ class ControllerConfig:
         require_non_negative(self, w, "stop_margin_m",
                              "behavior_time_margin_s", "spin_clearance_m",
                              "monitor_stop_time_s", "monitor_slow_margin_m",
+                             "monitor_slow_lateral_margin_m",
                              "monitor_slow_time_s")
         require(0.0 < self.monitor_min_scale <= 1.0, "controller.monitor_min_scale",
                 f"must be in (0, 1], got {self.monitor_min_scale}")
@@ -161,6 +168,7 @@ class ControllerConfig:
         """The collision monitor's zones from this table and the robot's footprint."""
         return CollisionMonitorConfig(
             footprint_radius_m=self.robot.footprint_radius_m, stop_margin_m=self.stop_margin_m,
+            slow_lateral_margin_m=self.monitor_slow_lateral_margin_m,
             stop_time_s=self.monitor_stop_time_s,
             slow_margin_m=max(self.monitor_slow_margin_m, self.stop_margin_m),
             slow_time_s=max(self.monitor_slow_time_s, self.monitor_stop_time_s),
