@@ -21,6 +21,9 @@ the sim's stepping loop) and ``close()`` (called once on stop). `run_service` do
   single-threaded executor), so a node's state needs no locking of its own between callbacks;
   Zenoh's threads only decode and enqueue, so a callback may publish to a key its own service
   subscribes to; long work goes to ``svc.spawn`` (take ``svc.lock`` there to touch node state);
+  a short callback that never waits may ask for ``now_if_idle`` (`Service.post`): run at once on
+  the calling Zenoh thread, under ``svc.lock``, when nothing is queued or running and the lock
+  is free this instant, else queued as usual;
 * work driven by the sim clock: ``svc.every(period_s, fn)`` calls ``fn(stamp)`` on sim time;
 * one log line at start (what it listens to and publishes) and one at stop; SIGINT/SIGTERM stop it
   cleanly with exit code 0 within 2 s.
@@ -31,11 +34,11 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import queue
 import signal
 import sys
 import threading
 import time
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
@@ -106,6 +109,21 @@ class DropLog:
             self._window[key] = (start, logged, suppressed)
 
 
+def _handler(fn: Callable[[Any], None], on_zenoh_thread: bool) -> Any:
+    """`fn` as a Zenoh handler: by default zenoh-python's for a plain callable (``indirect=True``:
+    each sample goes through a bounded channel to one extra Python thread per subscriber, which
+    calls `fn`); with `on_zenoh_thread`, called on Zenoh's receiving thread itself
+    (``indirect=False``), saving that thread wake-up. Only for the handlers of `now_if_idle`
+    subscriptions: the receiving thread then waits for the GIL on each sample, which on a
+    process busy in Python (a planner's search) delays every later sample of the session, so
+    the busy streams keep the default. The runtime's handlers never wait on svc.lock nor call
+    into Zenoh; a sample the session publishes itself is handled on the publishing thread
+    (it enqueues, or runs at once if idle, and returns), and Zenoh's blocking calls release
+    the GIL.
+    """
+    return zenoh.handlers.Callback(fn, indirect=False) if on_zenoh_thread else fn
+
+
 @dataclass
 class _Timer:
     period_s: float
@@ -137,9 +155,13 @@ class Service(Generic[C]):
         self._clock_callbacks: list[Callable[[float], None]] = []
         self._clock_subscribed = False
         self._drops = DropLog(self.log)
-        self._work: deque[tuple[str, Callable[[], None]]] = deque()
-        self._work_ready = threading.Condition()
+        # A SimpleQueue (C): one futex wake-up per hand-off, where a Condition's notify under
+        # its own lock woke the executor only to have it wait for that lock again.
+        self._work: queue.SimpleQueue[tuple[str, Callable[[], None]] | None] = queue.SimpleQueue()
         self._work_dropped = 0
+        self._pending = 0  # queued or running on the executor (under _pending_lock)
+        self._pending_lock = threading.Lock()
+        self._running = False  # a callback runs now (read and written under svc.lock)
         self._started = threading.Event()
         self._executor_thread = threading.Thread(target=self._executor, daemon=True,
                                                  name=f"{name}-executor")
@@ -152,40 +174,80 @@ class Service(Generic[C]):
             return
         try:
             with self.lock:
-                fn()
+                self._running = True
+                try:
+                    fn()
+                finally:
+                    self._running = False
         except m.MessageError as exc:
             self._drops.dropped(key, str(exc))
         except Exception:  # a bug in a callback must not stop the service
             self.log.exception("%s: callback failed", key)
 
-    def _enqueue(self, key: str, fn: Callable[[], None]) -> None:
-        """Hand a callback to the executor thread; Zenoh's own threads never wait on svc.lock."""
-        with self._work_ready:
-            if len(self._work) >= EXECUTOR_QUEUE_MAX:
-                self._work.popleft()
-                self._work_dropped += 1
-                if self._work_dropped in (1, 10, 100) or self._work_dropped % 1000 == 0:
-                    self.log.warning("callbacks fall behind: dropped %d of the oldest queued "
-                                     "messages so far", self._work_dropped)
-            self._work.append((key, fn))
-            self._work_ready.notify()
+    def _run_now_if_idle(self, key: str, fn: Callable[[], None]) -> bool:
+        """Run `fn` at once on the calling thread, under svc.lock, if that changes nothing a
+        node can see: nothing queued or running on the executor (so arrival order holds) and
+        svc.lock free now (tried, never waited for: a worker holding it sends `fn` to the
+        queue). Not on a thread that holds svc.lock already (it is reentrant: a callback's or a
+        worker's own publish or query): that one is queued too."""
+        if not self._started.is_set() or self.stopping.is_set() or self._pending:
+            return False
+        if self._lock_is_mine():  # a callback or a worker of this thread holds it: queue
+            return False
+        if not self.lock.acquire(blocking=False):
+            return False
+        try:
+            if self._running or self._pending:
+                return False
+            self._guarded(key, fn)
+            return True
+        finally:
+            self.lock.release()
+
+    def _lock_is_mine(self) -> bool:
+        is_owned: Callable[[], bool] = getattr(self.lock, "_is_owned")  # CPython's RLock
+        return is_owned()
+
+    def _enqueue(self, key: str, fn: Callable[[], None], now_if_idle: bool = False) -> None:
+        """Hand a callback to the executor thread; Zenoh's own threads never wait on svc.lock
+        (nor on anything else: the queue is unbounded but for the cap below, and its put never
+        blocks). With `now_if_idle`, `_run_now_if_idle` first."""
+        if now_if_idle and self._run_now_if_idle(key, fn):
+            return
+        with self._pending_lock:
+            self._pending += 1
+        if self._work.qsize() >= EXECUTOR_QUEUE_MAX:
+            try:  # drop the oldest; a race with the executor taking it is harmless
+                self._work.get_nowait()
+                with self._pending_lock:
+                    self._pending -= 1
+            except queue.Empty:
+                pass
+            self._work_dropped += 1
+            if self._work_dropped in (1, 10, 100) or self._work_dropped % 1000 == 0:
+                self.log.warning("callbacks fall behind: dropped %d of the oldest queued "
+                                 "messages so far", self._work_dropped)
+        self._work.put((key, fn))
 
     def _executor(self) -> None:
         """The one thread that runs every subscription callback and timer, in arrival order.
 
         Publishing from a callback to a key this same session subscribes to would deadlock if
-        Zenoh's delivery threads waited for svc.lock (Zenoh hands local samples over through a
-        bounded queue); with this executor they only enqueue, so that can never happen.
+        Zenoh's delivery threads waited for svc.lock (Zenoh delivers a local sample on the
+        publishing thread itself, or through a bounded queue); with this executor they only
+        enqueue, so that can never happen. `_shutdown` wakes it with a None.
         """
         self._started.wait()
-        while True:
-            with self._work_ready:
-                while not self._work and not self.stopping.is_set():
-                    self._work_ready.wait(0.2)
-                if self.stopping.is_set():
-                    return
-                key, fn = self._work.popleft()
-            self._guarded(key, fn)
+        while not self.stopping.is_set():
+            try:
+                item = self._work.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            if item is None or self.stopping.is_set():
+                return
+            self._guarded(*item)
+            with self._pending_lock:
+                self._pending -= 1
 
     def subscribe(self, key: str, msg_type: type, callback: Callable[[Any], None]) -> None:
         """Call ``callback(msg)`` for each valid `msg_type` message on `key`; drop bad ones.
@@ -208,18 +270,21 @@ class Service(Generic[C]):
         self._declared.append(self.session.declare_subscriber(key, on_sample))
         self.listens.append(key)
 
-    def subscribe_raw(self, key: str, callback: Callable[[str, bytes], None]) -> None:
-        """Call ``callback(key, payload)`` for every sample on a key expression (viz, echo)."""
-        self.subscribe_attached(key, lambda k, payload, _att: callback(k, payload))
+    def subscribe_raw(self, key: str, callback: Callable[[str, bytes], None],
+                      now_if_idle: bool = False) -> None:
+        """Call ``callback(key, payload)`` for every sample on a key expression (viz, echo);
+        `now_if_idle` as in `post`."""
+        self.subscribe_attached(key, lambda k, payload, _att: callback(k, payload), now_if_idle)
 
     def subscribe_raw_batch(self, key: str,
-                            callback: Callable[[list[tuple[str, bytes]]], None]) -> None:
+                            callback: Callable[[list[tuple[str, bytes]]], None],
+                            now_if_idle: bool = False) -> None:
         """Call ``callback([(key, payload), ...])`` with every sample that arrived on `key`
         since the last call, in arrival order: one executor entry however many samples a burst
         brings, so a flood neither fills the executor's queue (whose overflow drops the oldest
         entries, whatever their key) nor costs one full callback per sample (the navigator's
         goals: only the newest of a burst is worth planning for). The key's byte cap is checked
-        first, as in `subscribe_attached`."""
+        first, as in `subscribe_attached`; `now_if_idle` as in `post`."""
         pending: list[tuple[str, bytes]] = []
         pending_lock = threading.Lock()
 
@@ -244,16 +309,23 @@ class Service(Generic[C]):
                 queued = bool(pending)
                 pending.append(item)
             if not queued:
-                self._enqueue(item[0], take_all)
+                self._enqueue(item[0], take_all, now_if_idle)
 
-        self._declared.append(self.session.declare_subscriber(key, on_sample))
+        self._declared.append(self.session.declare_subscriber(
+            key, _handler(on_sample, now_if_idle)))
         self.listens.append(key)
 
-    def post(self, key: str, fn: Callable[[], None]) -> None:
+    def post(self, key: str, fn: Callable[[], None], now_if_idle: bool = False) -> None:
         """Run ``fn()`` on the executor thread, under ``svc.lock``, as a callback is run (for
         results that arrive on Zenoh's threads or a worker: a query's reply, a liveliness
-        change); `key` names it in the log if it raises."""
-        self._enqueue(key, fn)
+        change); `key` names it in the log if it raises.
+
+        ``now_if_idle=True``: when the executor is idle (nothing queued or running) and
+        svc.lock is free this instant, ``fn()`` runs at once on the calling thread instead,
+        under svc.lock, saving the thread hand-off (on a loaded machine, a wake-up of 0.1 to
+        a few ms). Only for short work that never waits (no blocking call but a reliable
+        publish), since on a Zenoh thread it holds up that thread's next message."""
+        self._enqueue(key, fn, now_if_idle)
 
     def watch_liveliness(self, key: str, callback: Callable[[str, bool], None]) -> None:
         """Call ``callback(token_key, alive)`` on the executor when a liveliness token matching
@@ -270,11 +342,12 @@ class Service(Generic[C]):
         self.listens.append(f"{key} (liveliness)")
 
     def subscribe_attached(self, key: str,
-                           callback: Callable[[str, bytes, bytes | None], None]) -> None:
+                           callback: Callable[[str, bytes, bytes | None], None],
+                           now_if_idle: bool = False) -> None:
         """Call ``callback(key, payload, attachment)`` for every sample on `key` (foreign
         layouts such as ROS 2's, whose metadata travels in the attachment). The callback runs
         on the executor; a `MessageError` it raises is the usual one 'dropped' line per key.
-        The key's byte cap is checked first (common/limits.py)."""
+        The key's byte cap is checked first (common/limits.py). `now_if_idle` as in `post`."""
 
         def on_sample(sample: zenoh.Sample) -> None:
             if sample.kind != zenoh.SampleKind.PUT or self.stopping.is_set():
@@ -287,9 +360,10 @@ class Service(Generic[C]):
                 return
             payload = sample.payload.to_bytes()
             att = sample.attachment.to_bytes() if sample.attachment is not None else None
-            self._enqueue(k, lambda: callback(k, payload, att))
+            self._enqueue(k, lambda: callback(k, payload, att), now_if_idle)
 
-        self._declared.append(self.session.declare_subscriber(key, on_sample))
+        self._declared.append(self.session.declare_subscriber(
+            key, _handler(on_sample, now_if_idle)))
         self.listens.append(key)
 
     def get(self, key: str, msg_type: type, timeout_s: float = 2.0) -> Any | None:
@@ -481,8 +555,7 @@ def run_service(spec: ServiceSpec[Any], argv: list[str] | None = None) -> int:
 
 def _shutdown(svc: Service[Any], node: Any, token: Any, log: logging.Logger) -> None:
     svc._started.set()
-    with svc._work_ready:
-        svc._work_ready.notify_all()
+    svc._work.put(None)
     svc._executor_thread.join(timeout=0.5)
     close = getattr(node, "close", None)
     if close is not None:
