@@ -15,8 +15,8 @@ Shape (built from the `[navigator]` table; the recoveries and their order are da
     +-- after wait          Behavior wait, then attempt 5
 
 The root fails when every attempt failed; the reason names the last failure and every
-recovery tried. A *verdict* (the planner rejected the leg, or there is no path to it even with
-the obstacle layer cleared, or the planner does not answer) ends the goal at once: each later
+recovery tried. A *verdict* (the planner rejected the leg, or its first plan finds no path even
+with the obstacle layer cleared, or the planner does not answer) ends the goal at once: each later
 node sees it and fails without acting, so no recovery runs for a goal that cannot be reached.
 
 The leaves talk to the world through a `LegContext`: the node writes what arrived (plan and
@@ -117,6 +117,9 @@ class LegContext:
     """A Behavior is running on the controller (a stop must follow when the goal ends)."""
     pending: int | None = None
     """The seq of the query the tree waits for."""
+    had_path: bool = False
+    """A plan for this leg succeeded once: the static map reaches it, so a later `no_path` is
+    a live obstacle in the way (an attempt failed, a recovery runs), never the verdict."""
 
     def ask_plan(self) -> int:
         seq = next(self.seq)
@@ -172,7 +175,10 @@ class _Leaf(py_trees.behaviour.Behaviour):
 class ComputePath(_Leaf):
     """Ask the planner for a path to the leg; SUCCESS with ``ctx.path`` set (not yet sent).
 
-    `no_path`: clear the obstacle layer once and ask again, then the verdict `no_path`;
+    `no_path` on the leg's first plan: clear the obstacle layer once and ask again, then the
+    verdict `no_path` (the static map does not reach the goal: no recovery can help);
+    `no_path` once a plan of this leg succeeded: the attempt fails (a live obstacle closes the
+    way; the recoveries run, and the goal ends `failed` naming them, as in Nav2);
     `rejected`: the verdict `rejected` (the planner's reason). No answer (lost, or none within
     `plan_timeout_s` of sim time) while the planner is alive is asked again, `plan_retries`
     times, then the verdict `failed`; while the planner is away the leaf waits for it.
@@ -209,10 +215,14 @@ class ComputePath(_Leaf):
             return Status.RUNNING
         if r.path is not None:
             self.path = r.path
+            c.had_path = True
             c.state, c.reason = NavState.PLANNED, ""
             c.distance_remaining = float(r.path.length)
             return Status.SUCCESS
         if r.failure is not None:
+            if r.failure.state == PlanFailureState.NO_PATH and c.had_path:
+                c.failure = f"no path: {r.failure.reason}"
+                return Status.FAILURE
             if r.failure.state == PlanFailureState.NO_PATH and not self.cleared \
                     and "clear" in c.cfg.recoveries:
                 self.cleared = True

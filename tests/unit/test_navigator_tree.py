@@ -114,6 +114,37 @@ def test_no_path_then_a_path_after_clearing_goes_on():
     assert h.count(SendPath) == 1 and h.ctx.verdict is None
 
 
+def test_a_way_closed_after_a_first_path_runs_every_recovery_then_fails_naming_them():
+    # the static map reaches the goal (the first plan succeeded): a later no_path is a live
+    # obstacle closing the way, so the recoveries run, and the goal ends failed, not no_path
+    h = Harness(blocked_timeout_s=1.0, recoveries=("clear", "spin", "backup", "wait"))
+    h.tick()
+    h.answer_plan(path=path())
+    h.tick()
+    h.follow("blocked", reason="obstacle 0.10 m ahead")
+    for _ in range(int(1.2 / 0.05)):
+        h.tick()
+    assert h.count(ClearCall) == 1 and h.tree.running() == "clear"
+    h.answer_clear()
+    h.tick()
+    for recovery in ("spin", "backup", "wait"):
+        h.answer_plan(failure=PlanFailure(goal_id="g", state="no_path", reason="no path"))
+        h.tick()
+        h.tick()
+        assert h.tree.running() == recovery, h.tree.running()
+        h.follow("succeeded")
+        h.tick()
+        h.tick()
+    assert h.count(ClearCall) == 1  # no extra "clear for a no_path" once a path was had
+    h.answer_plan(failure=PlanFailure(goal_id="g", state="no_path", reason="no path"))
+    assert h.tick() == Status.FAILURE
+    assert h.ctx.verdict is None
+    reason = h.tree.failure_reason()
+    assert reason.startswith("no path"), reason
+    for tried in ("clear", "spin", "back up", "wait"):
+        assert tried in reason, reason
+
+
 def test_a_lost_plan_is_asked_again_then_fails_after_the_retries():
     h = Harness(plan_retries=3, plan_timeout_s=1.0)
     h.tick()
