@@ -4,8 +4,8 @@ navigator) on small worlds whose obstacles the map does not show.
 
 * a box across the planned path: the robot replans round it and arrives without touching it;
 * a pedestrian crossing in front: the robot slows or stops, then carries on and succeeds;
-* a corridor blocked for good: the goal ends (failed or no_path) with a reason that names the
-  recovery tried, within the navigator's time.
+* a corridor blocked for good: the goal ends `failed` with a reason that names every recovery
+  tried (clear, spin, back up, wait), within the navigator's time (short recoveries here).
 
 They need the navigator (services/navigator, issue 12's other half) in the stack: until it is
 on this branch the module is skipped, with that reason.
@@ -141,26 +141,52 @@ start_within_m = 2.0
         stack.close()
 
 
-@pytest.mark.xfail(strict=False, reason="open: with the motor drive and the navigator's "
-                   "recoveries the robot touched the crate, once at 0.22 m/s after about 400 s "
-                   "of sim time (1 run in 3); the goal itself ends as it should")
-def test_a_corridor_blocked_for_good_ends_with_the_recoveries_named(tmp_path):
+FAST_RECOVERIES = {"goal_timeout_s": 240.0, "blocked_timeout_s": 2.0, "spin_rad": 0.5,
+                   "plan_timeout_s": 20.0,
+                   "backup_m": 0.1, "wait_s": 1.0, "behavior_timeout_s": 10.0}
+"""The blocked corridor's navigator: the same recoveries (clear, spin, back up, wait), short."""
+
+
+def profile(tmp_path: Path, navigator: dict[str, float]) -> str:
+    """The headless profile with these `[navigator]` settings."""
+    from launch.profile import profile_path
+
+    text = profile_path("headless").read_text()
+    head, sep, tail = text.partition("\n[navigator]\n")
+    assert sep, "the headless profile has no [navigator] table"
+    lines = "".join(f"{k} = {v!r}\n" for k, v in navigator.items())
+    kept = "".join(line + "\n" for line in tail.splitlines()
+                   if line.split("=")[0].strip() not in navigator)
+    path = tmp_path / "fast_recoveries.toml"
+    path.write_text(head + sep + lines + kept)
+    return str(path)
+
+
+def test_a_corridor_blocked_for_good_ends_failed_with_the_recoveries_named(tmp_path):
     crate = """
 [[unmapped]]
 shape = "box"
 center = [1.0, 0.0]
 size = [0.4, 3.0]
 """
-    stack = Stack(world=world(tmp_path, "blocked", crate), rtf=RTF)
+    stack = Stack(world=world(tmp_path, "blocked", crate), rtf=RTF,
+                  profile=profile(tmp_path, FAST_RECOVERIES))
     try:
-        s = stack.goal(*GOAL, None, goal_id="never", timeout_s=150)
-        assert s.state in ("failed", "no_path"), (s.state, s.reason)
-        assert "clear" in s.reason, s.reason
-        # never driven into the crate (with the motor drive, pressing against it while blocked
-        # and recovering can still touch it at a crawl: see the report)
-        assert all(c.robot_speed <= 0.1 for c in stack.run.collisions), [
-            (c.stamp, c.robot_speed) for c in stack.run.collisions]
-        from services.navigator.config import NavigatorConfig
-        assert s.time_to_goal_s < NavigatorConfig().goal_timeout_s
+        s = stack.goal(*GOAL, None, goal_id="never", timeout_s=90)
+        # the static map reaches the goal: the way closed by the crate ends `failed` once the
+        # recoveries are spent (Nav2's semantics), never `no_path`
+        log = "\n".join(line for line in stack.launcher.text().splitlines()
+                        if "planner" in line or "navigator" in line)[-6000:]
+        assert s.state == "failed", (s.state, s.reason, log)
+        for tried in ("clear", "spin", "back up", "wait"):
+            assert tried in s.reason, (s.reason, log)
+        # never driven into the crate: a contact only at a standstill (pressed by the tyres)
+        with stack.run.lock:
+            collisions = list(stack.run.collisions)
+            truth = [(t.x, t.y) for t in stack.run.truth]
+        assert all(c.robot_speed <= 0.02 for c in collisions), [
+            (c.stamp, c.robot_speed) for c in collisions]
+        assert max(x for x, _ in truth) < 1.0 - 0.2 - ROBOT_RADIUS_M
+        assert s.time_to_goal_s < FAST_RECOVERIES["goal_timeout_s"]
     finally:
         stack.close()
