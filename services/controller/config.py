@@ -91,6 +91,11 @@ class ControllerConfig:
     monitor_slow_margin_m: float = 0.25
     monitor_slow_time_s: float = 2.0
     """Slow-down zone: monitor_slow_margin_m + |v| monitor_slow_time_s of travel."""
+    monitor_resume_s: float = 0.0
+    """After a stop for a return in the stop zone, stay stopped until the zone has been clear
+    this long (sim time): a pedestrian walking through it is not chased at its heels. 0 (the
+    default): resume on the first clear tick (a hold of 0.5 s stalled the follower at corners
+    its path grazes, where the return flickers in and out of the zone: not tuned yet)."""
     monitor_min_scale: float = 0.25
     """Speed cap at the stop zone's edge, as a fraction of robot.max_linear_mps (the slow-down
     zone ramps it to 1)."""
@@ -157,7 +162,7 @@ class ControllerConfig:
                              "min_obstacle_speed_mps", "stop_margin_m",
                              "behavior_time_margin_s", "spin_clearance_m",
                              "monitor_stop_time_s", "monitor_slow_margin_m",
-                             "monitor_slow_time_s")
+                             "monitor_slow_time_s", "monitor_resume_s")
         require(0.0 < self.monitor_min_scale <= 1.0, "controller.monitor_min_scale",
                 f"must be in (0, 1], got {self.monitor_min_scale}")
         require(self.min_lookahead_m <= self.max_lookahead_m, "controller.min_lookahead_m",

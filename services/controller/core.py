@@ -218,6 +218,8 @@ class PathFollower:
         self._last_stamp: float | None = None
         self._progress_ref: tuple[float, float] | None = None
         self._progress_t = 0.0
+        self._stop_zone_s: float | None = None
+        """When the collision monitor last saw a return in its stop zone (monitor_resume_s)."""
         self._outage_since: float | None = None
         self._started_s: float | None = None
         """Stamp of the first compute for this goal's path: an outage counts from then at most."""
@@ -280,8 +282,12 @@ class PathFollower:
 
     def compute(self, pose_xytheta: tuple[float, float, float] | None, stamp: float,
                 scan_points_robot_frame: np.ndarray | None = None,
-                pose_stamp: float | None = None) -> Command:
+                pose_stamp: float | None = None, scan_lost: bool = False) -> Command:
         """The command at sim time `stamp` for the robot at `pose_xytheta` (map frame).
+
+        `scan_lost`: the lidar was seen but its last scan is older than `scan_timeout_s`; with
+        the collision monitor on, the robot does not translate blind (Nav2's collision monitor
+        stops on a source timeout): it stops and reports ``blocked`` until scans come back.
 
         `pose_stamp` is when the pose was estimated (None: at `stamp`); a missing pose or one
         older than `pose_timeout_s` gives a zero command, and `failed` after
@@ -366,13 +372,25 @@ class PathFollower:
         if not (math.isfinite(proposal.v) and math.isfinite(proposal.w)):
             raise ValueError(f"controller {cfg.algorithm!r} proposed v={proposal.v}, "
                              f"w={proposal.w}")
+        if proposal.v != 0.0 and cfg.collision_monitor and scan_lost:
+            self._progress_ref = None  # waiting for the lidar is not a stall
+            return self._stop(f"blocked: no scan within {cfg.scan_timeout_s:g} s (the "
+                              "collision monitor cannot see)", BLOCKED, BLOCKED_STATE)
         if proposal.v != 0.0 and cfg.collision_monitor:
             verdict = self.monitor.check(scan_points_robot_frame, proposal.v,
                                          self._path_ahead(path, (x, y, th)))
             self.last_monitor = verdict
             if verdict.scale == 0.0:
                 self._progress_ref = None  # waiting for an obstacle is not a stall
+                self._stop_zone_s = stamp
                 return self._stop(f"blocked: {verdict.reason}", BLOCKED, BLOCKED_STATE)
+            if self._stop_zone_s is not None:
+                if 0.0 <= stamp - self._stop_zone_s < cfg.monitor_resume_s:
+                    self._progress_ref = None
+                    return self._stop("blocked: the stop zone cleared "
+                                      f"{stamp - self._stop_zone_s:.2f} s ago (resuming after "
+                                      f"{cfg.monitor_resume_s:g} s)", BLOCKED, BLOCKED_STATE)
+                self._stop_zone_s = None
             cap = verdict.scale * cfg.robot.max_linear_mps
             if abs(proposal.v) > cap:
                 proposal = replace(proposal, v=math.copysign(cap, proposal.v))

@@ -215,9 +215,12 @@ class ControllerNode:
         pose = self.pose
         runner = self.follower if self.activity == "path" else self.behaviors
         try:
-            cmd: Command = runner.compute(
-                None if pose is None else _pose_tuple(pose), stamp,
-                self.scan_points(stamp, pose), None if pose is None else pose.stamp)
+            args = (None if pose is None else _pose_tuple(pose), stamp,
+                    self.scan_points(stamp, pose), None if pose is None else pose.stamp)
+            lost = math.isfinite(self.scan_stamp) and stamp - self.scan_stamp > \
+                self.cfg.scan_timeout_s
+            cmd: Command = (self.follower.compute(*args, scan_lost=lost)
+                            if runner is self.follower else runner.compute(*args))
         except Exception as exc:  # never drive on with the last command after a bug
             key = self.svc.keys.path if runner is self.follower else self.svc.keys.behavior
             self.log.exception("%s: goal %s: the %s failed", key, self.goal_id,

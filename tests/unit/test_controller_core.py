@@ -3,6 +3,8 @@ a unicycle model that the test integrates itself (seeded, sim time only)."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import math
 from dataclasses import dataclass, field, replace
 
@@ -694,3 +696,26 @@ def test_a_non_finite_proposal_is_an_error_not_a_command():
     f.set_path(np.array(STRAIGHT))
     with pytest.raises(ValueError, match="proposed v=nan"):
         f.compute((0.0, 0.0, 0.0), 0.0)
+
+
+def test_a_lost_lidar_stops_the_robot_until_scans_come_back():
+    # Nav2's collision monitor stops on a source timeout: no translating blind
+    f = PathFollower(CFG)
+    f.set_path(np.array(STRAIGHT))
+    cmd = f.compute((0.0, 0.0, 0.0), 0.0, None, scan_lost=True)
+    assert (cmd.mode, cmd.v, cmd.w, cmd.state) == ("blocked", 0.0, 0.0, core.BLOCKED_STATE)
+    assert "no scan" in cmd.reason
+    cmd = f.compute((0.0, 0.0, 0.0), 0.1, np.zeros((0, 2)))
+    assert cmd.v > 0.0 and cmd.state != core.BLOCKED_STATE
+
+
+def test_after_a_stop_zone_return_it_waits_for_the_zone_to_stay_clear():
+    cfg = dataclasses.replace(CFG, monitor_resume_s=0.5)
+    f = PathFollower(cfg)
+    f.set_path(np.array(STRAIGHT))
+    ahead = np.array([[0.15, 0.0], [0.15, 0.01]])
+    assert f.compute((0.0, 0.0, 0.0), 0.0, ahead).state == core.BLOCKED_STATE
+    held = f.compute((0.0, 0.0, 0.0), cfg.monitor_resume_s / 2, np.zeros((0, 2)))
+    assert (held.v, held.state) == (0.0, core.BLOCKED_STATE) and "cleared" in held.reason
+    go = f.compute((0.0, 0.0, 0.0), cfg.monitor_resume_s + 0.05, np.zeros((0, 2)))
+    assert go.v > 0.0 and go.state != core.BLOCKED_STATE
