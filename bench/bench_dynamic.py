@@ -2,6 +2,7 @@
 
     .venv/bin/python bench/bench_dynamic.py sim [--actors 10] [--seconds 6]
     .venv/bin/python bench/bench_dynamic.py nav [--runs 20] [--rtf 6] [--scenarios ...]
+        [--layer on off]
 
 ``sim``: the real-time factor of the sim with N actors walking in the house, against the same
 world with none, measured in the same run: the pure core (physics, lidar, landmarks, odometry,
@@ -272,8 +273,8 @@ def cmd_nav(args: argparse.Namespace) -> int:
     results = []
     for name in args.scenarios:
         sc = SCENARIOS[name]
-        on = run_scenario(sc, args.runs, args.rtf, True)
-        off = run_scenario(sc, args.runs, args.rtf, False)
+        on = run_scenario(sc, args.runs, args.rtf, True) if "on" in args.layer else None
+        off = run_scenario(sc, args.runs, args.rtf, False) if "off" in args.layer else None
         results.append((sc, on, off))
     print(f"\n{'scenario':<13}{'layer':>6}{'success':>10}{'coll.':>7}{'at fault':>9}"
           f"{'time s':>8}{'path m':>8}{'min clr m':>10}{'jerk':>7}  target")
@@ -281,6 +282,8 @@ def cmd_nav(args: argparse.Namespace) -> int:
         target = ("100 %, 0 collisions" if sc.kind == "static"
                   else ">= 95 %, 0 at fault")
         for label, r in (("on", on), ("off", off)):
+            if r is None:
+                continue
             rate = r["ok"] / r["goals"] if r["goals"] else math.nan
             print(f"{sc.name:<13}{label:>6}{rate:>10.0%}{r['collisions']:>7}{r['fault']:>9}"
                   f"{r['time']:>8.1f}{r['length']:>8.2f}{r['clearance']:>10.2f}"
@@ -302,6 +305,9 @@ def main() -> int:
     n.add_argument("--runs", type=int, default=20)
     n.add_argument("--rtf", type=float, default=6.0)
     n.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), choices=list(SCENARIOS))
+    n.add_argument("--layer", nargs="+", default=["on", "off"], choices=["on", "off"],
+                   help="with the obstacle layer and collision monitor on, off, or both (the "
+                        "default: both, side by side)")
     args = ap.parse_args()
     return cmd_sim(args) if args.cmd == "sim" else cmd_nav(args)
 
