@@ -241,13 +241,19 @@ def run_scenario(sc: Scenario, runs: int, rtf: float, layer_on: bool) -> dict:
                 stack.wait_end(goal.id, 300.0)
                 time.sleep(0.2)
                 rows.append(summarise(stack.run, goal, start))
+                if rows[-1].state != "succeeded":
+                    print(f"    {goal.id}: {rows[-1].state} ({rows[-1].reason})", flush=True)
         finally:
             for s in subs:
                 s.undeclare()
             trace.collisions = list(stack.run.collisions)
             stack.close()
         collisions += len(trace.collisions)
-        fault += sum(at_fault(c, trace) for c in trace.collisions)
+        faults = [c for c in trace.collisions if at_fault(c, trace)]
+        fault += len(faults)
+        for c in faults:
+            print(f"    at fault: t {c.stamp:.1f} s with {c.with_} at {c.robot_speed:.2f} m/s",
+                  flush=True)
         clearances.append(min_clearance(trace))
         jerks.append(rms_jerk(np.array(trace.truth).reshape(-1, 3)))
         print(f"  {sc.name} layer {'on ' if layer_on else 'off'} run {i + 1}/{runs}: "

@@ -41,6 +41,11 @@ class NavigatorConfig:
     replan_min_distance_m: float = 0.5
     """No periodic replan closer than this to the leg's end, nor while the controller turns in
     place (a new path there only disturbs the final approach and alignment)."""
+    no_path_wait_s: float = 10.0
+    """Once a leg had a path (the static map reaches it), a `no_path` is live obstacles in the
+    way (people, often): the attempt asks again every `no_path_retry_s` for this long before
+    it fails and the next recovery runs."""
+    no_path_retry_s: float = 1.0
     plan_retries: int = 3
     """Plan queries lost (no answer, planner away) in a row before the leg fails."""
 

@@ -177,8 +177,9 @@ class ComputePath(_Leaf):
 
     `no_path` on the leg's first plan: clear the obstacle layer once and ask again, then the
     verdict `no_path` (the static map does not reach the goal: no recovery can help);
-    `no_path` once a plan of this leg succeeded: the attempt fails (a live obstacle closes the
-    way; the recoveries run, and the goal ends `failed` naming them, as in Nav2);
+    `no_path` once a plan of this leg succeeded: a live obstacle closes the way; asked again
+    every `no_path_retry_s` (people walk on) for `no_path_wait_s`, then the attempt fails (the
+    recoveries run, and the goal ends `failed` naming them, as in Nav2);
     `rejected`: the verdict `rejected` (the planner's reason). No answer (lost, or none within
     `plan_timeout_s` of sim time) while the planner is alive is asked again, `plan_retries`
     times, then the verdict `failed`; while the planner is away the leaf waits for it.
@@ -188,6 +189,8 @@ class ComputePath(_Leaf):
         self.cleared = False
         self.lost = 0
         self.path: Path | None = None
+        self.no_path_since: float | None = None
+        self.retry_s: float | None = None
         self._ask()
 
     def _ask(self) -> None:
@@ -200,6 +203,12 @@ class ComputePath(_Leaf):
         c = self.ctx
         if c.verdict is not None:
             return Status.FAILURE
+        if self.retry_s is not None:  # waiting out a no_path: ask again when it is time
+            if c.now_s < self.retry_s:
+                return Status.RUNNING
+            self.retry_s = None
+            self._ask()
+            return Status.RUNNING
         if self.seq is None or c.planner_back:  # the planner was away: ask it now
             if c.planner_alive:
                 c.planner_back = False
@@ -221,8 +230,16 @@ class ComputePath(_Leaf):
             return Status.SUCCESS
         if r.failure is not None:
             if r.failure.state == PlanFailureState.NO_PATH and c.had_path:
-                c.failure = f"no path: {r.failure.reason}"
-                return Status.FAILURE
+                if self.no_path_since is None:
+                    self.no_path_since = c.now_s
+                if c.now_s - self.no_path_since >= c.cfg.no_path_wait_s:
+                    c.failure = (f"no path for {c.now_s - self.no_path_since:.0f} s: "
+                                 f"{r.failure.reason}")
+                    return Status.FAILURE
+                c.state, c.reason = NavState.RECOVERING, "waiting for the way to clear"
+                self.retry_s = c.now_s + c.cfg.no_path_retry_s
+                self.seq = None
+                return Status.RUNNING
             if r.failure.state == PlanFailureState.NO_PATH and not self.cleared \
                     and "clear" in c.cfg.recoveries:
                 self.cleared = True

@@ -117,7 +117,8 @@ def test_no_path_then_a_path_after_clearing_goes_on():
 def test_a_way_closed_after_a_first_path_runs_every_recovery_then_fails_naming_them():
     # the static map reaches the goal (the first plan succeeded): a later no_path is a live
     # obstacle closing the way, so the recoveries run, and the goal ends failed, not no_path
-    h = Harness(blocked_timeout_s=1.0, recoveries=("clear", "spin", "backup", "wait"))
+    h = Harness(blocked_timeout_s=1.0, no_path_wait_s=1.0, no_path_retry_s=0.5,
+                recoveries=("clear", "spin", "backup", "wait"))
     h.tick()
     h.answer_plan(path=path())
     h.tick()
@@ -128,21 +129,50 @@ def test_a_way_closed_after_a_first_path_runs_every_recovery_then_fails_naming_t
     h.answer_clear()
     h.tick()
     for recovery in ("spin", "backup", "wait"):
-        h.answer_plan(failure=PlanFailure(goal_id="g", state="no_path", reason="no path"))
-        h.tick()
-        h.tick()
+        asked, started = h.count(PlanCall), h.now
+        while h.tree.running() != recovery and h.now - started < 3.0:
+            if h.ctx.pending is not None and h.ctx.reply is None:
+                h.answer_plan(failure=PlanFailure(goal_id="g", state="no_path",
+                                                  reason="no path"))
+            h.tick()
+            if h.tree.running().startswith("plan"):
+                assert h.ctx.state == NavState.RECOVERING and "waiting" in h.ctx.reason
+        # no path: asked again every 0.5 s for 1 s, then the next recovery
         assert h.tree.running() == recovery, h.tree.running()
+        assert 1.0 <= h.now - started < 1.5 and h.count(PlanCall) - asked in (2, 3)
         h.follow("succeeded")
         h.tick()
         h.tick()
     assert h.count(ClearCall) == 1  # no extra "clear for a no_path" once a path was had
-    h.answer_plan(failure=PlanFailure(goal_id="g", state="no_path", reason="no path"))
-    assert h.tick() == Status.FAILURE
+    started = h.now
+    while h.tree.status == Status.RUNNING and h.now - started < 3.0:
+        if h.ctx.pending is not None and h.ctx.reply is None:
+            h.answer_plan(failure=PlanFailure(goal_id="g", state="no_path", reason="no path"))
+        h.tick()
+    assert h.tree.status == Status.FAILURE
     assert h.ctx.verdict is None
     reason = h.tree.failure_reason()
-    assert reason.startswith("no path"), reason
+    assert reason.startswith("no path for 1 s"), reason
     for tried in ("clear", "spin", "back up", "wait"):
         assert tried in reason, reason
+
+
+def test_a_no_path_that_clears_while_waiting_goes_on():
+    h = Harness(no_path_wait_s=5.0, no_path_retry_s=0.5)
+    h.tick()
+    h.answer_plan(path=path())
+    h.tick()
+    h.follow("failed", reason="no progress")
+    h.tick()
+    h.answer_clear()
+    h.tick()
+    h.answer_plan(failure=PlanFailure(goal_id="g", state="no_path", reason="a person"))
+    h.tick()
+    for _ in range(int(0.6 / 0.05)):
+        h.tick()
+    h.answer_plan(path=path())
+    h.tick()
+    assert h.count(SendPath) == 2 and h.tree.status == Status.RUNNING
 
 
 def test_a_lost_plan_is_asked_again_then_fails_after_the_retries():
