@@ -53,6 +53,9 @@ ROBOT_RADIUS_M = 0.105
 PROFILES_DIR = Path(__file__).resolve().parents[1] / "launch" / "profiles"
 LAYER_OFF = {"planner": "obstacle_layer = false", "controller": "collision_monitor = false"}
 """Profile lines that turn the live-obstacle handling off (the nodes' keys, once wired)."""
+LAYER_ON = {"planner": "obstacle_persist_s = 5.0"}
+"""Profile lines of the layer-on runs: people leave marks where no beam passes again, so a
+mark not seen for 5 s is forgotten (not in the shipped profiles: Nav2's default keeps them)."""
 
 
 @dataclass(frozen=True)
@@ -201,9 +204,8 @@ def rms_jerk(truth: np.ndarray) -> float:
 
 def profile_with(layer_on: bool) -> str:
     text = (PROFILES_DIR / "headless.toml").read_text()
-    if not layer_on:
-        for table, line in LAYER_OFF.items():
-            text = text.replace(f"[{table}]\n", f"[{table}]\n{line}\n", 1)
+    for table, line in (LAYER_ON if layer_on else LAYER_OFF).items():
+        text = text.replace(f"[{table}]\n", f"[{table}]\n{line}\n", 1)
     path = Path(tempfile.mkdtemp(prefix="bench_dynamic_")) / "profile.toml"
     path.write_text(text)
     return str(path)

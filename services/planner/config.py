@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, field
 
 from common.config import require, require_non_negative, require_one_of, require_positive
@@ -44,6 +46,9 @@ class PlannerConfig:
     plans go round what the map does not show; false: the planner sees the map alone."""
     costmap_reach_m: float = 0.6
     """How far the obstacle-layer costmap's decaying cost reaches round lethal cells."""
+    obstacle_persist_s: float = 0.0
+    """A live mark not seen again for this long (sim time) is forgotten (0: kept until a beam
+    clears it, Nav2's obstacle layer). People leave marks where no beam passes again."""
     costmap_period_s: float = 0.5
     """Publish ``<ns>/costmap`` at most this often (sim time) while it changes (2 Hz)."""
     map_wait_log_s: float = 5.0
@@ -67,6 +72,8 @@ class PlannerConfig:
         require_non_negative(self, w, "safety_margin_m", "cost_weight", "goal_tolerance_m")
         require_positive(self, w, "cost_decay_m", "time_limit_s", "costmap_period_s",
                          "map_wait_log_s")
+        require(self.obstacle_persist_s >= 0.0 and math.isfinite(self.obstacle_persist_s),
+                "planner.obstacle_persist_s", f"must be >= 0, got {self.obstacle_persist_s}")
         require(self.costmap_reach_m >= self.inflation_m, "planner.costmap_reach_m",
                 f"must be >= the inflation radius ({self.inflation_m:.3f} m), got "
                 f"{self.costmap_reach_m}")

@@ -86,6 +86,9 @@ class CostmapConfig:
     """A return within this many cells of a mapped obstacle cell is that obstacle (seen through
     range noise, pose error or the map's rasterisation), not marked: 1.5 takes the 8 neighbours.
     0: mark every return."""
+    persist_s: float = 0.0
+    """A mark not seen again within this (scan stamps, sim time) is forgotten; 0: kept until a
+    beam clears it (the default, Nav2's obstacle layer)."""
 
     def __post_init__(self) -> None:
         require(self.inscribed_radius_m >= 0.0, "costmap.inscribed_radius_m",
@@ -102,18 +105,20 @@ class CostmapConfig:
                 f"must be > 0, got {self.raytrace_max_range_m}")
         require(self.static_match_cells >= 0.0, "costmap.static_match_cells",
                 f"must be >= 0, got {self.static_match_cells}")
+        require(math.isfinite(self.persist_s) and self.persist_s >= 0.0, "costmap.persist_s",
+                f"must be >= 0, got {self.persist_s}")
 
     @classmethod
     def for_planner(cls, planner: PlannerConfig, inflation_radius_m: float = 0.6,
-                    obstacle_max_range_m: float = 3.5, raytrace_max_range_m: float = 3.5
-                    ) -> CostmapConfig:
+                    obstacle_max_range_m: float = 3.5, raytrace_max_range_m: float = 3.5,
+                    persist_s: float = 0.0) -> CostmapConfig:
         """The costmap matching a PlannerConfig: its inflation radius as the inscribed radius,
         its cost decay and its unknown rule; the reach is at least the inscribed radius."""
         return cls(inscribed_radius_m=planner.inflation_m,
                    inflation_radius_m=max(inflation_radius_m, planner.inflation_m),
                    cost_decay_m=planner.cost_decay_m, obstacle_max_range_m=obstacle_max_range_m,
                    raytrace_max_range_m=raytrace_max_range_m,
-                   unknown_is_free=planner.unknown_is_free)
+                   unknown_is_free=planner.unknown_is_free, persist_s=persist_s)
 
 
 # --------------------------------------------------------------------------------------------
@@ -248,6 +253,8 @@ class Costmap:
             cfg.static_match_cells
         """Cells where a return is the mapped obstacle beside it, not a new one."""
         self.obstacle = np.zeros(data.shape, np.uint8)
+        self._seen_s = np.full(data.shape, -np.inf)
+        """When each cell was last marked (scan stamp; `persist_s`)."""
         self.reach_cells = int(math.ceil(cfg.inflation_radius_m / res)) + 1
         """How far (cells) a lethal cell's cost reaches: the incremental window's margin."""
         self._cap_cells = cfg.inflation_radius_m / res + 1.0
@@ -303,7 +310,30 @@ class Costmap:
                          cfg.raytrace_max_range_m)
         # a beam longer than the raytrace range clears only that far and marks nothing
         hit &= ranges <= cfg.raytrace_max_range_m
-        return self.update(x, y, x + reach * np.cos(angles), y + reach * np.sin(angles), hit)
+        ex, ey = x + reach * np.cos(angles), y + reach * np.sin(angles)
+        window = self.update(x, y, ex, ey, hit)
+        if cfg.persist_s <= 0.0:
+            return window
+        s, res = self.static, self.resolution
+        cols = np.floor((ex[hit] - s.origin_x) / res).astype(np.int64)
+        rows = np.floor((ey[hit] - s.origin_y) / res).astype(np.int64)
+        inside = (rows >= 0) & (rows < self.height) & (cols >= 0) & (cols < self.width)
+        self._seen_s[rows[inside], cols[inside]] = scan.stamp
+        stale = (self.obstacle == 1) & (self._seen_s < scan.stamp - cfg.persist_s) & \
+            (self._static_occupied == 0)
+        r, c = np.nonzero(stale)
+        if len(r) == 0:
+            return window
+        self.obstacle[r, c] = 0
+        m = self.reach_cells
+        forgot = (max(0, int(r.min()) - m), max(0, int(c.min()) - m),
+                  min(self.height, int(r.max()) + 1 + m), min(self.width, int(c.max()) + 1 + m))
+        self._rebuild(forgot)
+        if window is not None:
+            forgot = (min(forgot[0], window[0]), min(forgot[1], window[1]),
+                      max(forgot[2], window[2]), max(forgot[3], window[3]))
+        self.last_window = forgot
+        return forgot
 
     def update(self, x: float, y: float, end_x: np.ndarray, end_y: np.ndarray,
                mark: np.ndarray) -> Window | None:

@@ -259,7 +259,8 @@ class PlannerNode:
         started = time.perf_counter()
         if self.cfg.obstacle_layer and (layer is None or not _same_grid(layer.static, grid)):
             # a new map: a new costmap, its obstacle layer empty
-            layer = Costmap(grid, CostmapConfig.for_planner(self.cfg, self.cfg.costmap_reach_m))
+            layer = Costmap(grid, CostmapConfig.for_planner(
+                self.cfg, self.cfg.costmap_reach_m, persist_s=self.cfg.obstacle_persist_s))
             obstacles = None
         try:
             planner = Planner(grid, self.cfg, obstacles)

@@ -223,3 +223,26 @@ def test_grid_message_has_the_static_layout():
 def test_bad_config_names_the_key(field, value):
     with pytest.raises(ValueError, match=f"costmap.{field}"):
         CostmapConfig(**{field: value})
+
+
+def test_a_mark_not_seen_again_is_forgotten_after_persist_s():
+    import dataclasses
+    cm = Costmap(grid_of(room()), CostmapConfig(persist_s=2.0))
+    ranges = np.full(360, np.inf)
+    ranges[0] = 1.0
+    cm.on_scan(scan_of(ranges), (2.0, 2.0, 0.0))
+    r, c = world_to_cell(cm.static, 3.0, 2.0)
+    assert cm.obstacle[r, c] == 1
+    # seen from where no beam crosses it (all beams short, to a return near the robot)
+    near = np.full(360, 0.3)
+    for t in (1.0, 1.9):
+        cm.on_scan(dataclasses.replace(scan_of(near), stamp=t), (2.0, 2.0, 0.0))
+        assert cm.obstacle[r, c] == 1, t
+    cm.on_scan(dataclasses.replace(scan_of(near), stamp=2.5), (2.0, 2.0, 0.0))
+    assert cm.obstacle[r, c] == 0 and cm.costs()[r, c] < INSCRIBED
+    # the near ring, seen at every scan, stays; kept for good with persist_s = 0
+    assert cm.obstacle.sum() > 0
+    keep = Costmap(grid_of(room()))
+    keep.on_scan(scan_of(ranges), (2.0, 2.0, 0.0))
+    keep.on_scan(dataclasses.replace(scan_of(near), stamp=100.0), (2.0, 2.0, 0.0))
+    assert keep.obstacle[r, c] == 1
