@@ -34,10 +34,10 @@ import numpy as np
 
 from common import messages as m
 from common.geometry import Pose, wrap_angle
+from common.gridops import distance_transform
 from common.runtime import DropLog, Service, ServiceSpec
 from services.mapping.config import MappingConfig
 from services.mapping.core import Mapper, MatchResult, ScanError
-from services.planner.search import distance_transform
 
 def interpolate_pose(stamps: list[float], poses: list[Pose], stamp: float,
                      max_gap_s: float) -> Pose | None:
