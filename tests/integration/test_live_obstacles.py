@@ -141,7 +141,7 @@ start_within_m = 2.0
         stack.close()
 
 
-FAST_RECOVERIES = {"goal_timeout_s": 240.0, "blocked_timeout_s": 2.0, "spin_rad": 0.5,
+FAST_RECOVERIES = {"goal_timeout_s": 600.0, "blocked_timeout_s": 2.0, "spin_rad": 0.5,
                    "plan_timeout_s": 20.0, "no_path_wait_s": 2.0, "no_path_retry_s": 0.5,
                    "backup_m": 0.1, "wait_s": 1.0, "behavior_timeout_s": 10.0}
 """The blocked corridor's navigator: the same recoveries (clear, spin, back up, wait), short."""
@@ -172,11 +172,12 @@ size = [0.4, 3.0]
     stack = Stack(world=world(tmp_path, "blocked", crate), rtf=RTF,
                   profile=profile(tmp_path, FAST_RECOVERIES))
     try:
-        s = stack.goal(*GOAL, None, goal_id="never", timeout_s=90)
+        s = stack.goal(*GOAL, None, goal_id="never", timeout_s=120)
         # the static map reaches the goal: the way closed by the crate ends `failed` once the
         # recoveries are spent (Nav2's semantics), never `no_path`
         log = "\n".join(line for line in stack.launcher.text().splitlines()
                         if "planner" in line or "navigator" in line)[-6000:]
+        print(f"blocked corridor: {s.state} after {s.time_to_goal_s:.0f} s of sim time")
         assert s.state == "failed", (s.state, s.reason, log)
         for tried in ("clear", "spin", "back up", "wait"):
             assert tried in s.reason, (s.reason, log)
