@@ -15,7 +15,8 @@ goals), `--runs` seeded runs through the whole stack (the launcher's headless pr
 uses sim seed i and the goals rotated by i), each run's goals sent one after the other over
 ``<ns>/goal`` and followed to their end on ``<ns>/nav/status``. An arena-rosnav style table per
 scenario: success rate, collisions (and at fault: the robot was moving, > 0.02 m/s, toward the
-contact: for an actor, its velocity has a positive component along robot -> actor), time and
+contact: the robot's own velocity, from truth over +-0.1 s, has a positive component toward
+the actor's centre; a walker bumping a standing or retreating robot is not at fault), time and
 driven path length per goal (medians over succeeded goals), the minimum clearance to any actor
 (disc to disc, from ``<ns>/sim/truth`` and ``<ns>/sim/actors``), and the RMS jerk of the
 robot's speed (m/s^3, from truth at 50 Hz smoothed over 0.1 s). Next to it, the same runs with
