@@ -16,7 +16,8 @@ uses sim seed i and the goals rotated by i), each run's goals sent one after the
 ``<ns>/goal`` and followed to their end on ``<ns>/nav/status``. An arena-rosnav style table per
 scenario: success rate, collisions (and at fault: the robot was moving, > 0.02 m/s, toward the
 contact: the robot's own velocity, from truth over +-0.1 s, has a positive component toward
-the actor's centre; a walker bumping a standing or retreating robot is not at fault), time and
+the actor's centre; a walker bumping a standing or retreating robot, or shoving it faster than its top speed into
+a wall, is not at fault), time and
 driven path length per goal (medians over succeeded goals), the minimum clearance to any actor
 (disc to disc, from ``<ns>/sim/truth`` and ``<ns>/sim/actors``), and the RMS jerk of the
 robot's speed (m/s^3, from truth at 50 Hz smoothed over 0.1 s). Next to it, the same runs with
@@ -51,6 +52,9 @@ from services.sim.actors import ActorSpec  # noqa: E402
 from services.sim.worlds import WORLDS_DIR, load_world  # noqa: E402
 
 ROBOT_RADIUS_M = 0.105
+PUSHED_MPS = 0.22 * 1.1
+"""A contact at more than the robot's top speed (+10 %) is the robot being shoved (into a wall
+by a walker that does not yield), not the robot driving into something."""
 PROFILES_DIR = Path(__file__).resolve().parents[1] / "launch" / "profiles"
 LAYER_OFF = {"planner": "obstacle_layer = false", "controller": "collision_monitor = false"}
 """Profile lines that turn the live-obstacle handling off (the nodes' keys, once wired)."""
@@ -150,6 +154,8 @@ class Trace:
 def at_fault(c: m.Collision, trace: Trace) -> bool:
     """The robot was moving toward the contact (module docstring)."""
     if c.robot_speed <= 0.02:
+        return False
+    if c.robot_speed > PUSHED_MPS:  # faster than it can drive: a walker shoved it
         return False
     if c.with_ == "map":
         return True
