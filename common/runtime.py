@@ -212,6 +212,43 @@ class Service(Generic[C]):
         """Call ``callback(key, payload)`` for every sample on a key expression (viz, echo)."""
         self.subscribe_attached(key, lambda k, payload, _att: callback(k, payload))
 
+    def subscribe_raw_batch(self, key: str,
+                            callback: Callable[[list[tuple[str, bytes]]], None]) -> None:
+        """Call ``callback([(key, payload), ...])`` with every sample that arrived on `key`
+        since the last call, in arrival order: one executor entry however many samples a burst
+        brings, so a flood neither fills the executor's queue (whose overflow drops the oldest
+        entries, whatever their key) nor costs one full callback per sample (the navigator's
+        goals: only the newest of a burst is worth planning for). The key's byte cap is checked
+        first, as in `subscribe_attached`."""
+        pending: list[tuple[str, bytes]] = []
+        pending_lock = threading.Lock()
+
+        def take_all() -> None:
+            with pending_lock:
+                batch = pending[:]
+                pending.clear()
+            if batch:
+                callback(batch)
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            if sample.kind != zenoh.SampleKind.PUT or self.stopping.is_set():
+                return
+            k = str(sample.key_expr)
+            try:
+                limits.check_size(k, len(sample.payload))
+            except limits.PayloadError as exc:
+                self._drops.dropped(k, str(exc))
+                return
+            item = (k, sample.payload.to_bytes())
+            with pending_lock:
+                queued = bool(pending)
+                pending.append(item)
+            if not queued:
+                self._enqueue(item[0], take_all)
+
+        self._declared.append(self.session.declare_subscriber(key, on_sample))
+        self.listens.append(key)
+
     def post(self, key: str, fn: Callable[[], None]) -> None:
         """Run ``fn()`` on the executor thread, under ``svc.lock``, as a callback is run (for
         results that arrive on Zenoh's threads or a worker: a query's reply, a liveliness
