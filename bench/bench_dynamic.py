@@ -2,6 +2,7 @@
 
     .venv/bin/python bench/bench_dynamic.py sim [--actors 10] [--seconds 6]
     .venv/bin/python bench/bench_dynamic.py nav [--runs 20] [--rtf 6] [--scenarios ...]
+        [--layer on off]
 
 ``sim``: the real-time factor of the sim with N actors walking in the house, against the same
 world with none, measured in the same run: the pure core (physics, lidar, landmarks, odometry,
@@ -14,7 +15,9 @@ goals), `--runs` seeded runs through the whole stack (the launcher's headless pr
 uses sim seed i and the goals rotated by i), each run's goals sent one after the other over
 ``<ns>/goal`` and followed to their end on ``<ns>/nav/status``. An arena-rosnav style table per
 scenario: success rate, collisions (and at fault: the robot was moving, > 0.02 m/s, toward the
-contact: for an actor, its velocity has a positive component along robot -> actor), time and
+contact: the robot's own velocity, from truth over +-0.1 s, has a positive component toward
+the actor's centre; a walker bumping a standing or retreating robot, or shoving it faster than its top speed into
+a wall, is not at fault), time and
 driven path length per goal (medians over succeeded goals), the minimum clearance to any actor
 (disc to disc, from ``<ns>/sim/truth`` and ``<ns>/sim/actors``), and the RMS jerk of the
 robot's speed (m/s^3, from truth at 50 Hz smoothed over 0.1 s). Next to it, the same runs with
@@ -49,9 +52,15 @@ from services.sim.actors import ActorSpec  # noqa: E402
 from services.sim.worlds import WORLDS_DIR, load_world  # noqa: E402
 
 ROBOT_RADIUS_M = 0.105
+PUSHED_MPS = 0.22 * 1.1
+"""A contact at more than the robot's top speed (+10 %) is the robot being shoved (into a wall
+by a walker that does not yield), not the robot driving into something."""
 PROFILES_DIR = Path(__file__).resolve().parents[1] / "launch" / "profiles"
 LAYER_OFF = {"planner": "obstacle_layer = false", "controller": "collision_monitor = false"}
 """Profile lines that turn the live-obstacle handling off (the nodes' keys, once wired)."""
+LAYER_ON = {"planner": "obstacle_persist_s = 5.0"}
+"""Profile lines of the layer-on runs: people leave marks where no beam passes again, so a
+mark not seen for 5 s is forgotten (not in the shipped profiles: Nav2's default keeps them)."""
 
 
 @dataclass(frozen=True)
@@ -146,6 +155,8 @@ def at_fault(c: m.Collision, trace: Trace) -> bool:
     """The robot was moving toward the contact (module docstring)."""
     if c.robot_speed <= 0.02:
         return False
+    if c.robot_speed > PUSHED_MPS:  # faster than it can drive: a walker shoved it
+        return False
     if c.with_ == "map":
         return True
     with trace.lock:
@@ -200,9 +211,8 @@ def rms_jerk(truth: np.ndarray) -> float:
 
 def profile_with(layer_on: bool) -> str:
     text = (PROFILES_DIR / "headless.toml").read_text()
-    if not layer_on:
-        for table, line in LAYER_OFF.items():
-            text = text.replace(f"[{table}]\n", f"[{table}]\n{line}\n", 1)
+    for table, line in (LAYER_ON if layer_on else LAYER_OFF).items():
+        text = text.replace(f"[{table}]\n", f"[{table}]\n{line}\n", 1)
     path = Path(tempfile.mkdtemp(prefix="bench_dynamic_")) / "profile.toml"
     path.write_text(text)
     return str(path)
@@ -240,13 +250,19 @@ def run_scenario(sc: Scenario, runs: int, rtf: float, layer_on: bool) -> dict:
                 stack.wait_end(goal.id, 300.0)
                 time.sleep(0.2)
                 rows.append(summarise(stack.run, goal, start))
+                if rows[-1].state != "succeeded":
+                    print(f"    {goal.id}: {rows[-1].state} ({rows[-1].reason})", flush=True)
         finally:
             for s in subs:
                 s.undeclare()
             trace.collisions = list(stack.run.collisions)
             stack.close()
         collisions += len(trace.collisions)
-        fault += sum(at_fault(c, trace) for c in trace.collisions)
+        faults = [c for c in trace.collisions if at_fault(c, trace)]
+        fault += len(faults)
+        for c in faults:
+            print(f"    at fault: t {c.stamp:.1f} s with {c.with_} at {c.robot_speed:.2f} m/s",
+                  flush=True)
         clearances.append(min_clearance(trace))
         jerks.append(rms_jerk(np.array(trace.truth).reshape(-1, 3)))
         print(f"  {sc.name} layer {'on ' if layer_on else 'off'} run {i + 1}/{runs}: "
@@ -272,8 +288,8 @@ def cmd_nav(args: argparse.Namespace) -> int:
     results = []
     for name in args.scenarios:
         sc = SCENARIOS[name]
-        on = run_scenario(sc, args.runs, args.rtf, True)
-        off = run_scenario(sc, args.runs, args.rtf, False)
+        on = run_scenario(sc, args.runs, args.rtf, True) if "on" in args.layer else None
+        off = run_scenario(sc, args.runs, args.rtf, False) if "off" in args.layer else None
         results.append((sc, on, off))
     print(f"\n{'scenario':<13}{'layer':>6}{'success':>10}{'coll.':>7}{'at fault':>9}"
           f"{'time s':>8}{'path m':>8}{'min clr m':>10}{'jerk':>7}  target")
@@ -281,6 +297,8 @@ def cmd_nav(args: argparse.Namespace) -> int:
         target = ("100 %, 0 collisions" if sc.kind == "static"
                   else ">= 95 %, 0 at fault")
         for label, r in (("on", on), ("off", off)):
+            if r is None:
+                continue
             rate = r["ok"] / r["goals"] if r["goals"] else math.nan
             print(f"{sc.name:<13}{label:>6}{rate:>10.0%}{r['collisions']:>7}{r['fault']:>9}"
                   f"{r['time']:>8.1f}{r['length']:>8.2f}{r['clearance']:>10.2f}"
@@ -302,6 +320,9 @@ def main() -> int:
     n.add_argument("--runs", type=int, default=20)
     n.add_argument("--rtf", type=float, default=6.0)
     n.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), choices=list(SCENARIOS))
+    n.add_argument("--layer", nargs="+", default=["on", "off"], choices=["on", "off"],
+                   help="with the obstacle layer and collision monitor on, off, or both (the "
+                        "default: both, side by side)")
     args = ap.parse_args()
     return cmd_sim(args) if args.cmd == "sim" else cmd_nav(args)
 
