@@ -296,15 +296,9 @@ class Service(Generic[C]):
                 callback(batch)
 
         def on_sample(sample: zenoh.Sample) -> None:
-            if sample.kind != zenoh.SampleKind.PUT or self.stopping.is_set():
+            item = self._capped(sample)
+            if item is None:
                 return
-            k = str(sample.key_expr)
-            try:
-                limits.check_size(k, len(sample.payload))
-            except limits.PayloadError as exc:
-                self._drops.dropped(k, str(exc))
-                return
-            item = (k, sample.payload.to_bytes())
             with pending_lock:
                 queued = bool(pending)
                 pending.append(item)
@@ -314,6 +308,19 @@ class Service(Generic[C]):
         self._declared.append(self.session.declare_subscriber(
             key, _handler(on_sample, now_if_idle)))
         self.listens.append(key)
+
+    def _capped(self, sample: zenoh.Sample) -> tuple[str, bytes] | None:
+        """A put's key and payload when it is within its key's byte cap (common/limits.py);
+        None for a delete, while stopping, or for an over-size payload (dropped and logged)."""
+        if sample.kind != zenoh.SampleKind.PUT or self.stopping.is_set():
+            return None
+        k = str(sample.key_expr)
+        try:
+            limits.check_size(k, len(sample.payload))
+        except limits.PayloadError as exc:
+            self._drops.dropped(k, str(exc))
+            return None
+        return k, sample.payload.to_bytes()
 
     def post(self, key: str, fn: Callable[[], None], now_if_idle: bool = False) -> None:
         """Run ``fn()`` on the executor thread, under ``svc.lock``, as a callback is run (for
@@ -350,15 +357,10 @@ class Service(Generic[C]):
         The key's byte cap is checked first (common/limits.py). `now_if_idle` as in `post`."""
 
         def on_sample(sample: zenoh.Sample) -> None:
-            if sample.kind != zenoh.SampleKind.PUT or self.stopping.is_set():
+            item = self._capped(sample)
+            if item is None:
                 return
-            k = str(sample.key_expr)
-            try:
-                limits.check_size(k, len(sample.payload))
-            except limits.PayloadError as exc:
-                self._drops.dropped(k, str(exc))
-                return
-            payload = sample.payload.to_bytes()
+            k, payload = item
             att = sample.attachment.to_bytes() if sample.attachment is not None else None
             self._enqueue(k, lambda: callback(k, payload, att), now_if_idle)
 
