@@ -8,6 +8,7 @@ test fails (the fixtures in tests/conftest.py guarantee it).
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import socket
@@ -320,3 +321,19 @@ def pids_with(*needles: str) -> list[int]:
         if all(w in args for w in want):
             pids.append(int(entry))
     return pids
+
+
+def robot_moving(stack: Stack, min_speed_mps: float, samples: int) -> bool:
+    """Whether the robot's ground-truth speed over the last `samples` truth poses (sim time)
+    is at least `min_speed_mps`."""
+    with stack.run.lock:
+        truth = list(stack.run.truth[-samples:])
+    if len(truth) < 2 or truth[-1].stamp <= truth[0].stamp:
+        return False
+    d = math.hypot(truth[-1].x - truth[0].x, truth[-1].y - truth[0].y)
+    return d / (truth[-1].stamp - truth[0].stamp) >= min_speed_mps
+
+
+def terminal_statuses(stack: Stack, goal_id: str) -> list[m.NavStatus]:
+    """The terminal NavStatus messages the stack's recorder saw for one goal."""
+    return [s for s in stack.run.status_of(goal_id) if s.state in m.TERMINAL_STATES]

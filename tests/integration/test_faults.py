@@ -30,7 +30,8 @@ import pytest
 
 from common import messages as m
 from common.geometry import wrap_angle
-from tests.support import (Recorder, RouterProcess, Stack, pids_with, wait_alive, wait_until)
+from tests.support import (Recorder, RouterProcess, Stack, pids_with, robot_moving,
+                           terminal_statuses, wait_alive, wait_until)
 
 pytestmark = pytest.mark.integration
 
@@ -122,17 +123,11 @@ def at_rest_from(stack: Stack, since: float) -> float | None:
     return None
 
 
-def moving(stack: Stack, min_speed_mps: float = 0.08) -> bool:
-    with stack.run.lock:
-        truth = list(stack.run.truth[-6:])
-    if len(truth) < 2 or truth[-1].stamp <= truth[0].stamp:
-        return False
-    d = math.hypot(truth[-1].x - truth[0].x, truth[-1].y - truth[0].y)
-    return d / (truth[-1].stamp - truth[0].stamp) >= min_speed_mps
+def moving(stack: Stack) -> bool:
+    return robot_moving(stack, min_speed_mps=0.08, samples=6)
 
 
-def terminals(stack: Stack, goal_id: str) -> list[m.NavStatus]:
-    return [s for s in stack.run.status_of(goal_id) if s.state in m.TERMINAL_STATES]
+terminals = terminal_statuses
 
 
 def last_before(rec: Recorder, wall: float):

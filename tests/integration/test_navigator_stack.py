@@ -13,7 +13,8 @@ import time
 import pytest
 
 from common import messages as m
-from tests.support import Stack, pids_with, wait_alive, wait_until
+from tests.support import (Stack, pids_with, robot_moving, terminal_statuses, wait_alive,
+                           wait_until)
 
 pytestmark = pytest.mark.integration
 
@@ -32,17 +33,11 @@ def stack():
         s.close()
 
 
-def moving(stack: Stack, min_speed_mps: float = 0.1) -> bool:
-    with stack.run.lock:
-        truth = list(stack.run.truth[-8:])
-    if len(truth) < 2 or truth[-1].stamp <= truth[0].stamp:
-        return False
-    d = math.hypot(truth[-1].x - truth[0].x, truth[-1].y - truth[0].y)
-    return d / (truth[-1].stamp - truth[0].stamp) >= min_speed_mps
+def moving(stack: Stack) -> bool:
+    return robot_moving(stack, min_speed_mps=0.1, samples=8)
 
 
-def terminals(stack: Stack, goal_id: str) -> list[m.NavStatus]:
-    return [s for s in stack.run.status_of(goal_id) if s.state in m.TERMINAL_STATES]
+terminals = terminal_statuses
 
 
 def closest_approach_m(stack: Stack, x: float, y: float, since: float) -> float:
