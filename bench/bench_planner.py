@@ -10,8 +10,8 @@ the planner's default inflation (0.155 m), `--scale-queries` seeded start/goal p
 70 m apart; its intake (occupancy grid -> C-space: obstacles, exact EDT, inflation,
 components; and jps_plus's precomputation) is timed too.
 
-For each algorithm: median planning ms, nodes expanded (jump points for jps / jps_plus) and path
-cost, the share of queries whose cost equals the optimum (relative 1e-5: the scenario's
+For each algorithm: median planning ms, nodes expanded (jump points for the jps family) and
+path cost, the share of queries whose cost equals the optimum (relative 1e-5: the scenario's
 optimum on Moving AI, our Dijkstra's on the warehouse, where A* runs with the octile heuristic
 only), and, timed back to back with ours on
 every query, the peer's median ms and the ratio ours / peer (below 1: ours is faster).
@@ -28,6 +28,8 @@ Peers, all on the same graph (8-connected, sqrt(2) diagonals, no corner cutting)
   return_predecessors=True, limit=C)`` with C the goal's optimal cost (times 1 + 1e-9): it
   stops once every node closer than the goal is settled, the early exit our Dijkstra has when
   the goal leaves the open list, so the ratio compares the searches and not the exit.
+
+jps_packed shares jps_plus's tables (built at intake, untimed here as for jps_plus).
 
 Ours is ``Planner.search_cells``: the compiled search plus the Python wrapper and the full cell
 path, i.e. what a caller pays. jps_plus includes its dead-end pruning and jump table, built before
@@ -56,7 +58,8 @@ DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "movingai"
 SQRT2 = float(np.sqrt(2.0))
 NANO_HEURISTIC = {"diagonal": "octile", "euclidean": "euclidean", "manhattan": "manhattan"}
 ALGORITHMS = (("astar", "diagonal"), ("astar", "euclidean"), ("astar", "manhattan"),
-              ("jps", "diagonal"), ("jps_plus", "diagonal"), ("dijkstra", "none"))
+              ("jps", "diagonal"), ("jps_plus", "diagonal"), ("jps_packed", "diagonal"),
+              ("dijkstra", "none"))
 
 Query = tuple[tuple[int, int], tuple[int, int], float]
 """(start, goal, optimal cost)."""
@@ -224,11 +227,11 @@ def main() -> int:
               f"{intake['pruned']:.0f} cells pruned, and jump table) "
               f"{intake['cspace + jps_plus']:.0f} ms")
     print("\nms, expanded, touched, cost: medians over the queries (expanded: jump points for "
-          "jps/jps_plus; touched: jump points generated);\nopt%: cost equal to the optimum (rel "
-          "1e-5); ratio: median ms ours / peer on the same queries; tot.r: total time ours / "
-          "peer.\nPeers: nano-astar with the same heuristic (octile for jps, jps_plus); SciPy "
-          "csgraph.dijkstra(indices=start, min_only=True, return_predecessors=True, limit=goal "
-          "cost) for dijkstra.")
+          "the jps family; touched: jump points generated);\nopt%: cost equal to the optimum "
+          "(rel 1e-5); ratio: median ms ours / peer on the same queries; tot.r: total time "
+          "ours / peer.\nPeers: nano-astar with the same heuristic (octile for the jps "
+          "family); SciPy csgraph.dijkstra(indices=start, min_only=True, "
+          "return_predecessors=True, limit=goal cost) for dijkstra.")
     return 0
 
 

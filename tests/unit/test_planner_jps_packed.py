@@ -107,36 +107,53 @@ def test_dead_ends_and_mazes(seed):
 
 
 def test_compaction_keeps_exactly_the_live_entries():
-    """A full heap drops entries of closed nodes and superseded keys and stays a heap."""
+    """A full heap drops entries of closed nodes, of older queries and superseded keys, and is
+    a heap again."""
     w2, goal = 10, 55
-    n = 100
-    rec = np.zeros((n, 2))
-    gen = 3
-    stamp = 2 * gen
+    node = np.zeros((100, 4), np.int64)
+    stamp = 2 * 3
     gr, gc = divmod(goal, w2)
 
-    def key(node, g):
-        r, c = divmod(node, w2)
+    def key(n, a, b):
+        r, c = divmod(n, w2)
         dy, dx = abs(r - gr), abs(c - gc)
-        return _key(g, dx + dy + (SQRT2 - 2.0) * min(dx, dy))
+        return _key(a + SQRT2 * b, dx + dy + (SQRT2 - 2.0) * min(dx, dy))
 
     entries = []
-    for node, g, state in ((11, 3.0, "open"), (12, 2.0, "closed"), (13, 5.0, "open"),
-                           (14, 1.0, "old"), (22, 4.0, "open")):
-        rec[node, 0] = g
+    for n, a, b, state in ((11, 3, 0, "open"), (12, 2, 0, "closed"), (13, 1, 3, "open"),
+                           (14, 1, 0, "old"), (22, 4, 1, "open")):
+        node[n, 0] = a | (b << 32)
         s = {"open": stamp, "closed": stamp + 1, "old": stamp - 2}[state]
-        rec[node, 1] = float((s << jps_packed.PARENT_BITS) | 1)
-        entries.append((key(node, g), node))
-    entries.append((key(11, 3.5), 11))  # superseded by the cheaper way to 11
-    entries.append((key(13, 6.0), 13))
+        node[n, 1] = (s << jps_packed.STAMP_SHIFT) | (0x5A << 32) | 1
+        entries.append((key(n, a, b), n))
+    entries.append((key(11, 4, 0), 11))  # superseded by the cheaper way to 11
+    entries.append((key(13, 2, 3), 13))
     heap_k = np.array([k for k, _ in entries] + [0], np.int64)
     heap_n = np.array([m for _, m in entries] + [0], np.int32)
-    size = jps_packed._compact(len(entries), heap_k, heap_n, rec, stamp, gr, gc, w2,
+    size = jps_packed._compact(len(entries), heap_k, heap_n, node, stamp, gr, gc, w2,
                                H_DIAGONAL)
     assert size == 3
     assert sorted(heap_n[:size]) == [11, 13, 22]
     assert heap_k[0] == heap_k[:size].min()
-    assert set(heap_k[:size]) == {key(11, 3.0), key(13, 5.0), key(22, 4.0)}
+    assert set(heap_k[:size]) == {key(11, 3, 0), key(13, 1, 3), key(22, 4, 1)}
+
+
+def test_node_layout_holds_the_table_and_the_neighbours():
+    """build_nodes packs jps_plus's table and the blocked-neighbour mask exactly."""
+    rng = np.random.default_rng(5)
+    blocked = random_grid(rng, 40, 50, 0.25)
+    planner = Planner(movingai.as_grid(blocked), PURE)
+    tables = registry.get("jps_plus").planner.tables(planner.space)
+    node = registry.get(NAME).planner.records(planner.space)["node"]
+    w2 = planner.space.w2
+    for x in np.flatnonzero(tables.pruned == 0):
+        assert [jps_packed._entry(node, x, i) for i in range(8)] == list(tables.table[x])
+        mask = (int(node[x, 1]) >> 32) & 0xFF
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                if dr or dc:
+                    assert jps_packed._free(mask, dr, dc) == (
+                        tables.pruned[x + dr * w2 + dc] == 0)
 
 
 @pytest.mark.timeout(60)
