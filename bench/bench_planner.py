@@ -160,7 +160,9 @@ def bench_warehouse(n_queries: int) -> tuple[list[dict], dict]:
     grid = warehouse(0)
     intake: dict[str, float] = {}
     for label, cfg in (("cspace", PlannerConfig(shortcut=False)),
-                       ("cspace + jps_plus", PlannerConfig(shortcut=False, planner="jps_plus"))):
+                       ("cspace + jps_plus", PlannerConfig(shortcut=False, planner="jps_plus")),
+                       ("cspace + jps_packed",
+                        PlannerConfig(shortcut=False, planner="jps_packed"))):
         times = []
         for _ in range(5):
             t = time.perf_counter()
@@ -168,7 +170,7 @@ def bench_warehouse(n_queries: int) -> tuple[list[dict], dict]:
             times.append((time.perf_counter() - t) * 1e3)
             del planner
         intake[label] = float(np.median(times))
-    planner = Planner(grid, PlannerConfig(shortcut=False, planner="jps_plus"))
+    planner = Planner(grid, PlannerConfig(shortcut=False, planner="jps_packed"))
     h, w = planner.blocked.shape
     labels = planner.cspace.labels.reshape(h + 2, w + 2)[1:-1, 1:-1]
     pairs = far_pairs(planner.blocked, labels, n_queries, min_cells=int(70 / 0.05))
@@ -225,7 +227,8 @@ def main() -> int:
         print(f"\nwarehouse intake ({intake['cells']:.0f} cells, median of 5): C-space "
               f"{intake['cspace']:.0f} ms; with jps_plus's precomputation (dead-end pruning, "
               f"{intake['pruned']:.0f} cells pruned, and jump table) "
-              f"{intake['cspace + jps_plus']:.0f} ms")
+              f"{intake['cspace + jps_plus']:.0f} ms; with jps_packed's nodes on top "
+              f"{intake['cspace + jps_packed']:.0f} ms")
     print("\nms, expanded, touched, cost: medians over the queries (expanded: jump points for "
           "the jps family; touched: jump points generated);\nopt%: cost equal to the optimum "
           "(rel 1e-5); ratio: median ms ours / peer on the same queries; tot.r: total time "
