@@ -107,28 +107,26 @@ LOW32 = (1 << 32) - 1
 
 @njit(cache=True, nogil=True)
 def build_nodes(pruned, table, w2, node):
-    """Fill the static half of `node` from the pruned grid and the int16 jump table."""
+    """Fill the static half of `node` from the pruned grid and the int16 jump table (mask bit
+    i: neighbour of direction index i, `jps_plus._dir_index`, blocked)."""
     n = pruned.shape[0]
     for x in range(n):
-        mask = 0
-        if x > w2 and x < n - w2 - 1:
-            i = 0
-            for dr in (-1, 0, 1):
-                for dc in (-1, 0, 1):
-                    if dr == 0 and dc == 0:
-                        continue
-                    if pruned[x + dr * w2 + dc] != 0:
-                        mask |= 1 << i
-                    i += 1
+        mask = np.int64(0xFF)
+        if w2 < x < n - w2 - 1:
+            u = x - w2
+            v = x + w2
+            mask = (np.int64(pruned[u - 1] != 0) | (np.int64(pruned[u] != 0) << 1)
+                    | (np.int64(pruned[u + 1] != 0) << 2) | (np.int64(pruned[x - 1] != 0) << 3)
+                    | (np.int64(pruned[x + 1] != 0) << 4) | (np.int64(pruned[v - 1] != 0) << 5)
+                    | (np.int64(pruned[v] != 0) << 6) | (np.int64(pruned[v + 1] != 0) << 7))
         node[x, 0] = 0
-        node[x, 1] = NONE | (np.int64(mask) << 32)
-        lo = np.int64(0)
-        hi = np.int64(0)
-        for i in range(4):
-            lo |= (np.int64(table[x, i]) & 0xFFFF) << (16 * i)
-            hi |= (np.int64(table[x, 4 + i]) & 0xFFFF) << (16 * i)
-        node[x, 2] = lo
-        node[x, 3] = hi
+        node[x, 1] = NONE | (mask << 32)
+        node[x, 2] = ((np.int64(table[x, 0]) & 0xFFFF) | ((np.int64(table[x, 1]) & 0xFFFF) << 16)
+                      | ((np.int64(table[x, 2]) & 0xFFFF) << 32)
+                      | ((np.int64(table[x, 3]) & 0xFFFF) << 48))
+        node[x, 3] = ((np.int64(table[x, 4]) & 0xFFFF) | ((np.int64(table[x, 5]) & 0xFFFF) << 16)
+                      | ((np.int64(table[x, 6]) & 0xFFFF) << 32)
+                      | ((np.int64(table[x, 7]) & 0xFFFF) << 48))
 
 
 @njit(cache=True, nogil=True)
