@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 from common.config import require, require_non_negative, require_one_of, require_positive
 from common import messages as m
@@ -15,9 +18,12 @@ from services.planner import registry
 class PlannerConfig:
     """Search, configuration space, costmap and snapping; validated once at start-up."""
 
-    planner: str = m.DEFAULT_PLANNER
+    RENAMED: ClassVar[dict[str, str]] = {"planner": "algorithm"}
+    """Keys refused with a message saying the new name (``[planner] planner`` until issue 12)."""
+
+    algorithm: str = m.DEFAULT_PLANNER
     """Default algorithm when a request names none: a registered name
-    (`services.planner.registry`: "astar", "dijkstra", ...)."""
+    (`services.planner.registry`: "astar", "dijkstra", "jps", "jps_plus")."""
     heuristic: str = m.DEFAULT_HEURISTIC
     """Default A* heuristic: "manhattan", "diagonal" (octile) or "euclidean"."""
     connectivity: int = 8
@@ -45,6 +51,9 @@ class PlannerConfig:
     plans go round what the map does not show; false: the planner sees the map alone."""
     costmap_reach_m: float = 0.6
     """How far the obstacle-layer costmap's decaying cost reaches round lethal cells."""
+    obstacle_persist_s: float = 0.0
+    """A live mark not seen again for this long (sim time) is forgotten (0: kept until a beam
+    clears it, Nav2's obstacle layer). People leave marks where no beam passes again."""
     costmap_period_s: float = 0.5
     """Publish ``<ns>/costmap`` at most this often (sim time) while it changes (2 Hz)."""
     map_wait_log_s: float = 5.0
@@ -55,12 +64,12 @@ class PlannerConfig:
     def __post_init__(self) -> None:
         w = "planner"
         known = registry.names()
-        require(self.planner in known, "planner.planner",
+        require(self.algorithm in known, "planner.algorithm",
                 f"expected one of the registered planners {', '.join(known)}, got "
-                f"{self.planner!r}")
-        if self.planner in known:
-            why = registry.get(self.planner).unsupported(self.cost_weight, self.connectivity)
-            require(why is None, "planner.planner", why or "")
+                f"{self.algorithm!r}")
+        if self.algorithm in known:
+            why = registry.get(self.algorithm).unsupported(self.cost_weight, self.connectivity)
+            require(why is None, "planner.algorithm", why or "")
         require_one_of(self, w, "heuristic", HEURISTICS)
         require_one_of(self, w, "connectivity", (4, 8))
         if self.inflation_radius_m is not None:
@@ -68,6 +77,8 @@ class PlannerConfig:
         require_non_negative(self, w, "safety_margin_m", "cost_weight", "goal_tolerance_m")
         require_positive(self, w, "cost_decay_m", "time_limit_s", "costmap_period_s",
                          "map_wait_log_s")
+        require(self.obstacle_persist_s >= 0.0 and math.isfinite(self.obstacle_persist_s),
+                "planner.obstacle_persist_s", f"must be >= 0, got {self.obstacle_persist_s}")
         require(self.costmap_reach_m >= self.inflation_m, "planner.costmap_reach_m",
                 f"must be >= the inflation radius ({self.inflation_m:.3f} m), got "
                 f"{self.costmap_reach_m}")

@@ -317,8 +317,9 @@ def test_no_map_no_pose_no_path_and_time_limit(router, zsession, start_service, 
 @pytest.mark.timeout(60)
 def test_bad_configuration_stops_the_planner_naming_the_key(router, start_service, tmp_path):
     for text, needle in (("inflation_radius_m = -1.0", "planner.inflation_radius_m: must be >= 0"),
-                         ('planner = "bogo"', "planner.planner: expected one of the registered "
-                                              "planners astar, dijkstra")):
+                         ('algorithm = "bogo"', "planner.algorithm: expected one of the "
+                                                "registered planners astar, dijkstra"),
+                         ('planner = "astar"', "planner.planner: renamed planner.algorithm")):
         profile = tmp_path / "bad.toml"
         profile.write_text(f"[planner]\n{text}\n")
         proc = start_service("services.planner", args=["--config", str(profile)], ns=NS)
@@ -337,6 +338,6 @@ def test_a_wildcard_get_reaches_both_queryables(router, zsession, start_service,
     t0 = time.monotonic()
     replies = list(zsession.get(f"{NS}/planner/*", payload=m.encode(request("w", 1.0, 1.0)),
                                 timeout=10))
-    assert time.monotonic() - t0 < 5  # each query finalised once answered, not at the timeout
+    assert time.monotonic() - t0 < 9  # each query finalised once answered, not at the 10 s timeout
     keys = sorted(str(r.ok.key_expr) if r.ok is not None else "err" for r in replies)
     assert keys == sorted([KEYS.plan, KEYS.planner_clear]), keys

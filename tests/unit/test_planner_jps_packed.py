@@ -81,9 +81,9 @@ def test_registered_with_its_limits_and_refusals():
     assert algorithm.informed and algorithm.uniform_costs_only and algorithm.conn8_only
     assert algorithm.max_cells == jps_packed.MAX_CELLS
     with pytest.raises(ConfigError, match="cost_weight"):
-        PlannerConfig(planner=NAME, cost_weight=1.0)
+        PlannerConfig(algorithm=NAME, cost_weight=1.0)
     with pytest.raises(ConfigError, match="connectivity"):
-        PlannerConfig(planner=NAME, connectivity=4)
+        PlannerConfig(algorithm=NAME, connectivity=4)
 
 
 @pytest.mark.parametrize("seed", range(3))
