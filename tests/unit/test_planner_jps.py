@@ -20,7 +20,7 @@ from tests.unit.test_planner_search import (PURE, SCENARIOS_PER_MAP, SQRT2, chec
                                             free_pairs, random_grid, reference_dijkstra)
 
 MOVINGAI = SHARED_DATA / "movingai"
-ALGOS = ("jps", "jps_plus")
+ALGOS = ("jps", "jps_plus", "jps_packed")
 
 
 @pytest.mark.parametrize("algo", ALGOS)
@@ -112,7 +112,7 @@ def test_registered_with_their_limits():
     assert registry.get("jps").max_cells == registry.get("jps_plus").max_cells == jps.MAX_CELLS
 
 
-@pytest.mark.timeout(60)
+@pytest.mark.timeout(120)  # the two 60 s budgets of this test and jps_packed's, now one test
 @pytest.mark.parametrize("name", [pytest.param(n, id=n) for n in movingai.MAPS])
 def test_movingai_optimal(name):
     map_path = MOVINGAI / f"{name}.map"

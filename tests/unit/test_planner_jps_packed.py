@@ -1,10 +1,7 @@
-"""jps_packed: exactly the optimum on every Moving AI scenario the JPS tests use, a legal full
-cell path, the dead-end fallback, and the lazy open list's compaction.
-
-Ground truth as for jps (tests/unit/test_planner_jps.py): the Moving AI optimal lengths
-(../shared/data/movingai, skipped when absent) and the textbook Dijkstra of
-tests/unit/test_planner_search.py on seeded random grids; the path checker is the same
-independent one.
+"""jps_packed's own parts: the dead-end fallback, the lazy open list's compaction and the node
+layout. Its exactness (every Moving AI scenario the JPS tests use, random grids and rooms
+against the textbook Dijkstra, the same independent path checker) is tested with jps and
+jps_plus in tests/unit/test_planner_jps.py (ALGOS).
 """
 
 from __future__ import annotations
@@ -12,78 +9,20 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from common.config import ConfigError
 from services.planner import jps_packed, movingai, registry
-from services.planner.config import PlannerConfig
-from services.planner.core import NoPath, Planner
+from services.planner.core import Planner
 from services.planner.search import H_DIAGONAL, _key
-from tests.support import SHARED_DATA
 from tests.unit.test_planner_jps import perfect_maze
-from tests.unit.test_planner_search import (PURE, SCENARIOS_PER_MAP, SQRT2, check_path,
-                                            free_pairs, random_grid, reference_dijkstra)
+from tests.unit.test_planner_search import (PURE, SQRT2, check_path, free_pairs, random_grid,
+                                            reference_dijkstra)
 
-MOVINGAI = SHARED_DATA / "movingai"
 NAME = "jps_packed"
 
 
-@pytest.mark.parametrize("seed", range(8))
-@pytest.mark.parametrize("density", [0.1, 0.3])
-def test_random_grids_match_reference_dijkstra(seed, density):
-    rng = np.random.default_rng(2000 + seed)
-    blocked = random_grid(rng, 30 + 7 * seed, 45, density)
-    planner = Planner(movingai.as_grid(blocked), PURE)
-    checked = 0
-    for start, goal in free_pairs(rng, blocked, 30):
-        truth = reference_dijkstra(blocked, start)[goal]
-        if not np.isfinite(truth):
-            with pytest.raises(NoPath):
-                planner.search_cells(start, goal, NAME)
-            continue
-        r = planner.search_cells(start, goal, NAME)
-        assert check_path(blocked, r.cells, start, goal) == pytest.approx(r.cost_cells,
-                                                                         rel=1e-12)
-        assert r.cost_cells == pytest.approx(truth, rel=1e-9), (start, goal)
-        assert 1 <= r.expanded <= r.touched
-        checked += 1
-    assert checked >= 10
-
-
-def test_rooms_and_pillars_match_reference():
-    rng = np.random.default_rng(17)
-    for _ in range(6):
-        blocked = np.zeros((48, 64), bool)
-        for _ in range(12):
-            r, c = rng.integers(0, 44), rng.integers(0, 60)
-            blocked[r:r + rng.integers(1, 5), c:c + rng.integers(1, 5)] = True
-        blocked[24, 5:60] = True
-        blocked[24, rng.integers(5, 60)] = False
-        planner = Planner(movingai.as_grid(blocked), PURE)
-        for start, goal in free_pairs(rng, blocked, 25):
-            truth = reference_dijkstra(blocked, start)[goal]
-            if not np.isfinite(truth):
-                continue
-            r = planner.search_cells(start, goal, NAME)
-            check_path(blocked, r.cells, start, goal)
-            assert r.cost_cells == pytest.approx(truth, rel=1e-9), (start, goal)
-
-
-def test_open_grid_and_start_equals_goal():
-    planner = Planner(movingai.as_grid(np.zeros((200, 200), bool)), PURE)
-    r = planner.search_cells((5, 3), (150, 141), NAME)
-    assert r.cost_cells == pytest.approx(138 * SQRT2 + 7)
-    assert len(r.cells) == 146 and r.expanded <= 3
-    r = planner.search_cells((7, 7), (7, 7), NAME)
-    assert r.cost_cells == 0.0 and len(r.cells) == 1
-
-
-def test_registered_with_its_limits_and_refusals():
-    algorithm = registry.get(NAME)
-    assert algorithm.informed and algorithm.uniform_costs_only and algorithm.conn8_only
-    assert algorithm.max_cells == jps_packed.MAX_CELLS
-    with pytest.raises(ConfigError, match="cost_weight"):
-        PlannerConfig(algorithm=NAME, cost_weight=1.0)
-    with pytest.raises(ConfigError, match="connectivity"):
-        PlannerConfig(algorithm=NAME, connectivity=4)
+def test_registered_with_its_cell_limit():
+    # exactness on random grids, rooms, open grids, the Moving AI scenarios, and the refusals
+    # of clearance costs and 4-connectivity: tests/unit/test_planner_jps.py (ALGOS)
+    assert registry.get(NAME).max_cells == jps_packed.MAX_CELLS
 
 
 @pytest.mark.parametrize("seed", range(3))
@@ -154,22 +93,3 @@ def test_node_layout_holds_the_table_and_the_neighbours():
                 if dr or dc:
                     assert jps_packed._free(mask, dr, dc) == (
                         tables.pruned[x + dr * w2 + dc] == 0)
-
-
-@pytest.mark.timeout(60)
-@pytest.mark.parametrize("name", [pytest.param(n, id=n) for n in movingai.MAPS])
-def test_movingai_optimal(name):
-    map_path = MOVINGAI / f"{name}.map"
-    if not map_path.exists():
-        pytest.skip(f"Moving AI data absent: {map_path} (../shared/data is not checked out)")
-    blocked = movingai.load_map(map_path)
-    scenarios = movingai.spread(movingai.load_scenarios(f"{map_path}.scen"), SCENARIOS_PER_MAP)
-    assert len(scenarios) >= min(SCENARIOS_PER_MAP, 160)
-    planner = Planner(movingai.as_grid(blocked), PURE)
-    for s in scenarios:
-        start, goal = (s.start_y, s.start_x), (s.goal_y, s.goal_x)
-        r = planner.search_cells(start, goal, NAME)
-        where = f"{NAME} {name} bucket {s.bucket} {start}->{goal}"
-        assert check_path(blocked, r.cells, start, goal) == pytest.approx(
-            r.cost_cells, rel=1e-12), where
-        assert r.cost_cells == pytest.approx(s.optimal_length, rel=1e-5), where
