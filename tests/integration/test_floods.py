@@ -33,6 +33,8 @@ pytestmark = pytest.mark.integration
 RTF = float(os.environ.get("NAVSTACK_TEST_RTF", "4"))
 FLOOD_RATE_HZ = 1000.0
 FLOOD_S = float(os.environ.get("NAVSTACK_FLOOD_S", "10"))
+WARM_BURST_S = 3.0
+"""A first burst at the same rate before the measured flood (the warm-up of "memory flat")."""
 RSS_BOUND_MB = 25.0
 """Growth of VmRSS allowed over the flood (10 000 goals): flat is a few MB of allocator slack."""
 SERVICES = ["sim", "localization", "planner", "controller", "navigator"]
@@ -66,27 +68,41 @@ def terminal_counts(stack: Stack) -> Counter[str]:
         return Counter(s.goal_id for s in stack.run.statuses if s.state in m.TERMINAL_STATES)
 
 
+def flood(pub: zenoh.Publisher, seconds: float, prefix: str) -> tuple[list[str], float]:
+    """Goals at FLOOD_RATE_HZ for `seconds` (wall), alternating A and B; the ids and the start."""
+    ids: list[str] = []
+    t0 = time.monotonic()
+    while (now := time.monotonic()) - t0 < seconds:
+        due = int((now - t0) * FLOOD_RATE_HZ) + 1
+        while len(ids) < due:
+            i = len(ids)
+            x, y = (A, B)[i % 2]
+            goal = m.Goal(x=x, y=y, id=f"{prefix}-{i:05d}")
+            pub.put(m.encode(goal))
+            ids.append(goal.id)
+        time.sleep(0.001)
+    return ids, t0
+
+
 @pytest.mark.timeout(300)
 def test_a_goal_flood_newest_wins_each_goal_ends_once_memory_flat(stack):
     warm = stack.goal(*A, goal_id="flood-warm-up", timeout_s=120)
     assert warm.state == "succeeded", warm
     pids = {n: pid_of(stack, n) for n in ("navigator", "planner")}
-    before = {n: rss_mb(p) for n, p in pids.items()}
     assert stack.session is not None
     pub = stack.session.declare_publisher(stack.keys.goal,
                                           congestion_control=zenoh.CongestionControl.BLOCK)
-    ids: list[str] = []
-    t0 = time.monotonic()
     try:
-        while (now := time.monotonic()) - t0 < FLOOD_S:
-            due = int((now - t0) * FLOOD_RATE_HZ) + 1
-            while len(ids) < due:
-                i = len(ids)
-                x, y = (A, B)[i % 2]
-                goal = m.Goal(x=x, y=y, id=f"flood-{i:05d}")
-                pub.put(m.encode(goal))
-                ids.append(goal.id)
-            time.sleep(0.001)
+        # Memory flat means after warm-up (as bench/soak.py judges it): a first, short burst
+        # sets the allocator's and Zenoh's buffers' high-water mark, then the flood is measured.
+        burst, _ = flood(pub, WARM_BURST_S, "burst")
+        back = m.Goal(x=A[0], y=A[1], id="burst-end")
+        pub.put(m.encode(back))
+        end = stack.wait_end(back.id, 120)
+        assert end is not None and end.state == "succeeded", end
+        assert wait_until(lambda: set(burst) <= set(terminal_counts(stack)), 60)
+        before = {n: rss_mb(p) for n, p in pids.items()}
+        ids, t0 = flood(pub, FLOOD_S, "flood")
         # the newest goal: to B, so the robot has to drive there
         last = m.Goal(x=B[0], y=B[1], id=f"flood-{len(ids):05d}")
         pub.put(m.encode(last))
