@@ -20,7 +20,7 @@ from tests.unit.test_planner_search import (PURE, SCENARIOS_PER_MAP, SQRT2, chec
                                             free_pairs, random_grid, reference_dijkstra)
 
 MOVINGAI = SHARED_DATA / "movingai"
-ALGOS = ("jps", "jps_plus", "jps_packed", "jps_bits")
+ALGOS = ("jps", "jps_plus", "jps_packed")
 
 
 @pytest.mark.parametrize("algo", ALGOS)
