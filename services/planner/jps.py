@@ -268,7 +268,10 @@ def jps_run(blocked, w2, g, parent, seen, hpos, heap_k, heap_n, state, budget):
 @njit(cache=True, nogil=True)
 def trace_cells(parent, goal, w2):
     """The full 8-connected cell path [m, 2] (row, col of the unpadded grid) from the start to
-    `goal`: the jump points, with the cells of each straight or diagonal line between them."""
+    `goal`: the jump points, with the cells of each leg between them filled in. A leg is a
+    straight or diagonal line, or (`jps_packed`'s pruned intermediate jump points) a diagonal
+    line from the parent then a straight one: walking back from a node, it steps along the
+    longer axis while the rest is not diagonal, then diagonally, which retraces all three."""
     count = 1
     n = goal
     while parent[n] >= 0:
@@ -285,11 +288,13 @@ def trace_cells(parent, goal, w2):
         p = parent[n] & NODE_MASK
         pr = p // w2
         pc = p - pr * w2
-        sr = (pr > r) - (pr < r)
-        sc = (pc > c) - (pc < c)
-        while r != pr or c != pc:  # walk back from n to its parent along the line
-            r += sr
-            c += sc
+        while r != pr or c != pc:  # walk back from n to its parent along the leg
+            ar = abs(pr - r)
+            ac = abs(pc - c)
+            if ar >= ac:
+                r += (pr > r) - (pr < r)
+            if ac >= ar:
+                c += (pc > c) - (pc < c)
             i -= 1
             cells[i, 0], cells[i, 1] = r - 1, c - 1
         n = p

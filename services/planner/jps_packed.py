@@ -30,6 +30,21 @@ benchmark's case: the peer runs in between). Here:
   so the optimum is A*'s. If the heap fills its array (one entry per cell; JPS seldom improves
   an open node) the stale entries are dropped and the heap rebuilt (`_compact`).
 
+* **Diagonal jump points are not queued** (Harabor & Grastien 2014, "Improving Jump Point
+  Search", ICAPS, section 5, "pruning intermediate nodes"). A diagonal jump point y, k
+  diagonal steps from x, is one only because a straight jump from y along a component of the
+  diagonal finds a jump point; without corner cutting a diagonal move has no forced
+  neighbours, so expanding y would make exactly those two straight jumps and the diagonal
+  jump onward. The expansion of x does them itself: it walks the diagonal from table entry to
+  table entry and generates each z the straight jumps find with g(x) + k sqrt 2 + m (m the
+  straight steps) and parent x. The edge x -> z is a real path (k diagonal steps, then m
+  straight ones, all legal moves) of length the octile distance from x to z, so the octile
+  heuristic stays consistent and A* returns the same optimum; `jps.trace_cells` retraces such
+  an L-shaped leg (straight back from z while the rest is not diagonal, then diagonally).
+  Only straight-reached jump points, the start and the goal go through the open list: on
+  random512-10-0 a median query expands 605 instead of 1 421 jump points and generates 1 909
+  instead of 2 543.
+
 The key is A*'s (`search._key`: f rounded to 2^-20 cells, then smaller h). ``state[S_EXPANDED]``
 counts jump points expanded, ``state[S_TOUCHED]`` jump points generated or improved; once the
 goal is found, the workspace's ``g[goal]`` holds the cost and its ``parent`` row the path's
@@ -214,6 +229,51 @@ def _compact(size, heap_k, heap_n, node, open_stamp, goal_r, goal_c, w2, kind):
     return size
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _straight(node, y, yr, yc, dr, dc, goal_r, goal_c):
+    """Steps of the straight jump from y (row yr, col yc) in (dr, dc) by the table, with the
+    goal check (a jump that passes the goal stops there), or 0 for none."""
+    di = (dr + 1) * 3 + (dc + 1)
+    if di > 4:
+        di -= 1
+    k = _entry(node, y, di)
+    reach = k if k > 0 else -k
+    if dr == 0:
+        a = (goal_c - yc) * dc
+        if goal_r == yr and 0 < a <= reach:
+            return a
+    else:
+        a = (goal_r - yr) * dr
+        if goal_c == yc and 0 < a <= reach:
+            return a
+    return k if k > 0 else 0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _relax(node, x, j, nw, code, goal_r, goal_c, w2, kind, open_stamp, heap_k, heap_n, size,
+           touched):
+    """Offer node j at the exact cost `nw` from x by the move `code` (its last leg's
+    direction); returns the new heap size and touched count."""
+    mj = node[j, 1]
+    stamp = mj >> STAMP_SHIFT
+    ng = _cost(nw)
+    if stamp == open_stamp:
+        if ng >= _cost(node[j, 0]):
+            return size, touched
+    elif stamp == open_stamp + 1:
+        return size, touched  # closed
+    node[j, 0] = nw
+    node[j, 1] = ((open_stamp << STAMP_SHIFT) | (mj & (np.int64(0xFF) << 32)) | x
+                  | (np.int64(code) << NODE_BITS))
+    if size == heap_k.shape[0]:
+        size = _compact(size, heap_k, heap_n, node, open_stamp, goal_r, goal_c, w2, kind)
+        if size == heap_k.shape[0]:
+            raise RuntimeError("jps_packed: open list full")
+    jr = j // w2
+    h = octile(abs(jr - goal_r), abs(j - jr * w2 - goal_c), kind)
+    return _push(size, _key(ng, h), j, heap_k, heap_n), touched + 1
+
+
 @njit(cache=True, nogil=True)
 def nodes_run(w2, node, heap_k, heap_n, state, gen, budget):
     """Expand up to `budget` jump points of the query begun by `nodes_query`; RUNNING, FOUND
@@ -248,7 +308,6 @@ def nodes_run(w2, node, heap_k, heap_n, state, gen, budget):
             status = FOUND
             break
         gw = node[x, 0]
-        gx = _cost(gw)
         px = meta & LOW32
         code = 4 if px == NONE else px >> NODE_BITS
         m = _successors((meta >> 32) & 0xFF, code, dirs)
@@ -257,56 +316,50 @@ def nodes_run(w2, node, heap_k, heap_n, state, gen, budget):
         for i in range(m):
             dr = dirs[i, 0]
             dc = dirs[i, 1]
+            if dr == 0 or dc == 0:
+                k = _straight(node, x, xr, xc, dr, dc, goal_r, goal_c)
+                if k > 0:
+                    size, touched = _relax(node, x, x + k * (dr * w2 + dc), gw + k,
+                                           (dr + 1) * 3 + dc + 1, goal_r, goal_c, w2, kind,
+                                           open_stamp, heap_k, heap_n, size, touched)
+                continue
+            # A diagonal: walk it from jump point to jump point (the table's entries), doing
+            # at each what its expansion would do (its two straight jumps) instead of
+            # queueing it; only the goal, reached on the diagonal itself, is queued from here.
             di = (dr + 1) * 3 + (dc + 1)
+            code = di
             if di > 4:
                 di -= 1
-            k = _entry(node, x, di)
-            reach = k if k > 0 else -k
-            hit = 0
-            if dr == 0:
-                ac = (goal_c - xc) * dc
-                if goal_r == xr and 0 < ac <= reach:
-                    hit = ac
-            elif dc == 0:
-                ar = (goal_r - xr) * dr
-                if goal_c == xc and 0 < ar <= reach:
-                    hit = ar
-            else:
-                ar = (goal_r - xr) * dr
-                ac = (goal_c - xc) * dc
-                if ar > 0 and ac > 0:
-                    mm = min(ar, ac)
-                    if mm <= reach:
-                        hit = mm
-            if hit > 0:
-                k = hit
-            elif k <= 0:
-                continue
-            j = x + k * (dr * w2 + dc)
-            mj = node[j, 1]
-            stamp = mj >> STAMP_SHIFT
-            if dr != 0 and dc != 0:
-                nw = gw + (np.int64(k) << 32)
-                ng = gx + SQRT2 * k
-            else:
-                nw = gw + k
-                ng = gx + k
-            if stamp == open_stamp:
-                if ng >= _cost(node[j, 0]):
-                    continue
-            elif stamp == open_stamp + 1:
-                continue  # closed
-            touched += 1
-            node[j, 0] = nw
-            node[j, 1] = ((open_stamp << STAMP_SHIFT) | (mj & (np.int64(0xFF) << 32))
-                          | x | (((dr + 1) * 3 + dc + 1) << NODE_BITS))
-            if size == capacity:
-                size = _compact(size, heap_k, heap_n, node, open_stamp, goal_r, goal_c, w2,
-                                 kind)
-                if size == capacity:
-                    raise RuntimeError("jps_packed: open list full")
-            h = octile(abs(xr + k * dr - goal_r), abs(xc + k * dc - goal_c), kind)
-            size = _push(size, _key(ng, h), j, heap_k, heap_n)
+            y = x
+            yr = xr
+            yc = xc
+            gy = gw
+            while True:
+                k = _entry(node, y, di)
+                reach = k if k > 0 else -k
+                ar = (goal_r - yr) * dr
+                ac = (goal_c - yc) * dc
+                if ar > 0 and ac > 0 and min(ar, ac) <= reach:
+                    k = min(ar, ac)  # the target jump point: first cell on the goal's line
+                elif k <= 0:
+                    break
+                yr += k * dr
+                yc += k * dc
+                y = yr * w2 + yc
+                gy += np.int64(k) << 32
+                if y == goal:
+                    size, touched = _relax(node, x, y, gy, code, goal_r, goal_c, w2, kind,
+                                           open_stamp, heap_k, heap_n, size, touched)
+                    break
+                k = _straight(node, y, yr, yc, 0, dc, goal_r, goal_c)
+                if k > 0:
+                    size, touched = _relax(node, x, y + k * dc, gy + k, 4 + dc, goal_r, goal_c,
+                                           w2, kind, open_stamp, heap_k, heap_n, size, touched)
+                k = _straight(node, y, yr, yc, dr, 0, goal_r, goal_c)
+                if k > 0:
+                    size, touched = _relax(node, x, y + k * dr * w2, gy + k, (dr + 1) * 3 + 1,
+                                           goal_r, goal_c, w2, kind, open_stamp, heap_k, heap_n,
+                                           size, touched)
     state[S_SIZE] = size
     state[S_EXPANDED] = expanded
     state[S_TOUCHED] = touched
