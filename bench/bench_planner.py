@@ -2,7 +2,7 @@
 4-million-cell warehouse, every figure from one run.
 
     python bench/bench_planner.py [--queries 200] [--maps arena,...] [--scale-queries 20]
-                                  [--no-scale]
+                                  [--no-scale] [--planners jps_packed,dijkstra,...]
 
 **Moving AI maps** (../shared/data/movingai): `--queries` scenarios per map spread over every
 bucket. **Warehouse** (bench/warehouse.py, seed 0): 100 m x 100 m at 0.05 m = 2000 x 2000 cells,
@@ -40,6 +40,7 @@ on a shared machine: compare ratios from the same run, not absolute ms across ru
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 import warnings
@@ -156,7 +157,7 @@ def movingai_queries(name: str, n_queries: int) -> tuple[np.ndarray, list[Query]
                      for s in scen]
 
 
-def bench_warehouse(n_queries: int) -> tuple[list[dict], dict]:
+def bench_warehouse(n_queries: int, algorithms=ALGORITHMS) -> tuple[list[dict], dict]:
     grid = warehouse(0)
     intake: dict[str, float] = {}
     for label, cfg in (("cspace", PlannerConfig(shortcut=False)),
@@ -179,7 +180,7 @@ def bench_warehouse(n_queries: int) -> tuple[list[dict], dict]:
     intake["cells"] = float(h * w)
     intake["pruned"] = float(registry.get("jps_plus").planner.tables(planner.space)
                              .pruned_cells)
-    algorithms = [a for a in ALGORITHMS if a[0] != "astar" or a[1] == "diagonal"]
+    algorithms = [a for a in algorithms if a[0] != "astar" or a[1] == "diagonal"]
     return bench_queries("warehouse", planner, planner.blocked, queries, algorithms), intake
 
 
@@ -198,7 +199,11 @@ def main() -> int:
     ap.add_argument("--maps", default=",".join(movingai.MAPS))
     ap.add_argument("--scale-queries", type=int, default=20)
     ap.add_argument("--no-scale", action="store_true", help="skip the warehouse")
+    ap.add_argument("--planners", default="",
+                    help="only these rows (planner names, comma-separated; default: all)")
     args = ap.parse_args()
+    algorithms = tuple(a for a in ALGORITHMS
+                       if not args.planners or a[0] in args.planners.split(","))
     # nano-astar warns that Manhattan is inadmissible on 8-connected grids: measured on purpose.
     warnings.filterwarnings("ignore", message="manhattan is inadmissible")
     try:
@@ -208,6 +213,7 @@ def main() -> int:
         print(f"peers missing ({exc}): pip install -e '.[bench]'")
         return 1
     warm_up()
+    print("load average at start (1, 5, 15 min): %.2f %.2f %.2f" % os.getloadavg())
     head = (f"{'map':<15} {'planner':<8} {'heuristic':<9} {'n':>4} {'ms':>8} {'expanded':>9} "
             f"{'touched':>8} {'cost':>8} {'opt%':>5} | {'peer':<14} {'peer ms':>8} "
             f"{'peer exp':>9} {'opt%':>5} {'ratio':>6} {'tot.r':>6}")
@@ -218,17 +224,18 @@ def main() -> int:
             blocked, queries = movingai_queries(name, args.queries)
             planner = Planner(movingai.as_grid(blocked),
                               PlannerConfig(inflation_radius_m=0.0, shortcut=False))
-            print_rows(bench_queries(name, planner, blocked, queries))
+            print_rows(bench_queries(name, planner, blocked, queries, algorithms))
     else:
         print(f"Moving AI data absent ({DATA}): Moving AI maps skipped")
     if not args.no_scale:
-        rows, intake = bench_warehouse(args.scale_queries)
+        rows, intake = bench_warehouse(args.scale_queries, algorithms)
         print_rows(rows)
         print(f"\nwarehouse intake ({intake['cells']:.0f} cells, median of 5): C-space "
               f"{intake['cspace']:.0f} ms; with jps_plus's precomputation (dead-end pruning, "
               f"{intake['pruned']:.0f} cells pruned, and jump table) "
               f"{intake['cspace + jps_plus']:.0f} ms; with jps_packed's nodes on top "
               f"{intake['cspace + jps_packed']:.0f} ms")
+    print("\nload average at end (1, 5, 15 min): %.2f %.2f %.2f" % os.getloadavg())
     print("\nms, expanded, touched, cost: medians over the queries (expanded: jump points for "
           "the jps family; touched: jump points generated);\nopt%: cost equal to the optimum "
           "(rel 1e-5); ratio: median ms ours / peer on the same queries; tot.r: total time "
