@@ -243,15 +243,23 @@ def test_empty_path_stops_at_once_and_same_goal_replaces_without_stop(controller
     assert [s.state for s in of(rec, "a")].count("following") >= 2
     assert {s.state for s in of(rec, "a")} <= {"following", "rotating"}
 
-    # An empty path: a zero Twist within 0.5 s of sim time, then idle and silence.
-    t_stop = robot.t
-    put(zsession, KEYS.path, m.Path(stamp=0.0, goal_id="a", poses=np.zeros((0, 2)),
+    # An empty path: a zero Twist at once (within 0.5 s of the controller's sim time), then
+    # idle and silence. Judged on the stamps the publishers wrote: the Path's (this process's
+    # clock when it put it) and the zero Twist's (the controller's clock when it acted). The
+    # sim time at which the Twist *arrived here* is not used: at rtf 5 each 10 ms of wall time
+    # the message spends queued on a loaded machine counts as 0.05 s of sim time (0.81 s was
+    # seen under load), which is the machine's scheduling, not the controller's reaction.
+    with robot.lock:
+        t_stop = robot.t
+        n_twists = len(robot.twists)
+    put(zsession, KEYS.path, m.Path(stamp=t_stop, goal_id="a", poses=np.zeros((0, 2)),
                                     planner="astar", heuristic="diagonal", expanded=0,
                                     plan_ms=0.0, length=0.0, cost=0.0))
-    assert wait_until(lambda: robot.speed() == (0.0, 0.0), 5)
+    assert wait_until(lambda: robot.speed() == (0.0, 0.0), 15)  # a hang guard only
     with robot.lock:
-        zero_t = next(t for t, tw in robot.twists if t >= t_stop and tw.v == 0.0 and tw.w == 0.0)
-    assert zero_t - t_stop <= 0.5
+        zero_t, zero = next((t, tw) for t, tw in robot.twists[n_twists:]
+                            if tw.v == 0.0 and tw.w == 0.0)
+    assert zero.stamp - t_stop <= 0.5, (zero.stamp, t_stop, zero_t)
     idle = rec.wait_for(lambda s: s.goal_id == "a" and s.state == "idle", 5)
     assert idle is not None
     time.sleep(0.5)

@@ -43,6 +43,12 @@ RECONNECT_LIMIT_S = 5.0
 """Wall time from the router's restart to every liveliness token up again."""
 HANG_S = 3.0
 """Wall time a hung (SIGSTOPped) process stays stopped."""
+SETTLE_S = 0.4
+"""Wall time after the fault before the last input is read: every cmd_vel or pose the victim
+sent before it has reached this process by then (on a loaded machine this process's own
+subscribers lag by tens of ms; reading at once missed the last few, whose stamps are later, and
+counted up to 0.2 s too much stop), and no new one can come yet (the launcher restarts a dead
+service after 0.5 s; a SIGSTOPped one sends nothing)."""
 REST_SPEED_MPS = 0.005
 REST_TURN_RADPS = 0.02
 REST_HOLD_S = 0.3
@@ -141,6 +147,21 @@ def pose_recorder_last(stack: Stack) -> m.PoseWithCovariance | None:
         return stack.run.poses[-1] if stack.run.poses else None
 
 
+def last_input(stack: Stack, cmd: Recorder, stopper: str, fault_wall: float):
+    """The last cmd_vel (stopper "cmd") or pose ("pose") the victim sent before the fault at
+    wall time `fault_wall`: read SETTLE_S after it (the stop is measured from its stamp, the
+    sim time at which its publisher wrote it)."""
+    early = (last_before(cmd, fault_wall + 0.02) if stopper == "cmd"
+             else pose_recorder_last(stack))
+    time.sleep(max(0.0, fault_wall + SETTLE_S - time.monotonic()))
+    ref = last_before(cmd, fault_wall + SETTLE_S) if stopper == "cmd" else \
+        pose_recorder_last(stack)
+    if early is not None and ref is not None:
+        print(f"fault-matrix | last {stopper} stamped {ref.stamp:.3f} s; read at once, "
+              f"{early.stamp:.3f} s ({ref.stamp - early.stamp:.3f} s earlier)")
+    return ref
+
+
 def start_goal(stack: Stack, name: str) -> tuple[m.Goal, tuple[float, float]]:
     """A goal to the open point farthest from the robot; (the goal, a point to come back to)."""
     here = stack.truth()
@@ -204,8 +225,7 @@ def test_kill_9_mid_goal(rig, victim, stopper):
     killed_wall = time.monotonic()
     killed_sim = stack.run.clock
     if stopper is not None:
-        ref = (last_before(cmd, killed_wall + 0.02) if stopper == "cmd"
-               else pose_recorder_last(stack))
+        ref = last_input(stack, cmd, stopper, killed_wall)
         assert ref is not None
         assert wait_until(lambda: at_rest_from(stack, ref.stamp) is not None, 30), \
             f"{victim}: the robot never stopped"
@@ -243,9 +263,7 @@ def test_sigstop_3s_mid_goal(rig, victim, stopper):
     os.kill(pid, signal.SIGSTOP)
     stopped_wall = time.monotonic()
     try:
-        time.sleep(0.05)
-        ref = (last_before(cmd, stopped_wall + 0.02) if stopper == "cmd"
-               else pose_recorder_last(stack))
+        ref = last_input(stack, cmd, stopper, stopped_wall)
         assert ref is not None
         assert wait_until(lambda: at_rest_from(stack, ref.stamp) is not None, HANG_S)
         rest = at_rest_from(stack, ref.stamp)
