@@ -28,8 +28,23 @@ ACROSS = (3.5, 2.0)
 """In the study, from the living room's far corner: through two doors and the kitchen."""
 
 
+MAP_WAIT_S = 60.0
+"""A hang guard (wall time), not a figure: a `get` on `<ns>/map` is answered only once the
+answering service has a map. The mapping service has none until its worker has inserted a scan
+and its publish timer has run, which on a loaded 2-core machine can be seconds after the stack
+reports ready; one 3 s `get` asked at once then timed out empty (issue 15, item 5)."""
+
+
 def map_replies(session: zenoh.Session, keys: Keys) -> list[m.OccupancyGrid]:
-    return Client(session, keys.ns).get_all(keys.map, m.OccupancyGrid, timeout_s=3.0)
+    """The replies of the first `get` on the map key that anyone answers (3 s each, retried
+    until MAP_WAIT_S)."""
+    client = Client(session, keys.ns)
+    deadline = time.monotonic() + MAP_WAIT_S
+    while True:
+        replies = client.get_all(keys.map, m.OccupancyGrid, timeout_s=3.0)
+        if replies or time.monotonic() >= deadline:
+            return replies
+        time.sleep(0.5)
 
 
 @pytest.mark.timeout(330)
