@@ -43,12 +43,13 @@ RECONNECT_LIMIT_S = 5.0
 """Wall time from the router's restart to every liveliness token up again."""
 HANG_S = 3.0
 """Wall time a hung (SIGSTOPped) process stays stopped."""
-SETTLE_S = 0.4
-"""Wall time after the fault before the last input is read: every cmd_vel or pose the victim
-sent before it has reached this process by then (on a loaded machine this process's own
-subscribers lag by tens of ms; reading at once missed the last few, whose stamps are later, and
-counted up to 0.2 s too much stop), and no new one can come yet (the launcher restarts a dead
-service after 0.5 s; a SIGSTOPped one sends nothing)."""
+SETTLE_S = 1.0
+"""Wall time after the fault before the victim's last input is read (sooner if a restarted
+victim appears: nothing it sends may count): every cmd_vel or pose the victim sent before the
+fault has reached this process by then. On a loaded machine this process's own subscribers lag:
+reading at once missed the last ones, whose stamps are later (0.06 s of pose and 1.2 s of
+cmd_vel stamps at load 12), and counted that much too much stop. A SIGSTOPped victim sends
+nothing; a killed one is restarted after the launcher's 0.5 s backoff plus its start-up."""
 REST_SPEED_MPS = 0.005
 REST_TURN_RADPS = 0.02
 REST_HOLD_S = 0.3
@@ -147,14 +148,16 @@ def pose_recorder_last(stack: Stack) -> m.PoseWithCovariance | None:
         return stack.run.poses[-1] if stack.run.poses else None
 
 
-def last_input(stack: Stack, cmd: Recorder, stopper: str, fault_wall: float):
+def last_input(stack: Stack, cmd: Recorder, stopper: str, fault_wall: float,
+               victim: str, pid: int):
     """The last cmd_vel (stopper "cmd") or pose ("pose") the victim sent before the fault at
-    wall time `fault_wall`: read SETTLE_S after it (the stop is measured from its stamp, the
-    sim time at which its publisher wrote it)."""
+    wall time `fault_wall`, read SETTLE_S after it or as soon as a restarted victim exists (the
+    stop is measured from its stamp, the sim time at which its publisher wrote it)."""
     early = (last_before(cmd, fault_wall + 0.02) if stopper == "cmd"
              else pose_recorder_last(stack))
-    time.sleep(max(0.0, fault_wall + SETTLE_S - time.monotonic()))
-    ref = last_before(cmd, fault_wall + SETTLE_S) if stopper == "cmd" else \
+    wait_until(lambda: pids_with(f"services.{victim}", stack.endpoint) not in ([], [pid]),
+               max(0.0, fault_wall + SETTLE_S - time.monotonic()))
+    ref = last_before(cmd, time.monotonic()) if stopper == "cmd" else \
         pose_recorder_last(stack)
     if early is not None and ref is not None:
         print(f"fault-matrix | last {stopper} stamped {ref.stamp:.3f} s; read at once, "
@@ -169,7 +172,9 @@ def start_goal(stack: Stack, name: str) -> tuple[m.Goal, tuple[float, float]]:
     far = sorted(PLACES, key=lambda p: -math.hypot(p[0] - here.x, p[1] - here.y))
     goal = m.Goal(x=far[0][0], y=far[0][1], id=f"{name}-{time.monotonic_ns() % 10**9}")
     stack.put_goal(goal)
-    assert wait_until(lambda: moving(stack), 60), f"{name}: the robot never moved"
+    assert wait_until(lambda: moving(stack), 60), \
+        (f"{name}: the robot never moved; statuses {stack.run.status_of(goal.id)}\n"
+         + stack.launcher.text()[-4000:])
     return goal, far[1]
 
 
@@ -225,7 +230,7 @@ def test_kill_9_mid_goal(rig, victim, stopper):
     killed_wall = time.monotonic()
     killed_sim = stack.run.clock
     if stopper is not None:
-        ref = last_input(stack, cmd, stopper, killed_wall)
+        ref = last_input(stack, cmd, stopper, killed_wall, victim, pid)
         assert ref is not None
         assert wait_until(lambda: at_rest_from(stack, ref.stamp) is not None, 30), \
             f"{victim}: the robot never stopped"
@@ -263,7 +268,7 @@ def test_sigstop_3s_mid_goal(rig, victim, stopper):
     os.kill(pid, signal.SIGSTOP)
     stopped_wall = time.monotonic()
     try:
-        ref = last_input(stack, cmd, stopper, stopped_wall)
+        ref = last_input(stack, cmd, stopper, stopped_wall, victim, pid)
         assert ref is not None
         assert wait_until(lambda: at_rest_from(stack, ref.stamp) is not None, HANG_S)
         rest = at_rest_from(stack, ref.stamp)
