@@ -1,7 +1,7 @@
 """The controller server as a real process over a real Zenoh router.
 
 The test process plays the sim and localization: it owns `<ns>/clock` (100 Hz of sim time, run
-at 5x real time), integrates the controller's `<ns>/cmd_vel` into a unicycle pose and publishes it
+at 2.5x real time), integrates the controller's `<ns>/cmd_vel` into a unicycle pose and publishes it
 on `<ns>/pose` (50 Hz), and optionally a lidar scan of walls on `<ns>/scan` (5 Hz). It plays the
 navigator too: it publishes Paths and Behaviors and watches FollowState on
 `<ns>/controller/state`.
@@ -27,8 +27,15 @@ pytestmark = pytest.mark.integration
 
 NS = "ctltest"
 KEYS = Keys(NS)
-RTF = 5.0
+RTF = 2.5
+"""Not 5: the controller stops on a pose older than `pose_timeout_s` (0.25 s of sim time), which
+at rtf 5 is 50 ms of wall time; on a loaded 2-core machine (load 10-13) a pose stream stalls
+that long now and then, and the controller's (correct) stale-pose stop broke the test's "a new
+path for the same goal never stops the robot" (issue 15, item 5). At 2.5 it takes a 100 ms stall."""
 PHYS_DT_S = 0.01
+MAX_DEBT_WALL_S = 0.004
+"""The most lag (wall time) the fake robot repays by running steps back to back: 0.01 s of sim
+time at rtf 2.5, one step, well under the controller's period (0.05 s)."""
 
 
 class FakeRobot:
@@ -116,6 +123,11 @@ class FakeRobot:
             delay = wall0 + t / RTF - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
+            elif delay < -MAX_DEBT_WALL_S:
+                # Behind (a loaded machine): slow down instead of repaying the debt in a burst.
+                # A burst integrates the last Twist over sim time the controller never sees
+                # (it cannot answer between steps run flat out): a spin overshot by 2.9 rad.
+                wall0 = time.monotonic() - t / RTF
 
 
 def make_path(points: list[tuple[float, float]], goal_id: str,
@@ -226,7 +238,7 @@ def test_follows_a_path_to_succeeded_then_idle(controller, robot_factory, zsessi
 @pytest.mark.timeout(60)
 def test_empty_path_stops_at_once_and_same_goal_replaces_without_stop(controller,
                                                                        robot_factory, zsession):
-    controller()
+    proc = controller()
     rec = states(zsession)
     robot = robot_factory()
     assert wait_until(lambda: robot.t > 0.5, 5)
@@ -239,16 +251,18 @@ def test_empty_path_stops_at_once_and_same_goal_replaces_without_stop(controller
     assert wait_until(lambda: robot.pose()[0] > x + 0.3, 15)
     with robot.lock:
         since = [v for _, v, _ in robot.speeds[n_before:]]
-    assert min(since) > 0.1  # it never stopped
+    assert min(since) > 0.1, proc.text()[-2000:]  # it never stopped
     assert [s.state for s in of(rec, "a")].count("following") >= 2
     assert {s.state for s in of(rec, "a")} <= {"following", "rotating"}
 
-    # An empty path: a zero Twist at once (within 0.5 s of the controller's sim time), then
-    # idle and silence. Judged on the stamps the publishers wrote: the Path's (this process's
-    # clock when it put it) and the zero Twist's (the controller's clock when it acted). The
-    # sim time at which the Twist *arrived here* is not used: at rtf 5 each 10 ms of wall time
-    # the message spends queued on a loaded machine counts as 0.05 s of sim time (0.81 s was
-    # seen under load), which is the machine's scheduling, not the controller's reaction.
+    # An empty path: the controller stops at once (no Twist that drives is stamped later than
+    # 0.5 s of sim time after the path, and a zero one follows), then idle and silence. Judged on
+    # the stamps the publishers wrote: the Path's (this process's clock when it put it) and the
+    # Twists' (the controller's clock when it sent them). The sim time at which a Twist
+    # *arrived here* is not used: each 10 ms of wall time a message spends queued on a loaded
+    # machine counts as 0.05 s of sim time at rtf 5 (0.81 s was seen under load), which is the
+    # machine's scheduling, not the controller's reaction. Nor is "the first zero Twist after
+    # the put": a stale-pose stop just before it is one too.
     with robot.lock:
         t_stop = robot.t
         n_twists = len(robot.twists)
@@ -256,16 +270,17 @@ def test_empty_path_stops_at_once_and_same_goal_replaces_without_stop(controller
                                     planner="astar", heuristic="diagonal", expanded=0,
                                     plan_ms=0.0, length=0.0, cost=0.0))
     assert wait_until(lambda: robot.speed() == (0.0, 0.0), 15)  # a hang guard only
-    with robot.lock:
-        zero_t, zero = next((t, tw) for t, tw in robot.twists[n_twists:]
-                            if tw.v == 0.0 and tw.w == 0.0)
-    assert zero.stamp - t_stop <= 0.5, (zero.stamp, t_stop, zero_t)
-    idle = rec.wait_for(lambda s: s.goal_id == "a" and s.state == "idle", 5)
+    idle = rec.wait_for(lambda s: s.goal_id == "a" and s.state == "idle", 15)
     assert idle is not None
     time.sleep(0.5)
     with robot.lock:
-        after = [tw for t, tw in robot.twists if t > zero_t]
-    assert all(tw.v == 0.0 and tw.w == 0.0 for tw in after) and len(after) <= 1
+        since_put = [tw for _, tw in robot.twists[n_twists:]]
+    driving = [i for i, tw in enumerate(since_put) if tw.v != 0.0 or tw.w != 0.0]
+    late = [tw.stamp for tw in since_put if (tw.v != 0.0 or tw.w != 0.0)
+            and tw.stamp - t_stop > 0.5]
+    assert not late, (t_stop, late, proc.text()[-2000:])
+    zeros_after = since_put[driving[-1] + 1:] if driving else since_put
+    assert 1 <= len(zeros_after) <= 2, (t_stop, since_put)  # the stop, then silence
 
     # A different goal starts over.
     x, y, _ = robot.pose()

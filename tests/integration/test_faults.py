@@ -35,7 +35,13 @@ from tests.support import (Recorder, RouterProcess, Stack, pids_with, robot_movi
 
 pytestmark = pytest.mark.integration
 
-RTF = float(os.environ.get("NAVSTACK_TEST_RTF", "4"))
+RTF = float(os.environ.get("NAVSTACK_TEST_RTF", "2"))
+"""Not 4: a stop is measured in sim time from the victim's last stamp, and the chain it passes
+(the sim's clock to the controller, its Twist back to the sim, or the pose to the controller and
+its zero Twist to the sim) takes wall time that the rtf multiplies into sim time. On a loaded
+2-core machine (load 10-13) those hops took 15-20 ms, 0.05-0.07 s of sim time at rtf 4 on top of
+the 0.42 s the watchdog and the brakes take (0.49 s measured against the 0.5 s bound); at rtf 2
+they count half as much. On a robot (rtf 1) they are a few ms."""
 SERVICES = ["sim", "localization", "planner", "controller", "navigator", "viz"]
 STOP_LIMIT_S = 0.5
 """Sim time from the last usable input to the robot at rest."""
