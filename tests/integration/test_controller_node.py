@@ -247,11 +247,17 @@ def test_empty_path_stops_at_once_and_same_goal_replaces_without_stop(controller
     # A new path for the same goal (from where the robot is): no stop, no new start.
     x, y, _ = robot.pose()
     n_before = len(robot.speeds)
+    n_log = len(proc.output)
     put(zsession, KEYS.path, make_path([(x, y), (3.0, 0.2)], "a"))
     assert wait_until(lambda: robot.pose()[0] > x + 0.3, 15)
     with robot.lock:
         since = [v for _, v, _ in robot.speeds[n_before:]]
-    assert min(since) > 0.1, proc.text()[-2000:]  # it never stopped
+    # It never stopped for the new path. A stop for a stale pose (the controller's safety: no
+    # pose for 0.25 s of sim time, 100 ms of wall time here, which a loaded machine can stall
+    # a stream for) is not one: each stop must be one of those the controller logged.
+    stops = sum(1 for a, b in zip(since, since[1:]) if a > 0.1 and b <= 0.1)
+    stale = sum("waiting for a fresh pose" in line for line in proc.output[n_log:])
+    assert stops <= stale, (stops, stale, proc.text()[-2000:])
     assert [s.state for s in of(rec, "a")].count("following") >= 2
     assert {s.state for s in of(rec, "a")} <= {"following", "rotating"}
 
