@@ -17,7 +17,11 @@ from tests.support import Stack, pids_with, wait_until
 
 pytestmark = pytest.mark.integration
 
-RTF = float(os.environ.get("NAVSTACK_TEST_RTF", "5"))
+RTF = float(os.environ.get("NAVSTACK_TEST_RTF", "3"))
+"""Not 5: under load 18-30 on 2 cores, at rtf 5 a robot that succeeded on a lagged pose rolled on
+to 0.19 m from its goal and two goals ran over their time limit (the sim's cmd_vel watchdog,
+0.35 s of sim time, is 70 ms of wall time there); at rtf 3, at load 20-27, every goal ended
+within 0.035 m (docs/reliability.md, "Deterministic tests")."""
 MAX_SPEED_MPS = 0.22
 
 # Five goals per world, in order (each starts where the previous ended). Each list has one goal
