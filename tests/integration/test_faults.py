@@ -35,7 +35,13 @@ from tests.support import (Recorder, RouterProcess, Stack, pids_with, robot_movi
 
 pytestmark = pytest.mark.integration
 
-RTF = float(os.environ.get("NAVSTACK_TEST_RTF", "4"))
+RTF = float(os.environ.get("NAVSTACK_TEST_RTF", "2"))
+"""Not 4: a stop is measured in sim time from the victim's last stamp, and the chain it passes
+(the sim's clock to the controller, its Twist back to the sim, or the pose to the controller and
+its zero Twist to the sim) takes wall time that the rtf multiplies into sim time. On a loaded
+2-core machine (load 10-13) those hops took 15-20 ms, 0.05-0.07 s of sim time at rtf 4 on top of
+the 0.42 s the watchdog and the brakes take (0.49 s measured against the 0.5 s bound); at rtf 2
+they count half as much. On a robot (rtf 1) they are a few ms."""
 SERVICES = ["sim", "localization", "planner", "controller", "navigator", "viz"]
 STOP_LIMIT_S = 0.5
 """Sim time from the last usable input to the robot at rest."""
@@ -43,6 +49,13 @@ RECONNECT_LIMIT_S = 5.0
 """Wall time from the router's restart to every liveliness token up again."""
 HANG_S = 3.0
 """Wall time a hung (SIGSTOPped) process stays stopped."""
+SETTLE_S = 1.0
+"""Wall time after the fault before the victim's last input is read (sooner if a restarted
+victim appears: nothing it sends may count): every cmd_vel or pose the victim sent before the
+fault has reached this process by then. On a loaded machine this process's own subscribers lag:
+reading at once missed the last ones, whose stamps are later (0.06 s of pose and 1.2 s of
+cmd_vel stamps at load 12), and counted that much too much stop. A SIGSTOPped victim sends
+nothing; a killed one is restarted after the launcher's 0.5 s backoff plus its start-up."""
 REST_SPEED_MPS = 0.005
 REST_TURN_RADPS = 0.02
 REST_HOLD_S = 0.3
@@ -141,6 +154,23 @@ def pose_recorder_last(stack: Stack) -> m.PoseWithCovariance | None:
         return stack.run.poses[-1] if stack.run.poses else None
 
 
+def last_input(stack: Stack, cmd: Recorder, stopper: str, fault_wall: float,
+               victim: str, pid: int):
+    """The last cmd_vel (stopper "cmd") or pose ("pose") the victim sent before the fault at
+    wall time `fault_wall`, read SETTLE_S after it or as soon as a restarted victim exists (the
+    stop is measured from its stamp, the sim time at which its publisher wrote it)."""
+    early = (last_before(cmd, fault_wall + 0.02) if stopper == "cmd"
+             else pose_recorder_last(stack))
+    wait_until(lambda: pids_with(f"services.{victim}", stack.endpoint) not in ([], [pid]),
+               max(0.0, fault_wall + SETTLE_S - time.monotonic()))
+    ref = last_before(cmd, time.monotonic()) if stopper == "cmd" else \
+        pose_recorder_last(stack)
+    if early is not None and ref is not None:
+        print(f"fault-matrix | last {stopper} stamped {ref.stamp:.3f} s; read at once, "
+              f"{early.stamp:.3f} s ({ref.stamp - early.stamp:.3f} s earlier)")
+    return ref
+
+
 def start_goal(stack: Stack, name: str) -> tuple[m.Goal, tuple[float, float]]:
     """A goal to the open point farthest from the robot; (the goal, a point to come back to)."""
     here = stack.truth()
@@ -148,7 +178,9 @@ def start_goal(stack: Stack, name: str) -> tuple[m.Goal, tuple[float, float]]:
     far = sorted(PLACES, key=lambda p: -math.hypot(p[0] - here.x, p[1] - here.y))
     goal = m.Goal(x=far[0][0], y=far[0][1], id=f"{name}-{time.monotonic_ns() % 10**9}")
     stack.put_goal(goal)
-    assert wait_until(lambda: moving(stack), 60), f"{name}: the robot never moved"
+    assert wait_until(lambda: moving(stack), 60), \
+        (f"{name}: the robot never moved; statuses {stack.run.status_of(goal.id)}\n"
+         + stack.launcher.text()[-4000:])
     return goal, far[1]
 
 
@@ -204,8 +236,7 @@ def test_kill_9_mid_goal(rig, victim, stopper):
     killed_wall = time.monotonic()
     killed_sim = stack.run.clock
     if stopper is not None:
-        ref = (last_before(cmd, killed_wall + 0.02) if stopper == "cmd"
-               else pose_recorder_last(stack))
+        ref = last_input(stack, cmd, stopper, killed_wall, victim, pid)
         assert ref is not None
         assert wait_until(lambda: at_rest_from(stack, ref.stamp) is not None, 30), \
             f"{victim}: the robot never stopped"
@@ -243,9 +274,7 @@ def test_sigstop_3s_mid_goal(rig, victim, stopper):
     os.kill(pid, signal.SIGSTOP)
     stopped_wall = time.monotonic()
     try:
-        time.sleep(0.05)
-        ref = (last_before(cmd, stopped_wall + 0.02) if stopper == "cmd"
-               else pose_recorder_last(stack))
+        ref = last_input(stack, cmd, stopper, stopped_wall, victim, pid)
         assert ref is not None
         assert wait_until(lambda: at_rest_from(stack, ref.stamp) is not None, HANG_S)
         rest = at_rest_from(stack, ref.stamp)
