@@ -312,127 +312,6 @@ def astar_run(blocked, penalty, use_penalty, w2, g, parent, seen, hpos, heap_k, 
     return status
 
 
-D_NODE_BITS = 27
-D_NODE_MASK = (1 << D_NODE_BITS) - 1
-D_SCALE = 256.0
-"""Dijkstra's heap entry: g rounded to 1/256 cell above the node (27 bits), one int64."""
-D_MAX_CELLS = 1 << D_NODE_BITS
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _d_up(i, e, heap, hpos):
-    """Sift the entry e up from heap position i (a 4-ary heap of single int64 entries)."""
-    while i > 0:
-        p = (i - 1) >> 2
-        ep = heap[p]
-        if ep <= e:
-            break
-        heap[i] = ep
-        hpos[ep & D_NODE_MASK] = i
-        i = p
-    heap[i] = e
-    hpos[e & D_NODE_MASK] = i
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _d_relax(v, ng, u, gen, g, parent, seen, hpos, heap, size):
-    """Offer v at cost ng from u; returns the new heap size."""
-    if seen[v] != gen:
-        seen[v] = gen
-        g[v] = ng
-        parent[v] = u
-        _d_up(size, (np.int64(ng * D_SCALE + 0.5) << D_NODE_BITS) | v, heap, hpos)
-        return size + 1
-    i = hpos[v]
-    if i >= 0 and ng < g[v]:
-        g[v] = ng
-        parent[v] = u
-        _d_up(i, (np.int64(ng * D_SCALE + 0.5) << D_NODE_BITS) | v, heap, hpos)
-    return size
-
-
-@njit(cache=True, nogil=True)
-def dijkstra_run(blocked, w2, g, parent, seen, hpos, heap, state, budget):
-    """`astar_run` for h = 0 and no penalty, specialised: the open list a 4-ary heap of one
-    int64 per entry (g rounded to 1/256 cell, then the node) with decrease-key, the eight
-    moves unrolled.
-
-    Exactness of the rounding: entries pop in order of rounded g, so a node u may pop before
-    a node v with g(v) < g(u) only when both round alike, |g(u) - g(v)| < 1/256; v cannot
-    then improve u (every move costs at least 1), so each node is still closed at its least
-    g and the returned g (kept unrounded in `g`) is the optimum, as in Dijkstra's proof with
-    any bucket width below the least edge cost (Dinitz 1978)."""
-    gen = state[S_GEN]
-    size = state[S_SIZE]
-    goal = state[S_GOAL]
-    conn8 = state[S_CONN8] != 0
-    expanded = state[S_EXPANDED]
-    stop_at = expanded + budget
-    status = RUNNING
-    while True:
-        if size == 0:
-            status = EXHAUSTED
-            break
-        if expanded >= stop_at:
-            break
-        u = heap[0] & D_NODE_MASK
-        size -= 1
-        if size > 0:  # the last entry sinks from the root
-            e = heap[size]
-            i = 0
-            while True:
-                c = 4 * i + 1
-                if c >= size:
-                    break
-                best = c
-                eb = heap[c]
-                last = min(c + 4, size)
-                for j in range(c + 1, last):
-                    ej = heap[j]
-                    if ej < eb:
-                        eb = ej
-                        best = j
-                if eb >= e:
-                    break
-                heap[i] = eb
-                hpos[eb & D_NODE_MASK] = i
-                i = best
-            heap[i] = e
-            hpos[e & D_NODE_MASK] = i
-        hpos[u] = -1  # closed
-        expanded += 1
-        if u == goal:
-            status = FOUND
-            break
-        gu = g[u]
-        g1 = gu + 1.0
-        n_free = blocked[u - w2] == 0
-        s_free = blocked[u + w2] == 0
-        e_free = blocked[u + 1] == 0
-        w_free = blocked[u - 1] == 0
-        if n_free:
-            size = _d_relax(u - w2, g1, u, gen, g, parent, seen, hpos, heap, size)
-        if s_free:
-            size = _d_relax(u + w2, g1, u, gen, g, parent, seen, hpos, heap, size)
-        if e_free:
-            size = _d_relax(u + 1, g1, u, gen, g, parent, seen, hpos, heap, size)
-        if w_free:
-            size = _d_relax(u - 1, g1, u, gen, g, parent, seen, hpos, heap, size)
-        if conn8:
-            gd = gu + SQRT2
-            if n_free and e_free and blocked[u - w2 + 1] == 0:
-                size = _d_relax(u - w2 + 1, gd, u, gen, g, parent, seen, hpos, heap, size)
-            if n_free and w_free and blocked[u - w2 - 1] == 0:
-                size = _d_relax(u - w2 - 1, gd, u, gen, g, parent, seen, hpos, heap, size)
-            if s_free and e_free and blocked[u + w2 + 1] == 0:
-                size = _d_relax(u + w2 + 1, gd, u, gen, g, parent, seen, hpos, heap, size)
-            if s_free and w_free and blocked[u + w2 - 1] == 0:
-                size = _d_relax(u + w2 - 1, gd, u, gen, g, parent, seen, hpos, heap, size)
-    state[S_SIZE] = size
-    state[S_EXPANDED] = expanded
-    return status
-
-
 @njit(cache=True, nogil=True)
 def astar_query(blocked, penalty, use_penalty, w2, start, goal, heuristic, conn8, g, ints,
                 heap_k, state, budget, resume):
@@ -446,17 +325,11 @@ def astar_query(blocked, penalty, use_penalty, w2, start, goal, heuristic, conn8
     seen = ints[1]
     hpos = ints[2]
     heap_n = ints[3]
-    plain = heuristic == H_ZERO and not use_penalty and blocked.shape[0] <= D_MAX_CELLS
     if not resume:
         astar_start(start, goal, heuristic, conn8, w2, g, parent, seen, hpos, heap_k, heap_n,
                     state)
-        if plain:  # Dijkstra on move lengths: the specialised kernel and its heap entries
-            heap_k[0] = start
-    if plain:
-        status = dijkstra_run(blocked, w2, g, parent, seen, hpos, heap_k, state, budget)
-    else:
-        status = astar_run(blocked, penalty, use_penalty, w2, g, parent, seen, hpos, heap_k,
-                           heap_n, state, budget)
+    status = astar_run(blocked, penalty, use_penalty, w2, g, parent, seen, hpos, heap_k,
+                       heap_n, state, budget)
     if status != FOUND:
         return status, np.empty((0, 2), np.int64)
     nodes = trace_path(parent, goal)
