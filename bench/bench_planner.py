@@ -33,7 +33,8 @@ jps_packed shares jps_plus's tables (built at intake, untimed here as for jps_pl
 
 Ours is ``Planner.search_cells``: the compiled search plus the Python wrapper and the full cell
 path, i.e. what a caller pays. jps_plus includes its dead-end pruning and jump table, built before
-the timed queries (as at map intake). Timings are wall clock (perf_counter) after a warm-up,
+the timed queries (as at map intake). Timings are wall clock (perf_counter; ``--clock cpu``:
+the calling thread's CPU time, thread_time, in which ours and the peers all run) after a warm-up,
 on a shared machine: compare ratios from the same run, not absolute ms across runs.
 """
 
@@ -61,6 +62,12 @@ NANO_HEURISTIC = {"diagonal": "octile", "euclidean": "euclidean", "manhattan": "
 ALGORITHMS = (("astar", "diagonal"), ("astar", "euclidean"), ("astar", "manhattan"),
               ("jps", "diagonal"), ("jps_plus", "diagonal"), ("jps_packed", "diagonal"),
               ("dijkstra", "none"))
+
+CLOCKS = {"wall": time.perf_counter, "cpu": time.thread_time}
+"""How a query is timed: wall clock, or the CPU time of the calling thread (every search here,
+ours and the peers', runs in it), which leaves out the time the thread waits descheduled while
+other jobs hold the shared cores."""
+CLOCK = "wall"
 
 Query = tuple[tuple[int, int], tuple[int, int], float]
 """(start, goal, optimal cost)."""
@@ -107,27 +114,28 @@ def bench_queries(name: str, planner: Planner, blocked: np.ndarray, queries: lis
     nano_astar.astar(grid_u8, s0, g0)
     scipy_dijkstra(graph, indices=s0[0] * width + s0[1], min_only=True, limit=1.0)
 
+    clock = CLOCKS[CLOCK]
     rows = []
     for planner_name, heuristic in algorithms:
         ours_ms, peer_ms, exp, touched, costs, peer_exp = [], [], [], [], [], []
         ours_opt = peer_opt = 0
         for start, goal, truth in queries:
-            t = time.perf_counter()
+            t = clock()
             r = planner.search_cells(start, goal, planner_name, heuristic)
-            ours_ms.append((time.perf_counter() - t) * 1e3)
+            ours_ms.append((clock() - t) * 1e3)
             if planner_name == "dijkstra":
                 limit = r.cost_cells * (1.0 + 1e-9) + 1e-9  # the goal's cost: SciPy's exit
-                t = time.perf_counter()
+                t = clock()
                 dist, _pred, _src = scipy_dijkstra(graph, indices=start[0] * width + start[1],
                                                    min_only=True, return_predecessors=True,
                                                    limit=limit)
-                peer_ms.append((time.perf_counter() - t) * 1e3)
+                peer_ms.append((clock() - t) * 1e3)
                 peer_cost = float(dist[goal[0] * width + goal[1]])
             else:
                 nano_h = NANO_HEURISTIC[heuristic]
-                t = time.perf_counter()
+                t = clock()
                 _path, peer_cost = nano_astar.astar(grid_u8, start, goal, heuristic=nano_h)
-                peer_ms.append((time.perf_counter() - t) * 1e3)
+                peer_ms.append((clock() - t) * 1e3)
                 if planner_name == "astar":
                     history = nano_astar.astar(grid_u8, start, goal, heuristic=nano_h,
                                                return_history=True)[2]
@@ -199,9 +207,13 @@ def main() -> int:
     ap.add_argument("--maps", default=",".join(movingai.MAPS))
     ap.add_argument("--scale-queries", type=int, default=20)
     ap.add_argument("--no-scale", action="store_true", help="skip the warehouse")
+    ap.add_argument("--clock", choices=sorted(CLOCKS), default="wall",
+                    help="time queries by the wall clock or by the thread's CPU time")
     ap.add_argument("--planners", default="",
                     help="only these rows (planner names, comma-separated; default: all)")
     args = ap.parse_args()
+    global CLOCK
+    CLOCK = args.clock
     algorithms = tuple(a for a in ALGORITHMS
                        if not args.planners or a[0] in args.planners.split(","))
     # nano-astar warns that Manhattan is inadmissible on 8-connected grids: measured on purpose.
@@ -213,6 +225,7 @@ def main() -> int:
         print(f"peers missing ({exc}): pip install -e '.[bench]'")
         return 1
     warm_up()
+    print(f"queries timed by: {args.clock} ({CLOCKS[args.clock].__name__})")
     print("load average at start (1, 5, 15 min): %.2f %.2f %.2f" % os.getloadavg())
     head = (f"{'map':<15} {'planner':<8} {'heuristic':<9} {'n':>4} {'ms':>8} {'expanded':>9} "
             f"{'touched':>8} {'cost':>8} {'opt%':>5} | {'peer':<14} {'peer ms':>8} "
