@@ -46,6 +46,14 @@ class LocalizationConfig:
     max_observation_age_s: float = 0.5
     # Odometry stamps that go back by more than this mean the sim restarted: re-anchor time.
     restart_backjump_s: float = 1.0
+    # The odometry plausibility gate (odom_gate.py): odometry whose twist, or whose pose change
+    # since the last accepted message, exceeds this factor times the robot's [robot] limits
+    # (plus the slack, for encoder noise) is dropped; this many mutually plausible messages in
+    # a row re-anchor the gate when everything genuine is being rejected.
+    odom_speed_margin: float = 2.0
+    odom_slack_m: float = 0.02
+    odom_slack_rad: float = 0.05
+    odom_reanchor_count: int = 5
     # How long the start-up `get` of the landmark map waits (wall time, I/O only).
     landmark_map_timeout_s: float = 2.0
     # The profile's [robot] table (set by the runtime; not configurable under [localization]).
@@ -62,5 +70,10 @@ class LocalizationConfig:
                 f"{_W}.wheel_noise_m2_per_m",
                 "and wheel_noise_floor_m2_per_s cannot both be 0 (the filter would trust odometry "
                 "blindly)")
+        require(self.odom_speed_margin >= 1.0, f"{_W}.odom_speed_margin",
+                f"must be >= 1 (a factor on the robot's limits), got {self.odom_speed_margin}")
+        require_non_negative(self, _W, "odom_slack_m", "odom_slack_rad")
+        require(self.odom_reanchor_count >= 2, f"{_W}.odom_reanchor_count",
+                f"must be >= 2, got {self.odom_reanchor_count}")
         require(0.0 < self.gate_probability < 1.0, f"{_W}.gate_probability",
                 f"must be in (0, 1), got {self.gate_probability}")

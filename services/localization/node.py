@@ -18,10 +18,8 @@ from common.cli_args import pose_triple
 from common.runtime import DropLog, Service, ServiceSpec
 from services.localization.config import LocalizationConfig
 from services.localization.core import Localizer, Observation, ObservationReport, OdomOutcome
+from services.localization.odom_gate import GateLimits, GateVerdict, OdometryGate, OdomSample
 
-PLAUSIBLE_SPEED_MPS = 10.0
-PLAUSIBLE_TURN_RADPS = 50.0
-"""Odometry beyond these (a TurtleBot3 does 0.22 m/s, 2.84 rad/s) is garbage, not motion."""
 STATS_PERIOD_S = 10.0
 """Sim seconds between the one-line summaries of what the filter fused and rejected."""
 
@@ -34,6 +32,8 @@ class LocalizationNode:
         self.log = svc.log
         self.loc = Localizer(cfg)
         self._drops = DropLog(svc.log, per_s=5)
+        self._gate_drops = DropLog(svc.log, per_s=1)
+        self.gate = OdometryGate(gate_limits(cfg))
         self._unknown_ids: set[int] = set()
         self._next_stats_s: float | None = None
         self._stats_base = ObservationReport()
@@ -86,9 +86,15 @@ class LocalizationNode:
 
     def _on_odom(self, msg: m.Odometry) -> None:
         key = self.keys.odom
-        if abs(msg.v) > PLAUSIBLE_SPEED_MPS or abs(msg.w) > PLAUSIBLE_TURN_RADPS:
-            self._drops.dropped(key, f"implausible v={msg.v:.3g} m/s, w={msg.w:.3g} rad/s")
+        verdict, why = self.gate.check(OdomSample(msg.stamp, msg.x, msg.y, msg.theta, msg.v,
+                                                  msg.w))
+        if verdict.dropped:
+            self._gate_drops.dropped(key, f"{why} (odometry gate: {self._gate_counts()})")
             return
+        if verdict is GateVerdict.REANCHORED:
+            self.log.warning("%s: odometry gate re-anchored at stamp %.3f on %d plausible "
+                             "messages in a row (the previous reference was not followed)",
+                             key, msg.stamp, self.cfg.odom_reanchor_count)
         before = self.loc.stamp
         before_obs = self._snapshot()
         outcome = self.loc.on_odom(msg.stamp, msg.v, msg.w)
@@ -109,6 +115,10 @@ class LocalizationNode:
         if outcome.publishes:
             self._publish()
             self._maybe_log_stats(msg.stamp)
+
+    def _gate_counts(self) -> str:
+        d = self.gate.dropped
+        return f"{d[GateVerdict.JUMP]} pose jumps, {d[GateVerdict.TWIST]} twists dropped so far"
 
     def _on_landmarks(self, msg: m.LandmarkObservations) -> None:
         report = self.loc.on_landmarks(
@@ -174,6 +184,16 @@ class LocalizationNode:
                       math.degrees(math.sqrt(max(cov[2, 2], 0.0))))
         self._stats_base = ObservationReport(accepted=o.accepted, rejected=o.rejected,
                                              stale=o.stale)
+
+
+def gate_limits(cfg: LocalizationConfig) -> GateLimits:
+    """The odometry gate's bounds: the profile's [robot] limits times the margin."""
+    k = cfg.odom_speed_margin
+    return GateLimits(max_speed_mps=k * cfg.robot.max_linear_mps,
+                      max_turn_radps=k * cfg.robot.max_angular_radps,
+                      slack_m=cfg.odom_slack_m, slack_rad=cfg.odom_slack_rad,
+                      reanchor_count=cfg.odom_reanchor_count,
+                      restart_backjump_s=cfg.restart_backjump_s)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
