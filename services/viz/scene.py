@@ -113,7 +113,11 @@ def open_recording(config: VizConfig, recording_id: str | None = None,
     described: list[str] = []
     save_path = config.save_path or ("" if config.has_sink else "navstack.rrd")
     if save_path:
-        sinks.append(rr.FileSink(save_path))
+        # No footer: rerun's FileSink otherwise keeps a manifest row per chunk in memory for
+        # the whole run, to write it at the end (rerun issue 12623): about 4 KB a chunk, some
+        # 40 MB per 15 min of sim at rtf 8, the soak's steady viz growth. The file is a valid
+        # .rrd without it; `rerun rrd optimize` adds one afterwards.
+        sinks.append(rr.FileSink(save_path, write_footer=False))
         described.append(f"saving to {save_path}" + ("" if config.save_path
                                                      else " (no sink given: the default)"))
     if config.viewer_url:
