@@ -30,7 +30,9 @@ from common.grid import make_grid
 from common.keys import Keys
 from tests.support import REPO, free_port, wait_alive, wait_until
 
-pytestmark = pytest.mark.integration
+# viz writes its .rrd without a footer (services/viz/scene.py): rerun warns when reading one
+pytestmark = [pytest.mark.integration,
+              pytest.mark.filterwarnings("ignore:RRD file has no footer")]
 
 NS = "tb3"
 ROOM_HALF_M = 2.0

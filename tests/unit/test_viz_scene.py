@@ -19,6 +19,9 @@ from services.viz.scene import Scene, open_recording
 from tests.integration.test_viz import (ROOM_HALF_M, column, read_entities, room_grid,
                                         room_ranges, sim_times_s, timed)
 
+# viz writes its .rrd without a footer (services/viz/scene.py): rerun warns when reading one
+pytestmark = pytest.mark.filterwarnings("ignore:RRD file has no footer")
+
 
 def make_scene(tmp_path, **cfg):
     config = VizConfig(save_path=str(tmp_path / "s.rrd"), **cfg)
