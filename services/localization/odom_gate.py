@@ -20,9 +20,10 @@ physical limits rather than as a Mahalanobis distance: here the odometry is the 
 control input, not a measurement with a covariance.
 
 Stamps: a message not after the reference is passed on untouched (the `Localizer` skips
-duplicates and out-of-order stamps and counts them; a stamp more than
-``restart_backjump_s`` back means the sim restarted, and the gate takes that message as its new
-reference, as the filter re-anchors its time).
+duplicates and out-of-order stamps and counts them). A stamp more than ``restart_backjump_s``
+back is a restarted sim, or a publisher whose clock lags: it is dropped like a jump, and taken
+for a restart (the new reference, and the filter re-anchors its time) only once a chain, below,
+shows a source moving like a robot from it.
 
 Re-anchoring: if the reference itself was foreign (the first message came from a rogue) or the
 odometry frame was reset without a stamp jump, every genuine message would fail. So rejected
@@ -44,6 +45,11 @@ from common.geometry import wrap_angle
 MAX_CHAINS = 16
 """Candidate chains kept at once (the least recently extended is forgotten first): more than
 the messages a 5x rogue puts between two genuine ones, so the genuine chain survives them."""
+
+
+CHAIN_MAX_GAP_S = 0.5
+"""A chain links messages at most this far apart (sim time): an old head would otherwise allow
+metres of motion, and random garbage would land within that often."""
 
 
 @dataclass(frozen=True)
@@ -74,7 +80,7 @@ class GateVerdict(Enum):
     STAMP = "stamp"
     """Not after the reference (duplicate or out of order): the filter decides."""
     RESTART = "restart"
-    """Stamp far back: the sim restarted; the new reference."""
+    """Stamp far back, the last of a plausible chain: the sim restarted; the new reference."""
     REANCHORED = "reanchored"
     """The last of a plausible chain of rejected messages: the new reference."""
     TWIST = "twist"
@@ -124,8 +130,15 @@ class OdometryGate:
             self.reference = s
             return GateVerdict.PASS, ""
         if s.stamp < ref.stamp - lim.restart_backjump_s:
-            self._restart(s)
-            return GateVerdict.RESTART, ""
+            # A restarted sim, or a publisher whose clock lags: only a plausible chain of
+            # such messages is taken for a restart (the filter then re-anchors its time).
+            if self._extend_chain(s):
+                self._restart(s)
+                return GateVerdict.RESTART, ""
+            self.dropped[GateVerdict.JUMP] += 1
+            return GateVerdict.JUMP, (f"stamp {s.stamp:.3f} s is {ref.stamp - s.stamp:.3g} s "
+                                      "behind the odometry (a restart is taken after "
+                                      f"{lim.reanchor_count} plausible messages in a row)")
         if s.stamp <= ref.stamp:
             return GateVerdict.STAMP, ""
         why = self.why_implausible(ref, s)
@@ -147,7 +160,8 @@ class OdometryGate:
         """Put rejected `s` on the chain it continues (or a new one); True when that chain is
         long enough to become the reference."""
         for i, (head, n) in enumerate(self._chains):
-            if head.stamp < s.stamp and self.why_implausible(head, s) is None:
+            if (0.0 < s.stamp - head.stamp <= CHAIN_MAX_GAP_S
+                    and self.why_implausible(head, s) is None):
                 del self._chains[i]
                 if n + 1 >= self.limits.reanchor_count:
                     return True

@@ -7,13 +7,16 @@ on the headless stack through the launcher.
   on the way; the check is per goal id over every NavStatus seen), and the navigator's and the
   planner's resident memory stays within `RSS_BOUND_MB` of its value before the flood.
 * A second publisher puts 5x the sim's scan and odom rates on `<ns>/scan` and `<ns>/odom`
-  (garbage: random ranges, odometry that jumps) while a goal is driven: no service crashes or
-  restarts, the goal ends exactly once, and a goal after the rogue stops succeeds. What the
-  goal did under the rogue is printed (``pytest -s``).
+  (garbage: random ranges, odometry that jumps) for 10 s while a goal is driven: the
+  localization's odometry gate keeps the estimate on the robot, the robot touches nothing,
+  the goal ends exactly once (where it was asked to be by ground truth, or with a reason), no
+  service crashes or restarts, and a goal after the rogue stops succeeds. What the goal did
+  under the rogue is printed (``pytest -s``).
 """
 
 from __future__ import annotations
 
+import bisect
 import math
 import os
 import random
@@ -38,6 +41,14 @@ WARM_BURST_S = 3.0
 RSS_BOUND_MB = 25.0
 """Growth of VmRSS allowed over the flood (10 000 goals): flat is a few MB of allocator slack."""
 SERVICES = ["sim", "localization", "planner", "controller", "navigator"]
+ROGUE_S = 10.0
+"""Wall seconds the rogue publishes (40 s of sim time at rtf 4) while the goal is driven."""
+ROGUE_POSE_ERROR_M = 0.25
+"""Largest |estimate - truth| allowed under the rogue: the EKF's own error is centimetres; a
+fused rogue odometry message moves it by up to a metre."""
+ARRIVED_M = 0.2
+"""A goal that succeeded must have the robot this near it by ground truth (the goal tolerance
+plus the estimate's error)."""
 A, B = (-1.1, -0.5), (0.55, -1.6)
 
 
@@ -191,8 +202,38 @@ class Rogue:
         self.session.close()
 
 
+def localization_errors(stack: Stack, t0: float, t1: float) -> list[float]:
+    """|estimate - truth| (m) for each pose stamped in [t0, t1], matched with the truth pose of
+    the same stamp (both come from the sim's clock; 20 ms apart at most)."""
+    with stack.run.lock:
+        poses = [p for p in stack.run.poses if t0 <= p.stamp <= t1]
+        truth = sorted(stack.run.truth, key=lambda t: t.stamp)
+    stamps = [t.stamp for t in truth]
+    out = []
+    for p in poses:
+        i = bisect.bisect_left(stamps, p.stamp)
+        near = [truth[j] for j in (i - 1, i) if 0 <= j < len(truth)]
+        best = min(near, key=lambda t: abs(t.stamp - p.stamp), default=None)
+        if best is not None and abs(best.stamp - p.stamp) <= 0.02 + 1e-6:
+            out.append(math.hypot(p.x - best.x, p.y - best.y))
+    return out
+
+
 @pytest.mark.timeout(300)
-def test_a_rogue_scan_and_odom_publisher_at_5x_crashes_nothing(stack):
+def test_a_rogue_scan_and_odom_publisher_at_5x_is_survived_safely(stack):
+    """What a robotics engineer expects from a second publisher at 5x the scan and odom rates
+    (docs/reliability.md, "Floods and soak"):
+
+    * odometry: the rogue's poses jump metres between messages, which no TurtleBot3 does; the
+      localization's plausibility gate drops them, so the estimate stays on the real robot
+      (it was 0.85-1.43 m off before the gate);
+    * scans: a garbage scan with a return 0.2 m ahead cannot be told from a real one, so the
+      controller may stop for it and the navigator may run its recoveries: the robot must stay
+      safe (no collision), the goal must end exactly once, and if it ends without arriving
+      it says why; once the rogue stops the robot carries on (it succeeds where it is asked
+      to be, by ground truth) or has ended with a reason;
+    * nothing crashes or restarts, and a next goal succeeds without re-initialising the EKF.
+    """
     assert wait_alive(stack.session, "tb3", SERVICES, 30)
     pids = {n: pid_of(stack, n) for n in SERVICES}
     here = stack.truth()
@@ -200,31 +241,41 @@ def test_a_rogue_scan_and_odom_publisher_at_5x_crashes_nothing(stack):
     far = max((A, B), key=lambda p: math.hypot(p[0] - here.x, p[1] - here.y))
     near = A if far == B else B
     goal = m.Goal(x=far[0], y=far[1], id="rogue-goal")
-    t0 = time.monotonic()
+    with stack.run.lock:
+        collisions_before = len(stack.run.collisions)
     with Rogue(stack) as rogue:
         start = stack.put_goal(goal)
-        end = stack.wait_end(goal.id, 60)
-        # keep the rogue on for at least 10 s wall
-        time.sleep(max(0.0, t0 + 10.0 - time.monotonic()))
-    wall = time.monotonic() - t0
-    print(f"rogue | {rogue.sent['odom']} odom and {rogue.sent['scan']} scans in {wall:.1f} s "
-          f"wall ({rogue.sent['odom'] / wall:.0f} and {rogue.sent['scan'] / wall:.0f} /s)")
+        time.sleep(ROGUE_S)
+        rogue_end = stack.run.clock
+    print(f"rogue | {rogue.sent['odom']} odom and {rogue.sent['scan']} scans in {ROGUE_S:.0f} s "
+          f"wall ({rogue.sent['odom'] / ROGUE_S:.0f} and {rogue.sent['scan'] / ROGUE_S:.0f} /s), "
+          f"{rogue_end - start:.1f} s of sim time")
+    end = stack.wait_end(goal.id, 150)
+    errors = localization_errors(stack, start, rogue_end)
     truth = stack.truth()
     assert truth is not None
     off_m = math.hypot(truth.x - far[0], truth.y - far[1])
-    print(f"rogue | goal under the rogue: {end and (end.state, end.reason)}; "
-          f"{end and end.stamp - start:.1f} s sim; robot {off_m:.2f} m from the goal")
-    assert end is not None, "the goal never ended under the rogue"
-    if end.state != "succeeded":
+    print(f"rogue | localization error under the rogue: max {max(errors, default=math.nan):.3f}"
+          f" m over {len(errors)} poses; goal: {end and (end.state, end.reason)} after "
+          f"{end and end.stamp - start:.1f} s sim; robot {off_m:.2f} m from it (truth)")
+    assert len(errors) >= 10, "too few estimates under the rogue to judge the localization"
+    assert max(errors) <= ROGUE_POSE_ERROR_M, \
+        f"the estimate left the robot under the rogue: {max(errors):.2f} m"
+    assert "odometry gate" in stack.launcher.text(), "no drop of the rogue's odometry logged"
+    assert end is not None, "the goal never ended"
+    if end.state == "succeeded":
+        assert off_m <= ARRIVED_M, f"succeeded {off_m:.2f} m from the goal (by truth)"
+    else:
         assert end.reason, end
+    with stack.run.lock:
+        hits = stack.run.collisions[collisions_before:]
+    assert not hits, f"the robot touched something under the rogue: {hits[:3]}"
     time.sleep(1.0)
     assert terminal_counts(stack)[goal.id] == 1
     assert {n: pid_of(stack, n) for n in SERVICES} == pids, "a service restarted"
     assert "exited with code" not in stack.launcher.text()
-    # the stack still works once the rogue is gone: set the EKF on the truth, drive somewhere
-    assert stack.session is not None
-    stack.session.put(stack.keys.initialpose,
-                      m.encode(m.Pose2D(stamp=0.0, x=truth.x, y=truth.y, theta=truth.theta)))
-    time.sleep(1.0)
+    # the stack still works once the rogue is gone, with the estimate it kept
     nxt = stack.goal(*near, goal_id="after-rogue", timeout_s=150)
     assert nxt.state == "succeeded", (nxt, stack.launcher.text()[-3000:])
+    truth = stack.truth()
+    assert truth is not None and math.hypot(truth.x - near[0], truth.y - near[1]) <= ARRIVED_M

@@ -78,10 +78,29 @@ def test_stamps_not_after_the_reference_are_left_to_the_filter_and_a_restart_rea
     assert gate.check(last)[0] is GateVerdict.STAMP                 # duplicate
     assert gate.check(stream[-3])[0] is GateVerdict.STAMP           # out of order
     assert gate.reference == last
-    # the sim restarted: stamps from 0 again, the robot at the spawn
-    respawn = drive(3, t0=0.0)
-    assert gate.check(respawn[0])[0] is GateVerdict.RESTART
-    assert [gate.check(s)[0] for s in respawn[1:]] == [GateVerdict.PASS, GateVerdict.PASS]
+    # the sim restarted: stamps from 0 again, the robot at the spawn; taken after a chain
+    n = CFG.odom_reanchor_count
+    respawn = drive(n + 2, t0=0.0)
+    verdicts = [gate.check(s)[0] for s in respawn]
+    assert verdicts == [GateVerdict.JUMP] * (n - 1) + [GateVerdict.RESTART] + \
+        [GateVerdict.PASS] * 2
+
+
+def test_a_publisher_whose_clock_lags_cannot_restart_the_gate() -> None:
+    """Garbage stamped seconds behind (a rogue on a loaded machine reading an old clock) is
+    dropped; it never becomes the reference, and the genuine stream keeps passing."""
+    rng = random.Random(11)
+    gate = OdometryGate(gate_limits(CFG))
+    genuine = drive(1000, t0=100.0)
+    assert gate.check(genuine[0])[0] is GateVerdict.PASS
+    passed = 0
+    for s in genuine[1:]:
+        for _ in range(5):
+            verdict, why = gate.check(garbage(rng, s.stamp - rng.uniform(1.5, 3.0)))
+            assert verdict.dropped, verdict
+        passed += gate.check(s)[0] is GateVerdict.PASS
+    assert passed == len(genuine) - 1
+    assert gate.reanchored == 0
 
 
 def test_garbage_at_5x_the_rate_is_dropped_and_the_genuine_stream_all_passes() -> None:
