@@ -9,7 +9,9 @@ in sim time: each output falls on a whole number of 200 Hz physics steps.
 Pacing: sim time follows ``wall time x rtf`` from the start; between steps the loop sleeps
 (at least `MIN_SLEEP_S`, so at high rtf it wakes for a few steps at a time rather than spin).
 When it cannot keep up it runs flat out, logs the factor it achieves (at most every
-`lag_log_period_s`), and never bursts to repay more than `MAX_DEBT_WALL_S` of lag.
+`lag_log_period_s`), and never bursts to repay more than `MAX_DEBT_SIM_S` of sim time: a sim
+that fell behind (a loaded machine) slows down instead of racing ahead of the processes that
+drive it, so the robot is never driven blind for longer than its own cmd_vel watchdog.
 
 What the map does not show: a world's ``[[unmapped]]`` obstacles and ``[[actors]]`` are in the
 physics and the lidar, not in ``<ns>/map``; a Collision says what was hit (``with`` = "map" or
@@ -35,8 +37,11 @@ from services.sim.worlds import WorldError, select_world
 MIN_SLEEP_S = 0.001
 MAX_BATCH_STEPS = 50
 """Steps taken between two looks at the wall clock (and at new commands)."""
-MAX_DEBT_WALL_S = 0.25
-"""When behind by more than this much wall time, forget the debt instead of bursting."""
+MAX_DEBT_SIM_S = 0.1
+"""When behind by more than this much sim time, forget the debt instead of bursting. Well under
+the cmd_vel watchdog (0.35 s): a burst is sim time the controller cannot answer in. (It was
+0.25 s of wall time, 1-1.5 s of sim time at rtf 4-6: bursts longer than the watchdog, which then
+fired in normal driving on a loaded machine.)"""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -170,7 +175,7 @@ class SimNode:
             self.pub_map.put(self.map_msg)
         self.pub_landmark_map.put(self.landmark_map_msg)
         rtf, dt = cfg.rtf, core.dt_s
-        max_debt = max(MAX_BATCH_STEPS, math.ceil(MAX_DEBT_WALL_S * rtf / dt))
+        max_debt = max(1, math.ceil(MAX_DEBT_SIM_S / dt))
         wall0, sim0 = time.monotonic(), core.time_s
         win_wall, win_sim, behind = wall0, sim0, False
         while not svc.stopping.is_set():
@@ -178,8 +183,9 @@ class SimNode:
             owed = int((sim0 + (now - wall0) * rtf - core.time_s) / dt + 1e-9)
             if owed > max_debt:
                 behind = True
-                # forget what cannot be repaid: the sim runs as fast as it can, no burst
-                sim0, wall0 = core.time_s - max_debt * dt, now
+                # forget what cannot be repaid: keep max_debt steps owed as of now, so the sim
+                # runs flat out in short batches, with no burst and no pause after it
+                sim0, wall0 = core.time_s + max_debt * dt, now
                 owed = max_debt
             for _ in range(min(owed, MAX_BATCH_STEPS)):
                 self._apply_command()

@@ -59,9 +59,13 @@ def test_every_key_at_its_rate_in_sim_time_and_rtf_4(zsession, start_service) ->
         window = stamps[(stamps > t0) & (stamps <= t1)]
         measured = len(window) / (t1 - t0)
         assert measured == pytest.approx(rate, rel=0.05), f"{key}: {measured:.2f} Hz"
-    # sim time advances 4x wall time (clock stamps against their arrival times)
+    # sim time advances 4x wall time (clock stamps against their arrival times), never faster;
+    # slower only on a machine that cannot keep up, and then the sim says so (a loaded 2-core
+    # machine at load 40 gave 2.9x, with or without the bounded catch-up)
     (w0, c0), (w1, c1) = (items[5][0], items[5][1].stamp), (items[-1][0], items[-1][1].stamp)
-    assert (c1 - c0) / (w1 - w0) == pytest.approx(4.0, rel=0.10)
+    achieved = (c1 - c0) / (w1 - w0)
+    assert achieved <= 4.0 * 1.10, achieved
+    assert achieved >= 4.0 * 0.90 or "falling behind" in proc.text(), (achieved, proc.text())
 
     scan = recs[KEYS.scan].latest()
     assert (scan.angle_min, scan.range_min, scan.range_max) == (0.0, 0.12, 3.5)
