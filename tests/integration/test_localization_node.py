@@ -103,7 +103,10 @@ def test_node_fuses_odometry_and_landmarks_like_the_core(router, zsession, start
     S.run(ref, sc)
     t_end = float(sc.stamps_s[-1]) + 0.02
     ref.on_odom(t_end, 0.0, 0.0)
-    _put(zsession, keys.odom, m.Odometry(stamp=t_end, x=0.0, y=0.0, theta=0.0, v=0.0, w=0.0))
+    # (at rest where the scenario ended: odometry whose pose jumps is dropped by the gate)
+    x_end, y_end, th_end = (float(v) for v in sc.truth[-1])
+    _put(zsession, keys.odom, m.Odometry(stamp=t_end, x=x_end, y=y_end, theta=th_end, v=0.0,
+                                         w=0.0))
     last = poses.wait_for(lambda p: p.stamp == t_end, timeout_s=5)
     assert last is not None
     np.testing.assert_allclose((last.x, last.y, last.theta), ref.pose, atol=1e-9)
