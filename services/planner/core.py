@@ -8,8 +8,11 @@ Pipeline (`Planner`, built once per map):
 
 1. **Obstacles** (the costmap's layers). Static layer: cells of the map with value >= 50 are
    obstacles; unknown cells (-1) are obstacles too unless ``unknown_is_free``. Obstacle layer
-   (optional, ``obstacles``): cells marked from live sensing, OR-ed in. `costmap_grid` renders
-   the result, inflation included, as the OccupancyGrid of costs on ``<ns>/costmap``.
+   (optional, ``obstacles``): cells marked from live sensing, OR-ed in; or, as they change,
+   the costmap's changed window taken in place (`Planner.apply_window`: the configuration
+   space copied in the window, components relabelled on the next query, per-map tables
+   replaced by a table-free search). `costmap_grid` renders the result, inflation included,
+   as the OccupancyGrid of costs on ``<ns>/costmap``.
 2. **Configuration space.** For a disc robot, the robot's centre may stand in a cell only if the
    cell centre is farther than the inflation radius (``inflation_radius_m``; by default the
    robot's footprint radius + ``safety_margin_m``, 0.105 + 0.05 m) from every obstacle cell
@@ -52,6 +55,13 @@ MAX_COORDINATE_M = 1e6
 """Start or goal farther than this from the origin (1000 km) is refused before any grid maths."""
 SLICE_EXPANSIONS = 1 << 14
 """Nodes expanded between two checks of the time limit and the cancel request."""
+TABLE_FREE_FALLBACK = "jps"
+"""What runs instead of an algorithm with per-map tables (`jps_plus`, `jps_packed`: their
+``prepare``) once the obstacle layer has changed the search grid: the same optimum under the
+same move rule, with no table to rebuild (`Planner.apply_window`); "astar" when it cannot."""
+
+Window = tuple[int, int, int, int]
+"""(row0, col0, row1, col1), half-open: cells of the grid (the costmap's changed window)."""
 
 
 # ------------------------------------------------------------------------------------------
@@ -216,6 +226,11 @@ class Planner:
         self.penalty = penalty[1:-1, 1:-1]
         self._penalty_flat = penalty.ravel()
         self._labels = cs.labels
+        self._labels_stale = False
+        """`apply_window` changed the grid since the labels were computed (relabel lazily)."""
+        self.tables_stale = False
+        """The obstacle layer changed the search grid since intake: per-map tables (the
+        algorithms with ``prepare``) no longer hold, and `TABLE_FREE_FALLBACK` runs instead."""
         self._ws = search.make_workspace(self._blocked_flat.size)
         self.space = registry.SearchSpace(self._blocked_flat, self._penalty_flat,
                                           self.use_penalty, self._w2, cfg.connectivity == 8,
@@ -250,6 +265,85 @@ class Planner:
         return OccupancyGrid(stamp=stamp, resolution=self.grid.resolution,
                              origin_x=self.grid.origin_x, origin_y=self.grid.origin_y,
                              width=self.width, height=self.height, data=data)
+
+    # -- the obstacle layer, incrementally ------------------------------------------------------
+
+    def apply_window(self, window: Window, passable: np.ndarray, live: np.ndarray,
+                     clearance_m: np.ndarray) -> None:
+        """Take the costmap's layers inside `window` into the search grid, in place.
+
+        `passable`, `live` (obstacle-layer marks) and `clearance_m` are the costmap's values
+        of the window's cells ([r1 - r0, c1 - c0]); the costmap's `passable` is this
+        planner's configuration space cell for cell (same obstacles, same exact distance
+        transform, same inflation rule; unit-tested), so outside the window nothing changed
+        and inside it the copy is exact. What a plan then redoes is what is not local:
+
+        * the connected components (a mark can cut one in two, a cleared one join two, far
+          from the window): relabelled on the next query, one linear pass (`_relabel`);
+        * per-map tables (jps_plus's jump table after dead-end pruning, jps_packed's nodes): a
+          rebuild costs a full pass of their own (0.4-0.6 s on a 2000 x 2000 map) and would be
+          stale again at the next scan, so they are dropped and a request for them runs
+          `TABLE_FREE_FALLBACK` (the Path's ``planner`` says which ran) until the next map.
+
+        Not with a clearance cost (``cost_weight > 0``): its penalty needs the exact distance
+        beyond the costmap's reach, which a mark changes arbitrarily far away; such a planner
+        is rebuilt whole (ValueError here).
+        """
+        if self.use_penalty:
+            raise ValueError("apply_window: a clearance cost (cost_weight > 0) needs the whole "
+                             "distance transform; rebuild the Planner instead")
+        r0, c0, r1, c1 = window
+        if not (0 <= r0 <= r1 <= self.height and 0 <= c0 <= c1 <= self.width):
+            raise ValueError(f"window {window} is not inside the {self.height} x "
+                             f"{self.width} grid")
+        shape = (r1 - r0, c1 - c0)
+        for name, a in (("passable", passable), ("live", live), ("clearance_m", clearance_m)):
+            if a.shape != shape:
+                raise ValueError(f"apply_window: {name} of shape {a.shape}, expected {shape}")
+        if r1 == r0 or c1 == c0:
+            return
+        blocked = ~np.asarray(passable, bool)
+        self.blocked[r0:r1, c0:c1] = blocked
+        padded = self._blocked_flat.reshape(self.height + 2, self._w2)
+        padded[r0 + 1:r1 + 1, c0 + 1:c1 + 1] = blocked
+        self.live[r0:r1, c0:c1] = live
+        self.obstacle[r0:r1, c0:c1] = self.static[r0:r1, c0:c1] | self.live[r0:r1, c0:c1]
+        self.clearance_m[r0:r1, c0:c1] = clearance_m
+        self.cspace._free_distance_m = None
+        self._labels_stale = True
+        if self.space.cache:
+            self.space.cache.clear()
+        self.tables_stale = True
+
+    def _relabel(self) -> None:
+        """The connected components of the current grid (after `apply_window`)."""
+        if not self._labels_stale:
+            return
+        self._labels = gridops.label_components(self._blocked_flat, self._w2, True)
+        self.cspace.labels = self._labels
+        self.has_free = bool(self._labels.max() > 0)
+        self._labels_stale = False
+
+    def runs(self, name: str) -> str:
+        """The algorithm that runs for a request naming `name`: `name` itself, or
+        `TABLE_FREE_FALLBACK` for a table-based one once the grid changed (`apply_window`)."""
+        if not self.tables_stale:
+            return name
+        try:
+            algorithm = registry.get(name)
+        except registry.UnknownPlanner:
+            return name  # refused by `algorithm` with the registered names
+        if getattr(algorithm.planner, "prepare", None) is None:
+            return name
+        for fallback in (TABLE_FREE_FALLBACK, "astar"):
+            try:
+                if registry.get(fallback).unsupported(self.config.cost_weight,
+                                                      self.config.connectivity,
+                                                      self.space.n_cells) is None:
+                    return fallback
+            except registry.UnknownPlanner:
+                continue
+        return name
 
     # -- cells ---------------------------------------------------------------------------------
 
@@ -299,6 +393,7 @@ class Planner:
         algorithm = self.algorithm(planner)
         kind = self.heuristic_code(algorithm, heuristic)
         s, g = self._node(*start_rc), self._node(*goal_rc)
+        self._relabel()
         if self._labels[s] != self._labels[g]:
             raise NoPath("the goal lies in a region of free space not connected to the start "
                          "(walls or the inflated zone separate them)")
@@ -359,6 +454,7 @@ class Planner:
             why = (f"inside the inflated zone: {self.clearance_m[row, col]:.2f} m from an "
                    f"obstacle, closer than the inflation radius "
                    f"{self.config.inflation_m:.3f} m")
+        self._relabel()  # has_free with it
         if not self.has_free:
             nearest = "the map has no free cell at all"
         else:
@@ -382,7 +478,7 @@ class Planner:
         UnknownHeuristic, BadCoordinates, GoalOutsideMap, GoalInObstacle, StartOutsideMap,
         StartInObstacle, NoPath; all are PlanningError.
         """
-        planner = planner or self.config.algorithm
+        planner = self.runs(planner or self.config.algorithm)
         algorithm = self.algorithm(planner)
         heuristic = heuristic or self.config.heuristic
         self.heuristic_code(algorithm, heuristic)

@@ -386,6 +386,62 @@ class Costmap:
             cost[self.unknown[r0:r1, c0:c1] & (self.obstacle[r0:r1, c0:c1] == 0)] = UNKNOWN
         self._cost[r0:r1, c0:c1] = cost
 
+    def carry_marks(self, old: Costmap) -> Window | None:
+        """Take over the obstacle layer of `old` (the costmap of the previous map) by world
+        coordinates; returns the window of this costmap that changed (None: nothing carried).
+
+        Mapping republishes ``<ns>/map`` as it grows: the extent, the origin and even the
+        resolution may change, so cells are matched through the world, not by index. A new
+        cell is marked when its centre lies inside a marked old cell (same resolution: exactly
+        one cell per mark, whatever the origins' offset); when the new map is coarser, the new
+        cell holding an old mark's centre is marked too, so no mark is lost to rounding. Marks
+        the new grid does not cover are dropped. **The new map's static cells win:** a mark on
+        a cell the new map shows occupied, or beside one (``static_match_cells``: a return
+        there would not be marked either), is the map's own obstacle now and is not carried.
+        When each mark was last seen (``persist_s``) is carried with it.
+        """
+        rows, cols = np.nonzero(old.obstacle == 1)
+        if len(rows) == 0:
+            return None
+        so, sn = old.static, self.static
+        ro, rn = old.resolution, self.resolution
+        # the old cells' squares, in new-cell units: [u0, u0 + k) x [v0, v0 + k)
+        u0 = (so.origin_x + cols * ro - sn.origin_x) / rn
+        v0 = (so.origin_y + rows * ro - sn.origin_y) / rn
+        k = ro / rn
+        span = int(math.ceil(k)) + 1
+        off = np.arange(span)
+        # new cell j has its centre j + 0.5 inside [u0, u0 + k): j in [ceil(u0 - 0.5), ...)
+        j = np.ceil(u0 - 0.5).astype(np.int64)[:, None] + off[None, :]
+        i = np.ceil(v0 - 0.5).astype(np.int64)[:, None] + off[None, :]
+        ok_j = (j + 0.5 < u0[:, None] + k)
+        ok_i = (i + 0.5 < v0[:, None] + k)
+        ii = np.broadcast_to(i[:, :, None], (len(rows), span, span))
+        jj = np.broadcast_to(j[:, None, :], (len(rows), span, span))
+        ok = ok_i[:, :, None] & ok_j[:, None, :]
+        src = np.broadcast_to(np.arange(len(rows))[:, None, None], ok.shape)
+        new_r, new_c, which = ii[ok], jj[ok], src[ok]
+        if k < 1.0:  # a coarser new map: also the cell holding each old centre
+            new_r = np.concatenate((new_r, np.floor(v0 + 0.5 * k).astype(np.int64)))
+            new_c = np.concatenate((new_c, np.floor(u0 + 0.5 * k).astype(np.int64)))
+            which = np.concatenate((which, np.arange(len(rows))))
+        inside = (new_r >= 0) & (new_r < self.height) & (new_c >= 0) & (new_c < self.width)
+        new_r, new_c, which = new_r[inside], new_c[inside], which[inside]
+        keep = (self._static_occupied[new_r, new_c] == 0) & ~self._explained[new_r, new_c]
+        new_r, new_c, which = new_r[keep], new_c[keep], which[keep]
+        if len(new_r) == 0:
+            return None
+        self.obstacle[new_r, new_c] = 1
+        seen = old._seen_s[rows[which], cols[which]]
+        np.maximum.at(self._seen_s, (new_r, new_c), seen)
+        m = self.reach_cells
+        window = (max(0, int(new_r.min()) - m), max(0, int(new_c.min()) - m),
+                  min(self.height, int(new_r.max()) + 1 + m),
+                  min(self.width, int(new_c.max()) + 1 + m))
+        self._rebuild(window)
+        self.last_window = window
+        return window
+
 
 def warm_up() -> None:
     """Compile (or load from numba's cache) the kernels on a tiny grid."""

@@ -7,9 +7,13 @@ publishes ``<ns>/costmap`` (also answered to a `get`, so a late joiner has it at
 Obstacle layer (``planner.obstacle_layer``, services/planner/costmap.py): every scan marks and
 clears a layered costmap at the pose nearest its stamp (under svc.lock: well under a
 millisecond on a house-sized map, the incremental window), which is what ``<ns>/costmap``
-shows. The search's configuration space is rebuilt from the layer's marks (`set_obstacle_layer`)
-lazily, before the first plan after the layer changed, not per scan. ``<ns>/planner/clear``
-empties the layer.
+shows. The windows the scans changed are gathered (their bounding box) and taken into the
+search grid before the next plan (`Planner.apply_window`: the window's configuration space
+copied, components relabelled; with a clearance cost the Planner is rebuilt whole), not per
+scan and never as a rebuild of the map. ``<ns>/planner/clear`` empties the layer the same way.
+A new map starts a new costmap that carries the old one's marks over by world coordinates
+(`Costmap.carry_marks`: where the new grid covers them, unless the new map shows an obstacle
+there).
 
 The planner holds no goal state: the navigator owns every goal and asks for a plan when it wants
 one (first plan, replanning, next leg of a via goal). A `get` on ``<ns>/planner/plan`` carries an
@@ -46,7 +50,8 @@ from common import messages as m
 from common.runtime import Service, ServiceSpec
 from services.planner.config import PlannerConfig
 from services.planner.costmap import Costmap, CostmapConfig
-from services.planner.core import PlanCanceled, Planner, PlanningError, PlanResult, warm_up
+from services.planner.core import (PlanCanceled, Planner, PlanningError, PlanResult, Window,
+                                   warm_up)
 
 MAP_GET_TIMEOUT_S = 1.0
 MAX_PENDING_QUERIES = 64
@@ -63,6 +68,13 @@ def _same_grid(a: m.OccupancyGrid, b: m.OccupancyGrid) -> bool:
     return (a.resolution == b.resolution and a.origin_x == b.origin_x
             and a.origin_y == b.origin_y and a.data.shape == b.data.shape
             and np.array_equal(a.data, b.data))
+
+
+def _union(a: Window | None, b: Window | None) -> Window | None:
+    """The bounding box of two windows (None: no window)."""
+    if a is None or b is None:
+        return a if b is None else b
+    return (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
 
 
 def _goal_id_of(payload: bytes) -> str:
@@ -88,12 +100,10 @@ class PlannerNode:
         # Shared with the worker; guarded by svc.lock.
         self.planner: Planner | None = None
         self.new_map: m.OccupancyGrid | None = None
-        self.obstacles: np.ndarray | None = None
-        """The obstacle layer the configuration space was built with (marks; none yet)."""
         self.layer: Costmap | None = None
         """The layered costmap of the current map (planner.obstacle_layer), fed by scans."""
-        self.layer_changed = False
-        """The layer's marks changed since `obstacles` was taken from it."""
+        self.pending_window: Window | None = None
+        """Cells of the layer changed since the search grid took them (their bounding box)."""
         self.poses: deque[m.PoseWithCovariance] = deque(maxlen=POSE_HISTORY)
         self.pose: m.PoseWithCovariance | None = None
         self.costmap: m.OccupancyGrid | None = None
@@ -175,8 +185,9 @@ class PlannerNode:
         pose = min(self.poses, key=lambda p: abs(p.stamp - scan.stamp))
         if abs(pose.stamp - scan.stamp) > SCAN_POSE_MAX_DT_S:
             return
-        if self.layer.on_scan(scan, (pose.x, pose.y, pose.theta)) is not None:
-            self.layer_changed = True
+        window = self.layer.on_scan(scan, (pose.x, pose.y, pose.theta))
+        if window is not None:
+            self.pending_window = _union(self.pending_window, window)
             self.costmap_dirty = True
 
     def _on_clock(self, stamp: float) -> None:
@@ -247,40 +258,42 @@ class PlannerNode:
                 if self.new_map is not None:
                     self._take_map()  # later queries plan on the newest map
 
-    def _take_map(self, quiet: bool = False) -> None:
-        """Build the configuration space of the newest map (and obstacle marks); `quiet`
-        logs at debug level (a rebuild for the obstacle layer, several a second)."""
+    def _take_map(self) -> None:
+        """Build the configuration space of the newest map, and its costmap with the old
+        costmap's marks carried over (the next plan takes them into the search grid)."""
         svc = self.svc
         with svc.lock:
             grid, self.new_map = self.new_map, None
-            obstacles, layer = self.obstacles, self.layer
         if grid is None:
             return
         started = time.perf_counter()
-        if self.cfg.obstacle_layer and (layer is None or not _same_grid(layer.static, grid)):
-            # a new map: a new costmap, its obstacle layer empty
+        layer = None
+        if self.cfg.obstacle_layer:
             layer = Costmap(grid, CostmapConfig.for_planner(
                 self.cfg, self.cfg.costmap_reach_m, persist_s=self.cfg.obstacle_persist_s))
-            obstacles = None
         try:
-            planner = Planner(grid, self.cfg, obstacles)
+            planner = Planner(grid, self.cfg)
         except ValueError as exc:
             svc.log.warning("%s: map dropped: %s", svc.keys.map, exc)
             return
         with svc.lock:
-            costmap = layer.grid() if layer is not None else planner.costmap_grid()
-        (svc.log.debug if quiet else svc.log.info)(
-            "map %d x %d at %.3f m/cell: configuration space ready in %.0f ms "
-            "(%d of %d cells traversable)", grid.width, grid.height, grid.resolution,
-            (time.perf_counter() - started) * 1e3, int((~planner.blocked).sum()),
-            planner.blocked.size)
-        with svc.lock:
+            carried = None
+            if layer is not None and self.layer is not None:
+                carried = layer.carry_marks(self.layer)  # the latest marks, under the lock
             self.planner = planner
-            if layer is not self.layer:
-                self.layer, self.obstacles, self.layer_changed = layer, None, False
-            self.costmap = costmap
+            if layer is not None:
+                self.layer = layer
+            self.pending_window = carried
+            self.costmap = layer.grid() if layer is not None else planner.costmap_grid()
             self.costmap_dirty = True
             self._publish_costmap(svc.sim_time)
+            marks = int(layer.obstacle.sum()) if carried is not None and layer is not None else 0
+        svc.log.info(
+            "map %d x %d at %.3f m/cell: configuration space ready in %.0f ms "
+            "(%d of %d cells traversable)%s", grid.width, grid.height, grid.resolution,
+            (time.perf_counter() - started) * 1e3, int((~planner.blocked).sum()),
+            planner.blocked.size,
+            f"; {marks} obstacle-layer marks carried over" if marks else "")
 
     # -- answers (worker thread) -----------------------------------------------------------------
 
@@ -365,24 +378,32 @@ class PlannerNode:
         self._fail(query, goal_id, m.PlanFailureState.REJECTED, reason)
 
     def _refresh_obstacles(self) -> None:
-        """Before a plan (worker thread): when the layer's marks changed since the
-        configuration space was built, rebuild it on them (scans only mark the costmap)."""
+        """Before a plan (worker thread): take the layer's cells changed since the last plan
+        into the search grid (`Planner.apply_window`); with a clearance cost, rebuild it."""
         svc = self.svc
+        started = time.perf_counter()
+        rebuild: np.ndarray | None = None
         with svc.lock:
-            if self.layer is None or not self.layer_changed or self.planner is None:
+            window, self.pending_window = self.pending_window, None
+            planner, layer = self.planner, self.layer
+            if window is None or planner is None or layer is None:
                 return
-            self.layer_changed = False
-            self.set_obstacle_layer(self.layer.obstacle_mask())
-        self._take_map(quiet=True)
-
-    def set_obstacle_layer(self, mask: np.ndarray | None) -> None:
-        """Replace the obstacle layer (cells marked from live sensing; None: no layer). Call
-        under svc.lock; the worker rebuilds the configuration space and the costmap from it
-        before it answers the next request. The one entry point for the obstacle layer."""
-        self.obstacles = mask
-        if self.planner is not None and self.new_map is None:
-            self.new_map = self.planner.grid
-        self.wake.set()
+            if planner.use_penalty:
+                rebuild = layer.obstacle_mask()
+            else:
+                r0, c0, r1, c1 = window
+                # (the costmap's clearance in cells: its clearance_m scales the whole map)
+                planner.apply_window(window, layer.passable()[r0:r1, c0:c1],
+                                     layer.obstacle[r0:r1, c0:c1] != 0,
+                                     layer._clearance[r0:r1, c0:c1] * layer.resolution)
+        if rebuild is not None:
+            new = Planner(planner.grid, self.cfg, rebuild)
+            with svc.lock:
+                if self.planner is planner:
+                    self.planner = new
+        svc.log.debug("obstacle layer: window %s into the search grid in %.1f ms (%s)", window,
+                      (time.perf_counter() - started) * 1e3,
+                      "rebuilt: clearance cost" if rebuild is not None else "in place")
 
     def _answer_clear(self, query: zenoh.Query) -> None:
         svc = self.svc
@@ -391,13 +412,8 @@ class PlannerNode:
             window = layer.clear() if layer is not None else None
             if window is not None:
                 self.costmap_dirty = True
-            had = window is not None or (self.obstacles is not None
-                                         and bool(self.obstacles.any()))
-            if had:
-                self.layer_changed = False
-                self.set_obstacle_layer(None)
-        if had:
-            self._take_map()
+                self.pending_window = _union(self.pending_window, window)
+        if window is not None:
             text = "obstacle layer cleared"
         elif layer is not None:
             text = "obstacle layer: nothing to clear (it is empty)"
