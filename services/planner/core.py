@@ -60,6 +60,9 @@ TABLE_FREE_FALLBACK = "jps"
 ``prepare``) once the obstacle layer has changed the search grid: the same optimum under the
 same move rule, with no table to rebuild (`Planner.apply_window`); "astar" when it cannot."""
 
+DISCONNECTED = ("the goal lies in a region of free space not connected to the start (walls or "
+                "the inflated zone separate them)")
+
 Window = tuple[int, int, int, int]
 """(row0, col0, row1, col1), half-open: cells of the grid (the costmap's changed window)."""
 
@@ -279,7 +282,8 @@ class Planner:
         and inside it the copy is exact. What a plan then redoes is what is not local:
 
         * the connected components (a mark can cut one in two, a cleared one join two, far
-          from the window): relabelled on the next query, one linear pass (`_relabel`);
+          from the window): one linear pass over the map (`_relabel`), made by the first
+          query whose search outlasts one slice (`search_cells`), so a short replan skips it;
         * per-map tables (jps_plus's jump table after dead-end pruning, jps_packed's nodes): a
           rebuild costs a full pass of their own (0.4-0.6 s on a 2000 x 2000 map) and would be
           stale again at the next scan, so they are dropped and a request for them runs
@@ -393,10 +397,12 @@ class Planner:
         algorithm = self.algorithm(planner)
         kind = self.heuristic_code(algorithm, heuristic)
         s, g = self._node(*start_rc), self._node(*goal_rc)
-        self._relabel()
-        if self._labels[s] != self._labels[g]:
-            raise NoPath("the goal lies in a region of free space not connected to the start "
-                         "(walls or the inflated zone separate them)")
+        # The labels of a grid changed in place (apply_window) are recomputed only when the
+        # search outlasts its first slice: a short plan never pays the full-map pass, a long
+        # one (or a goal cut off by a new mark) pays it once, after one slice at most.
+        checked = not self._labels_stale
+        if checked and self._labels[s] != self._labels[g]:
+            raise NoPath(DISCONNECTED)
         ws = self._ws
         impl = algorithm.planner
         resume = False
@@ -407,6 +413,11 @@ class Planner:
                 if status != search.RUNNING:
                     break
                 resume = True
+                if not checked:
+                    self._relabel()
+                    checked = True
+                    if self._labels[s] != self._labels[g]:
+                        raise NoPath(DISCONNECTED)
                 if elapsed_s is not None and elapsed_s() > self.config.time_limit_s:
                     raise PlanTimeout(f"planning exceeded its time limit of "
                                       f"{self.config.time_limit_s:g} s after expanding "
@@ -416,7 +427,10 @@ class Planner:
         finally:
             impl.finish(self.space)
         expanded = int(ws["state"][search.S_EXPANDED])
-        if status == search.EXHAUSTED:  # cannot happen when the labels agree; kept as a guard
+        if status == search.EXHAUSTED:  # the labels agreed (cannot happen) or were not checked
+            if not checked:
+                self._relabel()
+                raise NoPath(DISCONNECTED)
             raise NoPath(f"no path: the search exhausted {expanded} reachable cells")
         return SearchResult(cells=cells, cost_cells=float(ws["g"][g]), expanded=expanded,
                             touched=int(ws["state"][search.S_TOUCHED]))

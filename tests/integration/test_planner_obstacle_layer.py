@@ -124,3 +124,38 @@ def test_scans_mark_plan_round_clear_and_forget(zsession, start_service, world):
     finally:
         scanner.close()
         costmaps.close()
+
+
+def grown_room() -> m.OccupancyGrid:
+    """The room as mapping would republish it grown by 1 m to the west (origin x -1)."""
+    data = np.zeros((60, 140), np.int8)         # 7 m x 3 m, x in [-1, 6)
+    data[0, :] = data[-1, :] = data[:, 0] = data[:, -1] = 100
+    return gridlib.make_grid(data, RES, -1.0, 0.0)
+
+
+def test_marks_survive_a_new_map_and_table_planners_fall_back(zsession, start_service, world):
+    fake = world(room(), ROBOT)
+    costmaps = Recorder(zsession, KEYS.costmap, m.OccupancyGrid)
+    proc = start_planner(start_service, zsession)
+    scanner = Scanner(zsession, fake)
+    try:
+        assert costmaps.wait_for(lambda g: cost_at(g, 2.82, 1.5) == LETHAL,
+                                 timeout_s=20) is not None, proc.text()
+        scanner.close()                          # no more scans: only carrying keeps the box
+        before = ask(zsession, request("table", *GOAL, planner="jps_packed"))
+        assert isinstance(before, m.Path), before
+        assert before.planner == "jps"           # the layer changed the grid: no tables
+        fake.put_map(grown_room())
+        carried = costmaps.wait_for(lambda g: g.origin_x == -1.0, timeout_s=20)
+        assert carried is not None, proc.text()
+        assert cost_at(carried, 2.82, 1.5) == LETHAL    # the box, at its world place
+        # the old map's west wall (x = 0) was the map's, not a mark: gone with that map
+        assert cost_at(carried, 0.025, 1.5) < 99
+        path = ask(zsession, request("after-map", *GOAL))
+        assert isinstance(path, m.Path), path
+        assert min_distance_to_seen_face(path.poses) >= 0.155 - RES
+        assert np.abs(path.poses[:, 1] - 1.5).max() > 0.6
+        assert "obstacle-layer marks carried over" in proc.text()
+    finally:
+        scanner.close()
+        costmaps.close()
