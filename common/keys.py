@@ -67,6 +67,8 @@ class Keys:
     @property
     def behavior(self) -> str: return self._k("controller/behavior")
     @property
+    def controller_zones(self) -> str: return self._k("controller/zones")
+    @property
     def mapping_correction(self) -> str: return self._k("mapping/correction")
     @property
     def cmd_vel(self) -> str: return self._k("cmd_vel")
@@ -91,7 +93,7 @@ class Keys:
             self.goal_cancel: m.Cancel, self.path: m.Path, self.cmd_vel: m.Twist,
             self.costmap: m.OccupancyGrid, self.controller_state: m.FollowState,
             self.behavior: m.Behavior, self.nav_status: m.NavStatus,
-            self.mapping_correction: m.Pose2D,
+            self.mapping_correction: m.Pose2D, self.controller_zones: m.MonitorZones,
         }
 
     def message_type(self, key: str) -> type | None:

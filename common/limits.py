@@ -92,6 +92,7 @@ KEY_LIMITS: dict[str, Limit] = {
     "landmark_map": BULK_LIST,
     "scan": STREAM_ARRAY,
     "path": STREAM_ARRAY,
+    "controller/zones": STREAM_ARRAY,  # two outlines (navstack extension, 5 Hz)
     "planner/plan": STREAM_ARRAY,  # a PlanRequest asks, a Path (or a PlanFailure) answers
     "landmarks": STREAM_LIST,
     "sim/actors": STREAM_LIST,

@@ -329,6 +329,22 @@ class Path:
 
 
 @dataclass
+class MonitorZones:
+    """navstack extension (docs/messages.md), on ``<ns>/controller/zones``: the collision
+    monitor's stop and slow-down zones as the controller checks them, for viz."""
+
+    stamp: float
+    goal_id: str
+    stop: F8Points
+    """Closed outline of the stop zone, map frame ([n, 2], first point repeated last; [0, 2]:
+    no zone, the controller is not following a path)."""
+    slow: F8Points
+    """Closed outline of the slow-down zone, likewise."""
+    zone: str = ""
+    """The monitor's last verdict: "stop", "slow", "clear", or "" (none yet)."""
+
+
+@dataclass
 class FollowState:
     stamp: float
     goal_id: str
@@ -359,7 +375,7 @@ class NavStatus:
 MESSAGE_TYPES: tuple[type, ...] = (
     Clock, Pose2D, Odometry, PoseWithCovariance, Twist, LaserScan, LandmarkObservations,
     LandmarkMap, Collision, Actors, WheelState, OccupancyGrid, Goal, Cancel, PlanRequest,
-    PlanFailure, Path, FollowState, Behavior, NavStatus,
+    PlanFailure, Path, FollowState, Behavior, NavStatus, MonitorZones,
 )
 JSON_MESSAGES = frozenset({Goal, Cancel, Pose2D})
 accept_json(*JSON_MESSAGES)

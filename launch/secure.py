@@ -82,8 +82,9 @@ ROLES: dict[str, Role] = {
     "planner": Role(puts=("costmap",), queryables=("planner/plan", "planner/clear", "costmap"),
                     doc="the planner server: costmap (also as a queryable), planner/plan and "
                         "planner/clear answers"),
-    "controller": Role(puts=("cmd_vel", "controller/state"),
-                       doc="the path follower: cmd_vel, its FollowState"),
+    "controller": Role(puts=("cmd_vel", "controller/state", "controller/zones"),
+                       doc="the path follower: cmd_vel, its FollowState, the collision "
+                           "monitor's zones"),
     "navigator": Role(puts=("nav/status", "path", "controller/behavior"),
                       queryables=("navigator/tree",), queries=("planner/clear",),
                       doc="goal owner: nav/status, path, behaviors; clears the costmap; "

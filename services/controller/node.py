@@ -5,8 +5,9 @@ Inputs: `<ns>/path` (Path: the one to follow now; an empty `poses` means stop an
 `<ns>/controller/behavior` (Behavior: spin, backup, wait, or stop), `<ns>/pose`
 (PoseWithCovariance), `<ns>/scan` (LaserScan) and `<ns>/clock`.
 Outputs: `<ns>/cmd_vel` (Twist, every 1/rate_hz of sim time while active, a zero Twist on every
-stop) and `<ns>/controller/state` (FollowState, on each change and at state_rate_hz while not
-idle).
+stop), `<ns>/controller/state` (FollowState, on each change and at state_rate_hz while not
+idle) and `<ns>/controller/zones` (MonitorZones, the collision monitor's zones for viz: at most
+5 Hz while following a path, only when they moved; an empty one when it stops; zones.py).
 
 The controller holds no goal: the navigator owns goals and tells it what to do. It follows one
 thing at a time, a path or a behavior, and reports on it with that message's goal_id:
@@ -39,6 +40,7 @@ from services.controller.behaviors import BehaviorRunner
 from services.controller.config import ControllerConfig
 from services.controller.core import (BLOCKED, NO_POSE, POSE_AHEAD_LIMIT_S, Command,
                                       PathFollower, scan_to_points)
+from services.controller.zones import ZoneReporter, outlines
 
 IDLE = FollowPhase.IDLE.value
 ENDED = (FollowPhase.SUCCEEDED.value, FollowPhase.FAILED.value)
@@ -71,6 +73,8 @@ class ControllerNode:
         k = svc.keys
         self.cmd_pub = svc.publisher(k.cmd_vel)
         self.state_pub = svc.publisher(k.controller_state, reliable=True)
+        self.zones_pub = svc.publisher(k.controller_zones)
+        self.zones = ZoneReporter()
         svc.subscribe(k.path, m.Path, self.on_path)
         svc.subscribe(k.behavior, m.Behavior, self.on_behavior)
         svc.subscribe(k.pose, m.PoseWithCovariance, self.on_pose)
@@ -105,6 +109,9 @@ class ControllerNode:
         self.next_state_s = stamp + 1.0 / self.cfg.state_rate_hz
 
     def drop_all(self) -> None:
+        gone = self.zones.stopped(self.now(), self.goal_id)
+        if gone is not None:
+            self.zones_pub.put(gone)
         self.follower.clear()
         self.behaviors.clear()
         self.activity = IDLE
@@ -239,6 +246,21 @@ class ControllerNode:
             self.log.info("goal %s: resumed (%s)", self.goal_id, cmd.mode)
         self.last_mode = cmd.mode
         self.report(cmd.state, cmd.reason, cmd.distance_remaining, stamp)
+        if runner is self.follower and pose is not None and self.cfg.collision_monitor:
+            self.publish_zones(stamp, cmd.v, _pose_tuple(pose))
+
+    def publish_zones(self, stamp: float, v_mps: float, pose: tuple[float, float, float]
+                      ) -> None:
+        """The collision monitor's zones at the commanded speed (its own geometry)."""
+        follower = self.follower
+        if follower.path is None:
+            return
+        zones = follower.monitor.zone_outlines(v_mps, follower._path_ahead(follower.path, pose))
+        verdict = follower.last_monitor
+        msg = self.zones.following(stamp, self.goal_id, *outlines(zones, pose),
+                                   verdict.zone if verdict is not None else "")
+        if msg is not None:
+            self.zones_pub.put(msg)
 
     def close(self) -> None:
         """On shutdown: never leave the robot driving; say why what was running ended."""

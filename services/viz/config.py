@@ -13,7 +13,7 @@ LOGGABLE_KEYS: tuple[str, ...] = (
     "pose", "initialpose", "goal", "goal/cancel", "path", "cmd_vel", "nav/status", "wheels",
 )
 """Every contract key viz understands, as the suffix after ``<ns>/`` (ARCHITECTURE.md)."""
-LOGGABLE_KEYS = LOGGABLE_KEYS + ("sim/actors", "costmap")
+LOGGABLE_KEYS = LOGGABLE_KEYS + ("sim/actors", "costmap", "controller/zones")
 """... and what the map does not show (services.viz.dynamic)."""
 
 SCAN_POSE_SOURCES = ("estimate", "truth")

@@ -65,7 +65,8 @@ class VizNode:
         }
         self.dynamic = DynamicLayers(self.rec)
         self._handlers.update({"sim/actors": self.dynamic.on_actors,
-                               "costmap": self.dynamic.on_costmap})
+                               "costmap": self.dynamic.on_costmap,
+                               "controller/zones": self.dynamic.on_zones})
         self._queue: deque[tuple[str, Any, float]] = deque()
         self._heavy: dict[str, deque[tuple[Any, float]]] = {
             k: deque(maxlen=n) for k, n in HEAVY_SLOTS.items()}
