@@ -177,6 +177,9 @@ def main() -> int:
     ap.add_argument("--plans", type=int, default=12,
                     help="scans each followed by a plan, per map and algorithm (second table)")
     ap.add_argument("--only-replan", action="store_true", help="skip the first table")
+    ap.add_argument("--maps", default="400,2000", help="map widths for the second table")
+    ap.add_argument("--algorithms", default="astar,jps_packed",
+                    help="default algorithms for the second table")
     args = ap.parse_args()
     print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
     warm_up()
@@ -187,8 +190,8 @@ def main() -> int:
     print(f"{'map':<13}{'algorithm':<12}{'update':>8}{'rebuild':>9}{'search':>8}{'before':>9}"
           f" |{'update':>8}{'window':>8}{'search':>8}{'after':>8}  {'ran':<6}{'relabel':>8}"
           f"{'before/after':>13}")
-    for size_m in (20.0, 100.0):
-        for algorithm in ("astar", "jps_packed"):
+    for size_m in [int(w) * RES_M for w in args.maps.split(",")]:
+        for algorithm in args.algorithms.split(","):
             r, ran = replan(size_m, args.plans, algorithm)
             label = f"{r['width']:.0f} x {r['width']:.0f}"
             print(f"{label:<13}{algorithm:<12}{r['upd_b']:>8.2f}{r['redo_b']:>9.1f}"

@@ -470,7 +470,8 @@ def test_real_stack_navigation_recorded(tmp_path):
     printed = subprocess.run([RERUN, "rrd", "print", str(rrd)], capture_output=True, text=True,
                              env=RERUN_ENV, timeout=60).stdout
     for entity in ("/world/map", "/world/path", "/world/truth", "/world/estimate",
-                   "/world/estimate_cov", "/world/scan", "/plots/loc_error/position_m"):
+                   "/world/estimate_cov", "/world/scan", "/plots/loc_error/position_m",
+                   "/world/map/costmap", "/world/zones/stop", "/world/zones/slow"):
         assert f" - {entity} - " in printed, f"{entity} missing from:\n{printed}"
     ent = read_entities(rrd)
     err = [v[0] for _, v in timed(ent["/plots/loc_error/position_m"], "Scalars:scalars")]
