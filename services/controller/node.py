@@ -253,8 +253,8 @@ class ControllerNode:
                       ) -> None:
         """The collision monitor's zones at the commanded speed (its own geometry)."""
         follower = self.follower
-        if follower.path is None:
-            return
+        if follower.path is None or not self.zones.due(stamp):
+            return  # (drawn at 5 Hz at most, not on every control tick)
         zones = follower.monitor.zone_outlines(v_mps, follower._path_ahead(follower.path, pose))
         verdict = follower.last_monitor
         msg = self.zones.following(stamp, self.goal_id, *outlines(zones, pose),

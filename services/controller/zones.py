@@ -84,12 +84,16 @@ class ZoneReporter:
         self._sent: m.MonitorZones | None = None
         self._next_s = -math.inf
 
+    def due(self, stamp: float) -> bool:
+        """Whether `following` may send at `stamp` (so the zones need drawing at all)."""
+        if stamp < self._next_s - 1.0:  # the clock went back (sim restart): start over
+            self._next_s = -math.inf
+        return stamp + 1e-9 >= self._next_s
+
     def following(self, stamp: float, goal_id: str, stop: np.ndarray, slow: np.ndarray,
                   zone: str) -> m.MonitorZones | None:
         """The message to publish now while following, or None (too soon, or unchanged)."""
-        if stamp < self._next_s - 1.0:  # the clock went back (sim restart): start over
-            self._next_s = -math.inf
-        if stamp + 1e-9 < self._next_s:
+        if not self.due(stamp):
             return None
         last = self._sent
         if last is not None and last.goal_id == goal_id and last.zone == zone and \
