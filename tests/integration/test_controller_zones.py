@@ -40,7 +40,9 @@ def test_zones_are_published_while_following_then_cleared(controller, robot_fact
             # round the straight path y = 0, in the map frame
             assert np.abs(ring[:, 1]).max() <= h + 0.03
             assert ring[:, 0].min() >= -h - 0.03 and ring[:, 0].max() <= 1.5 + h + 0.03
-        assert z.slow[:, 0].max() >= z.stop[:, 0].max() - 1e-9
+        # the slow zone reaches at least as far (near the path's end both stop at it, each at
+        # its own last centre-line sample, which may differ by one 2 cm sample step)
+        assert z.slow[:, 0].max() >= z.stop[:, 0].max() - 0.025
     # the zones move with the robot along the path
     assert drawn[-1].stop[:, 0].min() > drawn[0].stop[:, 0].min() + 0.5
     last = msgs[-1]
