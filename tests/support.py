@@ -233,8 +233,13 @@ class Recorder:
         self._sub.undeclare()
 
 
+START_TIMEOUT_S = 90.0
+"""A hang guard for a process to come up (import numpy, numba, zenoh; declare; announce): at
+load 30-40 on 2 cores, services took over 30 s. The launcher's --ready-timeout is the same."""
+
+
 def wait_alive(session: zenoh.Session, ns: str, services: Sequence[str],
-               timeout_s: float = 20.0) -> bool:
+               timeout_s: float = START_TIMEOUT_S) -> bool:
     """Whether every one of `services` is alive within `timeout_s` (common/client.py)."""
     return not Client(session, ns).wait_alive(services, timeout_s)
 

@@ -28,7 +28,7 @@ def test_status_lists_alive_services(router, zsession, start_service):
     r = navstack(router.endpoint, "status")
     assert r.returncode == 1 and "no navstack service alive" in r.stdout
     start_service("services.testing.ticker")
-    assert wait_alive(zsession, "tb3", ["ticker"], 20)
+    assert wait_alive(zsession, "tb3", ["ticker"])
     r = navstack(router.endpoint, "status")
     assert r.returncode == 0, r.stderr
     assert "ticker: alive" in r.stdout
@@ -141,7 +141,7 @@ def test_status_shows_the_navigators_goal(router, zsession, start_service, tmp_p
     cfg = tmp_path / "p.toml"
     cfg.write_text(f'[navigator]\nstate_file = "{tmp_path / "state.json"}"\n')
     start_service("services.navigator", args=["--config", str(cfg)])
-    assert wait_alive(zsession, "tb3", ["navigator"], 20)
+    assert wait_alive(zsession, "tb3", ["navigator"])
     r = navstack(router.endpoint, "status", "--tree")
     assert r.returncode == 0, r.stderr
     assert "navigator: alive" in r.stdout and "navigator: no active goal" in r.stdout

@@ -19,7 +19,7 @@ def test_latest_get_put_and_alive(zsession, start_service) -> None:
     echoed: list[m.Pose2D] = []
     c.collect(f"{NS}/test/echo_out", m.Pose2D, echoed)
     proc = start_service("services.testing.ticker", ns=NS)
-    assert wait_alive(zsession, NS, ["ticker"], 20), proc.text()
+    assert wait_alive(zsession, NS, ["ticker"]), proc.text()
     assert "ticker" in c.alive_services()
     assert not c.wait_alive(["ticker"], 1.0)
     assert c.wait_alive(["ticker", "nobody"], 0.3) == {"nobody"}

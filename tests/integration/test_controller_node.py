@@ -149,7 +149,7 @@ def controller(start_service, zsession, tmp_path: Path):
             toml.write_text("[controller]\n" + "".join(f"{k} = {v!r}\n" for k, v in config.items()))
             args = ["--config", str(toml)]
         proc = start_service("services.controller", args=args, ns=NS)
-        assert wait_alive(zsession, NS, ["controller"], timeout_s=20), proc.text()
+        assert wait_alive(zsession, NS, ["controller"]), proc.text()
         return proc
 
     return start

@@ -58,7 +58,7 @@ def bus() -> Iterator[tuple[dict[str, ServiceProcess], zenoh.Session]]:
         for name in ("planner", "controller", "localization"):
             procs[name] = ServiceProcess(f"services.{name}", router.endpoint, ns=NS)
         session = client(router.endpoint)
-        assert wait_alive(session, NS, list(procs), 30), [p.text() for p in procs.values()]
+        assert wait_alive(session, NS, list(procs)), [p.text() for p in procs.values()]
         yield procs, session
     finally:
         if session is not None:

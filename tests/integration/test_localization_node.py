@@ -80,7 +80,7 @@ def test_node_fuses_odometry_and_landmarks_like_the_core(router, zsession, start
         keys.landmark_map, lambda q: q.reply(keys.landmark_map, m.encode(lmap)))
     poses = Recorder(zsession, keys.pose, m.PoseWithCovariance)
     proc = start_service(MODULE, ["--initial-pose", "0,0,0"], ns=keys.ns)
-    assert wait_alive(zsession, keys.ns, ["localization"], timeout_s=20), proc.text()
+    assert wait_alive(zsession, keys.ns, ["localization"]), proc.text()
     assert proc.wait_for_output("got the landmark map with 8 landmarks", 5), proc.text()
 
     _feed(zsession, keys, sc, poses)
@@ -122,7 +122,7 @@ def test_bad_input_reinitialisation_and_a_late_landmark_map(router, zsession,
     poses = Recorder(zsession, keys.pose, m.PoseWithCovariance)
     # A negative x, passed the way the launcher passes it (a separate argument).
     proc = start_service(MODULE, ["--initial-pose", "-1.5,0.25,3.0"], ns=keys.ns)
-    assert wait_alive(zsession, keys.ns, ["localization"], timeout_s=20), proc.text()
+    assert wait_alive(zsession, keys.ns, ["localization"]), proc.text()
     assert proc.wait_for_output("no landmark map yet", 5), proc.text()
 
     def odom(t: float, v: float = 0.0, w: float = 0.0) -> None:
@@ -209,7 +209,7 @@ def test_pose_tracks_sim_truth_around_a_1m_square(router, zsession, start_servic
     sim = start_service("services.sim", ["--world", "turtlebot3_world", f"--spawn={start}",
                                          "--rtf", "4", "--seed", "3"], ns=keys.ns)
     loc = start_service(MODULE, ["--initial-pose", start], ns=keys.ns)
-    assert wait_alive(zsession, keys.ns, ["sim", "localization"], timeout_s=30), (
+    assert wait_alive(zsession, keys.ns, ["sim", "localization"]), (
         sim.text() + loc.text())
     assert loc.wait_for_output("landmark map with", 10), loc.text()
 

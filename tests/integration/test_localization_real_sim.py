@@ -66,7 +66,7 @@ def test_real_sim_nees_stays_in_its_band(zsession, start_service) -> None:
                                          "--rtf", "2", "--seed", "7", "--drive", "motor"],
                         ns=keys.ns)
     loc = start_service("services.localization", ["--initial-pose", start], ns=keys.ns)
-    assert wait_alive(zsession, keys.ns, ["sim", "localization"], timeout_s=30), (
+    assert wait_alive(zsession, keys.ns, ["sim", "localization"]), (
         sim.text() + loc.text())
     assert loc.wait_for_output("landmark map with", 10), loc.text()
 

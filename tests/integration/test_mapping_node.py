@@ -50,7 +50,7 @@ def test_mapping_node_builds_serves_and_grows_the_map(zsession: zenoh.Session, r
     sim = start_service("services.sim", ["--world", "house", "--rtf", "3"], ns=NS)
     mapping = start_service("services.mapping", [], ns=NS)
     try:
-        assert wait_alive(zsession, NS, ["sim", "mapping"], 40), sim.text() + mapping.text()
+        assert wait_alive(zsession, NS, ["sim", "mapping"]), sim.text() + mapping.text()
         # mapping's maps carry the stamp of their latest scan (> 0); the sim's static map 0
         first = maps.wait_for(lambda g: g.stamp > 0, 30)
         assert first is not None, mapping.text()[-3000:]

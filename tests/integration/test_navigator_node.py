@@ -152,7 +152,7 @@ follow_start_timeout_s = 2.0
 def navigator(start_service, zsession, config, world):
     def start():
         proc = start_service("services.navigator", args=["--config", str(config)], ns=NS)
-        assert wait_alive(zsession, NS, ["navigator"], 20), proc.text()
+        assert wait_alive(zsession, NS, ["navigator"]), proc.text()
         time.sleep(0.3)  # its subscriptions reach the router
         return proc
     return start

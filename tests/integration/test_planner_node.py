@@ -97,7 +97,7 @@ def world(zsession):
 def start_planner(start_service, zsession, config_path=None):
     args = ["--config", str(config_path)] if config_path else []
     proc = start_service("services.planner", args=args, ns=NS)
-    assert wait_alive(zsession, NS, ["planner"], timeout_s=30), proc.text()
+    assert wait_alive(zsession, NS, ["planner"]), proc.text()
     return proc
 
 

@@ -19,7 +19,7 @@ pytestmark = pytest.mark.integration
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
 def test_a_service_stops_cleanly_within_2_s(start_service, zsession, sig):
     p = start_service("services.testing.ticker")
-    assert wait_alive(zsession, "tb3", ["ticker"], 20), p.text()
+    assert wait_alive(zsession, "tb3", ["ticker"]), p.text()
     p.proc.send_signal(sig)
     t0 = time.monotonic()
     code = p.proc.wait(timeout=10)
@@ -74,7 +74,7 @@ def test_a_zenoh_config_file_passes_through(router, zsession, start_service, tmp
 
     p = ServiceProcess("services.testing.ticker", None, ["--zenoh-config", str(conf)], ns="zc")
     try:
-        assert wait_alive(zsession, "zc", ["ticker"], 20), p.text()
+        assert wait_alive(zsession, "zc", ["ticker"]), p.text()
     finally:
         p.stop()
 
@@ -84,7 +84,7 @@ def test_namespaces_keep_two_robots_apart(start_service, zsession):
     a = Recorder(zsession, "r1/test/ticker", m.Pose2D)
     b = Recorder(zsession, "r2/test/ticker", m.Pose2D)
     start_service("services.testing.ticker", ns="r1")
-    assert wait_alive(zsession, "r1", ["ticker"], 20)
+    assert wait_alive(zsession, "r1", ["ticker"])
     assert a.wait_for(timeout_s=5) is not None
     time.sleep(0.3)
     assert b.messages == []
@@ -95,7 +95,7 @@ def test_namespaces_keep_two_robots_apart(start_service, zsession):
 def test_timers_follow_sim_time_not_wall_time(start_service, zsession):
     ticks = Recorder(zsession, "tb3/test/sim_tick", m.Clock)
     start_service("services.testing.ticker")
-    assert wait_alive(zsession, "tb3", ["ticker"], 20)
+    assert wait_alive(zsession, "tb3", ["ticker"])
     # 10 s of sim time in about 1 s of wall time: a 0.5 s sim timer fires ~20 times.
     for i in range(1001):
         zsession.put("tb3/clock", m.encode(m.Clock(stamp=i * 0.01)))

@@ -28,7 +28,7 @@ def test_actors_published_and_seen_and_a_collision_names_the_actor(zsession, sta
     scans = Recorder(zsession, KEYS.scan, m.LaserScan)
     proc = start_service("services.sim", ["--world", "doorway_crossing", "--rtf", "8",
                                           "--spawn", "0.9,-0.6,0"])
-    assert wait_alive(zsession, "tb3", ["sim"], timeout_s=30), proc.text()
+    assert wait_alive(zsession, "tb3", ["sim"]), proc.text()
     assert collisions.wait_for(lambda c: c.with_ == "crosser", timeout_s=30) is not None, \
         proc.text()
     time.sleep(1.0)
@@ -45,7 +45,7 @@ def test_the_scan_sees_an_unmapped_box_the_map_does_not_show(zsession, start_ser
     scans = Recorder(zsession, KEYS.scan, m.LaserScan)
     maps = Recorder(zsession, KEYS.map, m.OccupancyGrid)
     proc = start_service("services.sim", ["--world", "corridor_blocked", "--rtf", "4"])
-    assert wait_alive(zsession, "tb3", ["sim"], timeout_s=30), proc.text()
+    assert wait_alive(zsession, "tb3", ["sim"]), proc.text()
     scan = scans.wait_for(timeout_s=15)
     assert scan is not None, proc.text()
     # the crate's west face is at x = -0.2, the robot at x = -3.3 facing +x (beam 0)

@@ -31,7 +31,7 @@ TYPES = {KEYS.clock: m.Clock, KEYS.truth: m.Pose2D, KEYS.odom: m.Odometry,
 
 def _start(start_service, zsession, *args: str):
     proc = start_service("services.sim", list(args))
-    assert wait_alive(zsession, "tb3", ["sim"], timeout_s=30), proc.text()
+    assert wait_alive(zsession, "tb3", ["sim"]), proc.text()
     return proc
 
 

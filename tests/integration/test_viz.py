@@ -198,7 +198,7 @@ def timed(batches: list, name: str) -> list[tuple[float, object]]:
 def start_viz(start_service, zsession, rrd: Path, extra: tuple[str, ...] = ()):
     viz = start_service("services.viz", ["--save", str(rrd), *extra],
                         env={"RERUN_TELEMETRY_ENABLED": "false"})
-    assert wait_alive(zsession, NS, ["viz"], timeout_s=20), viz.text()
+    assert wait_alive(zsession, NS, ["viz"]), viz.text()
     return viz
 
 
@@ -366,7 +366,7 @@ def test_default_sink_is_navstack_rrd_in_the_working_directory(router, zsession,
                              router.endpoint], cwd=tmp_path, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     try:
-        assert wait_alive(zsession, NS, ["viz"], timeout_s=20)
+        assert wait_alive(zsession, NS, ["viz"])
     finally:
         proc.terminate()
         out, _ = proc.communicate(timeout=10)
@@ -388,7 +388,7 @@ def test_streams_to_a_running_viewer(start_service, zsession, tmp_path):
         assert wait_until(lambda: _listening(port), 20), "the rerun server did not start"
         viz = start_service("services.viz", ["--viewer", f"rerun+http://127.0.0.1:{port}/proxy"],
                             env={"RERUN_TELEMETRY_ENABLED": "false"})
-        assert wait_alive(zsession, NS, ["viz"], timeout_s=20), viz.text()
+        assert wait_alive(zsession, NS, ["viz"]), viz.text()
         assert viz.wait_for_output("streaming to the viewer at", 5), viz.text()
         assert "saving to" not in viz.text()
         stack = Stack(zsession)
@@ -417,7 +417,7 @@ def test_serve_hosts_grpc_and_the_web_viewer(start_service, zsession, tmp_path, 
     extra = ["--serve-address", address] if address else []
     viz = start_service("services.viz", ["--serve", "--config", str(conf), *extra],
                         env={"RERUN_TELEMETRY_ENABLED": "false"})
-    assert wait_alive(zsession, NS, ["viz"], timeout_s=20), viz.text()
+    assert wait_alive(zsession, NS, ["viz"]), viz.text()
     assert viz.wait_for_output(f"http://127.0.0.1:{web_port}/", 5), viz.text()
     assert _listening(grpc_port)
     with urllib.request.urlopen(f"http://127.0.0.1:{web_port}/", timeout=10) as resp:
