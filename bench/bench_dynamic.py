@@ -209,6 +209,35 @@ def rms_jerk(truth: np.ndarray) -> float:
     return float(np.sqrt(np.mean(j * j))) if len(j) else math.nan
 
 
+def explain_failure(stack, trace: Trace, goal_id: str) -> list[str]:
+    """Where and how a goal that did not succeed ended: the robot's truth pose, the actors
+    nearest it, and the distinct NavStatus (state, reason) it went through, in order."""
+    out = []
+    with stack.run.lock:
+        statuses = [s for s in stack.run.statuses if s.goal_id == goal_id]
+        truth = stack.run.truth[-1] if stack.run.truth else None
+    with trace.lock:
+        actors = trace.actors[-1] if trace.actors else None
+    if truth is not None:
+        out.append(f"robot at ({truth.x:.2f}, {truth.y:.2f}, {truth.theta:.2f}) t {truth.stamp:.1f} s")
+        if actors is not None:
+            near = sorted(((math.hypot(a.x - truth.x, a.y - truth.y) - a.radius - ROBOT_RADIUS_M,
+                            a) for a in actors.actors), key=lambda t: t[0])[:2]
+            out += [f"actor {a.id} at ({a.x:.2f}, {a.y:.2f}) gap {g:.2f} m v ({a.vx:.2f}, "
+                    f"{a.vy:.2f})" for g, a in near]
+    seen, history = None, []
+    for st in statuses:
+        key = (st.state, st.reason[:40])
+        if key != seen:
+            history.append(f"t {st.stamp:7.1f} {st.state}: {st.reason}")
+            seen = key
+    out += history[-25:]
+    log = Path(tempfile.mkdtemp(prefix="bench_dynamic_fail_")) / f"{goal_id}.log"
+    log.write_text(stack.launcher.text())
+    out.append(f"launcher log: {log}")
+    return out
+
+
 def profile_with(layer_on: bool) -> str:
     text = (PROFILES_DIR / "headless.toml").read_text()
     for table, line in (LAYER_ON if layer_on else LAYER_OFF).items():
@@ -252,6 +281,8 @@ def run_scenario(sc: Scenario, runs: int, rtf: float, layer_on: bool) -> dict:
                 rows.append(summarise(stack.run, goal, start))
                 if rows[-1].state != "succeeded":
                     print(f"    {goal.id}: {rows[-1].state} ({rows[-1].reason})", flush=True)
+                    for line in explain_failure(stack, trace, goal.id):
+                        print(f"      {line}", flush=True)
         finally:
             for s in subs:
                 s.undeclare()

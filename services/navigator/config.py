@@ -70,6 +70,9 @@ class NavigatorConfig:
     wait_s: float = 3.0
     behavior_timeout_s: float = 20.0
     """A recovery not reported finished within this counts as failed; the next attempt runs."""
+    recovery_reset_m: float = 1.0
+    """Once every recovery was tried, they start over if the robot got this much nearer the
+    leg's end meanwhile (services/navigator/tree.py LegTree: rounds); else the leg fails."""
 
     # -- restarts --------------------------------------------------------------------------
     state_file: str = ""

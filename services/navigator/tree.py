@@ -29,6 +29,7 @@ reply on a later tick.
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
@@ -177,10 +178,11 @@ class ComputePath(_Leaf):
 
     `no_path` on the leg's first plan: clear the obstacle layer once and ask again, then the
     verdict `no_path` (the static map does not reach the goal: no recovery can help);
-    `no_path` once a plan of this leg succeeded: a live obstacle closes the way; asked again
-    every `no_path_retry_s` (people walk on) for `no_path_wait_s`, then the attempt fails (the
-    recoveries run, and the goal ends `failed` naming them, as in Nav2);
-    `rejected`: the verdict `rejected` (the planner's reason). No answer (lost, or none within
+    `no_path` or `rejected` once a plan of this leg succeeded: the live world is in the way (a
+    closed way, a start or goal now inside a live mark); asked again every `no_path_retry_s`
+    (people walk on) for `no_path_wait_s`, then the attempt fails (the recoveries run, and the
+    goal ends `failed` naming them, as in Nav2);
+    `rejected` on the leg's first plan: the verdict `rejected` (the planner's reason). No answer (lost, or none within
     `plan_timeout_s` of sim time) while the planner is alive is asked again, `plan_retries`
     times, then the verdict `failed`; while the planner is away the leaf waits for it.
     """
@@ -229,7 +231,10 @@ class ComputePath(_Leaf):
             c.distance_remaining = float(r.path.length)
             return Status.SUCCESS
         if r.failure is not None:
-            if r.failure.state == PlanFailureState.NO_PATH and c.had_path:
+            if c.had_path:
+                # The static map reached this leg before: a no_path, or a start or goal now
+                # inside a live mark (someone standing on it, a walker against the robot), is
+                # the live world in the way, not a verdict.
                 if self.no_path_since is None:
                     self.no_path_since = c.now_s
                 if c.now_s - self.no_path_since >= c.cfg.no_path_wait_s:
@@ -491,20 +496,48 @@ def build_tree(ctx: LegContext) -> py_trees.composites.Selector:
 
 
 class LegTree:
-    """One leg's tree and context: `tick(now_s)` -> RUNNING, SUCCESS or FAILURE."""
+    """One leg's tree and context: `tick(now_s)` -> RUNNING, SUCCESS or FAILURE.
+
+    Rounds: when every attempt of the tree failed (no verdict) but the robot got
+    `recovery_reset_m` nearer the leg's end during them than it was when the round began, the
+    recoveries start over with a fresh tree (a crowd met 5 m on is a new situation, not the
+    same one tried again); a round without that progress ends the leg. `goal_timeout_s`
+    bounds the whole.
+    """
 
     def __init__(self, ctx: LegContext) -> None:
         self.ctx = ctx
         self.root = build_tree(ctx)
         self.status = Status.INVALID
+        self.rounds = 1
+        self._round_start_m: float | None = None
+        """distance_remaining when the robot first followed in this round."""
+        self._round_best_m = math.inf
 
     def tick(self, now_s: float) -> Status:
-        self.ctx.now_s = now_s
+        c = self.ctx
+        c.now_s = now_s
         if self.status in (Status.SUCCESS, Status.FAILURE):
             return self.status
         self.root.tick_once()
         self.status = self.root.status
+        if c.state == NavState.FOLLOWING and math.isfinite(c.distance_remaining):
+            if self._round_start_m is None:
+                self._round_start_m = c.distance_remaining
+            self._round_best_m = min(self._round_best_m, c.distance_remaining)
+        if self.status == Status.FAILURE and c.verdict is None and self._progressed():
+            c.tried.append(f"(then {self._round_start_m - self._round_best_m:.1f} m nearer: "
+                           "the recoveries again)")
+            self.rounds += 1
+            self.root = build_tree(c)
+            self._round_start_m, self._round_best_m = None, math.inf
+            self.root.tick_once()
+            self.status = self.root.status
         return self.status
+
+    def _progressed(self) -> bool:
+        start = self._round_start_m
+        return start is not None and start - self._round_best_m >= self.ctx.cfg.recovery_reset_m
 
     def failure_reason(self) -> str:
         """Why the leg failed: the last failure and every recovery tried."""

@@ -87,8 +87,21 @@ class CostmapConfig:
     range noise, pose error or the map's rasterisation), not marked: 1.5 takes the 8 neighbours.
     0: mark every return."""
     persist_s: float = 0.0
-    """A mark not seen again within this (scan stamps, sim time) is forgotten; 0: kept until a
-    beam clears it (the default, Nav2's obstacle layer)."""
+    """A *confirmed* mark (module docstring: seen over at least ``confirm_s``) not seen again
+    within this (scan stamps, sim time) is forgotten; 0: every mark is kept until a beam
+    clears it (Nav2's obstacle layer), and ``transient_s`` is not used either."""
+    transient_s: float = 1.0
+    """With ``persist_s`` > 0: a mark seen over less than ``confirm_s`` (someone walking by:
+    each cell of a walker's near side is hit in one or two scans) is forgotten once not seen
+    for this long, or ``persist_s`` if that is shorter."""
+    confirm_s: float = 0.6
+    """A mark seen again and again (gaps under ``transient_s``) over this long is confirmed
+    (a box, a person standing still): it lasts ``persist_s``. Three scan periods of the LDS-01."""
+    footprint_clearing_m: float = 0.0
+    """Every scan clears the marks within this of the robot's centre (Nav2's
+    ``footprint_clearing_enabled``): what touches the robot is the collision monitor's, and
+    the robot's own position never lies inside a mark's inscribed zone (the planner refuses a
+    start there). 0: off; `for_planner` sets the inscribed radius."""
 
     def __post_init__(self) -> None:
         require(self.inscribed_radius_m >= 0.0, "costmap.inscribed_radius_m",
@@ -105,8 +118,9 @@ class CostmapConfig:
                 f"must be > 0, got {self.raytrace_max_range_m}")
         require(self.static_match_cells >= 0.0, "costmap.static_match_cells",
                 f"must be >= 0, got {self.static_match_cells}")
-        require(math.isfinite(self.persist_s) and self.persist_s >= 0.0, "costmap.persist_s",
-                f"must be >= 0, got {self.persist_s}")
+        for name in ("persist_s", "transient_s", "confirm_s", "footprint_clearing_m"):
+            v = getattr(self, name)
+            require(math.isfinite(v) and v >= 0.0, f"costmap.{name}", f"must be >= 0, got {v}")
 
     @classmethod
     def for_planner(cls, planner: PlannerConfig, inflation_radius_m: float = 0.6,
@@ -118,7 +132,8 @@ class CostmapConfig:
                    inflation_radius_m=max(inflation_radius_m, planner.inflation_m),
                    cost_decay_m=planner.cost_decay_m, obstacle_max_range_m=obstacle_max_range_m,
                    raytrace_max_range_m=raytrace_max_range_m,
-                   unknown_is_free=planner.unknown_is_free, persist_s=persist_s)
+                   unknown_is_free=planner.unknown_is_free, persist_s=persist_s,
+                   footprint_clearing_m=planner.inflation_m)
 
 
 # --------------------------------------------------------------------------------------------
@@ -255,6 +270,8 @@ class Costmap:
         self.obstacle = np.zeros(data.shape, np.uint8)
         self._seen_s = np.full(data.shape, -np.inf)
         """When each cell was last marked (scan stamp; `persist_s`)."""
+        self._first_s = np.full(data.shape, np.inf)
+        """When each cell's current run of sightings began (`confirm_s`; inf: none)."""
         self.reach_cells = int(math.ceil(cfg.inflation_radius_m / res)) + 1
         """How far (cells) a lethal cell's cost reaches: the incremental window's margin."""
         self._cap_cells = cfg.inflation_radius_m / res + 1.0
@@ -312,28 +329,62 @@ class Costmap:
         hit &= ranges <= cfg.raytrace_max_range_m
         ex, ey = x + reach * np.cos(angles), y + reach * np.sin(angles)
         window = self.update(x, y, ex, ey, hit)
+        window = _union(window, self.clear_footprint(x, y))
         if cfg.persist_s <= 0.0:
+            self.last_window = window
             return window
-        s, res = self.static, self.resolution
+        s, res, t = self.static, self.resolution, scan.stamp
         cols = np.floor((ex[hit] - s.origin_x) / res).astype(np.int64)
         rows = np.floor((ey[hit] - s.origin_y) / res).astype(np.int64)
         inside = (rows >= 0) & (rows < self.height) & (cols >= 0) & (cols < self.width)
-        self._seen_s[rows[inside], cols[inside]] = scan.stamp
-        stale = (self.obstacle == 1) & (self._seen_s < scan.stamp - cfg.persist_s) & \
+        rows, cols = rows[inside], cols[inside]
+        transient = min(cfg.transient_s, cfg.persist_s)
+        fresh = self._seen_s[rows, cols] < t - transient   # a new run of sightings
+        self._first_s[rows[fresh], cols[fresh]] = t
+        self._seen_s[rows, cols] = t
+        confirmed = self._seen_s - self._first_s >= cfg.confirm_s
+        keep_s = np.where(confirmed, cfg.persist_s, transient)
+        stale = (self.obstacle == 1) & (self._seen_s < t - keep_s) & \
             (self._static_occupied == 0)
         r, c = np.nonzero(stale)
         if len(r) == 0:
+            self.last_window = window
             return window
         self.obstacle[r, c] = 0
+        self._seen_s[r, c], self._first_s[r, c] = -np.inf, np.inf
         m = self.reach_cells
         forgot = (max(0, int(r.min()) - m), max(0, int(c.min()) - m),
                   min(self.height, int(r.max()) + 1 + m), min(self.width, int(c.max()) + 1 + m))
         self._rebuild(forgot)
-        if window is not None:
-            forgot = (min(forgot[0], window[0]), min(forgot[1], window[1]),
-                      max(forgot[2], window[2]), max(forgot[3], window[3]))
-        self.last_window = forgot
-        return forgot
+        window = _union(window, forgot)
+        self.last_window = window
+        return window
+
+    def clear_footprint(self, x: float, y: float) -> Window | None:
+        """Clear the marks within ``footprint_clearing_m`` of (x, y) (map frame); the changed
+        window (None: nothing was marked there, or clearing is off)."""
+        radius = self.config.footprint_clearing_m
+        if radius <= 0.0:
+            return None
+        s, res = self.static, self.resolution
+        col, row = (x - s.origin_x) / res, (y - s.origin_y) / res
+        k = int(math.ceil(radius / res)) + 1
+        r0, r1 = max(0, int(row) - k), min(self.height, int(row) + k + 1)
+        c0, c1 = max(0, int(col) - k), min(self.width, int(col) + k + 1)
+        if r0 >= r1 or c0 >= c1:
+            return None
+        rr, cc = np.mgrid[r0:r1, c0:c1]
+        near = np.hypot(rr + 0.5 - row, cc + 0.5 - col) * res <= radius   # cell centres
+        marked = near & (self.obstacle[r0:r1, c0:c1] == 1) & \
+            (self._static_occupied[r0:r1, c0:c1] == 0)
+        if not marked.any():
+            return None
+        self.obstacle[r0:r1, c0:c1][marked] = 0
+        m = self.reach_cells
+        window = (max(0, r0 - m), max(0, c0 - m), min(self.height, r1 + m),
+                  min(self.width, c1 + m))
+        self._rebuild(window)
+        return window
 
     def update(self, x: float, y: float, end_x: np.ndarray, end_y: np.ndarray,
                mark: np.ndarray) -> Window | None:
@@ -385,6 +436,13 @@ class Costmap:
             # unknown cells are lethal for the search, published unknown unless marked live
             cost[self.unknown[r0:r1, c0:c1] & (self.obstacle[r0:r1, c0:c1] == 0)] = UNKNOWN
         self._cost[r0:r1, c0:c1] = cost
+
+
+def _union(a: Window | None, b: Window | None) -> Window | None:
+    """The bounding window of two (None: nothing)."""
+    if a is None or b is None:
+        return a if b is None else b
+    return (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
 
 
 def warm_up() -> None:

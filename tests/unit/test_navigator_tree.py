@@ -406,3 +406,67 @@ def test_no_periodic_replan_near_the_end_nor_while_turning_in_place():
     for _ in range(11):
         h.tick()
     assert h.count(PlanCall) == 2
+
+
+def test_a_rejection_after_a_first_path_is_waited_out_not_a_verdict():
+    # a walker against the robot (the start inside its mark) or standing on the goal: the
+    # planner rejects the leg it planned before; the tree asks again, as for a no_path
+    h = Harness(no_path_wait_s=2.0, no_path_retry_s=0.5, blocked_timeout_s=1.0)
+    h.tick()
+    h.answer_plan(path=path())
+    h.tick()
+    h.follow("blocked", reason="obstacle 0.00 m ahead")
+    h.tick()                                               # blocked: an immediate replan
+    h.answer_plan(failure=PlanFailure(goal_id="g", state="rejected",
+                                      reason="the robot (0.50, 0.00) is inside the inflated zone"))
+    for _ in range(int(1.2 / 0.05)):
+        h.tick()
+    assert h.tree.running() == "clear" and h.ctx.verdict is None
+    h.answer_clear()
+    h.tick()
+    asked = h.count(PlanCall)
+    h.answer_plan(failure=PlanFailure(goal_id="g", state="rejected", reason="start inside"))
+    for _ in range(int(0.6 / 0.05)):
+        h.tick()
+    assert h.ctx.verdict is None and h.count(PlanCall) == asked + 1     # asked again
+    assert h.ctx.state == NavState.RECOVERING and "waiting" in h.ctx.reason
+    h.answer_plan(path=path())
+    h.tick()
+    assert h.tree.running() == "follow 2" and h.count(SendPath) == 2
+
+
+def _fail_attempt(h: Harness, d: float) -> None:
+    """Answer the plan, follow at distance d, then stay blocked until the attempt fails."""
+    h.answer_plan(path=path())
+    h.tick()
+    h.follow("following", d=d)
+    h.tick()
+    h.follow("blocked", reason="obstacle ahead", d=d)
+    running = h.tree.running()
+    while h.tree.running() == running and h.tree.status == Status.RUNNING:
+        if h.ctx.pending is not None and h.ctx.reply is None and h.last(PlanCall) is not None \
+                and h.last(PlanCall).seq == h.ctx.pending:
+            h.answer_plan(failure=PlanFailure(goal_id="g", state="no_path", reason="no path"))
+        h.tick()
+
+
+def test_the_recoveries_start_over_after_progress_and_not_without():
+    h = Harness(blocked_timeout_s=1.0, no_path_wait_s=0.5, recoveries=("wait",),
+                recovery_reset_m=0.5)
+    h.tick()
+    _fail_attempt(h, 3.0)                       # attempt 1 fails 3.0 m from the end
+    assert h.tree.running() == "wait"
+    h.follow("succeeded")
+    h.tick()
+    _fail_attempt(h, 2.0)                       # attempt 2 fails 1.0 m nearer: a new round
+    assert h.tree.status == Status.RUNNING and h.tree.rounds == 2
+    assert any("recoveries again" in t for t in h.ctx.tried)
+    assert h.tree.running() == "plan 1"
+    _fail_attempt(h, 2.0)
+    assert h.tree.running() == "wait"
+    h.follow("succeeded")
+    h.tick()
+    _fail_attempt(h, 1.9)                       # 0.1 m in a whole round: the leg fails
+    assert h.tree.status == Status.FAILURE and h.tree.rounds == 2
+    assert "tried: wait 3 s, (then 1.0 m nearer: the recoveries again), wait 3 s" in \
+        h.tree.failure_reason()

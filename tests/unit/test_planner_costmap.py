@@ -225,24 +225,75 @@ def test_bad_config_names_the_key(field, value):
         CostmapConfig(**{field: value})
 
 
-def test_a_mark_not_seen_again_is_forgotten_after_persist_s():
+def _far_and_near():
+    """A scan with one return 1 m ahead of (2, 2), and one whose beams all end 0.3 m out (no
+    beam reaches that return's cell: it is neither seen nor cleared)."""
     import dataclasses
+    far = np.full(360, np.inf)
+    far[0] = 1.0
+    return (lambda t: dataclasses.replace(scan_of(far), stamp=t),
+            lambda t: dataclasses.replace(scan_of(np.full(360, 0.3)), stamp=t))
+
+
+def test_a_confirmed_mark_not_seen_again_is_forgotten_after_persist_s():
+    far, near = _far_and_near()
     cm = Costmap(grid_of(room()), CostmapConfig(persist_s=2.0))
+    for t in (0.0, 0.2, 0.4, 0.6):                     # seen over 0.6 s: confirmed
+        cm.on_scan(far(t), (2.0, 2.0, 0.0))
+    r, c = world_to_cell(cm.static, 3.0, 2.0)
+    for t in (1.0, 2.5):
+        cm.on_scan(near(t), (2.0, 2.0, 0.0))
+        assert cm.obstacle[r, c] == 1, t
+    cm.on_scan(near(2.7), (2.0, 2.0, 0.0))            # 2.1 s since last seen
+    assert cm.obstacle[r, c] == 0 and cm.costs()[r, c] < INSCRIBED
+    assert cm.obstacle.sum() > 0                        # the near ring, seen at every scan
+
+
+def test_a_mark_seen_in_passing_is_forgotten_after_transient_s():
+    """Someone walking towards the robot leaves marks in the shadow behind them, each cell hit
+    in one scan: those go after transient_s, not persist_s."""
+    far, near = _far_and_near()
+    cm = Costmap(grid_of(room()), CostmapConfig(persist_s=30.0, transient_s=1.0))
+    cm.on_scan(far(0.0), (2.0, 2.0, 0.0))
+    r, c = world_to_cell(cm.static, 3.0, 2.0)
+    cm.on_scan(near(0.9), (2.0, 2.0, 0.0))
+    assert cm.obstacle[r, c] == 1
+    cm.on_scan(near(1.1), (2.0, 2.0, 0.0))
+    assert cm.obstacle[r, c] == 0
+
+
+def test_without_persist_s_every_mark_is_kept_until_a_beam_clears_it():
+    far, near = _far_and_near()
+    keep = Costmap(grid_of(room()))
+    keep.on_scan(far(0.0), (2.0, 2.0, 0.0))
+    keep.on_scan(near(100.0), (2.0, 2.0, 0.0))
+    r, c = world_to_cell(keep.static, 3.0, 2.0)
+    assert keep.obstacle[r, c] == 1
+
+
+def test_footprint_clearing_empties_the_inscribed_disc_round_the_robot():
+    """A walker's marks against the robot are cleared (Nav2's footprint clearing, here out to
+    the inscribed radius), so the planner never finds the robot inside a mark's inscribed
+    zone; marks beyond it and static walls stay."""
+    planner = PlannerConfig()
+    cm = Costmap(grid_of(room()), CostmapConfig.for_planner(planner))
+    assert cm.config.footprint_clearing_m == pytest.approx(planner.inflation_m)
+    ranges = np.full(360, np.inf)
+    ranges[0], ranges[90] = 0.13, 0.5                  # touching ahead; 0.5 m to the left
+    cm.on_scan(scan_of(ranges), (2.0, 2.0, 0.0))
+    near_r, near_c = world_to_cell(cm.static, 2.13, 2.0)
+    far_r, far_c = world_to_cell(cm.static, 2.0, 2.5)
+    assert cm.obstacle[near_r, near_c] == 0 and cm.obstacle[far_r, far_c] == 1
+    r, c = world_to_cell(cm.static, 2.0, 2.0)
+    assert cm.passable()[r, c]
+    # a mark made from elsewhere is cleared once the robot stands on it; walls never are
+    cm2 = Costmap(grid_of(room()), CostmapConfig.for_planner(planner))
     ranges = np.full(360, np.inf)
     ranges[0] = 1.0
-    cm.on_scan(scan_of(ranges), (2.0, 2.0, 0.0))
-    r, c = world_to_cell(cm.static, 3.0, 2.0)
-    assert cm.obstacle[r, c] == 1
-    # seen from where no beam crosses it (all beams short, to a return near the robot)
-    near = np.full(360, 0.3)
-    for t in (1.0, 1.9):
-        cm.on_scan(dataclasses.replace(scan_of(near), stamp=t), (2.0, 2.0, 0.0))
-        assert cm.obstacle[r, c] == 1, t
-    cm.on_scan(dataclasses.replace(scan_of(near), stamp=2.5), (2.0, 2.0, 0.0))
-    assert cm.obstacle[r, c] == 0 and cm.costs()[r, c] < INSCRIBED
-    # the near ring, seen at every scan, stays; kept for good with persist_s = 0
-    assert cm.obstacle.sum() > 0
-    keep = Costmap(grid_of(room()))
-    keep.on_scan(scan_of(ranges), (2.0, 2.0, 0.0))
-    keep.on_scan(dataclasses.replace(scan_of(near), stamp=100.0), (2.0, 2.0, 0.0))
-    assert keep.obstacle[r, c] == 1
+    cm2.on_scan(scan_of(ranges), (2.0, 2.0, 0.0))
+    r, c = world_to_cell(cm2.static, 3.0, 2.0)
+    assert cm2.obstacle[r, c] == 1
+    assert cm2.clear_footprint(3.0, 2.0) is not None and cm2.obstacle[r, c] == 0
+    assert cm2.clear_footprint(0.05, 2.0) is None and cm2.lethal()[40, 0]
+    off = Costmap(grid_of(room()))
+    assert off.config.footprint_clearing_m == 0.0 and off.clear_footprint(2.0, 2.0) is None
