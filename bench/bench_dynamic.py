@@ -58,9 +58,9 @@ by a walker that does not yield), not the robot driving into something."""
 PROFILES_DIR = Path(__file__).resolve().parents[1] / "launch" / "profiles"
 LAYER_OFF = {"planner": "obstacle_layer = false", "controller": "collision_monitor = false"}
 """Profile lines that turn the live-obstacle handling off (the nodes' keys, once wired)."""
-LAYER_ON = {"planner": "obstacle_persist_s = 5.0"}
-"""Profile lines of the layer-on runs: people leave marks where no beam passes again, so a
-mark not seen for 5 s is forgotten (not in the shipped profiles: Nav2's default keeps them)."""
+LAYER_ON: dict[str, str] = {}
+"""Profile lines of the layer-on runs: none, the shipped headless profile as it is (its
+``[planner] obstacle_persist_s`` forgets marks: docs/planner.md)."""
 
 
 @dataclass(frozen=True)
@@ -174,6 +174,17 @@ def at_fault(c: m.Collision, trace: Trace) -> bool:
     return True
 
 
+def near_actor(c: m.Collision, trace: Trace) -> str:
+    """The actor nearest a contact, as text (for the at-fault lines)."""
+    with trace.lock:
+        actors = min(trace.actors, key=lambda a: abs(a.stamp - c.stamp), default=None)
+    if actors is None or not actors.actors:
+        return ""
+    a = min(actors.actors, key=lambda a: math.hypot(a.x - c.x, a.y - c.y))
+    gap = math.hypot(a.x - c.x, a.y - c.y) - a.radius - ROBOT_RADIUS_M
+    return f"; nearest actor {a.id} gap {gap:.2f} m, v ({a.vx:.2f}, {a.vy:.2f})"
+
+
 def min_clearance(trace: Trace) -> float:
     with trace.lock:
         truth = np.array([t for t in trace.truth]).reshape(-1, 3)
@@ -225,6 +236,7 @@ def explain_failure(stack, trace: Trace, goal_id: str) -> list[str]:
                             a) for a in actors.actors), key=lambda t: t[0])[:2]
             out += [f"actor {a.id} at ({a.x:.2f}, {a.y:.2f}) gap {g:.2f} m v ({a.vx:.2f}, "
                     f"{a.vy:.2f})" for g, a in near]
+    out += costmap_picture(stack, truth, actors)
     seen, history = None, []
     for st in statuses:
         key = (st.state, st.reason[:40])
@@ -236,6 +248,34 @@ def explain_failure(stack, trace: Trace, goal_id: str) -> list[str]:
     log.write_text(stack.launcher.text())
     out.append(f"launcher log: {log}")
     return out
+
+
+def costmap_picture(stack, truth, actors, half_m: float = 1.2) -> list[str]:
+    """The planner's costmap round the robot, every 0.1 m: '#' lethal, '+' inscribed (the
+    robot's centre may not stand there), '.' free, 'R' the robot, 'a' an actor's centre."""
+    if truth is None:
+        return []
+    grid = stack.client.get(stack.keys.costmap, m.OccupancyGrid, 2.0)
+    if grid is None:
+        return ["(no costmap)"]
+    data = np.asarray(grid.data)
+    marks = {(round(truth.x, 1), round(truth.y, 1)): "R"}
+    for a in (actors.actors if actors is not None else []):
+        marks.setdefault((round(a.x, 1), round(a.y, 1)), "a")
+    rows = []
+    for y in np.arange(truth.y + half_m, truth.y - half_m - 1e-9, -0.1):
+        line = ""
+        for x in np.arange(truth.x - half_m, truth.x + half_m + 1e-9, 0.1):
+            mark = marks.get((round(x, 1), round(y, 1)))
+            c = int((x - grid.origin_x) / grid.resolution)
+            r = int((y - grid.origin_y) / grid.resolution)
+            if mark is None:
+                v = data[r, c] if 0 <= r < grid.height and 0 <= c < grid.width else -1
+                mark = "#" if v >= 100 else "+" if v >= 99 else "?" if v < 0 else "."
+            line += mark
+        rows.append(f"  {line}")
+    return [f"costmap round the robot (x {truth.x - half_m:.1f}..{truth.x + half_m:.1f}, "
+            f"north up):"] + rows
 
 
 def profile_with(layer_on: bool) -> str:
@@ -292,8 +332,8 @@ def run_scenario(sc: Scenario, runs: int, rtf: float, layer_on: bool) -> dict:
         faults = [c for c in trace.collisions if at_fault(c, trace)]
         fault += len(faults)
         for c in faults:
-            print(f"    at fault: t {c.stamp:.1f} s with {c.with_} at {c.robot_speed:.2f} m/s",
-                  flush=True)
+            print(f"    at fault: t {c.stamp:.1f} s with {c.with_} at {c.robot_speed:.2f} m/s, "
+                  f"robot at ({c.x:.2f}, {c.y:.2f}){near_actor(c, trace)}", flush=True)
         clearances.append(min_clearance(trace))
         jerks.append(rms_jerk(np.array(trace.truth).reshape(-1, 3)))
         print(f"  {sc.name} layer {'on ' if layer_on else 'off'} run {i + 1}/{runs}: "

@@ -16,7 +16,8 @@ lidar return at arc length s along that band is reached after s of travel, in
 ``L_slow = slow_margin_m + |v| slow_time_s`` (the zones grow with speed):
 
 * stop zone: at least ``min_points`` returns with s <= L_stop (or inside the footprint):
-  scale 0;
+  scale 0; a return counts only if the path ahead brings the footprint nearer to it than it
+  is now, so a robot pressed against a wall or a walker beside it can drive away from it;
 * slow-down zone: the nearest return at s <= L_slow beyond the stop zone, in the band or
   abreast of the path ahead within ``r + slow_lateral_margin_m`` of it (someone about to step
   in front, a door frame; such a return counts at the travel s that brings the footprint's
@@ -40,6 +41,9 @@ import numpy as np
 
 from common.config import require
 
+APPROACH_EPS_M = 1e-3
+"""A return is approached along the path when the band's centre line comes nearer to it than
+this beyond where it is now."""
 SAMPLE_STEP_M = 0.02
 """Spacing of the band's centre-line samples (the footprint is 0.21 m across)."""
 
@@ -176,7 +180,11 @@ class CollisionMonitor:
         if len(pts) == 0:
             return clear
         d = np.hypot(centre[:, None, 0] - pts[None, :, 0], centre[:, None, 1] - pts[None, :, 1])
-        stop_d = self._nearest(d <= half_stop[:, None], step)
+        # a return counts only where driving on brings the footprint nearer to it than it is
+        # now: one beside or behind the robot that the path leads away from (a wall the robot
+        # was pushed against, a walker at its side) does not hold it there
+        approaching = d < d[0][None, :] - APPROACH_EPS_M
+        stop_d = self._nearest((d <= half_stop[:, None]) & approaching, step)
         if stop_d <= stop_len:
             return MonitorResult(0.0, "stop", f"obstacle {stop_d:.2f} m ahead on the path "
                                  f"(stop zone {stop_len:.2f} m at {abs(v_mps):.2f} m/s)",

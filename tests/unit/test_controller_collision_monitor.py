@@ -110,3 +110,17 @@ def test_path_ahead_in_robot_frame_starts_at_the_nearest_point():
 def test_bad_config_names_the_key(field, value):
     with pytest.raises(ValueError, match=f"collision_monitor.{field}"):
         CollisionMonitorConfig(**{field: value})
+
+
+def test_a_return_the_path_leads_away_from_does_not_stop():
+    """Pushed against a wall (a return 0.115 m from the centre, 1 cm from the footprint, within
+    the band's 0.125 m): driving away from it is free, driving into it stops."""
+    mon = CollisionMonitor()
+    wall = np.array([[0.0, -0.115], [0.01, -0.115], [-0.01, -0.115]])   # beside, to the right
+    away = np.column_stack([np.linspace(0, 0.6, 31) * 0.7, np.linspace(0, 0.6, 31) * 0.7])
+    assert mon.check(wall, 0.1, away).zone != "stop"                    # diagonally left
+    into = np.column_stack([np.linspace(0, 0.3, 16), -np.linspace(0, 0.3, 16)])
+    assert mon.check(wall, 0.1, into).zone == "stop"                    # diagonally right
+    ahead = np.array([[0.13, 0.0], [0.13, 0.01]])                        # touching ahead
+    straight = np.column_stack([np.linspace(0, 0.6, 31), np.zeros(31)])
+    assert mon.check(ahead, 0.1, straight).zone == "stop"
