@@ -230,7 +230,13 @@ def explain_failure(stack, trace: Trace, goal_id: str) -> list[str]:
     with trace.lock:
         actors = trace.actors[-1] if trace.actors else None
     if truth is not None:
-        out.append(f"robot at ({truth.x:.2f}, {truth.y:.2f}, {truth.theta:.2f}) t {truth.stamp:.1f} s")
+        with stack.run.lock:
+            pose = stack.run.poses[-1] if stack.run.poses else None
+        est = "" if pose is None else (
+            f"; estimate off by {math.hypot(pose.x - truth.x, pose.y - truth.y):.2f} m, "
+            f"{abs(math.remainder(pose.theta - truth.theta, math.tau)):.2f} rad")
+        out.append(f"robot at ({truth.x:.2f}, {truth.y:.2f}, {truth.theta:.2f}) t "
+                   f"{truth.stamp:.1f} s{est}")
         if actors is not None:
             near = sorted(((math.hypot(a.x - truth.x, a.y - truth.y) - a.radius - ROBOT_RADIUS_M,
                             a) for a in actors.actors), key=lambda t: t[0])[:2]

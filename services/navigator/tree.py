@@ -179,7 +179,9 @@ class ComputePath(_Leaf):
     `no_path` on the leg's first plan: clear the obstacle layer once and ask again, then the
     verdict `no_path` (the static map does not reach the goal: no recovery can help);
     `no_path` or `rejected` once a plan of this leg succeeded: the live world is in the way (a
-    closed way, a start or goal now inside a live mark); asked again every `no_path_retry_s`
+    closed way, a start or goal now inside a live mark); the obstacle layer is cleared once
+    (stale marks; the scans mark again what is there), and the leg asked again every
+    `no_path_retry_s`
     (people walk on) for `no_path_wait_s`, then the attempt fails (the recoveries run, and the
     goal ends `failed` naming them, as in Nav2);
     `rejected` on the leg's first plan: the verdict `rejected` (the planner's reason). No answer (lost, or none within
@@ -237,6 +239,14 @@ class ComputePath(_Leaf):
                 # the live world in the way, not a verdict.
                 if self.no_path_since is None:
                     self.no_path_since = c.now_s
+                    if not self.cleared and "clear" in c.cfg.recoveries:
+                        # marks left where no beam passes again (a walker's shadow, a scan
+                        # taken while the pose estimate was off after a shove) must not close
+                        # the way: clear the layer once; the next scans mark what is really
+                        # there before the next ask, no_path_retry_s on
+                        self.cleared = True
+                        c.tried.append("clear (for a no_path)")
+                        c.ask_clear()
                 if c.now_s - self.no_path_since >= c.cfg.no_path_wait_s:
                     c.failure = (f"no path for {c.now_s - self.no_path_since:.0f} s: "
                                  f"{r.failure.reason}")

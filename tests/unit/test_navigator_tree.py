@@ -143,7 +143,9 @@ def test_a_way_closed_after_a_first_path_runs_every_recovery_then_fails_naming_t
         h.follow("succeeded")
         h.tick()
         h.tick()
-    assert h.count(ClearCall) == 1  # no extra "clear for a no_path" once a path was had
+    # the clear recovery, and one clear of stale marks as each later attempt starts waiting
+    # out its no_path (after spin, backup, wait)
+    assert h.count(ClearCall) == 4
     started = h.now
     while h.tree.status == Status.RUNNING and h.now - started < 3.0:
         if h.ctx.pending is not None and h.ctx.reply is None:
