@@ -256,6 +256,21 @@ def explain_failure(stack, trace: Trace, goal_id: str) -> list[str]:
     return out
 
 
+LOST_M, LOST_RAD = 0.25, 0.2
+"""A failed goal whose pose estimate ended farther than this from the truth: localization lost."""
+
+
+def estimate_error(stack) -> tuple[float, float] | None:
+    """(m, rad) between the latest pose estimate and the latest truth."""
+    with stack.run.lock:
+        pose = stack.run.poses[-1] if stack.run.poses else None
+        truth = stack.run.truth[-1] if stack.run.truth else None
+    if pose is None or truth is None:
+        return None
+    return (math.hypot(pose.x - truth.x, pose.y - truth.y),
+            abs(math.remainder(pose.theta - truth.theta, math.tau)))
+
+
 def costmap_picture(stack, truth, actors, half_m: float = 1.2) -> list[str]:
     """The planner's costmap round the robot, every 0.1 m: '#' lethal, '+' inscribed (the
     robot's centre may not stand there), '.' free, 'R' the robot, 'a' an actor's centre."""
@@ -293,11 +308,12 @@ def profile_with(layer_on: bool) -> str:
     return str(path)
 
 
-def run_scenario(sc: Scenario, runs: int, rtf: float, layer_on: bool) -> dict:
+def run_scenario(sc: Scenario, runs: int, rtf: float, layer_on: bool,
+                 verbose: bool = False) -> dict:
     from launch.demo import summarise
     from tests.support import Stack
 
-    rows, collisions, fault, clearances, jerks = [], 0, 0, [], []
+    rows, collisions, fault, clearances, jerks, lost = [], 0, 0, [], [], 0
     for i in range(runs):
         stack = Stack(world=sc.world, rtf=rtf, profile=profile_with(layer_on),
                       extra=["--seed", str(i)])
@@ -329,12 +345,18 @@ def run_scenario(sc: Scenario, runs: int, rtf: float, layer_on: bool) -> dict:
                     print(f"    {goal.id}: {rows[-1].state} ({rows[-1].reason})", flush=True)
                     for line in explain_failure(stack, trace, goal.id):
                         print(f"      {line}", flush=True)
+                    err = estimate_error(stack)
+                    lost += err is not None and (err[0] > LOST_M or err[1] > LOST_RAD)
         finally:
             for s in subs:
                 s.undeclare()
             trace.collisions = list(stack.run.collisions)
             stack.close()
         collisions += len(trace.collisions)
+        if verbose and trace.collisions:
+            print("    contacts: " + "; ".join(
+                f"t {c.stamp:.1f} {c.with_} {c.robot_speed:.2f} m/s at ({c.x:.2f}, {c.y:.2f})"
+                for c in trace.collisions), flush=True)
         faults = [c for c in trace.collisions if at_fault(c, trace)]
         fault += len(faults)
         for c in faults:
@@ -348,6 +370,7 @@ def run_scenario(sc: Scenario, runs: int, rtf: float, layer_on: bool) -> dict:
     ok = [r for r in rows if r.state == "succeeded"]
     med = lambda v: statistics.median(v) if v else math.nan  # noqa: E731
     return {"goals": len(rows), "ok": len(ok), "collisions": collisions, "fault": fault,
+            "lost": lost,
             "time": med([r.time_to_goal_s for r in ok]),
             "length": med([r.driven_length_m for r in ok]),
             "clearance": min(clearances, default=math.nan),
@@ -365,8 +388,10 @@ def cmd_nav(args: argparse.Namespace) -> int:
     results = []
     for name in args.scenarios:
         sc = SCENARIOS[name]
-        on = run_scenario(sc, args.runs, args.rtf, True) if "on" in args.layer else None
-        off = run_scenario(sc, args.runs, args.rtf, False) if "off" in args.layer else None
+        on = (run_scenario(sc, args.runs, args.rtf, True, args.contacts)
+              if "on" in args.layer else None)
+        off = (run_scenario(sc, args.off_runs or args.runs, args.rtf, False, args.contacts)
+               if "off" in args.layer else None)
         results.append((sc, on, off))
     print(f"\n{'scenario':<13}{'layer':>6}{'success':>10}{'coll.':>7}{'at fault':>9}"
           f"{'time s':>8}{'path m':>8}{'min clr m':>10}{'jerk':>7}  target")
@@ -380,7 +405,17 @@ def cmd_nav(args: argparse.Namespace) -> int:
             print(f"{sc.name:<13}{label:>6}{rate:>10.0%}{r['collisions']:>7}{r['fault']:>9}"
                   f"{r['time']:>8.1f}{r['length']:>8.2f}{r['clearance']:>10.2f}"
                   f"{r['jerk']:>7.2f}  {target if label == 'on' else ''}")
-    print(f"\n{args.runs} seeded runs per scenario and setting at rtf {args.rtf}; time and path: "
+    for sc, on, off in results:
+        for label, r in (("on", on), ("off", off)):
+            if r is not None and r["goals"] > r["ok"]:
+                print(f"{sc.name} layer {label}: {r['lost']} of {r['goals'] - r['ok']} failed "
+                      f"goals ended with the pose estimate off by more than {LOST_M} m or "
+                      f"{LOST_RAD} rad (localization lost, e.g. after a shove)")
+    off_runs = args.off_runs or args.runs
+    runs = (f"{args.runs} seeded runs per scenario and setting" if off_runs == args.runs else
+            f"{args.runs} seeded runs per scenario with the layer on, {off_runs} (seeds 0.."
+            f"{off_runs - 1}) with it off")
+    print(f"\n{runs} at rtf {args.rtf}; time and path: "
           "medians per succeeded goal; min clr: smallest disc-to-disc gap to an actor; jerk: "
           "median over runs of the RMS jerk (m/s^3)")
     print(f"load average after: {os.getloadavg()[0]:.2f}")
@@ -396,6 +431,9 @@ def main() -> int:
     n = sub.add_parser("nav", help="navigation scenarios (needs the navigator)")
     n.add_argument("--runs", type=int, default=20)
     n.add_argument("--rtf", type=float, default=6.0)
+    n.add_argument("--off-runs", type=int, default=0,
+                   help="runs of the layer-off column (default: --runs)")
+    n.add_argument("--contacts", action="store_true", help="print every contact of a run")
     n.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), choices=list(SCENARIOS))
     n.add_argument("--layer", nargs="+", default=["on", "off"], choices=["on", "off"],
                    help="with the obstacle layer and collision monitor on, off, or both (the "
