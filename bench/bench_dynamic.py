@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/bench_dynamic.py sim [--actors 10] [--seconds 6]
     .venv/bin/python bench/bench_dynamic.py nav [--runs 20] [--rtf 6] [--scenarios ...]
-        [--layer on off]
+        [--layer on off] [--off-runs N] [--contacts]
 
 ``sim``: the real-time factor of the sim with N actors walking in the house, against the same
 world with none, measured in the same run: the pure core (physics, lidar, landmarks, odometry,
@@ -22,7 +22,14 @@ driven path length per goal (medians over succeeded goals), the minimum clearanc
 (disc to disc, from ``<ns>/sim/truth`` and ``<ns>/sim/actors``), and the RMS jerk of the
 robot's speed (m/s^3, from truth at 50 Hz smoothed over 0.1 s). Next to it, the same runs with
 the obstacle layer and the collision monitor off (today's behaviour: the planner sees only the
-map). Targets: unmapped static 100 % success and 0 collisions; pedestrians >= 95 % success
+map; `--off-runs` runs fewer of those, seeds 0..N-1, and the footnote says so). The layer-on
+runs use the shipped headless profile as it is (its obstacle layer forgets marks: a mark seen
+in passing after 1 s, a confirmed one 30 s after it was last seen). Every goal that does not
+succeed is explained: where the robot ended and how far the pose estimate was off, the two
+nearest actors, the costmap round it (ASCII), the NavStatus reasons it went through, and the
+launcher's log saved to a file; the footnote counts the failed goals that ended with
+localization lost (estimate > 0.25 m or 0.2 rad off). `--contacts` lists every contact.
+Targets: unmapped static 100 % success and 0 collisions; pedestrians >= 95 % success
 and 0 at-fault collisions.
 
 The nav part needs the navigator (branch ``navigator``) and the planner / controller servers
@@ -308,73 +315,100 @@ def profile_with(layer_on: bool) -> str:
     return str(path)
 
 
-def run_scenario(sc: Scenario, runs: int, rtf: float, layer_on: bool,
-                 verbose: bool = False) -> dict:
+@dataclass
+class Tally:
+    """What the runs of one scenario and setting measured so far."""
+
+    runs: int = 0
+    rows: list = field(default_factory=list)
+    collisions: int = 0
+    fault: int = 0
+    lost: int = 0
+    clearances: list[float] = field(default_factory=list)
+    jerks: list[float] = field(default_factory=list)
+
+    def result(self) -> dict:
+        ok = [r for r in self.rows if r.state == "succeeded"]
+        med = lambda v: statistics.median(v) if v else math.nan  # noqa: E731
+        return {"runs": self.runs, "goals": len(self.rows), "ok": len(ok),
+                "collisions": self.collisions, "fault": self.fault, "lost": self.lost,
+                "time": med([r.time_to_goal_s for r in ok]),
+                "length": med([r.driven_length_m for r in ok]),
+                "clearance": min(self.clearances, default=math.nan),
+                "jerk": med([j for j in self.jerks if math.isfinite(j)])}
+
+
+def run_once(sc: Scenario, i: int, rtf: float, layer_on: bool, tally: Tally,
+             verbose: bool = False) -> None:
+    """Seeded run `i` of a scenario (sim seed i, the goals rotated by i), added to `tally`."""
     from launch.demo import summarise
     from tests.support import Stack
 
-    rows, collisions, fault, clearances, jerks, lost = [], 0, 0, [], [], 0
+    stack = Stack(world=sc.world, rtf=rtf, profile=profile_with(layer_on),
+                  extra=["--seed", str(i)])
+    trace = Trace()
+    assert stack.session is not None
+    k = stack.keys
+
+    def on_truth(s):
+        p = m.decode(m.Pose2D, bytes(s.payload))
+        with trace.lock:
+            trace.truth.append((p.stamp, p.x, p.y))
+
+    def on_actors(s):
+        a = m.decode(m.Actors, bytes(s.payload))
+        with trace.lock:
+            trace.actors.append(a)
+
+    subs = [stack.session.declare_subscriber(k.truth, on_truth),
+            stack.session.declare_subscriber(k.actors, on_actors)]
+    rows = []
+    try:
+        goals = sc.goals[i % len(sc.goals):] + sc.goals[:i % len(sc.goals)]
+        for j, (x, y) in enumerate(goals):
+            goal = m.Goal(x=x, y=y, id=f"{sc.name}-{i}-{j}")
+            start = stack.put_goal(goal)
+            stack.wait_end(goal.id, 300.0)
+            time.sleep(0.2)
+            rows.append(summarise(stack.run, goal, start))
+            if rows[-1].state != "succeeded":
+                print(f"    {goal.id} (layer {'on' if layer_on else 'off'}): {rows[-1].state} "
+                      f"({rows[-1].reason})", flush=True)
+                for line in explain_failure(stack, trace, goal.id):
+                    print(f"      {line}", flush=True)
+                err = estimate_error(stack)
+                tally.lost += err is not None and (err[0] > LOST_M or err[1] > LOST_RAD)
+    finally:
+        for s in subs:
+            s.undeclare()
+        trace.collisions = list(stack.run.collisions)
+        stack.close()
+    tally.runs += 1
+    tally.rows += rows
+    tally.collisions += len(trace.collisions)
+    if verbose and trace.collisions:
+        print("    contacts: " + "; ".join(
+            f"t {c.stamp:.1f} {c.with_} {c.robot_speed:.2f} m/s at ({c.x:.2f}, {c.y:.2f})"
+            for c in trace.collisions), flush=True)
+    faults = [c for c in trace.collisions if at_fault(c, trace)]
+    tally.fault += len(faults)
+    for c in faults:
+        print(f"    at fault: t {c.stamp:.1f} s with {c.with_} at {c.robot_speed:.2f} m/s, "
+              f"robot at ({c.x:.2f}, {c.y:.2f}){near_actor(c, trace)}", flush=True)
+    tally.clearances.append(min_clearance(trace))
+    tally.jerks.append(rms_jerk(np.array(trace.truth).reshape(-1, 3)))
+    print(f"  {sc.name} layer {'on ' if layer_on else 'off'} run {i + 1}: "
+          f"{sum(r.state == 'succeeded' for r in tally.rows)}/{len(tally.rows)} goals so far, "
+          f"{tally.collisions} collisions, {tally.fault} at fault", flush=True)
+
+
+def run_scenario(sc: Scenario, runs: int, rtf: float, layer_on: bool,
+                 verbose: bool = False) -> dict:
+    """`runs` seeded runs of one setting (the module docstring); the table's figures."""
+    tally = Tally()
     for i in range(runs):
-        stack = Stack(world=sc.world, rtf=rtf, profile=profile_with(layer_on),
-                      extra=["--seed", str(i)])
-        trace = Trace()
-        assert stack.session is not None
-        k = stack.keys
-
-        def on_truth(s, trace=trace):
-            p = m.decode(m.Pose2D, bytes(s.payload))
-            with trace.lock:
-                trace.truth.append((p.stamp, p.x, p.y))
-
-        def on_actors(s, trace=trace):
-            a = m.decode(m.Actors, bytes(s.payload))
-            with trace.lock:
-                trace.actors.append(a)
-
-        subs = [stack.session.declare_subscriber(k.truth, on_truth),
-                stack.session.declare_subscriber(k.actors, on_actors)]
-        try:
-            goals = sc.goals[i % len(sc.goals):] + sc.goals[:i % len(sc.goals)]
-            for j, (x, y) in enumerate(goals):
-                goal = m.Goal(x=x, y=y, id=f"{sc.name}-{i}-{j}")
-                start = stack.put_goal(goal)
-                stack.wait_end(goal.id, 300.0)
-                time.sleep(0.2)
-                rows.append(summarise(stack.run, goal, start))
-                if rows[-1].state != "succeeded":
-                    print(f"    {goal.id}: {rows[-1].state} ({rows[-1].reason})", flush=True)
-                    for line in explain_failure(stack, trace, goal.id):
-                        print(f"      {line}", flush=True)
-                    err = estimate_error(stack)
-                    lost += err is not None and (err[0] > LOST_M or err[1] > LOST_RAD)
-        finally:
-            for s in subs:
-                s.undeclare()
-            trace.collisions = list(stack.run.collisions)
-            stack.close()
-        collisions += len(trace.collisions)
-        if verbose and trace.collisions:
-            print("    contacts: " + "; ".join(
-                f"t {c.stamp:.1f} {c.with_} {c.robot_speed:.2f} m/s at ({c.x:.2f}, {c.y:.2f})"
-                for c in trace.collisions), flush=True)
-        faults = [c for c in trace.collisions if at_fault(c, trace)]
-        fault += len(faults)
-        for c in faults:
-            print(f"    at fault: t {c.stamp:.1f} s with {c.with_} at {c.robot_speed:.2f} m/s, "
-                  f"robot at ({c.x:.2f}, {c.y:.2f}){near_actor(c, trace)}", flush=True)
-        clearances.append(min_clearance(trace))
-        jerks.append(rms_jerk(np.array(trace.truth).reshape(-1, 3)))
-        print(f"  {sc.name} layer {'on ' if layer_on else 'off'} run {i + 1}/{runs}: "
-              f"{sum(r.state == 'succeeded' for r in rows)}/{len(rows)} goals so far, "
-              f"{collisions} collisions", flush=True)
-    ok = [r for r in rows if r.state == "succeeded"]
-    med = lambda v: statistics.median(v) if v else math.nan  # noqa: E731
-    return {"goals": len(rows), "ok": len(ok), "collisions": collisions, "fault": fault,
-            "lost": lost,
-            "time": med([r.time_to_goal_s for r in ok]),
-            "length": med([r.driven_length_m for r in ok]),
-            "clearance": min(clearances, default=math.nan),
-            "jerk": med([j for j in jerks if math.isfinite(j)])}
+        run_once(sc, i, rtf, layer_on, tally, verbose)
+    return tally.result()
 
 
 def cmd_nav(args: argparse.Namespace) -> int:
@@ -385,15 +419,27 @@ def cmd_nav(args: argparse.Namespace) -> int:
               "need it (goal ledger, replanning, recoveries). Nothing run.")
         return 2
     print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    results = []
-    for name in args.scenarios:
-        sc = SCENARIOS[name]
-        on = (run_scenario(sc, args.runs, args.rtf, True, args.contacts)
-              if "on" in args.layer else None)
-        off = (run_scenario(sc, args.off_runs or args.runs, args.rtf, False, args.contacts)
-               if "off" in args.layer else None)
-        results.append((sc, on, off))
-    print(f"\n{'scenario':<13}{'layer':>6}{'success':>10}{'coll.':>7}{'at fault':>9}"
+    off_runs = args.off_runs or args.runs
+    tallies = {name: {"on": Tally() if "on" in args.layer else None,
+                      "off": Tally() if "off" in args.layer else None}
+               for name in args.scenarios}
+    interrupted = False
+    try:
+        # seed by seed, on and off side by side, so an interrupted run still compares them
+        for name in args.scenarios:
+            sc = SCENARIOS[name]
+            for i in range(args.runs):
+                for label, layer_on in (("on", True), ("off", False)):
+                    t = tallies[name][label]
+                    if t is not None and (layer_on or i < off_runs):
+                        run_once(sc, i, args.rtf, layer_on, t, args.contacts)
+    except KeyboardInterrupt:
+        interrupted = True
+        print("\ninterrupted: the table holds the runs completed", flush=True)
+    results = [(SCENARIOS[name], *(t.result() if t is not None and t.runs else None
+                                   for t in (tallies[name]["on"], tallies[name]["off"])))
+               for name in args.scenarios]
+    print(f"\n{'scenario':<13}{'layer':>6}{'runs':>5}{'success':>9}{'coll.':>7}{'at fault':>9}"
           f"{'time s':>8}{'path m':>8}{'min clr m':>10}{'jerk':>7}  target")
     for sc, on, off in results:
         target = ("100 %, 0 collisions" if sc.kind == "static"
@@ -402,8 +448,8 @@ def cmd_nav(args: argparse.Namespace) -> int:
             if r is None:
                 continue
             rate = r["ok"] / r["goals"] if r["goals"] else math.nan
-            print(f"{sc.name:<13}{label:>6}{rate:>10.0%}{r['collisions']:>7}{r['fault']:>9}"
-                  f"{r['time']:>8.1f}{r['length']:>8.2f}{r['clearance']:>10.2f}"
+            print(f"{sc.name:<13}{label:>6}{r['runs']:>5}{rate:>9.0%}{r['collisions']:>7}"
+                  f"{r['fault']:>9}{r['time']:>8.1f}{r['length']:>8.2f}{r['clearance']:>10.2f}"
                   f"{r['jerk']:>7.2f}  {target if label == 'on' else ''}")
     for sc, on, off in results:
         for label, r in (("on", on), ("off", off)):
@@ -411,13 +457,12 @@ def cmd_nav(args: argparse.Namespace) -> int:
                 print(f"{sc.name} layer {label}: {r['lost']} of {r['goals'] - r['ok']} failed "
                       f"goals ended with the pose estimate off by more than {LOST_M} m or "
                       f"{LOST_RAD} rad (localization lost, e.g. after a shove)")
-    off_runs = args.off_runs or args.runs
     runs = (f"{args.runs} seeded runs per scenario and setting" if off_runs == args.runs else
             f"{args.runs} seeded runs per scenario with the layer on, {off_runs} (seeds 0.."
             f"{off_runs - 1}) with it off")
-    print(f"\n{runs} at rtf {args.rtf}; time and path: "
-          "medians per succeeded goal; min clr: smallest disc-to-disc gap to an actor; jerk: "
-          "median over runs of the RMS jerk (m/s^3)")
+    print(f"\n{runs}{' asked (runs: those completed)' if interrupted else ''} at rtf "
+          f"{args.rtf}; time and path: medians per succeeded goal; min clr: smallest "
+          "disc-to-disc gap to an actor; jerk: median over runs of the RMS jerk (m/s^3)")
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     return 0
 

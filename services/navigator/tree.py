@@ -535,8 +535,10 @@ class LegTree:
             if self._round_start_m is None:
                 self._round_start_m = c.distance_remaining
             self._round_best_m = min(self._round_best_m, c.distance_remaining)
-        if self.status == Status.FAILURE and c.verdict is None and self._progressed():
-            c.tried.append(f"(then {self._round_start_m - self._round_best_m:.1f} m nearer: "
+        start = self._round_start_m
+        if (self.status == Status.FAILURE and c.verdict is None and start is not None
+                and start - self._round_best_m >= c.cfg.recovery_reset_m):
+            c.tried.append(f"(then {start - self._round_best_m:.1f} m nearer: "
                            "the recoveries again)")
             self.rounds += 1
             self.root = build_tree(c)
@@ -544,10 +546,6 @@ class LegTree:
             self.root.tick_once()
             self.status = self.root.status
         return self.status
-
-    def _progressed(self) -> bool:
-        start = self._round_start_m
-        return start is not None and start - self._round_best_m >= self.ctx.cfg.recovery_reset_m
 
     def failure_reason(self) -> str:
         """Why the leg failed: the last failure and every recovery tried."""
