@@ -42,6 +42,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
 import statistics
 import sys
 import tempfile
@@ -320,6 +321,7 @@ class Tally:
     """What the runs of one scenario and setting measured so far."""
 
     runs: int = 0
+    not_started: int = 0
     rows: list = field(default_factory=list)
     collisions: int = 0
     fault: int = 0
@@ -344,8 +346,14 @@ def run_once(sc: Scenario, i: int, rtf: float, layer_on: bool, tally: Tally,
     from launch.demo import summarise
     from tests.support import Stack
 
-    stack = Stack(world=sc.world, rtf=rtf, profile=profile_with(layer_on),
-                  extra=["--seed", str(i)])
+    try:
+        stack = Stack(world=sc.world, rtf=rtf, profile=profile_with(layer_on),
+                      extra=["--seed", str(i)])
+    except RuntimeError as exc:  # the stack did not come up (a starved machine): no run
+        tally.not_started += 1
+        print(f"  {sc.name} layer {'on ' if layer_on else 'off'} run {i + 1}: not started "
+              f"({str(exc).splitlines()[0]})", flush=True)
+        return
     trace = Trace()
     assert stack.session is not None
     k = stack.keys
@@ -424,6 +432,11 @@ def cmd_nav(args: argparse.Namespace) -> int:
                       "off": Tally() if "off" in args.layer else None}
                for name in args.scenarios}
     interrupted = False
+
+    def on_term(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_term)
     try:
         # seed by seed, on and off side by side, so an interrupted run still compares them
         for name in args.scenarios:
@@ -451,6 +464,11 @@ def cmd_nav(args: argparse.Namespace) -> int:
             print(f"{sc.name:<13}{label:>6}{r['runs']:>5}{rate:>9.0%}{r['collisions']:>7}"
                   f"{r['fault']:>9}{r['time']:>8.1f}{r['length']:>8.2f}{r['clearance']:>10.2f}"
                   f"{r['jerk']:>7.2f}  {target if label == 'on' else ''}")
+    for name in args.scenarios:
+        for label, t in tallies[name].items():
+            if t is not None and t.not_started:
+                print(f"{name} layer {label}: {t.not_started} runs not started (the stack did "
+                      "not come up within its ready timeout)")
     for sc, on, off in results:
         for label, r in (("on", on), ("off", off)):
             if r is not None and r["goals"] > r["ok"]:

@@ -509,7 +509,8 @@ class LegTree:
     """One leg's tree and context: `tick(now_s)` -> RUNNING, SUCCESS or FAILURE.
 
     Rounds: when every attempt of the tree failed (no verdict) but the robot got
-    `recovery_reset_m` nearer the leg's end during them than it was when the round began, the
+    `recovery_reset_m` nearer the leg's end after the round's first recovery began (driving up
+    to what stopped it does not count), the
     recoveries start over with a fresh tree (a crowd met 5 m on is a new situation, not the
     same one tried again); a round without that progress ends the leg. `goal_timeout_s`
     bounds the whole.
@@ -520,8 +521,10 @@ class LegTree:
         self.root = build_tree(ctx)
         self.status = Status.INVALID
         self.rounds = 1
+        self._round_tried = 0
+        """len(ctx.tried) when this round began: a longer list means its first recovery ran."""
         self._round_start_m: float | None = None
-        """distance_remaining when the robot first followed in this round."""
+        """distance_remaining when the round's first recovery began."""
         self._round_best_m = math.inf
 
     def tick(self, now_s: float) -> Status:
@@ -531,9 +534,11 @@ class LegTree:
             return self.status
         self.root.tick_once()
         self.status = self.root.status
-        if c.state == NavState.FOLLOWING and math.isfinite(c.distance_remaining):
-            if self._round_start_m is None:
-                self._round_start_m = c.distance_remaining
+        if self._round_start_m is None and len(c.tried) > self._round_tried \
+                and math.isfinite(c.distance_remaining):
+            self._round_start_m = self._round_best_m = c.distance_remaining
+        elif (self._round_start_m is not None and c.state == NavState.FOLLOWING
+              and math.isfinite(c.distance_remaining)):
             self._round_best_m = min(self._round_best_m, c.distance_remaining)
         start = self._round_start_m
         if (self.status == Status.FAILURE and c.verdict is None and start is not None
@@ -542,6 +547,7 @@ class LegTree:
                            "the recoveries again)")
             self.rounds += 1
             self.root = build_tree(c)
+            self._round_tried = len(c.tried)
             self._round_start_m, self._round_best_m = None, math.inf
             self.root.tick_once()
             self.status = self.root.status

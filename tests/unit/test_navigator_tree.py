@@ -472,3 +472,20 @@ def test_the_recoveries_start_over_after_progress_and_not_without():
     assert h.tree.status == Status.FAILURE and h.tree.rounds == 2
     assert "tried: wait 3 s, (then 1.0 m nearer: the recoveries again), wait 3 s" in \
         h.tree.failure_reason()
+
+
+def test_driving_up_to_what_stops_the_robot_is_not_progress_for_a_new_round():
+    # the blocked corridor: 3 m driven before the crate stops the robot, none after
+    h = Harness(blocked_timeout_s=1.0, no_path_wait_s=0.5, recoveries=("wait",),
+                recovery_reset_m=0.5)
+    h.tick()
+    h.answer_plan(path=path())
+    h.tick()
+    h.follow("following", d=5.0)
+    h.tick()
+    _fail_attempt(h, 2.0)
+    assert h.tree.running() == "wait"
+    h.follow("succeeded")
+    h.tick()
+    _fail_attempt(h, 2.0)
+    assert h.tree.status == Status.FAILURE and h.tree.rounds == 1
