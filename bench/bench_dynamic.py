@@ -438,10 +438,11 @@ def cmd_nav(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGTERM, on_term)
     try:
-        # seed by seed, on and off side by side, so an interrupted run still compares them
-        for name in args.scenarios:
-            sc = SCENARIOS[name]
-            for i in range(args.runs):
+        # seed by seed, scenario by scenario, on and off side by side: an interrupted run
+        # still has every scenario and both settings
+        for i in range(args.runs):
+            for name in args.scenarios:
+                sc = SCENARIOS[name]
                 for label, layer_on in (("on", True), ("off", False)):
                     t = tallies[name][label]
                     if t is not None and (layer_on or i < off_runs):
