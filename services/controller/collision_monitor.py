@@ -16,8 +16,9 @@ lidar return at arc length s along that band is reached after s of travel, in
 ``L_slow = slow_margin_m + |v| slow_time_s`` (the zones grow with speed):
 
 * stop zone: at least ``min_points`` returns with s <= L_stop (or inside the footprint):
-  scale 0; a return counts only if the path ahead brings the footprint nearer to it than it
-  is now, so a robot pressed against a wall or a walker beside it can drive away from it;
+  scale 0; a return already within the band at the robot counts unless the path leads away
+  from it (never nearer over the stop zone, and 1 cm farther at its end), so a robot pressed
+  against a wall or a walker beside it can drive away, and not slide along it;
 * slow-down zone: the nearest return at s <= L_slow beyond the stop zone, in the band or
   abreast of the path ahead within ``r + slow_lateral_margin_m`` of it (someone about to step
   in front, a door frame; such a return counts at the travel s that brings the footprint's
@@ -42,8 +43,10 @@ import numpy as np
 from common.config import require
 
 APPROACH_EPS_M = 1e-3
-"""A return is approached along the path when the band's centre line comes nearer to it than
-this beyond where it is now."""
+"""Tolerance of "not nearer" along the band (float noise of the samples)."""
+RECEDE_M = 0.01
+"""A return already in the band recedes when, over the stop zone's length of path, the band's
+centre line ends up this much farther from it (and never nearer on the way)."""
 SAMPLE_STEP_M = 0.02
 """Spacing of the band's centre-line samples (the footprint is 0.21 m across)."""
 
@@ -180,11 +183,15 @@ class CollisionMonitor:
         if len(pts) == 0:
             return clear
         d = np.hypot(centre[:, None, 0] - pts[None, :, 0], centre[:, None, 1] - pts[None, :, 1])
-        # a return counts only where driving on brings the footprint nearer to it than it is
-        # now: one beside or behind the robot that the path leads away from (a wall the robot
-        # was pushed against, a walker at its side) does not hold it there
-        approaching = d < d[0][None, :] - APPROACH_EPS_M
-        stop_d = self._nearest((d <= half_stop[:, None]) & approaching, step)
+        # a return already within the band at the robot (a wall it was pushed against, a
+        # walker at its side) holds it only if the path does not lead away from it: over the
+        # stop zone the band must not come nearer, and must end up farther by RECEDE_M; one
+        # the robot would slide along (the distance unchanged) or drive into still stops it
+        inside = d <= half_stop[:, None]
+        k = min(len(centre) - 1, max(1, int(math.ceil(stop_len / step))))
+        receding = inside[0] & (d[1:k + 1] >= d[0][None, :] - APPROACH_EPS_M).all(axis=0) & \
+            (d[k] >= d[0] + RECEDE_M)
+        stop_d = self._nearest(inside & ~receding[None, :], step)
         if stop_d <= stop_len:
             return MonitorResult(0.0, "stop", f"obstacle {stop_d:.2f} m ahead on the path "
                                  f"(stop zone {stop_len:.2f} m at {abs(v_mps):.2f} m/s)",

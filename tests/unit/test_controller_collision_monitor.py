@@ -116,7 +116,7 @@ def test_a_return_the_path_leads_away_from_does_not_stop():
     """Pushed against a wall (a return 0.115 m from the centre, 1 cm from the footprint, within
     the band's 0.125 m): driving away from it is free, driving into it stops."""
     mon = CollisionMonitor()
-    wall = np.array([[0.0, -0.115], [0.01, -0.115], [-0.01, -0.115]])   # beside, to the right
+    wall = np.column_stack([np.arange(-0.3, 0.4, 0.005), np.full(140, -0.115)])  # to the right
     away = np.column_stack([np.linspace(0, 0.6, 31) * 0.7, np.linspace(0, 0.6, 31) * 0.7])
     assert mon.check(wall, 0.1, away).zone != "stop"                    # diagonally left
     into = np.column_stack([np.linspace(0, 0.3, 16), -np.linspace(0, 0.3, 16)])
@@ -124,3 +124,6 @@ def test_a_return_the_path_leads_away_from_does_not_stop():
     ahead = np.array([[0.13, 0.0], [0.13, 0.01]])                        # touching ahead
     straight = np.column_stack([np.linspace(0, 0.6, 31), np.zeros(31)])
     assert mon.check(ahead, 0.1, straight).zone == "stop"
+    # sliding along it (the blocked corridor's crate face, 1 cm from the footprint): stop
+    face = np.column_stack([np.arange(-0.1, 0.4, 0.005), np.full(100, -0.115)])
+    assert mon.check(face, 0.1, straight).zone == "stop"
