@@ -508,9 +508,10 @@ def build_tree(ctx: LegContext) -> py_trees.composites.Selector:
 class LegTree:
     """One leg's tree and context: `tick(now_s)` -> RUNNING, SUCCESS or FAILURE.
 
-    Rounds: when every attempt of the tree failed (no verdict) but the robot got
-    `recovery_reset_m` nearer the leg's end after the round's first recovery began (driving up
-    to what stopped it does not count), the
+    Rounds: when every attempt of the tree failed (no verdict) but the robot came
+    `recovery_reset_m` nearer the leg's end than it had ever been before the round's first
+    recovery (a new nearest approach: driving up to what stopped it, or a replanned path's
+    length going up and down, does not count), the
     recoveries start over with a fresh tree (a crowd met 5 m on is a new situation, not the
     same one tried again); a round without that progress ends the leg. `goal_timeout_s`
     bounds the whole.
@@ -524,8 +525,9 @@ class LegTree:
         self._round_tried = 0
         """len(ctx.tried) when this round began: a longer list means its first recovery ran."""
         self._round_start_m: float | None = None
-        """distance_remaining when the round's first recovery began."""
+        """The leg's nearest approach to its end when this round's first recovery began."""
         self._round_best_m = math.inf
+        """The leg's nearest approach to its end so far (distance_remaining while following)."""
 
     def tick(self, now_s: float) -> Status:
         c = self.ctx
@@ -534,12 +536,10 @@ class LegTree:
             return self.status
         self.root.tick_once()
         self.status = self.root.status
-        if self._round_start_m is None and len(c.tried) > self._round_tried \
-                and math.isfinite(c.distance_remaining):
-            self._round_start_m = self._round_best_m = c.distance_remaining
-        elif (self._round_start_m is not None and c.state == NavState.FOLLOWING
-              and math.isfinite(c.distance_remaining)):
+        if c.state == NavState.FOLLOWING and math.isfinite(c.distance_remaining):
             self._round_best_m = min(self._round_best_m, c.distance_remaining)
+        if self._round_start_m is None and len(c.tried) > self._round_tried:
+            self._round_start_m = self._round_best_m
         start = self._round_start_m
         if (self.status == Status.FAILURE and c.verdict is None and start is not None
                 and start - self._round_best_m >= c.cfg.recovery_reset_m):
@@ -548,7 +548,7 @@ class LegTree:
             self.rounds += 1
             self.root = build_tree(c)
             self._round_tried = len(c.tried)
-            self._round_start_m, self._round_best_m = None, math.inf
+            self._round_start_m = None
             self.root.tick_once()
             self.status = self.root.status
         return self.status
