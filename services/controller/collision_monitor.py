@@ -44,6 +44,10 @@ from common.config import require
 
 APPROACH_EPS_M = 1e-3
 """Tolerance of "not nearer" along the band (float noise of the samples)."""
+ABEAM_M = 0.005
+"""A return in the band at the robot may be left only if it lies no more than this ahead of
+the robot's centre along its heading, or farther than the footprint radius + this to the side
+(straight on would not touch it)."""
 RECEDE_M = 0.01
 """A return already in the band recedes when, over the stop zone's length of path, the band's
 centre line ends up this much farther from it (and never nearer on the way)."""
@@ -190,7 +194,10 @@ class CollisionMonitor:
         inside = d <= half_stop[:, None]
         k = min(len(centre) - 1, max(1, int(math.ceil(stop_len / step))))
         receding = inside[0] & (d[1:k + 1] >= d[0][None, :] - APPROACH_EPS_M).all(axis=0) & \
-            (d[k] >= d[0] + RECEDE_M)
+            (d[k] >= d[0] + RECEDE_M) & ((direction * pts[:, 0] <= ABEAM_M)
+                                         | (np.abs(pts[:, 1]) > cfg.footprint_radius_m + ABEAM_M))
+        # ... and it is not in the footprint's way along the robot's heading: the robot first
+        # moves that way, on its arc towards the path, whatever the path says
         stop_d = self._nearest(inside & ~receding[None, :], step)
         if stop_d <= stop_len:
             return MonitorResult(0.0, "stop", f"obstacle {stop_d:.2f} m ahead on the path "

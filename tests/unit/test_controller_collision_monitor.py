@@ -124,6 +124,10 @@ def test_a_return_the_path_leads_away_from_does_not_stop():
     ahead = np.array([[0.13, 0.0], [0.13, 0.01]])                        # touching ahead
     straight = np.column_stack([np.linspace(0, 0.6, 31), np.zeros(31)])
     assert mon.check(ahead, 0.1, straight).zone == "stop"
+    # touching ahead-left, the path veering right: the robot first moves along its heading
+    front = np.column_stack([np.full(40, 0.11), np.linspace(0.0, 0.2, 40)])
+    veer = np.column_stack([np.linspace(0, 0.4, 21) * 0.7, -np.linspace(0, 0.4, 21) * 0.7])
+    assert mon.check(front, 0.1, veer).zone == "stop"
     # sliding along it (the blocked corridor's crate face, 1 cm from the footprint): stop
     face = np.column_stack([np.arange(-0.1, 0.4, 0.005), np.full(100, -0.115)])
     assert mon.check(face, 0.1, straight).zone == "stop"
