@@ -542,7 +542,7 @@ class LegTree:
             self._round_start_m = self._round_best_m
         start = self._round_start_m
         if (self.status == Status.FAILURE and c.verdict is None and start is not None
-                and start - self._round_best_m >= c.cfg.recovery_reset_m):
+                and math.isfinite(start) and start - self._round_best_m >= c.cfg.recovery_reset_m):
             c.tried.append(f"(then {start - self._round_best_m:.1f} m nearer: "
                            "the recoveries again)")
             self.rounds += 1
