@@ -485,6 +485,8 @@ class Costmap:
         self.obstacle[new_r, new_c] = 1
         seen = old._seen_s[rows[which], cols[which]]
         np.maximum.at(self._seen_s, (new_r, new_c), seen)
+        # and when its run of sightings began, so a confirmed mark stays confirmed (confirm_s)
+        np.minimum.at(self._first_s, (new_r, new_c), old._first_s[rows[which], cols[which]])
         m = self.reach_cells
         window = (max(0, int(new_r.min()) - m), max(0, int(new_c.min()) - m),
                   min(self.height, int(new_r.max()) + 1 + m),
