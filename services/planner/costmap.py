@@ -20,6 +20,14 @@ navigation", IROS 2014):
    pose error, a wall surface on a cell border) and is not marked, so the layer does not
    narrow every doorway by a cell.
    `clear()` empties the layer (the navigator's "clear costmap" recovery).
+   **Footprint clearing** (``footprint_clearing_m``, Nav2's ``footprint_clearing_enabled``):
+   every scan clears the marks within the inscribed radius of the robot's centre, so the
+   robot never stands inside a mark's inscribed zone (the planner refuses such a start; Nav2's
+   tolerates it). **Decay** (``persist_s`` > 0, issue 13): a mark seen again and again over
+   ``confirm_s`` (a box, someone standing) is confirmed and forgotten ``persist_s`` after it
+   was last seen; one seen in passing (each cell of a walker's near side is hit in a scan or
+   two, and the cells it walked through lie in its own shadow when it walks towards the
+   robot, where no beam clears them) is forgotten after ``transient_s``.
 3. **Inflation layer.** With d(v) the distance from cell v's centre to the nearest lethal cell
    centre (static or obstacle), clipped at ``inflation_radius_m``, the cost is Nav2's::
 
