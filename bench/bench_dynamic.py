@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/bench_dynamic.py sim [--actors 10] [--seconds 6]
     .venv/bin/python bench/bench_dynamic.py nav [--runs 20] [--rtf 6] [--scenarios ...]
-        [--layer on off]
+        [--layer on off] [--off-runs N] [--contacts]
 
 ``sim``: the real-time factor of the sim with N actors walking in the house, against the same
 world with none, measured in the same run: the pure core (physics, lidar, landmarks, odometry,
@@ -22,7 +22,14 @@ driven path length per goal (medians over succeeded goals), the minimum clearanc
 (disc to disc, from ``<ns>/sim/truth`` and ``<ns>/sim/actors``), and the RMS jerk of the
 robot's speed (m/s^3, from truth at 50 Hz smoothed over 0.1 s). Next to it, the same runs with
 the obstacle layer and the collision monitor off (today's behaviour: the planner sees only the
-map). Targets: unmapped static 100 % success and 0 collisions; pedestrians >= 95 % success
+map; `--off-runs` runs fewer of those, seeds 0..N-1, and the footnote says so). The layer-on
+runs use the shipped headless profile as it is (its obstacle layer forgets marks: a mark seen
+in passing after 1 s, a confirmed one 30 s after it was last seen). Every goal that does not
+succeed is explained: where the robot ended and how far the pose estimate was off, the two
+nearest actors, the costmap round it (ASCII), the NavStatus reasons it went through, and the
+launcher's log saved to a file; the footnote counts the failed goals that ended with
+localization lost (estimate > 0.25 m or 0.2 rad off). `--contacts` lists every contact.
+Targets: unmapped static 100 % success and 0 collisions; pedestrians >= 95 % success
 and 0 at-fault collisions.
 
 The nav part needs the navigator (branch ``navigator``) and the planner / controller servers
@@ -35,6 +42,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
 import statistics
 import sys
 import tempfile
@@ -58,9 +66,9 @@ by a walker that does not yield), not the robot driving into something."""
 PROFILES_DIR = Path(__file__).resolve().parents[1] / "launch" / "profiles"
 LAYER_OFF = {"planner": "obstacle_layer = false", "controller": "collision_monitor = false"}
 """Profile lines that turn the live-obstacle handling off (the nodes' keys, once wired)."""
-LAYER_ON = {"planner": "obstacle_persist_s = 5.0"}
-"""Profile lines of the layer-on runs: people leave marks where no beam passes again, so a
-mark not seen for 5 s is forgotten (not in the shipped profiles: Nav2's default keeps them)."""
+LAYER_ON: dict[str, str] = {}
+"""Profile lines of the layer-on runs: none, the shipped headless profile as it is (its
+``[planner] obstacle_persist_s`` forgets marks: docs/planner.md)."""
 
 
 @dataclass(frozen=True)
@@ -174,6 +182,17 @@ def at_fault(c: m.Collision, trace: Trace) -> bool:
     return True
 
 
+def near_actor(c: m.Collision, trace: Trace) -> str:
+    """The actor nearest a contact, as text (for the at-fault lines)."""
+    with trace.lock:
+        actors = min(trace.actors, key=lambda a: abs(a.stamp - c.stamp), default=None)
+    if actors is None or not actors.actors:
+        return ""
+    a = min(actors.actors, key=lambda a: math.hypot(a.x - c.x, a.y - c.y))
+    gap = math.hypot(a.x - c.x, a.y - c.y) - a.radius - ROBOT_RADIUS_M
+    return f"; nearest actor {a.id} gap {gap:.2f} m, v ({a.vx:.2f}, {a.vy:.2f})"
+
+
 def min_clearance(trace: Trace) -> float:
     with trace.lock:
         truth = np.array([t for t in trace.truth]).reshape(-1, 3)
@@ -209,6 +228,85 @@ def rms_jerk(truth: np.ndarray) -> float:
     return float(np.sqrt(np.mean(j * j))) if len(j) else math.nan
 
 
+def explain_failure(stack, trace: Trace, goal_id: str) -> list[str]:
+    """Where and how a goal that did not succeed ended: the robot's truth pose, the actors
+    nearest it, and the distinct NavStatus (state, reason) it went through, in order."""
+    out = []
+    with stack.run.lock:
+        statuses = [s for s in stack.run.statuses if s.goal_id == goal_id]
+        truth = stack.run.truth[-1] if stack.run.truth else None
+    with trace.lock:
+        actors = trace.actors[-1] if trace.actors else None
+    if truth is not None:
+        with stack.run.lock:
+            pose = stack.run.poses[-1] if stack.run.poses else None
+        est = "" if pose is None else (
+            f"; estimate off by {math.hypot(pose.x - truth.x, pose.y - truth.y):.2f} m, "
+            f"{abs(math.remainder(pose.theta - truth.theta, math.tau)):.2f} rad")
+        out.append(f"robot at ({truth.x:.2f}, {truth.y:.2f}, {truth.theta:.2f}) t "
+                   f"{truth.stamp:.1f} s{est}")
+        if actors is not None:
+            near = sorted(((math.hypot(a.x - truth.x, a.y - truth.y) - a.radius - ROBOT_RADIUS_M,
+                            a) for a in actors.actors), key=lambda t: t[0])[:2]
+            out += [f"actor {a.id} at ({a.x:.2f}, {a.y:.2f}) gap {g:.2f} m v ({a.vx:.2f}, "
+                    f"{a.vy:.2f})" for g, a in near]
+    out += costmap_picture(stack, truth, actors)
+    seen, history = None, []
+    for st in statuses:
+        key = (st.state, st.reason[:40])
+        if key != seen:
+            history.append(f"t {st.stamp:7.1f} {st.state}: {st.reason}")
+            seen = key
+    out += history[-25:]
+    log = Path(tempfile.mkdtemp(prefix="bench_dynamic_fail_")) / f"{goal_id}.log"
+    log.write_text(stack.launcher.text())
+    out.append(f"launcher log: {log}")
+    return out
+
+
+LOST_M, LOST_RAD = 0.25, 0.2
+"""A failed goal whose pose estimate ended farther than this from the truth: localization lost."""
+
+
+def estimate_error(stack) -> tuple[float, float] | None:
+    """(m, rad) between the latest pose estimate and the latest truth."""
+    with stack.run.lock:
+        pose = stack.run.poses[-1] if stack.run.poses else None
+        truth = stack.run.truth[-1] if stack.run.truth else None
+    if pose is None or truth is None:
+        return None
+    return (math.hypot(pose.x - truth.x, pose.y - truth.y),
+            abs(math.remainder(pose.theta - truth.theta, math.tau)))
+
+
+def costmap_picture(stack, truth, actors, half_m: float = 1.2) -> list[str]:
+    """The planner's costmap round the robot, every 0.1 m: '#' lethal, '+' inscribed (the
+    robot's centre may not stand there), '.' free, 'R' the robot, 'a' an actor's centre."""
+    if truth is None:
+        return []
+    grid = stack.client.get(stack.keys.costmap, m.OccupancyGrid, 2.0)
+    if grid is None:
+        return ["(no costmap)"]
+    data = np.asarray(grid.data)
+    marks = {(round(truth.x, 1), round(truth.y, 1)): "R"}
+    for a in (actors.actors if actors is not None else []):
+        marks.setdefault((round(a.x, 1), round(a.y, 1)), "a")
+    rows = []
+    for y in np.arange(truth.y + half_m, truth.y - half_m - 1e-9, -0.1):
+        line = ""
+        for x in np.arange(truth.x - half_m, truth.x + half_m + 1e-9, 0.1):
+            mark = marks.get((round(x, 1), round(y, 1)))
+            c = int((x - grid.origin_x) / grid.resolution)
+            r = int((y - grid.origin_y) / grid.resolution)
+            if mark is None:
+                v = data[r, c] if 0 <= r < grid.height and 0 <= c < grid.width else -1
+                mark = "#" if v >= 100 else "+" if v >= 99 else "?" if v < 0 else "."
+            line += mark
+        rows.append(f"  {line}")
+    return [f"costmap round the robot (x {truth.x - half_m:.1f}..{truth.x + half_m:.1f}, "
+            f"north up):"] + rows
+
+
 def profile_with(layer_on: bool) -> str:
     text = (PROFILES_DIR / "headless.toml").read_text()
     for table, line in (LAYER_ON if layer_on else LAYER_OFF).items():
@@ -218,63 +316,107 @@ def profile_with(layer_on: bool) -> str:
     return str(path)
 
 
-def run_scenario(sc: Scenario, runs: int, rtf: float, layer_on: bool) -> dict:
+@dataclass
+class Tally:
+    """What the runs of one scenario and setting measured so far."""
+
+    runs: int = 0
+    not_started: int = 0
+    rows: list = field(default_factory=list)
+    collisions: int = 0
+    fault: int = 0
+    lost: int = 0
+    clearances: list[float] = field(default_factory=list)
+    jerks: list[float] = field(default_factory=list)
+
+    def result(self) -> dict:
+        ok = [r for r in self.rows if r.state == "succeeded"]
+        med = lambda v: statistics.median(v) if v else math.nan  # noqa: E731
+        return {"runs": self.runs, "goals": len(self.rows), "ok": len(ok),
+                "collisions": self.collisions, "fault": self.fault, "lost": self.lost,
+                "time": med([r.time_to_goal_s for r in ok]),
+                "length": med([r.driven_length_m for r in ok]),
+                "clearance": min(self.clearances, default=math.nan),
+                "jerk": med([j for j in self.jerks if math.isfinite(j)])}
+
+
+def run_once(sc: Scenario, i: int, rtf: float, layer_on: bool, tally: Tally,
+             verbose: bool = False) -> None:
+    """Seeded run `i` of a scenario (sim seed i, the goals rotated by i), added to `tally`."""
     from launch.demo import summarise
     from tests.support import Stack
 
-    rows, collisions, fault, clearances, jerks = [], 0, 0, [], []
-    for i in range(runs):
+    try:
         stack = Stack(world=sc.world, rtf=rtf, profile=profile_with(layer_on),
                       extra=["--seed", str(i)])
-        trace = Trace()
-        assert stack.session is not None
-        k = stack.keys
+    except RuntimeError as exc:  # the stack did not come up (a starved machine): no run
+        tally.not_started += 1
+        print(f"  {sc.name} layer {'on ' if layer_on else 'off'} run {i + 1}: not started "
+              f"({str(exc).splitlines()[0]})", flush=True)
+        return
+    trace = Trace()
+    assert stack.session is not None
+    k = stack.keys
 
-        def on_truth(s, trace=trace):
-            p = m.decode(m.Pose2D, bytes(s.payload))
-            with trace.lock:
-                trace.truth.append((p.stamp, p.x, p.y))
+    def on_truth(s):
+        p = m.decode(m.Pose2D, bytes(s.payload))
+        with trace.lock:
+            trace.truth.append((p.stamp, p.x, p.y))
 
-        def on_actors(s, trace=trace):
-            a = m.decode(m.Actors, bytes(s.payload))
-            with trace.lock:
-                trace.actors.append(a)
+    def on_actors(s):
+        a = m.decode(m.Actors, bytes(s.payload))
+        with trace.lock:
+            trace.actors.append(a)
 
-        subs = [stack.session.declare_subscriber(k.truth, on_truth),
-                stack.session.declare_subscriber(k.actors, on_actors)]
-        try:
-            goals = sc.goals[i % len(sc.goals):] + sc.goals[:i % len(sc.goals)]
-            for j, (x, y) in enumerate(goals):
-                goal = m.Goal(x=x, y=y, id=f"{sc.name}-{i}-{j}")
-                start = stack.put_goal(goal)
-                stack.wait_end(goal.id, 300.0)
-                time.sleep(0.2)
-                rows.append(summarise(stack.run, goal, start))
-                if rows[-1].state != "succeeded":
-                    print(f"    {goal.id}: {rows[-1].state} ({rows[-1].reason})", flush=True)
-        finally:
-            for s in subs:
-                s.undeclare()
-            trace.collisions = list(stack.run.collisions)
-            stack.close()
-        collisions += len(trace.collisions)
-        faults = [c for c in trace.collisions if at_fault(c, trace)]
-        fault += len(faults)
-        for c in faults:
-            print(f"    at fault: t {c.stamp:.1f} s with {c.with_} at {c.robot_speed:.2f} m/s",
-                  flush=True)
-        clearances.append(min_clearance(trace))
-        jerks.append(rms_jerk(np.array(trace.truth).reshape(-1, 3)))
-        print(f"  {sc.name} layer {'on ' if layer_on else 'off'} run {i + 1}/{runs}: "
-              f"{sum(r.state == 'succeeded' for r in rows)}/{len(rows)} goals so far, "
-              f"{collisions} collisions", flush=True)
-    ok = [r for r in rows if r.state == "succeeded"]
-    med = lambda v: statistics.median(v) if v else math.nan  # noqa: E731
-    return {"goals": len(rows), "ok": len(ok), "collisions": collisions, "fault": fault,
-            "time": med([r.time_to_goal_s for r in ok]),
-            "length": med([r.driven_length_m for r in ok]),
-            "clearance": min(clearances, default=math.nan),
-            "jerk": med([j for j in jerks if math.isfinite(j)])}
+    subs = [stack.session.declare_subscriber(k.truth, on_truth),
+            stack.session.declare_subscriber(k.actors, on_actors)]
+    rows = []
+    try:
+        goals = sc.goals[i % len(sc.goals):] + sc.goals[:i % len(sc.goals)]
+        for j, (x, y) in enumerate(goals):
+            goal = m.Goal(x=x, y=y, id=f"{sc.name}-{i}-{j}")
+            start = stack.put_goal(goal)
+            stack.wait_end(goal.id, 300.0)
+            time.sleep(0.2)
+            rows.append(summarise(stack.run, goal, start))
+            if rows[-1].state != "succeeded":
+                print(f"    {goal.id} (layer {'on' if layer_on else 'off'}): {rows[-1].state} "
+                      f"({rows[-1].reason})", flush=True)
+                for line in explain_failure(stack, trace, goal.id):
+                    print(f"      {line}", flush=True)
+                err = estimate_error(stack)
+                tally.lost += err is not None and (err[0] > LOST_M or err[1] > LOST_RAD)
+    finally:
+        for s in subs:
+            s.undeclare()
+        trace.collisions = list(stack.run.collisions)
+        stack.close()
+    tally.runs += 1
+    tally.rows += rows
+    tally.collisions += len(trace.collisions)
+    if verbose and trace.collisions:
+        print("    contacts: " + "; ".join(
+            f"t {c.stamp:.1f} {c.with_} {c.robot_speed:.2f} m/s at ({c.x:.2f}, {c.y:.2f})"
+            for c in trace.collisions), flush=True)
+    faults = [c for c in trace.collisions if at_fault(c, trace)]
+    tally.fault += len(faults)
+    for c in faults:
+        print(f"    at fault: t {c.stamp:.1f} s with {c.with_} at {c.robot_speed:.2f} m/s, "
+              f"robot at ({c.x:.2f}, {c.y:.2f}){near_actor(c, trace)}", flush=True)
+    tally.clearances.append(min_clearance(trace))
+    tally.jerks.append(rms_jerk(np.array(trace.truth).reshape(-1, 3)))
+    print(f"  {sc.name} layer {'on ' if layer_on else 'off'} run {i + 1}: "
+          f"{sum(r.state == 'succeeded' for r in tally.rows)}/{len(tally.rows)} goals so far, "
+          f"{tally.collisions} collisions, {tally.fault} at fault", flush=True)
+
+
+def run_scenario(sc: Scenario, runs: int, rtf: float, layer_on: bool,
+                 verbose: bool = False) -> dict:
+    """`runs` seeded runs of one setting (the module docstring); the table's figures."""
+    tally = Tally()
+    for i in range(runs):
+        run_once(sc, i, rtf, layer_on, tally, verbose)
+    return tally.result()
 
 
 def cmd_nav(args: argparse.Namespace) -> int:
@@ -285,13 +427,33 @@ def cmd_nav(args: argparse.Namespace) -> int:
               "need it (goal ledger, replanning, recoveries). Nothing run.")
         return 2
     print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    results = []
-    for name in args.scenarios:
-        sc = SCENARIOS[name]
-        on = run_scenario(sc, args.runs, args.rtf, True) if "on" in args.layer else None
-        off = run_scenario(sc, args.runs, args.rtf, False) if "off" in args.layer else None
-        results.append((sc, on, off))
-    print(f"\n{'scenario':<13}{'layer':>6}{'success':>10}{'coll.':>7}{'at fault':>9}"
+    off_runs = args.off_runs or args.runs
+    tallies = {name: {"on": Tally() if "on" in args.layer else None,
+                      "off": Tally() if "off" in args.layer else None}
+               for name in args.scenarios}
+    interrupted = False
+
+    def on_term(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_term)
+    try:
+        # seed by seed, scenario by scenario, on and off side by side: an interrupted run
+        # still has every scenario and both settings
+        for i in range(args.runs):
+            for name in args.scenarios:
+                sc = SCENARIOS[name]
+                for label, layer_on in (("on", True), ("off", False)):
+                    t = tallies[name][label]
+                    if t is not None and (layer_on or i < off_runs):
+                        run_once(sc, i, args.rtf, layer_on, t, args.contacts)
+    except KeyboardInterrupt:
+        interrupted = True
+        print("\ninterrupted: the table holds the runs completed", flush=True)
+    results = [(SCENARIOS[name], *(t.result() if t is not None and t.runs else None
+                                   for t in (tallies[name]["on"], tallies[name]["off"])))
+               for name in args.scenarios]
+    print(f"\n{'scenario':<13}{'layer':>6}{'runs':>5}{'success':>9}{'coll.':>7}{'at fault':>9}"
           f"{'time s':>8}{'path m':>8}{'min clr m':>10}{'jerk':>7}  target")
     for sc, on, off in results:
         target = ("100 %, 0 collisions" if sc.kind == "static"
@@ -300,12 +462,26 @@ def cmd_nav(args: argparse.Namespace) -> int:
             if r is None:
                 continue
             rate = r["ok"] / r["goals"] if r["goals"] else math.nan
-            print(f"{sc.name:<13}{label:>6}{rate:>10.0%}{r['collisions']:>7}{r['fault']:>9}"
-                  f"{r['time']:>8.1f}{r['length']:>8.2f}{r['clearance']:>10.2f}"
+            print(f"{sc.name:<13}{label:>6}{r['runs']:>5}{rate:>9.0%}{r['collisions']:>7}"
+                  f"{r['fault']:>9}{r['time']:>8.1f}{r['length']:>8.2f}{r['clearance']:>10.2f}"
                   f"{r['jerk']:>7.2f}  {target if label == 'on' else ''}")
-    print(f"\n{args.runs} seeded runs per scenario and setting at rtf {args.rtf}; time and path: "
-          "medians per succeeded goal; min clr: smallest disc-to-disc gap to an actor; jerk: "
-          "median over runs of the RMS jerk (m/s^3)")
+    for name in args.scenarios:
+        for label, t in tallies[name].items():
+            if t is not None and t.not_started:
+                print(f"{name} layer {label}: {t.not_started} runs not started (the stack did "
+                      "not come up within its ready timeout)")
+    for sc, on, off in results:
+        for label, r in (("on", on), ("off", off)):
+            if r is not None and r["goals"] > r["ok"]:
+                print(f"{sc.name} layer {label}: {r['lost']} of {r['goals'] - r['ok']} failed "
+                      f"goals ended with the pose estimate off by more than {LOST_M} m or "
+                      f"{LOST_RAD} rad (localization lost, e.g. after a shove)")
+    runs = (f"{args.runs} seeded runs per scenario and setting" if off_runs == args.runs else
+            f"{args.runs} seeded runs per scenario with the layer on, {off_runs} (seeds 0.."
+            f"{off_runs - 1}) with it off")
+    print(f"\n{runs}{' asked (runs: those completed)' if interrupted else ''} at rtf "
+          f"{args.rtf}; time and path: medians per succeeded goal; min clr: smallest "
+          "disc-to-disc gap to an actor; jerk: median over runs of the RMS jerk (m/s^3)")
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     return 0
 
@@ -319,6 +495,9 @@ def main() -> int:
     n = sub.add_parser("nav", help="navigation scenarios (needs the navigator)")
     n.add_argument("--runs", type=int, default=20)
     n.add_argument("--rtf", type=float, default=6.0)
+    n.add_argument("--off-runs", type=int, default=0,
+                   help="runs of the layer-off column (default: --runs)")
+    n.add_argument("--contacts", action="store_true", help="print every contact of a run")
     n.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), choices=list(SCENARIOS))
     n.add_argument("--layer", nargs="+", default=["on", "off"], choices=["on", "off"],
                    help="with the obstacle layer and collision monitor on, off, or both (the "

@@ -110,3 +110,24 @@ def test_path_ahead_in_robot_frame_starts_at_the_nearest_point():
 def test_bad_config_names_the_key(field, value):
     with pytest.raises(ValueError, match=f"collision_monitor.{field}"):
         CollisionMonitorConfig(**{field: value})
+
+
+def test_a_return_the_path_leads_away_from_does_not_stop():
+    """Pushed against a wall (a return 0.115 m from the centre, 1 cm from the footprint, within
+    the band's 0.125 m): driving away from it is free, driving into it stops."""
+    mon = CollisionMonitor()
+    wall = np.column_stack([np.arange(-0.3, 0.4, 0.005), np.full(140, -0.115)])  # to the right
+    away = np.column_stack([np.linspace(0, 0.6, 31) * 0.7, np.linspace(0, 0.6, 31) * 0.7])
+    assert mon.check(wall, 0.1, away).zone != "stop"                    # diagonally left
+    into = np.column_stack([np.linspace(0, 0.3, 16), -np.linspace(0, 0.3, 16)])
+    assert mon.check(wall, 0.1, into).zone == "stop"                    # diagonally right
+    ahead = np.array([[0.13, 0.0], [0.13, 0.01]])                        # touching ahead
+    straight = np.column_stack([np.linspace(0, 0.6, 31), np.zeros(31)])
+    assert mon.check(ahead, 0.1, straight).zone == "stop"
+    # touching ahead-left, the path veering right: the robot first moves along its heading
+    front = np.column_stack([np.full(40, 0.11), np.linspace(0.0, 0.2, 40)])
+    veer = np.column_stack([np.linspace(0, 0.4, 21) * 0.7, -np.linspace(0, 0.4, 21) * 0.7])
+    assert mon.check(front, 0.1, veer).zone == "stop"
+    # sliding along it (the blocked corridor's crate face, 1 cm from the footprint): stop
+    face = np.column_stack([np.arange(-0.1, 0.4, 0.005), np.full(100, -0.115)])
+    assert mon.check(face, 0.1, straight).zone == "stop"
