@@ -54,6 +54,18 @@ class LocalizationConfig:
     odom_slack_m: float = 0.02
     odom_slack_rad: float = 0.05
     odom_reanchor_count: int = 5
+    # Lost-estimate recovery (relocalize.py): a batch is inconsistent when at least
+    # relocalize_min_landmarks of its observations matched the map and at least
+    # lost_rejected_share of them failed the gate; lost_after_scans inconsistent batches in a
+    # row spanning at least lost_after_s of sim time mean the estimate is lost (the robot moved
+    # without its odometry seeing it). Then the pose is solved from each batch by least
+    # squares and the filter re-initialised there, once the fix is consistent (chi-square at
+    # gate_probability). relocalize = false keeps the estimate whatever happens.
+    relocalize: bool = True
+    relocalize_min_landmarks: int = 3
+    lost_rejected_share: float = 0.5
+    lost_after_scans: int = 10
+    lost_after_s: float = 1.0
     # How long the start-up `get` of the landmark map waits (wall time, I/O only).
     landmark_map_timeout_s: float = 2.0
     # The profile's [robot] table (set by the runtime; not configurable under [localization]).
@@ -75,5 +87,20 @@ class LocalizationConfig:
         require_non_negative(self, _W, "odom_slack_m", "odom_slack_rad")
         require(self.odom_reanchor_count >= 2, f"{_W}.odom_reanchor_count",
                 f"must be >= 2, got {self.odom_reanchor_count}")
+        require(isinstance(self.relocalize, bool), f"{_W}.relocalize",
+                f"must be true or false, got {self.relocalize!r}")
+        require(isinstance(self.relocalize_min_landmarks, int)
+                and not isinstance(self.relocalize_min_landmarks, bool)
+                and self.relocalize_min_landmarks >= 2, f"{_W}.relocalize_min_landmarks",
+                f"must be an integer >= 2 (two range-bearing observations fix x, y, theta), "
+                f"got {self.relocalize_min_landmarks!r}")
+        require(isinstance(self.lost_after_scans, int)
+                and not isinstance(self.lost_after_scans, bool) and self.lost_after_scans >= 1,
+                f"{_W}.lost_after_scans",
+                f"must be an integer >= 1, got {self.lost_after_scans!r}")
+        require_non_negative(self, _W, "lost_after_s")
+        require_finite(self, _W, "lost_rejected_share")
+        require(0.0 < self.lost_rejected_share <= 1.0, f"{_W}.lost_rejected_share",
+                f"must be in (0, 1], got {self.lost_rejected_share}")
         require(0.0 < self.gate_probability < 1.0, f"{_W}.gate_probability",
                 f"must be in (0, 1), got {self.gate_probability}")

@@ -18,7 +18,10 @@ Two layers, both pure (numpy and filterpy only; no Zenoh, no threads, no clock):
   observations to the landmark map by id; an observation stamped after the filter's time waits
   for the odometry that reaches its stamp, so the filter predicts exactly to the observation
   time, updates, then predicts on to the odometry stamp; one that arrives late is inserted at
-  its stamp into a short history of odometry steps, which is replayed.
+  its stamp into a short history of odometry steps, which is replayed. When the gate has
+  rejected the observations for a while (the robot moved without its odometry seeing it), the
+  estimate is declared lost and re-initialised at the pose the observations fix
+  (`services.localization.relocalize`).
 
 The maths of the models and their Jacobians is in `services.localization.models`.
 """
@@ -36,6 +39,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 from common.geometry import wrap_angle
 from services.localization import models
 from services.localization.config import LocalizationConfig
+from services.localization.relocalize import LostDetector, PoseFix, fit_pose
 
 MIN_RANGE_M = 1e-3
 """A landmark predicted closer than this gives no usable bearing (H is singular): skip it."""
@@ -228,6 +232,24 @@ class Counters:
     observations: ObservationReport = field(default_factory=ObservationReport)
 
 
+class LostKind(enum.Enum):
+    LOST = "lost"                  # the gate has rejected the observations for a while
+    RELOCALIZED = "relocalized"    # re-initialised at the pose the observations fix
+    REGAINED = "regained"          # the gate accepts observations again without a reset
+
+
+@dataclass(frozen=True)
+class LostEvent:
+    """A change of the lost state, for the node to log once."""
+
+    kind: LostKind
+    stamp: float                             # of the batch that caused it
+    streak: int                              # inconsistent batches in a row at that point
+    pose_before: tuple[float, float, float]
+    pose_after: tuple[float, float, float]
+    fix: PoseFix | None = None
+
+
 @dataclass
 class _Step:
     """One odometry step of the history: the inputs over (previous stamp, stamp], the batches
@@ -261,6 +283,13 @@ class Localizer:
         self._pending: list[tuple[float, list[Observation]]] = []
         self._history: list[_Step] = []
         self.counters = Counters()
+        self.detector = LostDetector(config.relocalize_min_landmarks, config.lost_rejected_share,
+                                     config.lost_after_scans, config.lost_after_s)
+        self.lost = False
+        """Whether the estimate is declared lost (and a fix is being looked for)."""
+        self.events: list[LostEvent] = []
+        """Lost / relocalized / regained events not yet taken by the caller (`take_events`)."""
+        self.relocalizations = 0
 
     def set_landmark_map(self, landmarks: Mapping[int, tuple[float, float]]) -> None:
         self.landmarks = {int(i): (float(x), float(y)) for i, (x, y) in landmarks.items()}
@@ -273,6 +302,8 @@ class Localizer:
         self.filter.reset(x, y, theta)
         self._pending.clear()
         self._history.clear()
+        self.detector.clear()
+        self.lost = False
         if self.stamp is not None:
             self._history.append(self._snapshot(_Step(self.stamp, 0.0, 0.0, 0.0)))
 
@@ -318,6 +349,8 @@ class Localizer:
         self.stamp = stamp
         self._history.append(step)
         self._trim()
+        for obs_stamp, batch in step.scans:
+            self._track(obs_stamp, batch, reports[id(batch)])
         if outcome is not OdomOutcome.FIRST:
             self.counters.predicts += 1
         if outcome is OdomOutcome.CLAMPED:
@@ -403,6 +436,8 @@ class Localizer:
         self.counters.observations.add(ObservationReport(
             accepted=report.accepted, rejected=report.rejected, degenerate=report.degenerate,
             invalid=report.invalid, stale=report.stale, unknown_ids=list(report.unknown_ids)))
+        if not (report.pending or report.stale):
+            self._track(stamp, batch, report)
         return report
 
     def _replay(self, stamp: float, batch: list[Observation], report: ObservationReport) -> bool:
@@ -455,6 +490,68 @@ class Localizer:
                 report.rejected += 1
             else:
                 report.degenerate += 1
+
+    # -- lost estimate ---------------------------------------------------------------------------
+
+    def take_events(self) -> list[LostEvent]:
+        """The lost-state changes since the last call (oldest first)."""
+        events, self.events = self.events, []
+        return events
+
+    def _track(self, stamp: float, batch: list[Observation], report: ObservationReport) -> None:
+        """Feed one batch's verdicts (fused once, at its stamp) to the lost detector; while
+        lost, try to relocalise from the batch."""
+        if not self.config.relocalize:
+            return
+        lost = self.detector.note(stamp, report.accepted + report.rejected, report.rejected)
+        pose = self.filter.pose
+        if lost and not self.lost:
+            self.lost = True
+            self.events.append(LostEvent(LostKind.LOST, stamp, self.detector.streak, pose, pose))
+        elif self.lost and not lost and self.detector.streak == 0:
+            self.lost = False
+            self.events.append(LostEvent(LostKind.REGAINED, stamp, 0, pose, pose))
+        if self.lost:
+            self._relocalize(stamp, batch)
+
+    def _relocalize(self, stamp: float, batch: list[Observation]) -> None:
+        """Re-initialise at the pose `batch` fixes, if it is a consistent fix.
+
+        The fix is at the batch's stamp; the odometry since (at most the history's length, all
+        of it rejected-only, so the belief moved by odometry alone) is carried over as the
+        belief's own motion, expressed in its frame at that stamp.
+        """
+        cfg = self.config
+        assert self.landmarks is not None and self.stamp is not None, "lost needs a map"
+        obs = [(*self.landmarks[o.id], o.range_m, o.bearing_rad) for o in batch
+               if o.id in self.landmarks and o.range_m > 0.0 and math.isfinite(o.range_m)
+               and math.isfinite(o.bearing_rad)]
+        if len(obs) < cfg.relocalize_min_landmarks:
+            return
+        fix = fit_pose(obs, cfg.range_sigma_m, cfg.bearing_sigma_rad, cfg.gate_probability)
+        if fix is None or not fix.consistent:
+            return
+        then = next((st for st in self._history if st.stamp >= stamp and st.x is not None),
+                    None)
+        x_now = self.filter.ekf.x
+        dx = dy = dth = 0.0
+        if then is not None and then.x is not None:
+            xs, ys, ths = then.x[0, 0], then.x[1, 0], then.x[2, 0]
+            c, s = math.cos(ths), math.sin(ths)
+            ex, ey = x_now[0, 0] - xs, x_now[1, 0] - ys
+            dx, dy, dth = c * ex + s * ey, -s * ex + c * ey, wrap_angle(x_now[2, 0] - ths)
+        c, s = math.cos(fix.theta_rad), math.sin(fix.theta_rad)
+        new = (fix.x_m + c * dx - s * dy, fix.y_m + s * dx + c * dy,
+               wrap_angle(fix.theta_rad + dth))
+        before = self.filter.pose
+        self.filter.reset(*new, cov=fix.cov)
+        self._history = [self._snapshot(_Step(self.stamp, 0.0, 0.0, 0.0))]
+        streak = self.detector.streak
+        self.detector.clear()
+        self.lost = False
+        self.relocalizations += 1
+        self.events.append(LostEvent(LostKind.RELOCALIZED, stamp, streak, before,
+                                     self.filter.pose, fix))
 
     # -- the belief ------------------------------------------------------------------------------
 

@@ -73,8 +73,14 @@ def simulate(seed: int, duration_s: float = 60.0,
              command: Callable[[float], tuple[float, float]] = square_loop,
              noise: SensorNoise = SensorNoise(),
              landmarks: dict[int, tuple[float, float]] | None = None,
-             start: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> Scenario:
-    """Drive `command` for `duration_s` from `start`; everything seeded by `seed`."""
+             start: tuple[float, float, float] = (0.0, 0.0, 0.0),
+             shove: tuple[float, float, float, float] | None = None) -> Scenario:
+    """Drive `command` for `duration_s` from `start`; everything seeded by `seed`.
+
+    `shove` = (t_s, dx_m, dy_m, dtheta_rad): at the first odometry stamp at or after t_s the
+    true pose jumps by that much (map frame) and the wheels do not see it, as when a pedestrian
+    pushes the robot or it is carried (the kidnapped-robot case).
+    """
     rng = np.random.default_rng(seed)
     landmarks = LOOP_LANDMARKS if landmarks is None else landmarks
     steps_per_odom = PHYSICS_HZ // ODOM_HZ
@@ -107,6 +113,8 @@ def simulate(seed: int, duration_s: float = 60.0,
             e_r, e_l = rng.standard_normal(2)
             m_r += d_r + e_r * math.sqrt(noise.wheel_noise_m2_per_m * abs(d_r))
             m_l += d_l + e_l * math.sqrt(noise.wheel_noise_m2_per_m * abs(d_l))
+        if shove is not None and stamps[k - 1] < shove[0] <= stamps[k]:
+            x, y, g = x + shove[1], y + shove[2], wrap_angle(g + shove[3])
         truth[k] = (x, y, g)
         dt_odom = 1.0 / ODOM_HZ
         v_meas[k], w_meas[k] = 0.5 * (m_r + m_l) / dt_odom, (m_r - m_l) / b / dt_odom
