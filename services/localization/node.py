@@ -17,7 +17,8 @@ from common import messages as m
 from common.cli_args import pose_triple
 from common.runtime import DropLog, Service, ServiceSpec
 from services.localization.config import LocalizationConfig
-from services.localization.core import Localizer, Observation, ObservationReport, OdomOutcome
+from services.localization.core import (Localizer, LostEvent, LostKind, Observation,
+                                        ObservationReport, OdomOutcome)
 from services.localization.odom_gate import GateLimits, GateVerdict, OdometryGate, OdomSample
 
 STATS_PERIOD_S = 10.0
@@ -112,6 +113,7 @@ class LocalizationNode:
             self.log.warning("%s: skipped v=%.3g, w=%.3g at %.3f: the step would not be finite",
                              key, msg.v, msg.w, msg.stamp)
         self._note_fused(self._diff(before_obs))
+        self._log_events()
         if outcome.publishes:
             self._publish()
             self._maybe_log_stats(msg.stamp)
@@ -124,6 +126,12 @@ class LocalizationNode:
         report = self.loc.on_landmarks(
             msg.stamp, [Observation(o.id, o.range, o.bearing) for o in msg.observations])
         self._note_fused(report)
+        self._log_events()
+
+    def _log_events(self) -> None:
+        """One line per change of the lost state (the core reports each once)."""
+        for e in self.loc.take_events():
+            self.log.warning("%s", describe(e, self.cfg))
 
     def _on_initialpose(self, msg: m.Pose2D) -> None:
         self.loc.reset(msg.x, msg.y, msg.theta)
@@ -184,6 +192,24 @@ class LocalizationNode:
                       math.degrees(math.sqrt(max(cov[2, 2], 0.0))))
         self._stats_base = ObservationReport(accepted=o.accepted, rejected=o.rejected,
                                              stale=o.stale)
+
+
+def describe(e: LostEvent, cfg: LocalizationConfig) -> str:
+    """The log line of a lost-state change."""
+    x, y, th = e.pose_before
+    if e.kind is LostKind.LOST:
+        return (f"t={e.stamp:.2f} s: estimate lost: the gate rejected the landmarks in {e.streak} "
+                f"scans in a row (>= {cfg.lost_after_scans} over >= {cfg.lost_after_s:g} s) at "
+                f"({x:.3f}, {y:.3f}, {th:.3f}); relocalising from the landmarks in view")
+    if e.kind is LostKind.REGAINED:
+        return (f"t={e.stamp:.2f} s: landmarks accepted again at ({x:.3f}, {y:.3f}, {th:.3f}); "
+                f"estimate kept (no consistent fix was found while lost)")
+    nx, ny, nth = e.pose_after
+    fix = e.fix
+    fit = "" if fix is None else f"; fix chi2 {fix.chi2:.1f} on {fix.dof} dof"
+    return (f"t={e.stamp:.2f} s: relocalised from ({x:.3f}, {y:.3f}, {th:.3f}) to "
+            f"({nx:.3f}, {ny:.3f}, {nth:.3f}), a jump of {math.hypot(nx - x, ny - y):.3f} m and "
+            f"{abs(math.remainder(nth - th, math.tau)):.3f} rad{fit}")
 
 
 def gate_limits(cfg: LocalizationConfig) -> GateLimits:

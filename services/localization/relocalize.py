@@ -110,13 +110,12 @@ def fit_pose(observations: Sequence[tuple[float, float, float, float]], range_si
     y = float(lm[:, 1].mean() - (s * mq[0] + c * mq[1]))
     w = np.array([1.0 / range_sigma_m ** 2, 1.0 / bearing_sigma_rad ** 2])
     h = np.empty((2, 3))
-    info = np.zeros((3, 3))
     for _ in range(MAX_ITERATIONS):
-        info, grad, chi2 = _normal_equations(obs, x, y, theta, w, h)
-        if info is None:
+        step_info, grad, _ = _normal_equations(obs, x, y, theta, w, h)
+        if step_info is None:
             return None
         try:
-            delta = np.linalg.solve(info, grad)
+            delta = np.linalg.solve(step_info, grad)
         except np.linalg.LinAlgError:
             return None
         x, y, theta = x + float(delta[0]), y + float(delta[1]), wrap_angle(theta + float(delta[2]))

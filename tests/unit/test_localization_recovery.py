@@ -244,3 +244,14 @@ def test_recovery_config_loads() -> None:
                                            "relocalize_min_landmarks": 2}, "localization")
     assert (cfg.relocalize, cfg.lost_after_scans, cfg.lost_after_s, cfg.lost_rejected_share,
             cfg.relocalize_min_landmarks) == (False, 5, 0.5, 1.0, 2)
+
+
+def test_the_node_logs_each_change_once_with_what_happened() -> None:
+    from services.localization.node import describe
+    sc = S.simulate(seed=1, duration_s=12.0, shove=SHOVE)
+    loc = _localizer(sc)
+    S.run(loc, sc)
+    lines = [describe(e, CFG) for e in loc.take_events()]
+    assert len(lines) == 2 and loc.take_events() == []
+    assert "estimate lost" in lines[0] and "11 scans in a row" in lines[0]
+    assert "relocalised from" in lines[1] and "chi2" in lines[1]
