@@ -143,7 +143,9 @@ class BehaviorRunner:
             outage = stamp - self._outage_since
             if outage >= cfg.pose_outage_timeout_s:
                 return self._end(FAILED, f"{kind}: no pose from localization for {outage:.1f} s")
-            self._last_theta = None  # do not count a turn across the gap twice
+            # _last_theta is kept: the turn made across the gap (the robot brakes at once on a
+            # stale pose, so far less than pi) is counted once, by the first fresh pose after it;
+            # forgetting it made the spin overshoot by every gap's turn on a loaded machine
             return self._hold(f"{kind}: waiting for a fresh pose", NO_POSE)
         self._outage_since = None
         x, y, th = pose_xytheta

@@ -106,3 +106,25 @@ def test_impossible_behaviors_are_refused(kind, amount, needle):
     b = BehaviorRunner(CFG)
     reason = b.start(kind, amount)
     assert reason is not None and needle in reason and not b.active
+
+
+def test_a_turn_made_across_a_stale_pose_gap_is_counted_once():
+    """On a loaded machine the pose goes stale mid-spin while the robot is still turning (its
+    brakes and the command chain lag). The first fresh pose after the gap counts that turn, so
+    the spin ends at its amount by truth instead of overshooting by every gap's turn."""
+    amount = 2 * math.pi
+    b = BehaviorRunner(CFG)
+    assert b.start("spin", amount) is None
+    th_true, t, dt, w_applied = 0.0, 0.0, CFG.period_s, 0.0
+    gaps = [(0.6, 0.9), (1.4, 1.7), (2.0, 2.3)]
+    while t <= 30.0:
+        stale = any(a <= t < z for a, z in gaps)
+        cmd = b.compute(None if stale else (0.0, 0.0, wrap_angle(th_true)), t, None)
+        if cmd.state != "recovering":
+            break
+        if not stale:
+            w_applied = cmd.w  # during a gap the robot rolls on at the last command it had
+        th_true += w_applied * dt
+        t = round(t + dt, 9)
+    assert cmd.state == "succeeded", cmd.reason
+    assert th_true == pytest.approx(amount, abs=CFG.spin_tolerance_rad + 0.01)
