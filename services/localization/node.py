@@ -18,7 +18,7 @@ from common.cli_args import pose_triple
 from common.runtime import DropLog, Service, ServiceSpec
 from services.localization.config import LocalizationConfig
 from services.localization.core import Localizer, Observation, ObservationReport, OdomOutcome
-from services.localization.odom_gate import GateLimits, GateVerdict, OdometryGate, OdomSample
+from services.localization.odom_gate import GateLimits, GateVerdict, OdometryGate
 
 STATS_PERIOD_S = 10.0
 """Sim seconds between the one-line summaries of what the filter fused and rejected."""
@@ -86,8 +86,7 @@ class LocalizationNode:
 
     def _on_odom(self, msg: m.Odometry) -> None:
         key = self.keys.odom
-        verdict, why = self.gate.check(OdomSample(msg.stamp, msg.x, msg.y, msg.theta, msg.v,
-                                                  msg.w))
+        verdict, why = self.gate.check(msg)
         if verdict.dropped:
             self._gate_drops.dropped(key, f"{why} (odometry gate: {self._gate_counts()})")
             return

@@ -41,6 +41,7 @@ from dataclasses import dataclass
 from enum import Enum
 
 from common.geometry import wrap_angle
+from common.messages import Odometry
 
 MAX_CHAINS = 16
 """Candidate chains kept at once (the least recently extended is forgotten first): more than
@@ -52,14 +53,8 @@ CHAIN_MAX_GAP_S = 0.5
 metres of motion, and random garbage would land within that often."""
 
 
-@dataclass(frozen=True)
-class OdomSample:
-    stamp: float
-    x: float
-    y: float
-    theta: float
-    v: float
-    w: float
+OdomSample = Odometry
+"""What the gate judges: the Odometry message itself (stamp, x, y, theta, v, w)."""
 
 
 @dataclass(frozen=True)
