@@ -255,3 +255,47 @@ def test_the_node_logs_each_change_once_with_what_happened() -> None:
     assert len(lines) == 2 and loc.take_events() == []
     assert "estimate lost" in lines[0] and "11 scans in a row" in lines[0]
     assert "relocalised from" in lines[1] and "chi2" in lines[1]
+
+
+# -- on the real sim's physics ----------------------------------------------------------------
+
+def _shoved_in_the_corridor(relocalize: bool) -> tuple[np.ndarray, Localizer]:
+    """The sim core itself (pymunk, motor drive, its encoders and landmark sensor; no process):
+    corridor_crowd with the robot standing in the lane of `north_walker`, who does not yield
+    and pushes it along the corridor. Rows (t, position error, heading error, truth moved)."""
+    from common.geometry import wrap_angle
+    from services.sim.config import SimConfig
+    from services.sim.core import SimCore
+    from services.sim.worlds import load_world
+
+    world = load_world("corridor_crowd")
+    spawn = (-1.5, 0.45, 0.0)
+    core = SimCore(world, SimConfig(drive="motor"), spawn=spawn)
+    loc = Localizer(dataclasses.replace(CFG, relocalize=relocalize, initial_x_m=spawn[0],
+                                        initial_y_m=spawn[1], initial_theta_rad=spawn[2]))
+    loc.set_landmark_map({lm.id: (lm.x, lm.y) for lm in world.landmarks})
+    rows = []
+    while core.time_s < 30.0:
+        core.command(0.0, 0.0)
+        core.step()
+        t = round(core.time_s, 6)
+        if core.is_due(50.0):
+            o = core.odometry()
+            loc.on_odom(t, o.v_mps, o.w_radps)
+        if core.is_due(10.0):
+            loc.on_landmarks(t, [Observation(i, r, b) for i, r, b in core.observe_landmarks()])
+            x, y, th = core.truth()
+            ex, ey, eth = loc.pose
+            rows.append((t, math.hypot(ex - x, ey - y), abs(wrap_angle(eth - th)),
+                         math.hypot(x - spawn[0], y - spawn[1])))
+    return np.array(rows), loc
+
+
+def test_a_robot_shoved_by_a_walker_in_the_sim_is_relocalised() -> None:
+    rows, loc = _shoved_in_the_corridor(relocalize=True)
+    assert rows[:, 3].max() > 1.0                 # the walker did push it (about 1.9 m)
+    assert loc.relocalizations >= 1
+    last = rows[rows[:, 0] > 25.0]
+    assert last[:, 1].max() < 0.05 and last[:, 2].max() < 0.05
+    off, _ = _shoved_in_the_corridor(relocalize=False)
+    assert off[off[:, 0] > 25.0, 1].min() > 0.5   # control: lost for good without it
