@@ -30,6 +30,13 @@ from tests.support import Stack, pids_with, wait_until  # noqa: E402
 
 PLACES = [(-1.1, -0.5), (0.55, -1.6), (-0.5, -1.6), (1.6, 0.55)]
 SERVICES = ["sim", "localization", "planner", "controller", "navigator", "viz"]
+WARM_UP_S = 600.0
+"""Sim seconds before the memory reference: until every bounded buffer is full. The longest to
+fill are viz's two trails (`trail_max_points` 5000 at `trail_min_step_m` 0.02: 100 m of
+driving, about 500-700 s of sim time of this soak's goals); viz's memory follows the length of
+the strips it re-logs, so it rises until then (179 to 212 MB from 139 to 696 s of sim time on
+2026-12-16) and is flat after (212-219 MB from 696 to 2600 s). 120 s took a reference
+before that and charged the trails' filling as growth."""
 
 
 def rss_mb(pid: int) -> float:
@@ -53,8 +60,8 @@ def main(argv: list[str] | None = None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sim-s", type=float, default=3600.0, help="sim seconds to run (3600)")
     ap.add_argument("--rtf", type=float, default=10.0, help="real-time factor (10)")
-    ap.add_argument("--warm-up-s", type=float, default=120.0,
-                    help="sim seconds before the memory reference is taken (120)")
+    ap.add_argument("--warm-up-s", type=float, default=WARM_UP_S,
+                    help=f"sim seconds before the memory reference is taken ({WARM_UP_S:g})")
     ap.add_argument("--rss-tolerance", type=float, default=0.10,
                     help="allowed relative rss change after warm-up (0.10)")
     ap.add_argument("--preempt-every", type=int, default=5,
