@@ -42,6 +42,9 @@ SETTLE_S = 1.0
 """After the last put, before SIGTERM: samples still in flight when viz stops are not logged."""
 RERUN = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
 RERUN_ENV = dict(os.environ, RERUN_TELEMETRY_ENABLED="false")
+VERIFY = [RERUN or "rerun", "rrd", "verify", "--check-footers", "false"]
+"""`rerun rrd verify` of a file written without its footer (on purpose, above): every chunk is
+read and checked; only the footer's presence is not asked for."""
 
 
 def room_grid() -> m.OccupancyGrid:
@@ -227,7 +230,7 @@ def test_navigation_run_recorded_and_readable(start_service, zsession, tmp_path)
 
     # The rerun CLI that ships with rerun-sdk reads it and lists the entity paths.
     assert RERUN, "the rerun CLI is not installed next to the python interpreter"
-    verify = subprocess.run([RERUN, "rrd", "verify", str(rrd)], capture_output=True, text=True,
+    verify = subprocess.run([*VERIFY, str(rrd)], capture_output=True, text=True,
                             env=RERUN_ENV, timeout=60)
     assert verify.returncode == 0, verify.stdout + verify.stderr
     printed = subprocess.run([RERUN, "rrd", "print", str(rrd)], capture_output=True, text=True,
@@ -466,7 +469,7 @@ def test_real_stack_navigation_recorded(tmp_path):
     # here it only has to have been planned and driven, and recorded.
     assert summary.planned_length_m and summary.driven_length_m > 0.1, (summary, text[-3000:])
     assert "recording closed" in text, text[-3000:]
-    verify = subprocess.run([RERUN, "rrd", "verify", str(rrd)], capture_output=True, text=True,
+    verify = subprocess.run([*VERIFY, str(rrd)], capture_output=True, text=True,
                             env=RERUN_ENV, timeout=60)
     assert verify.returncode == 0, verify.stdout + verify.stderr
     printed = subprocess.run([RERUN, "rrd", "print", str(rrd)], capture_output=True, text=True,
