@@ -360,10 +360,8 @@ class Costmap:
             return window
         self.obstacle[r, c] = 0
         self._seen_s[r, c], self._first_s[r, c] = -np.inf, np.inf
-        m = self.reach_cells
-        forgot = (max(0, int(r.min()) - m), max(0, int(c.min()) - m),
-                  min(self.height, int(r.max()) + 1 + m), min(self.width, int(c.max()) + 1 + m))
-        self._rebuild(forgot)
+        forgot = self._rebuild_around(int(r.min()), int(c.min()), int(r.max()) + 1,
+                                      int(c.max()) + 1)
         window = _union(window, forgot)
         self.last_window = window
         return window
@@ -388,11 +386,7 @@ class Costmap:
         if not marked.any():
             return None
         self.obstacle[r0:r1, c0:c1][marked] = 0
-        m = self.reach_cells
-        window = (max(0, r0 - m), max(0, c0 - m), min(self.height, r1 + m),
-                  min(self.width, c1 + m))
-        self._rebuild(window)
-        return window
+        return self._rebuild_around(r0, c0, r1, c1)
 
     def update(self, x: float, y: float, end_x: np.ndarray, end_y: np.ndarray,
                mark: np.ndarray) -> Window | None:
@@ -407,10 +401,7 @@ class Costmap:
         if changed == 0:
             self.last_window = None
             return None
-        m = self.reach_cells
-        window = (max(0, int(bbox[0]) - m), max(0, int(bbox[1]) - m),
-                  min(self.height, int(bbox[2]) + m), min(self.width, int(bbox[3]) + m))
-        self._rebuild(window)
+        window = self._rebuild_around(int(bbox[0]), int(bbox[1]), int(bbox[2]), int(bbox[3]))
         self.last_window = window
         return window
 
@@ -420,12 +411,18 @@ class Costmap:
         self.obstacle[:] = 0
         if len(rows) == 0:
             return None
-        m = self.reach_cells
-        window = (max(0, int(rows.min()) - m), max(0, int(cols.min()) - m),
-                  min(self.height, int(rows.max()) + 1 + m),
-                  min(self.width, int(cols.max()) + 1 + m))
-        self._rebuild(window)
+        window = self._rebuild_around(int(rows.min()), int(cols.min()), int(rows.max()) + 1,
+                                      int(cols.max()) + 1)
         self.last_window = window
+        return window
+
+    def _rebuild_around(self, r0: int, c0: int, r1: int, c1: int) -> Window:
+        """Rebuild round the changed cells [r0, r1) x [c0, c1): their box grown by the reach
+        of a lethal cell's costs, within the grid; that window."""
+        m = self.reach_cells
+        window = (max(0, r0 - m), max(0, c0 - m), min(self.height, r1 + m),
+                  min(self.width, c1 + m))
+        self._rebuild(window)
         return window
 
     def _rebuild(self, window: Window) -> None:
@@ -495,11 +492,8 @@ class Costmap:
         np.maximum.at(self._seen_s, (new_r, new_c), seen)
         # and when its run of sightings began, so a confirmed mark stays confirmed (confirm_s)
         np.minimum.at(self._first_s, (new_r, new_c), old._first_s[rows[which], cols[which]])
-        m = self.reach_cells
-        window = (max(0, int(new_r.min()) - m), max(0, int(new_c.min()) - m),
-                  min(self.height, int(new_r.max()) + 1 + m),
-                  min(self.width, int(new_c.max()) + 1 + m))
-        self._rebuild(window)
+        window = self._rebuild_around(int(new_r.min()), int(new_c.min()),
+                                      int(new_r.max()) + 1, int(new_c.max()) + 1)
         self.last_window = window
         return window
 
