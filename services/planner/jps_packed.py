@@ -59,7 +59,10 @@ when this is the default planner, else on the first query).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from services.planner.jps import (MAX_CELLS, NODE_BITS, NODE_MASK, jps_query, octile,
                                   trace_cells)
@@ -110,6 +113,29 @@ def _pop(size, heap_k, heap_n):
     heap_k[i] = key
     heap_n[i] = n
     return size
+
+
+@intrinsic
+def prefetch(typingctx, arr, idx):
+    """Hint the CPU to load the cache line of ``arr[idx, 0]`` (no effect on results)."""
+    sig = types.void(arr, idx)
+
+    def codegen(context, builder, signature, args):
+        aryty = signature.args[0]
+        ary = context.make_array(aryty)(context, builder, args[0])
+        zero = context.get_constant(types.intp, 0)
+        ptr = cgutils.get_item_pointer(context, builder, aryty, ary, [args[1], zero],
+                                       wraparound=False)
+        i8p = ir.IntType(8).as_pointer()
+        i32 = ir.IntType(32)
+        fn = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]),
+            "llvm.prefetch.p0")
+        builder.call(fn, [builder.bitcast(ptr, i8p), ir.Constant(i32, 0), ir.Constant(i32, 3),
+                          ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+
+    return sig, codegen
 
 
 NONE = (1 << 31) - 1
@@ -208,27 +234,6 @@ def _cost(word):
     return float(word & LOW32) + SQRT2 * float(word >> 32)
 
 
-@njit(cache=True, nogil=True)
-def _compact(size, heap_k, heap_n, node, open_stamp, goal_r, goal_c, w2, kind):
-    """Drop the entries of closed nodes and superseded keys, then re-heapify; new size."""
-    m = 0
-    for i in range(size):
-        n = heap_n[i]
-        if node[n, 1] >> STAMP_SHIFT != open_stamp:
-            continue
-        r = n // w2
-        if heap_k[i] != _key(_cost(node[n, 0]), octile(abs(r - goal_r),
-                                                       abs(n - r * w2 - goal_c), kind)):
-            continue
-        heap_k[m] = heap_k[i]
-        heap_n[m] = n
-        m += 1
-    size = 0
-    for i in range(m):
-        size = _push(size, heap_k[i], heap_n[i], heap_k, heap_n)
-    return size
-
-
 @njit(cache=True, nogil=True, inline="always")
 def _straight(node, y, yr, yc, dr, dc, goal_r, goal_c):
     """Steps of the straight jump from y (row yr, col yc) in (dr, dc) by the table, with the
@@ -249,35 +254,92 @@ def _straight(node, y, yr, yc, dr, dc, goal_r, goal_c):
     return k if k > 0 else 0
 
 
+FULL = 3
+"""`nodes_run` result: the open list may not hold the next expansion's entries; grow it
+(`JpsPacked.search` doubles it) and resume."""
+HEAP_MIN = 1 << 14
+"""Entries the open list starts with (it grows by doubling)."""
+
+
 @njit(cache=True, nogil=True, inline="always")
-def _relax(node, x, j, nw, code, goal_r, goal_c, w2, kind, open_stamp, heap_k, heap_n, size,
-           touched):
-    """Offer node j at the exact cost `nw` from x by the move `code` (its last leg's
-    direction); returns the new heap size and touched count."""
-    mj = node[j, 1]
-    stamp = mj >> STAMP_SHIFT
-    ng = _cost(nw)
-    if stamp == open_stamp:
-        if ng >= _cost(node[j, 0]):
-            return size, touched
-    elif stamp == open_stamp + 1:
-        return size, touched  # closed
-    node[j, 0] = nw
-    node[j, 1] = ((open_stamp << STAMP_SHIFT) | (mj & (np.int64(0xFF) << 32)) | x
-                  | (np.int64(code) << NODE_BITS))
-    if size == heap_k.shape[0]:
-        size = _compact(size, heap_k, heap_n, node, open_stamp, goal_r, goal_c, w2, kind)
-        if size == heap_k.shape[0]:
-            raise RuntimeError("jps_packed: open list full")
-    jr = j // w2
-    h = octile(abs(jr - goal_r), abs(j - jr * w2 - goal_c), kind)
-    return _push(size, _key(ng, h), j, heap_k, heap_n), touched + 1
+def _hpush(size, key, gword, pay, heap):
+    """Insert (key, g, payload) into the binary min-heap on key held in heap[:size]."""
+    i = size
+    while i > 0:
+        p = (i - 1) >> 1
+        kp = heap[p, 0]
+        if kp <= key:
+            break
+        heap[i, 0] = kp
+        heap[i, 1] = heap[p, 1]
+        heap[i, 2] = heap[p, 2]
+        i = p
+    heap[i, 0] = key
+    heap[i, 1] = gword
+    heap[i, 2] = pay
+    return size + 1
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _hpop(size, heap):
+    """Remove the top entry; new size."""
+    size -= 1
+    if size == 0:
+        return 0
+    key = heap[size, 0]
+    gword = heap[size, 1]
+    pay = heap[size, 2]
+    i = 0
+    while True:
+        c = 2 * i + 1
+        if c >= size:
+            break
+        kc = heap[c, 0]
+        if c + 1 < size and heap[c + 1, 0] < kc:
+            c += 1
+            kc = heap[c, 0]
+        if kc >= key:
+            break
+        heap[i, 0] = kc
+        heap[i, 1] = heap[c, 1]
+        heap[i, 2] = heap[c, 2]
+        i = c
+    heap[i, 0] = key
+    heap[i, 1] = gword
+    heap[i, 2] = pay
+    return size
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _offer(node, x, j, jr, jc, nw, code, goal_r, goal_c, kind, heap, size):
+    """Queue node j (row jr, col jc) at the exact cost word `nw`, reached from x by the move
+    `code` (its last leg's direction), without reading j: whether j is closed already is
+    decided when the entry leaves the open list, by then j's line is in the cache (prefetched
+    here). Returns the new heap size."""
+    prefetch(node, j)
+    h = octile(abs(jr - goal_r), abs(jc - goal_c), kind)
+    return _hpush(size, _key(_cost(nw), h), nw, j | ((x | (np.int64(code) << NODE_BITS)) << 32),
+                  heap)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _prefetch_walks(node, y, w2, meta, code, dirs):
+    """Start loading the first diagonal jump point of each diagonal the expansion of y (the
+    next entry of the open list) walks: the lines its expansion waits for first."""
+    m = _successors((meta >> 32) & 0xFF, code, dirs)
+    for i in range(m):
+        dr = dirs[i, 0]
+        dc = dirs[i, 1]
+        if dr != 0 and dc != 0:
+            k = _entry(node, y, (dr + 1) * 3 + (dc + 1) - (1 if dr > 0 else 0))
+            if k > 0:
+                prefetch(node, y + k * (dr * w2 + dc))
 
 
 @njit(cache=True, nogil=True)
-def nodes_run(w2, node, heap_k, heap_n, state, gen, budget):
-    """Expand up to `budget` jump points of the query begun by `nodes_query`; RUNNING, FOUND
-    or EXHAUSTED, as `search.astar_run`."""
+def nodes_run(w2, n_rows, node, heap, state, gen, budget):
+    """Expand up to `budget` jump points of the query begun by `nodes_query`; RUNNING, FOUND,
+    EXHAUSTED (as `search.astar_run`) or FULL (grow `heap`, then resume)."""
     size = state[S_SIZE]
     goal = state[S_GOAL]
     kind = state[S_HEURISTIC]
@@ -286,31 +348,44 @@ def nodes_run(w2, node, heap_k, heap_n, state, gen, budget):
     expanded = state[S_EXPANDED]
     touched = state[S_TOUCHED]
     stop_at = expanded + budget
-    open_stamp = np.int64(2 * gen)
-    closed_bit = np.int64(1) << STAMP_SHIFT
-    capacity = heap_k.shape[0]
+    closed = np.int64(gen)
+    # entries one expansion can add at most: 2 per diagonal jump point of 4 walks, plus 4
+    margin = 8 * min(w2, n_rows) + 8
     status = RUNNING
     dirs = np.empty((8, 2), np.int64)
+    dirs2 = np.empty((8, 2), np.int64)
     while True:
         if size == 0:
             status = EXHAUSTED
             break
         if expanded >= stop_at:
             break
-        x = heap_n[0]
-        size = _pop(size, heap_k, heap_n)
+        if size + margin > heap.shape[0]:
+            status = FULL
+            break
+        pay = heap[0, 2]
+        gw = heap[0, 1]
+        size = _hpop(size, heap)
+        x = pay & LOW32
         meta = node[x, 1]
-        if meta >> STAMP_SHIFT != open_stamp:
-            continue  # a stale entry of a node closed already
-        node[x, 1] = meta + closed_bit
+        if meta >> STAMP_SHIFT == closed:
+            continue  # a later entry of a node closed already
+        pfield = pay >> 32
+        node[x, 1] = (closed << STAMP_SHIFT) | (meta & (np.int64(0xFF) << 32)) | pfield
         expanded += 1
         if x == goal:
+            node[x, 0] = gw
             status = FOUND
             break
-        gw = node[x, 0]
-        px = meta & LOW32
-        code = 4 if px == NONE else px >> NODE_BITS
+        code = 4 if pfield == NONE else pfield >> NODE_BITS
         m = _successors((meta >> 32) & 0xFF, code, dirs)
+        if size > 0:  # the next expansion's first misses, while this one runs
+            y = heap[0, 2] & LOW32
+            my = node[y, 1]
+            if my >> STAMP_SHIFT != closed:
+                py = heap[0, 2] >> 32
+                _prefetch_walks(node, y, w2, my, 4 if py == NONE else py >> NODE_BITS,
+                                dirs2)
         xr = x // w2
         xc = x - xr * w2
         for i in range(m):
@@ -319,9 +394,10 @@ def nodes_run(w2, node, heap_k, heap_n, state, gen, budget):
             if dr == 0 or dc == 0:
                 k = _straight(node, x, xr, xc, dr, dc, goal_r, goal_c)
                 if k > 0:
-                    size, touched = _relax(node, x, x + k * (dr * w2 + dc), gw + k,
-                                           (dr + 1) * 3 + dc + 1, goal_r, goal_c, w2, kind,
-                                           open_stamp, heap_k, heap_n, size, touched)
+                    size = _offer(node, x, x + k * (dr * w2 + dc), xr + k * dr, xc + k * dc,
+                                  gw + k, (dr + 1) * 3 + dc + 1, goal_r, goal_c, kind, heap,
+                                  size)
+                    touched += 1
                 continue
             # A diagonal: walk it from jump point to jump point (the table's entries), doing
             # at each what its expansion would do (its two straight jumps) instead of
@@ -348,18 +424,20 @@ def nodes_run(w2, node, heap_k, heap_n, state, gen, budget):
                 y = yr * w2 + yc
                 gy += np.int64(k) << 32
                 if y == goal:
-                    size, touched = _relax(node, x, y, gy, code, goal_r, goal_c, w2, kind,
-                                           open_stamp, heap_k, heap_n, size, touched)
+                    size = _offer(node, x, y, yr, yc, gy, code, goal_r, goal_c, kind, heap,
+                                  size)
+                    touched += 1
                     break
                 k = _straight(node, y, yr, yc, 0, dc, goal_r, goal_c)
                 if k > 0:
-                    size, touched = _relax(node, x, y + k * dc, gy + k, 4 + dc, goal_r, goal_c,
-                                           w2, kind, open_stamp, heap_k, heap_n, size, touched)
+                    size = _offer(node, x, y + k * dc, yr, yc + k * dc, gy + k, 4 + dc, goal_r,
+                                  goal_c, kind, heap, size)
+                    touched += 1
                 k = _straight(node, y, yr, yc, dr, 0, goal_r, goal_c)
                 if k > 0:
-                    size, touched = _relax(node, x, y + k * dr * w2, gy + k, (dr + 1) * 3 + 1,
-                                           goal_r, goal_c, w2, kind, open_stamp, heap_k, heap_n,
-                                           size, touched)
+                    size = _offer(node, x, y + k * dr * w2, yr + k * dr, yc, gy + k,
+                                  (dr + 1) * 3 + 1, goal_r, goal_c, kind, heap, size)
+                    touched += 1
     state[S_SIZE] = size
     state[S_EXPANDED] = expanded
     state[S_TOUCHED] = touched
@@ -367,8 +445,8 @@ def nodes_run(w2, node, heap_k, heap_n, state, gen, budget):
 
 
 @njit(cache=True, nogil=True)
-def nodes_query(w2, start, goal, heuristic, node, g, parent, heap_k, heap_n, state, gen,
-                budget, resume):
+def nodes_query(w2, n_rows, start, goal, heuristic, node, g, parent, heap, state, gen, budget,
+                resume):
     """One slice of a query (begun unless `resume`, generation `gen` >= 1); on FOUND,
     ``g[goal]`` = the cost, the path's parents copied to `parent`, and the full cell path
     [m, 2] returned."""
@@ -378,13 +456,11 @@ def nodes_query(w2, start, goal, heuristic, node, g, parent, heap_k, heap_n, sta
         state[S_EXPANDED] = 0
         state[S_TOUCHED] = 1
         gr = goal // w2
-        node[start, 0] = 0
-        node[start, 1] = ((np.int64(2 * gen) << STAMP_SHIFT)
-                          | (node[start, 1] & (np.int64(0xFF) << 32)) | NONE)
-        heap_k[0] = _key(0.0, _heuristic(start, gr, goal - gr * w2, w2, heuristic))
-        heap_n[0] = start
+        heap[0, 0] = _key(0.0, _heuristic(start, gr, goal - gr * w2, w2, heuristic))
+        heap[0, 1] = 0
+        heap[0, 2] = start | (np.int64(NONE) << 32)
         state[S_SIZE] = 1
-    status = nodes_run(w2, node, heap_k, heap_n, state, gen, budget)
+    status = nodes_run(w2, n_rows, node, heap, state, gen, budget)
     if status != FOUND:
         return status, np.empty((0, 2), np.int64)
     g[goal] = _cost(node[goal, 0])
@@ -415,7 +491,8 @@ class JpsPacked:
             if t.table.dtype == np.int16:
                 node = np.empty((space.n_cells, 4), np.int64)
                 build_nodes(t.pruned, t.table, space.w2, node)
-            c = space.cache[self.NAME] = {"node": node, "gen": 0}
+            c = space.cache[self.NAME] = {"node": node, "gen": 0,
+                                          "heap": np.empty((HEAP_MIN, 3), np.int64)}
         return c
 
     def prepare(self, space: SearchSpace) -> None:
@@ -434,9 +511,20 @@ class JpsPacked:
                 reset_stamps(c["node"])
                 c["gen"] = 1
         if t.opened_count == 0 and c["node"] is not None:
-            ints = ws["ints"]
-            return nodes_query(space.w2, start, goal, heuristic, c["node"], ws["g"], ints[0],
-                               ws["heap_k"], ints[3], ws["state"], c["gen"], budget, resume)
+            n_rows = space.n_cells // space.w2
+            ws["state"][S_EXPANDED] = 0 if not resume else ws["state"][S_EXPANDED]
+            while True:
+                before = int(ws["state"][S_EXPANDED])
+                status, cells = nodes_query(space.w2, n_rows, start, goal, heuristic,
+                                            c["node"], ws["g"], ws["ints"][0], c["heap"],
+                                            ws["state"], c["gen"], budget, resume)
+                if status != FULL:
+                    return status, cells
+                heap = c["heap"]
+                c["heap"] = np.empty((2 * heap.shape[0], 3), np.int64)
+                c["heap"][:heap.shape[0]] = heap
+                resume = True
+                budget = max(1, budget - (int(ws["state"][S_EXPANDED]) - before))
         return jps_query(t.pruned, space.penalty, False, space.w2, start, goal, heuristic, True,
                          ws["g"], ws["ints"], ws["heap_k"], ws["state"], budget, resume)
 

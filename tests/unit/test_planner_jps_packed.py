@@ -1,5 +1,5 @@
-"""jps_packed's own parts: the dead-end fallback, the lazy open list's compaction and the node
-layout. Its exactness (every Moving AI scenario the JPS tests use, random grids and rooms
+"""jps_packed's own parts: the dead-end fallback, the growing open list and the node layout.
+Its exactness (every Moving AI scenario the JPS tests use, random grids and rooms
 against the textbook Dijkstra, the same independent path checker) is tested with jps and
 jps_plus in tests/unit/test_planner_jps.py (ALGOS).
 """
@@ -11,9 +11,9 @@ import pytest
 
 from services.planner import jps_packed, movingai, registry
 from services.planner.core import Planner
-from services.planner.search import H_DIAGONAL, _key
+from services.planner.search import H_DIAGONAL
 from tests.unit.test_planner_jps import perfect_maze
-from tests.unit.test_planner_search import (PURE, SQRT2, check_path, free_pairs, random_grid,
+from tests.unit.test_planner_search import (PURE, check_path, free_pairs, random_grid,
                                             reference_dijkstra)
 
 NAME = "jps_packed"
@@ -45,36 +45,36 @@ def test_dead_ends_and_mazes(seed):
     assert (tables.pruned == before).all()
 
 
-def test_compaction_keeps_exactly_the_live_entries():
-    """A full heap drops entries of closed nodes, of older queries and superseded keys, and is
-    a heap again."""
-    w2, goal = 10, 55
-    node = np.zeros((100, 4), np.int64)
-    stamp = 2 * 3
-    gr, gc = divmod(goal, w2)
-
-    def key(n, a, b):
-        r, c = divmod(n, w2)
-        dy, dx = abs(r - gr), abs(c - gc)
-        return _key(a + SQRT2 * b, dx + dy + (SQRT2 - 2.0) * min(dx, dy))
-
-    entries = []
-    for n, a, b, state in ((11, 3, 0, "open"), (12, 2, 0, "closed"), (13, 1, 3, "open"),
-                           (14, 1, 0, "old"), (22, 4, 1, "open")):
-        node[n, 0] = a | (b << 32)
-        s = {"open": stamp, "closed": stamp + 1, "old": stamp - 2}[state]
-        node[n, 1] = (s << jps_packed.STAMP_SHIFT) | (0x5A << 32) | 1
-        entries.append((key(n, a, b), n))
-    entries.append((key(11, 4, 0), 11))  # superseded by the cheaper way to 11
-    entries.append((key(13, 2, 3), 13))
-    heap_k = np.array([k for k, _ in entries] + [0], np.int64)
-    heap_n = np.array([m for _, m in entries] + [0], np.int32)
-    size = jps_packed._compact(len(entries), heap_k, heap_n, node, stamp, gr, gc, w2,
-                               H_DIAGONAL)
-    assert size == 3
-    assert sorted(heap_n[:size]) == [11, 13, 22]
-    assert heap_k[0] == heap_k[:size].min()
-    assert set(heap_k[:size]) == {key(11, 3, 0), key(13, 1, 3), key(22, 4, 1)}
+@pytest.mark.parametrize("seed", range(2))
+def test_open_list_grows_and_the_search_resumes(seed):
+    """An open list too small for the next expansion makes the kernel return FULL; the
+    planner doubles it and resumes the same query: same exact costs, checked paths."""
+    rng = np.random.default_rng(70 + seed)
+    blocked = random_grid(rng, 40, 60, 0.2)
+    planner = Planner(movingai.as_grid(blocked), PURE)
+    space = planner.space
+    records = registry.get(NAME).planner.records(space)
+    tables = registry.get("jps_plus").planner.tables(space)
+    margin = 8 * min(space.w2, space.n_cells // space.w2) + 8
+    grown = 0
+    for start, goal in free_pairs(rng, blocked, 40):
+        truth = reference_dijkstra(blocked, start)[goal]
+        if not np.isfinite(truth):
+            continue
+        records["heap"] = np.empty((1, 3), np.int64)  # full before the first expansion
+        r = planner.search_cells(start, goal, NAME)
+        check_path(blocked, r.cells, start, goal)
+        assert r.cost_cells == pytest.approx(truth, rel=1e-9), (start, goal)
+        s, g = planner._node(*start), planner._node(*goal)
+        if not (tables.peeled[s] or tables.peeled[g]):  # the packed search ran
+            assert records["heap"].shape[0] >= margin
+            grown += 1
+    assert grown >= 10
+    status = jps_packed.nodes_query(space.w2, space.n_cells // space.w2, s, g, H_DIAGONAL,
+                                    records["node"], space.workspace["g"],
+                                    space.workspace["ints"][0], np.empty((1, 3), np.int64),
+                                    space.workspace["state"], 10 ** 6, 1, False)[0]
+    assert status == jps_packed.FULL
 
 
 def test_node_layout_holds_the_table_and_the_neighbours():
