@@ -140,60 +140,77 @@ def prefetch(typingctx, arr, idx):
 
 NONE = (1 << 31) - 1
 """The parent field of the start (no parent)."""
-STAMP_SHIFT = 40
-MAX_GEN = 1 << 21
-"""Queries before the stamps are reset (2 gen + 1 must fit the 23 bits above bit 40)."""
+STAMP_SHIFT = 32
+MAX_GEN = (1 << 31) - 1
+"""Queries before the stamps are reset (the generation fits the 31 bits above bit 32)."""
 LOW32 = (1 << 32) - 1
+LONG = -128
+"""An int8 table entry meaning: the jump runs on beyond 127 steps, read the entry 127 steps
+further along (whose own entry is this one's minus 127, or LONG again)."""
+REACH8 = 127
 
 
 @njit(cache=True, nogil=True)
-def build_nodes(pruned, table, w2, node):
-    """Fill the static half of `node` from the pruned grid and the int16 jump table (mask bit
-    i: neighbour of direction index i, `jps_plus._dir_index`, blocked)."""
-    n = pruned.shape[0]
-    for x in range(n):
-        mask = np.int64(0xFF)
-        if w2 < x < n - w2 - 1:
-            u = x - w2
-            v = x + w2
-            mask = (np.int64(pruned[u - 1] != 0) | (np.int64(pruned[u] != 0) << 1)
-                    | (np.int64(pruned[u + 1] != 0) << 2) | (np.int64(pruned[x - 1] != 0) << 3)
-                    | (np.int64(pruned[x + 1] != 0) << 4) | (np.int64(pruned[v - 1] != 0) << 5)
-                    | (np.int64(pruned[v] != 0) << 6) | (np.int64(pruned[v + 1] != 0) << 7))
-        node[x, 0] = 0
-        node[x, 1] = NONE | (mask << 32)
-        node[x, 2] = ((np.int64(table[x, 0]) & 0xFFFF) | ((np.int64(table[x, 1]) & 0xFFFF) << 16)
-                      | ((np.int64(table[x, 2]) & 0xFFFF) << 32)
-                      | ((np.int64(table[x, 3]) & 0xFFFF) << 48))
-        node[x, 3] = ((np.int64(table[x, 4]) & 0xFFFF) | ((np.int64(table[x, 5]) & 0xFFFF) << 16)
-                      | ((np.int64(table[x, 6]) & 0xFFFF) << 32)
-                      | ((np.int64(table[x, 7]) & 0xFFFF) << 48))
+def build_nodes(table, node):
+    """Fill `node` from jps_plus's jump table: word 0 the 8 entries as int8 (`LONG` past
+    127 steps), word 1 no parent and no stamp."""
+    for x in range(table.shape[0]):
+        word = np.int64(0)
+        for i in range(8):
+            v = np.int64(table[x, i])
+            if v > REACH8 or v < -REACH8:
+                v = LONG
+            word |= (v & 0xFF) << (8 * i)
+        node[x, 0] = word
+        node[x, 1] = NONE
 
 
 @njit(cache=True, nogil=True)
 def reset_stamps(node):
-    """Forget every query's stamp (keeping the static half), before the generations wrap."""
+    """Forget every query's stamp (the parents stay, unread), before the generations wrap."""
     for x in range(node.shape[0]):
-        node[x, 1] = node[x, 1] & ((np.int64(1) << STAMP_SHIFT) - 1)
+        node[x, 1] = node[x, 1] & LOW32
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _entry(node, x, i):
-    v = (node[x, 2 + (i >> 2)] >> (16 * (i & 3))) & 0xFFFF
-    return v - 65536 if v >= 32768 else v
+def _byte(word, i):
+    v = (word >> (8 * i)) & 0xFF
+    return v - 256 if v >= 128 else v
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _free(mask, dr, dc):
+def _entry(node, x, i, step):
+    """Table entry i of x (`jps_plus`'s J[x, i]), following `LONG` entries `step` (the
+    direction as a flat offset) at a time."""
+    k = _byte(node[x, 0], i)
+    if k != LONG:
+        return k
+    off = 0
+    while k == LONG:
+        off += REACH8
+        x += REACH8 * step
+        k = _byte(node[x, 0], i)
+    return k + off if k > 0 else k - off
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _free(word, dr, dc):
+    """Whether the neighbour (dr, dc) of a node with table word `word` is free, for the tests
+    `_successors` makes: a cardinal entry is 0 exactly when its neighbour is blocked; a
+    diagonal one when its move is illegal, i.e. (both its side cells being free where it is
+    asked) when its neighbour is blocked."""
     i = (dr + 1) * 3 + (dc + 1)
     if i > 4:
         i -= 1
-    return (mask >> i) & 1 == 0
+    return (word >> (8 * i)) & 0xFF != 0
 
 
 @njit(cache=True, nogil=True)
-def _successors(mask, code, dirs):
-    """`jps.successor_directions` from the blocked-neighbour mask."""
+def _successors(word, code, dirs):
+    """`jps.successor_directions` from the node's table word. For a straight move east the
+    forced side s = (sr, 0) is asked free first, and the cell behind it, (sr, -1), blocked:
+    the move (sr, -1) has both side cells free there (s, and the cell the node was entered
+    from), so its entry is 0 exactly when that cell is blocked."""
     m = 0
     if code == 4:
         for dr in (-1, 0, 1):
@@ -214,7 +231,7 @@ def _successors(mask, code, dirs):
         dirs[0, 0], dirs[0, 1] = 0, dc
         m = 1
         for sr in (-1, 1):
-            if _free(mask, sr, 0) and not _free(mask, sr, -dc):
+            if _free(word, sr, 0) and not _free(word, sr, -dc):
                 dirs[m, 0], dirs[m, 1] = sr, 0
                 dirs[m + 1, 0], dirs[m + 1, 1] = sr, dc
                 m += 2
@@ -222,7 +239,7 @@ def _successors(mask, code, dirs):
     dirs[0, 0], dirs[0, 1] = dr, 0
     m = 1
     for sc in (-1, 1):
-        if _free(mask, 0, sc) and not _free(mask, -dr, sc):
+        if _free(word, 0, sc) and not _free(word, -dr, sc):
             dirs[m, 0], dirs[m, 1] = 0, sc
             dirs[m + 1, 0], dirs[m + 1, 1] = dr, sc
             m += 2
@@ -235,13 +252,13 @@ def _cost(word):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _straight(node, y, yr, yc, dr, dc, goal_r, goal_c):
+def _straight(node, y, yr, yc, dr, dc, w2, goal_r, goal_c):
     """Steps of the straight jump from y (row yr, col yc) in (dr, dc) by the table, with the
     goal check (a jump that passes the goal stops there), or 0 for none."""
     di = (dr + 1) * 3 + (dc + 1)
     if di > 4:
         di -= 1
-    k = _entry(node, y, di)
+    k = _entry(node, y, di, dr * w2 + dc)
     reach = k if k > 0 else -k
     if dr == 0:
         a = (goal_c - yc) * dc
@@ -323,23 +340,23 @@ def _offer(node, x, j, jr, jc, nw, code, goal_r, goal_c, kind, heap, size):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _prefetch_walks(node, y, w2, meta, code, dirs):
+def _prefetch_walks(node, y, w2, word, code, dirs):
     """Start loading the first diagonal jump point of each diagonal the expansion of y (the
     next entry of the open list) walks: the lines its expansion waits for first."""
-    m = _successors((meta >> 32) & 0xFF, code, dirs)
+    m = _successors(word, code, dirs)
     for i in range(m):
         dr = dirs[i, 0]
         dc = dirs[i, 1]
         if dr != 0 and dc != 0:
-            k = _entry(node, y, (dr + 1) * 3 + (dc + 1) - (1 if dr > 0 else 0))
+            k = _byte(word, (dr + 1) * 3 + (dc + 1) - (1 if dr > 0 else 0))
             if k > 0:
                 prefetch(node, y + k * (dr * w2 + dc))
 
 
 @njit(cache=True, nogil=True)
-def nodes_run(w2, n_rows, node, heap, state, gen, budget):
-    """Expand up to `budget` jump points of the query begun by `nodes_query`; RUNNING, FOUND,
-    EXHAUSTED (as `search.astar_run`) or FULL (grow `heap`, then resume)."""
+def nodes_run(w2, n_rows, node, g, heap, state, gen, budget):
+    """Expand up to `budget` jump points of the query begun by `nodes_query`; RUNNING, FOUND
+    (``g[goal]`` the cost), EXHAUSTED (as `search.astar_run`) or FULL (grow `heap`, resume)."""
     size = state[S_SIZE]
     goal = state[S_GOAL]
     kind = state[S_HEURISTIC]
@@ -367,24 +384,22 @@ def nodes_run(w2, n_rows, node, heap, state, gen, budget):
         gw = heap[0, 1]
         size = _hpop(size, heap)
         x = pay & LOW32
-        meta = node[x, 1]
-        if meta >> STAMP_SHIFT == closed:
+        if node[x, 1] >> STAMP_SHIFT == closed:
             continue  # a later entry of a node closed already
         pfield = pay >> 32
-        node[x, 1] = (closed << STAMP_SHIFT) | (meta & (np.int64(0xFF) << 32)) | pfield
+        node[x, 1] = (closed << STAMP_SHIFT) | pfield
         expanded += 1
         if x == goal:
-            node[x, 0] = gw
+            g[goal] = _cost(gw)
             status = FOUND
             break
-        code = 4 if pfield == NONE else pfield >> NODE_BITS
-        m = _successors((meta >> 32) & 0xFF, code, dirs)
+        word = node[x, 0]
+        m = _successors(word, 4 if pfield == NONE else pfield >> NODE_BITS, dirs)
         if size > 0:  # the next expansion's first misses, while this one runs
             y = heap[0, 2] & LOW32
-            my = node[y, 1]
-            if my >> STAMP_SHIFT != closed:
+            if node[y, 1] >> STAMP_SHIFT != closed:
                 py = heap[0, 2] >> 32
-                _prefetch_walks(node, y, w2, my, 4 if py == NONE else py >> NODE_BITS,
+                _prefetch_walks(node, y, w2, node[y, 0], 4 if py == NONE else py >> NODE_BITS,
                                 dirs2)
         xr = x // w2
         xc = x - xr * w2
@@ -392,7 +407,7 @@ def nodes_run(w2, n_rows, node, heap, state, gen, budget):
             dr = dirs[i, 0]
             dc = dirs[i, 1]
             if dr == 0 or dc == 0:
-                k = _straight(node, x, xr, xc, dr, dc, goal_r, goal_c)
+                k = _straight(node, x, xr, xc, dr, dc, w2, goal_r, goal_c)
                 if k > 0:
                     size = _offer(node, x, x + k * (dr * w2 + dc), xr + k * dr, xc + k * dc,
                                   gw + k, (dr + 1) * 3 + dc + 1, goal_r, goal_c, kind, heap,
@@ -406,12 +421,13 @@ def nodes_run(w2, n_rows, node, heap, state, gen, budget):
             code = di
             if di > 4:
                 di -= 1
+            step = dr * w2 + dc
             y = x
             yr = xr
             yc = xc
             gy = gw
             while True:
-                k = _entry(node, y, di)
+                k = _entry(node, y, di, step)
                 reach = k if k > 0 else -k
                 ar = (goal_r - yr) * dr
                 ac = (goal_c - yc) * dc
@@ -428,12 +444,12 @@ def nodes_run(w2, n_rows, node, heap, state, gen, budget):
                                   size)
                     touched += 1
                     break
-                k = _straight(node, y, yr, yc, 0, dc, goal_r, goal_c)
+                k = _straight(node, y, yr, yc, 0, dc, w2, goal_r, goal_c)
                 if k > 0:
                     size = _offer(node, x, y + k * dc, yr, yc + k * dc, gy + k, 4 + dc, goal_r,
                                   goal_c, kind, heap, size)
                     touched += 1
-                k = _straight(node, y, yr, yc, dr, 0, goal_r, goal_c)
+                k = _straight(node, y, yr, yc, dr, 0, w2, goal_r, goal_c)
                 if k > 0:
                     size = _offer(node, x, y + k * dr * w2, yr + k * dr, yc, gy + k,
                                   (dr + 1) * 3 + 1, goal_r, goal_c, kind, heap, size)
@@ -460,10 +476,9 @@ def nodes_query(w2, n_rows, start, goal, heuristic, node, g, parent, heap, state
         heap[0, 1] = 0
         heap[0, 2] = start | (np.int64(NONE) << 32)
         state[S_SIZE] = 1
-    status = nodes_run(w2, n_rows, node, heap, state, gen, budget)
+    status = nodes_run(w2, n_rows, node, g, heap, state, gen, budget)
     if status != FOUND:
         return status, np.empty((0, 2), np.int64)
-    g[goal] = _cost(node[goal, 0])
     n = goal
     while True:
         p = node[n, 1] & LOW32
@@ -489,8 +504,8 @@ class JpsPacked:
             t = self._tables.tables(space)
             node = None
             if t.table.dtype == np.int16:
-                node = np.empty((space.n_cells, 4), np.int64)
-                build_nodes(t.pruned, t.table, space.w2, node)
+                node = np.empty((space.n_cells, 2), np.int64)
+                build_nodes(t.table, node)
             c = space.cache[self.NAME] = {"node": node, "gen": 0,
                                           "heap": np.empty((HEAP_MIN, 3), np.int64)}
         return c

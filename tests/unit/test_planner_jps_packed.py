@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from services.planner import jps_packed, movingai, registry
+from services.planner import jps_packed, jps_plus, movingai, registry
 from services.planner.core import Planner
 from services.planner.search import H_DIAGONAL
 from tests.unit.test_planner_jps import perfect_maze
@@ -78,18 +78,51 @@ def test_open_list_grows_and_the_search_resumes(seed):
 
 
 def test_node_layout_holds_the_table_and_the_neighbours():
-    """build_nodes packs jps_plus's table and the blocked-neighbour mask exactly."""
+    """build_nodes packs jps_plus's table as int8 entries exactly (long jumps chained), and a
+    node's entries tell which neighbours `_successors` asks about are free."""
     rng = np.random.default_rng(5)
     blocked = random_grid(rng, 40, 50, 0.25)
+    blocked[5, :] = False  # a row and a column longer than the int8 reach, once chained
+    blocked[:, 7] = False
+    wide = np.zeros((300, 330), bool)
+    wide[:40, :50] = blocked
+    wide[150, 20:300] = True
+    for grid in (blocked, wide):
+        planner = Planner(movingai.as_grid(grid), PURE)
+        tables = registry.get("jps_plus").planner.tables(planner.space)
+        node = registry.get(NAME).planner.records(planner.space)["node"]
+        w2 = planner.space.w2
+        steps = [dr * w2 + dc for dr, dc in jps_plus.DIRECTIONS]
+        assert np.abs(tables.table).max() > jps_packed.REACH8 or grid is blocked
+        for x in np.flatnonzero(tables.pruned == 0):
+            assert [jps_packed._entry(node, x, i, steps[i]) for i in range(8)] == list(
+                tables.table[x])
+            word = int(node[x, 0])
+            for dr, dc in jps_plus.DIRECTIONS:
+                free = tables.pruned[x + dr * w2 + dc] == 0
+                if dr and dc:  # asked only with both side cells free
+                    if tables.pruned[x + dr * w2] or tables.pruned[x + dc]:
+                        continue
+                assert jps_packed._free(word, dr, dc) == free
+
+
+def test_long_jumps_are_exact():
+    """On a wide, sparse grid (jumps of hundreds of cells, chained past the int8 reach) the
+    packed search returns A*'s optimum (and the textbook Dijkstra's on two queries) with a
+    checked path."""
+    rng = np.random.default_rng(11)
+    blocked = rng.random((260, 420)) < 0.004
+    blocked[130, 30:400] = True
+    blocked[20:240, 210] = True
+    blocked[200, 210] = False
     planner = Planner(movingai.as_grid(blocked), PURE)
     tables = registry.get("jps_plus").planner.tables(planner.space)
-    node = registry.get(NAME).planner.records(planner.space)["node"]
-    w2 = planner.space.w2
-    for x in np.flatnonzero(tables.pruned == 0):
-        assert [jps_packed._entry(node, x, i) for i in range(8)] == list(tables.table[x])
-        mask = (int(node[x, 1]) >> 32) & 0xFF
-        for dr in (-1, 0, 1):
-            for dc in (-1, 0, 1):
-                if dr or dc:
-                    assert jps_packed._free(mask, dr, dc) == (
-                        tables.pruned[x + dr * w2 + dc] == 0)
+    assert np.abs(tables.table).max() > 2 * jps_packed.REACH8
+    for i, (start, goal) in enumerate(free_pairs(rng, blocked, 30)):
+        r = planner.search_cells(start, goal, NAME)
+        check_path(blocked, r.cells, start, goal)
+        best = planner.search_cells(start, goal, "astar").cost_cells
+        assert r.cost_cells == pytest.approx(best, rel=1e-9), (start, goal)
+        if i < 2:
+            assert r.cost_cells == pytest.approx(reference_dijkstra(blocked, start)[goal],
+                                                 rel=1e-9)
