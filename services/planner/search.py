@@ -26,7 +26,10 @@ The open list is a 4-ary min-heap on flat arrays with an index (``hpos``) per no
 cheaper way to an open node lowers its key in place (decrease-key) instead of pushing a copy:
 the heap never holds more than one entry per node, and a query allocates nothing. Each node is
 expanded (moved to the closed set) once; with a consistent heuristic this is exactly A*, optimal.
-Dijkstra is the same search with h = 0.
+Dijkstra is the same search with h = 0; on uniform costs, 8-connected (the paper's case), it
+runs as `dijkstra_run`: the same keys, each node's exact g and the move that reached it in one
+word, and a lazy heap instead of decrease-key (two arrays touched per node instead of four;
+0.5-0.65x the time of the generic loop on the 512 x 512 Moving AI maps).
 
 Heuristics, with dx, dy the column and row distance to the goal, in cells:
 
@@ -312,6 +315,237 @@ def astar_run(blocked, penalty, use_penalty, w2, g, parent, seen, hpos, heap_k, 
     return status
 
 
+# ------------------------------------------------------------------------------------------
+# Dijkstra on uniform costs: the same search, fewer memory lines per node
+# ------------------------------------------------------------------------------------------
+
+A_BITS = 30
+"""A uniform-cost g is a + b sqrt 2 (a cardinal, b diagonal steps), kept exactly as the int64
+word a | b << A_BITS | move << DIR_SHIFT in the storage of ``g`` (see `dijkstra_run`)."""
+A_MASK = (1 << A_BITS) - 1
+G_MASK = (1 << (2 * A_BITS)) - 1
+DIR_SHIFT = 2 * A_BITS
+DIJKSTRA_MAX_CELLS = 1 << A_BITS
+"""Grids up to this many cells take `dijkstra_run` (no path has more steps than cells)."""
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _exact(word):
+    return float(word & A_MASK) + SQRT2 * float((word & G_MASK) >> A_BITS)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _lazy_push(size, key, n, heap_k, heap_n):
+    """Insert (key, n) into the binary min-heap heap_k/heap_n[:size] (no position index)."""
+    i = size
+    while i > 0:
+        p = (i - 1) >> 1
+        kp = heap_k[p]
+        if kp <= key:
+            break
+        heap_k[i] = kp
+        heap_n[i] = heap_n[p]
+        i = p
+    heap_k[i] = key
+    heap_n[i] = n
+    return size + 1
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _lazy_pop(size, heap_k, heap_n):
+    """Remove the top of the binary heap; new size."""
+    size -= 1
+    if size == 0:
+        return 0
+    key = heap_k[size]
+    n = heap_n[size]
+    i = 0
+    while True:
+        c = 2 * i + 1
+        if c >= size:
+            break
+        kc = heap_k[c]
+        if c + 1 < size and heap_k[c + 1] < kc:
+            c += 1
+            kc = heap_k[c]
+        if kc >= key:
+            break
+        heap_k[i] = kc
+        heap_n[i] = heap_n[c]
+        i = c
+    heap_k[i] = key
+    heap_n[i] = n
+    return size
+
+
+@njit(cache=True, nogil=True)
+def _lazy_compact(size, heap_k, heap_n, gw, seen, gen):
+    """Keep only the entries of open nodes that hold their node's current key (one per open
+    node, so fewer than the cells), then re-heapify; the new size."""
+    m = 0
+    for i in range(size):
+        n = heap_n[i]
+        if seen[n] != gen or heap_k[i] != _key(_exact(gw[n]), 0.0):
+            continue
+        heap_k[m] = heap_k[i]
+        heap_n[m] = n
+        m += 1
+    size = 0
+    for i in range(m):
+        size = _lazy_push(size, heap_k[i], heap_n[i], heap_k, heap_n)
+    return size
+
+
+@njit(cache=True, nogil=True)
+def dijkstra_run(blocked, w2, gw, seen, heap_k, heap_n, state, budget):
+    """`astar_run` with h = 0 on uniform costs, 8-connected: the same nodes in the same order
+    of keys, touching fewer memory lines per node.
+
+    Per node, `astar_run` reads or writes four arrays (seen, hpos, g, parent) and its
+    decrease-key heap writes the position of every entry it moves. Here a node's g is the
+    exact word a | b << 30 (a cardinal and b diagonal steps: g = a + b sqrt 2) with the move
+    that reached it in the top bits, stored in the 8 bytes of ``g[v]`` (``gw`` is ``g`` seen
+    as int64), and ``seen[v]`` is the generation while v is open and minus it once closed:
+    two arrays, and the parent is v minus the move. The open list is a binary heap without
+    positions: a cheaper way to an open node pushes another entry and the older one is
+    skipped when it comes out (the node is closed by then: its first entry had the least
+    key, as with decrease-key). Equal keys may leave in another order than in `astar_run`,
+    so a tie between equally short paths may be broken the other way; the cost is the same
+    optimum (exact a and b: two costs that differ differ by more than the key's rounding).
+    """
+    gen = state[S_GEN]
+    closed = -gen
+    size = state[S_SIZE]
+    goal = state[S_GOAL]
+    expanded = state[S_EXPANDED]
+    stop_at = expanded + budget
+    b_one = np.int64(1) << A_BITS
+    status = RUNNING
+    while True:
+        if size == 0:
+            status = EXHAUSTED
+            break
+        if expanded >= stop_at:
+            break
+        u = heap_n[0]
+        size = _lazy_pop(size, heap_k, heap_n)
+        if seen[u] == closed:
+            continue  # a later entry of a node closed already
+        seen[u] = closed
+        expanded += 1
+        if u == goal:
+            status = FOUND
+            break
+        wu = gw[u] & G_MASK
+        n_free = blocked[u - w2] == 0
+        s_free = blocked[u + w2] == 0
+        e_free = blocked[u + 1] == 0
+        w_free = blocked[u - 1] == 0
+        for k in range(8):
+            if k == 0:
+                if not n_free:
+                    continue
+                v = u - w2
+            elif k == 1:
+                if not s_free:
+                    continue
+                v = u + w2
+            elif k == 2:
+                if not e_free:
+                    continue
+                v = u + 1
+            elif k == 3:
+                if not w_free:
+                    continue
+                v = u - 1
+            else:
+                if k == 4:
+                    if not (n_free and e_free):
+                        continue
+                    v = u - w2 + 1
+                elif k == 5:
+                    if not (n_free and w_free):
+                        continue
+                    v = u - w2 - 1
+                elif k == 6:
+                    if not (s_free and e_free):
+                        continue
+                    v = u + w2 + 1
+                else:
+                    if not (s_free and w_free):
+                        continue
+                    v = u + w2 - 1
+                if blocked[v] != 0:
+                    continue
+            sv = seen[v]
+            if sv == closed:
+                continue
+            nw = wu + (1 if k < 4 else b_one)
+            c = _exact(nw)
+            if sv == gen and c >= _exact(gw[v]):
+                continue
+            seen[v] = gen
+            gw[v] = nw | (np.int64(k) << DIR_SHIFT)
+            if size == heap_k.shape[0]:
+                size = _lazy_compact(size, heap_k, heap_n, gw, seen, gen)
+                if size == heap_k.shape[0]:
+                    raise RuntimeError("dijkstra: open list full")
+            size = _lazy_push(size, _key(c, 0.0), v, heap_k, heap_n)
+    state[S_SIZE] = size
+    state[S_EXPANDED] = expanded
+    return status
+
+
+@njit(cache=True, nogil=True)
+def dijkstra_cells(gw, start, goal, w2):
+    """The cell path [m, 2] (unpadded row, col) from start to goal by the moves in ``gw``."""
+    offsets = np.array([-w2, w2, 1, -1, -w2 + 1, -w2 - 1, w2 + 1, w2 - 1], np.int64)
+    count = 1
+    n = goal
+    while n != start:
+        n -= offsets[gw[n] >> DIR_SHIFT]
+        count += 1
+    cells = np.empty((count, 2), np.int64)
+    n = goal
+    for i in range(count - 1, -1, -1):
+        r = n // w2
+        cells[i, 0] = r - 1
+        cells[i, 1] = n - r * w2 - 1
+        if i:
+            n -= offsets[gw[n] >> DIR_SHIFT]
+    return cells
+
+
+@njit(cache=True, nogil=True)
+def dijkstra_query(blocked, w2, start, goal, g, ints, heap_k, state, budget, resume):
+    """`astar_query` for h = 0, uniform costs, 8-connected (`dijkstra_run`); on FOUND
+    ``g[goal]`` is the cost as a float again."""
+    seen = ints[1]
+    heap_n = ints[3]
+    gw = g.view(np.int64)
+    if not resume:
+        gen = state[S_GEN] + 1
+        if gen >= 2147483647:
+            seen[:] = 0
+            gen = 1
+        state[S_GEN] = gen
+        state[S_GOAL] = goal
+        state[S_HEURISTIC] = H_ZERO
+        state[S_CONN8] = 1
+        state[S_EXPANDED] = 0
+        seen[start] = gen
+        gw[start] = 0
+        heap_k[0] = _key(0.0, 0.0)
+        heap_n[0] = start
+        state[S_SIZE] = 1
+    status = dijkstra_run(blocked, w2, gw, seen, heap_k, heap_n, state, budget)
+    if status != FOUND:
+        return status, np.empty((0, 2), np.int64)
+    cells = dijkstra_cells(gw, start, goal, w2)
+    g[goal] = _exact(gw[goal])
+    return status, cells
+
+
 @njit(cache=True, nogil=True)
 def astar_query(blocked, penalty, use_penalty, w2, start, goal, heuristic, conn8, g, ints,
                 heap_k, state, budget, resume):
@@ -321,6 +555,9 @@ def astar_query(blocked, penalty, use_penalty, w2, start, goal, heuristic, conn8
     Returns (status, cells); cells is empty unless status is FOUND. `ints` rows: parent, seen,
     hpos, heap_n (see `make_workspace`).
     """
+    if (heuristic == H_ZERO and conn8 and not use_penalty
+            and blocked.shape[0] <= DIJKSTRA_MAX_CELLS):
+        return dijkstra_query(blocked, w2, start, goal, g, ints, heap_k, state, budget, resume)
     parent = ints[0]
     seen = ints[1]
     hpos = ints[2]

@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from services.planner import movingai
+from services.planner import movingai, search
 from services.planner.config import PlannerConfig
 from services.planner.core import NoPath, Planner
 from tests.support import SHARED_DATA
@@ -176,3 +176,86 @@ def test_movingai_optimal(name):
         check_path(blocked, manhattan.cells, start, goal)
         assert manhattan.cost_cells >= s.optimal_length * (1 - 1e-5), where
         assert manhattan.cost_cells <= SQRT2 * s.optimal_length * (1 + 1e-5), where
+
+
+def _generic(planner, start, goal):
+    """The generic kernel's Dijkstra on the same query (a zero penalty takes its path)."""
+    sp, ws = planner.space, planner.space.workspace
+    s, g = planner._node(*start), planner._node(*goal)
+    status, cells = search.astar_query(sp.blocked, np.zeros_like(sp.penalty), True, sp.w2, s, g,
+                                       search.H_ZERO, True, ws["g"], ws["ints"], ws["heap_k"],
+                                       ws["state"], 1 << 40, False)
+    return status, cells, float(ws["g"][g]), int(ws["state"][search.S_EXPANDED])
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_uniform_dijkstra_is_the_generic_search(seed):
+    """Dijkstra on uniform costs, 8-connected, takes `dijkstra_run` (exact g words, a lazy
+    heap): the generic kernel's cost and, up to nodes at the goal's own cost, its expansions;
+    sliced into budgets of 7 it ends the same; an A* after it on the same workspace too."""
+    rng = np.random.default_rng(300 + seed)
+    blocked = random_grid(rng, 45, 55, 0.22)
+    planner = Planner(movingai.as_grid(blocked), PURE)
+    sp, ws = planner.space, planner.space.workspace
+    checked = 0
+    for start, goal in free_pairs(rng, blocked, 25):
+        truth = reference_dijkstra(blocked, start)
+        if not np.isfinite(truth[goal]):
+            continue
+        r = planner.search_cells(start, goal, "dijkstra")
+        assert check_path(blocked, r.cells, start, goal) == pytest.approx(r.cost_cells,
+                                                                          rel=1e-12)
+        assert r.cost_cells == pytest.approx(truth[goal], rel=1e-12)
+        below = int((truth < truth[goal] - 1e-9).sum())
+        at_most = int((truth <= truth[goal] + 1e-9).sum())
+        assert below < r.expanded <= at_most
+        status, _cells, cost, expanded = _generic(planner, start, goal)
+        assert status == search.FOUND and cost == pytest.approx(r.cost_cells, rel=1e-12)
+        assert below < expanded <= at_most
+        s, g = planner._node(*start), planner._node(*goal)
+        resume, slices = False, 0
+        while True:
+            status, cells = search.astar_query(sp.blocked, sp.penalty, False, sp.w2, s, g,
+                                               search.H_ZERO, True, ws["g"], ws["ints"],
+                                               ws["heap_k"], ws["state"], 7, resume)
+            slices += 1
+            if status != search.RUNNING:
+                break
+            resume = True
+        assert status == search.FOUND and slices >= r.expanded // 7
+        assert ws["g"][g] == r.cost_cells and (cells == r.cells).all()
+        a = planner.search_cells(start, goal, "astar", "diagonal")
+        assert a.cost_cells == pytest.approx(truth[goal], rel=1e-12)
+        checked += 1
+    assert checked >= 10
+
+
+def test_uniform_dijkstra_compacts_a_full_open_list():
+    """A full open list keeps exactly the entries of open nodes at their current key (closed
+    nodes, older queries and superseded keys dropped) and is a heap again; a query whose open
+    nodes alone fill it fails loudly instead of writing past it."""
+    gen = 9
+    n = 40
+    gw = np.zeros(n, np.int64)
+    seen = np.zeros(n, np.int32)
+    entries = []
+    for v, a, b, state in ((3, 5, 0, "open"), (4, 2, 1, "closed"), (5, 1, 3, "open"),
+                           (6, 1, 0, "old"), (7, 4, 2, "open")):
+        gw[v] = a | (b << search.A_BITS) | (3 << search.DIR_SHIFT)
+        seen[v] = {"open": gen, "closed": -gen, "old": gen - 1}[state]
+        entries.append((search._key(a + SQRT2 * b, 0.0), v))
+    entries.append((search._key(6.0, 0.0), 3))  # superseded by the cheaper way to 3
+    entries.append((search._key(2 + 3 * SQRT2, 0.0), 5))
+    heap_k = np.array([k for k, _ in entries], np.int64)
+    heap_n = np.array([v for _, v in entries], np.int32)
+    size = search._lazy_compact(len(entries), heap_k, heap_n, gw, seen, gen)
+    assert size == 3 and sorted(heap_n[:size]) == [3, 5, 7]
+    assert heap_k[0] == heap_k[:size].min()
+    assert set(heap_k[:size]) == {search._key(5.0, 0.0), search._key(1 + 3 * SQRT2, 0.0),
+                                  search._key(4 + 2 * SQRT2, 0.0)}
+    planner = Planner(movingai.as_grid(np.zeros((20, 20), bool)), PURE)
+    sp, ws = planner.space, planner.space.workspace
+    with pytest.raises(RuntimeError, match="open list full"):
+        search.dijkstra_query(sp.blocked, sp.w2, planner._node(0, 0), planner._node(19, 19),
+                              ws["g"], ws["ints"], np.zeros(4, np.int64), ws["state"], 1 << 40,
+                              False)
