@@ -140,9 +140,6 @@ def prefetch(typingctx, arr, idx):
 
 NONE = (1 << 31) - 1
 """The parent field of the start (no parent)."""
-STAMP_SHIFT = 32
-MAX_GEN = (1 << 31) - 1
-"""Queries before the stamps are reset (the generation fits the 31 bits above bit 32)."""
 LOW32 = (1 << 32) - 1
 LONG = -128
 """An int8 table entry meaning: the jump runs on beyond 127 steps, read the entry 127 steps
@@ -153,7 +150,7 @@ REACH8 = 127
 @njit(cache=True, nogil=True)
 def build_nodes(table, node):
     """Fill `node` from jps_plus's jump table: word 0 the 8 entries as int8 (`LONG` past
-    127 steps), word 1 no parent and no stamp."""
+    127 steps), word 1 no parent."""
     for x in range(table.shape[0]):
         word = np.int64(0)
         for i in range(8):
@@ -163,13 +160,6 @@ def build_nodes(table, node):
             word |= (v & 0xFF) << (8 * i)
         node[x, 0] = word
         node[x, 1] = NONE
-
-
-@njit(cache=True, nogil=True)
-def reset_stamps(node):
-    """Forget every query's stamp (the parents stay, unread), before the generations wrap."""
-    for x in range(node.shape[0]):
-        node[x, 1] = node[x, 1] & LOW32
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -328,11 +318,18 @@ def _hpop(size, heap):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _offer(node, x, j, jr, jc, nw, code, goal_r, goal_c, kind, heap, size):
+def _is_closed(bits, x):
+    return (bits[x >> 6] >> (x & 63)) & 1 != 0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _offer(node, bits, x, j, jr, jc, nw, code, goal_r, goal_c, kind, heap, size):
     """Queue node j (row jr, col jc) at the exact cost word `nw`, reached from x by the move
-    `code` (its last leg's direction), without reading j: whether j is closed already is
-    decided when the entry leaves the open list, by then j's line is in the cache (prefetched
-    here). Returns the new heap size."""
+    `code` (its last leg's direction), unless j is closed (the bitmap), without reading j's
+    node: an open j with a cheaper entry already queued is skipped when this one leaves the
+    open list, by then j's line is in the cache (prefetched here). Returns the new size."""
+    if _is_closed(bits, j):
+        return size
     prefetch(node, j)
     h = octile(abs(jr - goal_r), abs(jc - goal_c), kind)
     return _hpush(size, _key(_cost(nw), h), nw, j | ((x | (np.int64(code) << NODE_BITS)) << 32),
@@ -354,7 +351,7 @@ def _prefetch_walks(node, y, w2, word, code, dirs):
 
 
 @njit(cache=True, nogil=True)
-def nodes_run(w2, n_rows, node, g, heap, state, gen, budget):
+def nodes_run(w2, n_rows, node, bits, closed_list, g, heap, state, budget):
     """Expand up to `budget` jump points of the query begun by `nodes_query`; RUNNING, FOUND
     (``g[goal]`` the cost), EXHAUSTED (as `search.astar_run`) or FULL (grow `heap`, resume)."""
     size = state[S_SIZE]
@@ -365,7 +362,6 @@ def nodes_run(w2, n_rows, node, g, heap, state, gen, budget):
     expanded = state[S_EXPANDED]
     touched = state[S_TOUCHED]
     stop_at = expanded + budget
-    closed = np.int64(gen)
     # entries one expansion can add at most: 2 per diagonal jump point of 4 walks, plus 4
     margin = 8 * min(w2, n_rows) + 8
     status = RUNNING
@@ -384,10 +380,14 @@ def nodes_run(w2, n_rows, node, g, heap, state, gen, budget):
         gw = heap[0, 1]
         size = _hpop(size, heap)
         x = pay & LOW32
-        if node[x, 1] >> STAMP_SHIFT == closed:
+        if _is_closed(bits, x):
             continue  # a later entry of a node closed already
+        bits[x >> 6] |= np.int64(1) << (x & 63)
+        count = closed_list[0] + 1
+        closed_list[count] = x
+        closed_list[0] = count
         pfield = pay >> 32
-        node[x, 1] = (closed << STAMP_SHIFT) | pfield
+        node[x, 1] = pfield
         expanded += 1
         if x == goal:
             g[goal] = _cost(gw)
@@ -397,7 +397,7 @@ def nodes_run(w2, n_rows, node, g, heap, state, gen, budget):
         m = _successors(word, 4 if pfield == NONE else pfield >> NODE_BITS, dirs)
         if size > 0:  # the next expansion's first misses, while this one runs
             y = heap[0, 2] & LOW32
-            if node[y, 1] >> STAMP_SHIFT != closed:
+            if not _is_closed(bits, y):
                 py = heap[0, 2] >> 32
                 _prefetch_walks(node, y, w2, node[y, 0], 4 if py == NONE else py >> NODE_BITS,
                                 dirs2)
@@ -409,7 +409,7 @@ def nodes_run(w2, n_rows, node, g, heap, state, gen, budget):
             if dr == 0 or dc == 0:
                 k = _straight(node, x, xr, xc, dr, dc, w2, goal_r, goal_c)
                 if k > 0:
-                    size = _offer(node, x, x + k * (dr * w2 + dc), xr + k * dr, xc + k * dc,
+                    size = _offer(node, bits, x, x + k * (dr * w2 + dc), xr + k * dr, xc + k * dc,
                                   gw + k, (dr + 1) * 3 + dc + 1, goal_r, goal_c, kind, heap,
                                   size)
                     touched += 1
@@ -440,18 +440,18 @@ def nodes_run(w2, n_rows, node, g, heap, state, gen, budget):
                 y = yr * w2 + yc
                 gy += np.int64(k) << 32
                 if y == goal:
-                    size = _offer(node, x, y, yr, yc, gy, code, goal_r, goal_c, kind, heap,
+                    size = _offer(node, bits, x, y, yr, yc, gy, code, goal_r, goal_c, kind, heap,
                                   size)
                     touched += 1
                     break
                 k = _straight(node, y, yr, yc, 0, dc, w2, goal_r, goal_c)
                 if k > 0:
-                    size = _offer(node, x, y + k * dc, yr, yc + k * dc, gy + k, 4 + dc, goal_r,
+                    size = _offer(node, bits, x, y + k * dc, yr, yc + k * dc, gy + k, 4 + dc, goal_r,
                                   goal_c, kind, heap, size)
                     touched += 1
                 k = _straight(node, y, yr, yc, dr, 0, w2, goal_r, goal_c)
                 if k > 0:
-                    size = _offer(node, x, y + k * dr * w2, yr + k * dr, yc, gy + k,
+                    size = _offer(node, bits, x, y + k * dr * w2, yr + k * dr, yc, gy + k,
                                   (dr + 1) * 3 + 1, goal_r, goal_c, kind, heap, size)
                     touched += 1
     state[S_SIZE] = size
@@ -461,12 +461,15 @@ def nodes_run(w2, n_rows, node, g, heap, state, gen, budget):
 
 
 @njit(cache=True, nogil=True)
-def nodes_query(w2, n_rows, start, goal, heuristic, node, g, parent, heap, state, gen, budget,
-                resume):
-    """One slice of a query (begun unless `resume`, generation `gen` >= 1); on FOUND,
-    ``g[goal]`` = the cost, the path's parents copied to `parent`, and the full cell path
-    [m, 2] returned."""
+def nodes_query(w2, n_rows, start, goal, heuristic, node, bits, closed_list, g, parent, heap,
+                state, budget, resume):
+    """One slice of a query (begun unless `resume`: the previous query's closed bits are
+    cleared); on FOUND, ``g[goal]`` = the cost, the path's parents copied to `parent`, and the
+    full cell path [m, 2] returned."""
     if not resume:
+        for i in range(1, closed_list[0] + 1):
+            bits[closed_list[i] >> 6] = 0
+        closed_list[0] = 0
         state[S_GOAL] = goal
         state[S_HEURISTIC] = heuristic
         state[S_EXPANDED] = 0
@@ -476,7 +479,7 @@ def nodes_query(w2, n_rows, start, goal, heuristic, node, g, parent, heap, state
         heap[0, 1] = 0
         heap[0, 2] = start | (np.int64(NONE) << 32)
         state[S_SIZE] = 1
-    status = nodes_run(w2, n_rows, node, g, heap, state, gen, budget)
+    status = nodes_run(w2, n_rows, node, bits, closed_list, g, heap, state, budget)
     if status != FOUND:
         return status, np.empty((0, 2), np.int64)
     n = goal
@@ -498,7 +501,7 @@ class JpsPacked:
     _tables = JpsPlus()
 
     def records(self, space: SearchSpace) -> dict:
-        """The nodes of this map (None on an int32 table) and the query generation."""
+        """This map's nodes (None on an int32 table), closed bitmap and list, open list."""
         c = space.cache.get(self.NAME)
         if c is None:
             t = self._tables.tables(space)
@@ -506,8 +509,11 @@ class JpsPacked:
             if t.table.dtype == np.int16:
                 node = np.empty((space.n_cells, 2), np.int64)
                 build_nodes(t.table, node)
-            c = space.cache[self.NAME] = {"node": node, "gen": 0,
-                                          "heap": np.empty((HEAP_MIN, 3), np.int64)}
+            c = space.cache[self.NAME] = {
+                "node": node, "bits": np.zeros(space.n_cells // 64 + 1, np.int64),
+                "closed": np.zeros(space.n_cells + 1, np.int32),
+                "heap": np.empty((HEAP_MIN, 3), np.int64),
+                "rows": space.n_cells // space.w2}
         return c
 
     def prepare(self, space: SearchSpace) -> None:
@@ -521,27 +527,24 @@ class JpsPacked:
         ws = space.workspace
         if not resume:
             t.open(start, goal)
-            c["gen"] += 1
-            if c["gen"] >= MAX_GEN and c["node"] is not None:
-                reset_stamps(c["node"])
-                c["gen"] = 1
-        if t.opened_count == 0 and c["node"] is not None:
-            n_rows = space.n_cells // space.w2
-            ws["state"][S_EXPANDED] = 0 if not resume else ws["state"][S_EXPANDED]
-            while True:
-                before = int(ws["state"][S_EXPANDED])
-                status, cells = nodes_query(space.w2, n_rows, start, goal, heuristic,
-                                            c["node"], ws["g"], ws["ints"][0], c["heap"],
-                                            ws["state"], c["gen"], budget, resume)
-                if status != FULL:
-                    return status, cells
-                heap = c["heap"]
-                c["heap"] = np.empty((2 * heap.shape[0], 3), np.int64)
-                c["heap"][:heap.shape[0]] = heap
-                resume = True
-                budget = max(1, budget - (int(ws["state"][S_EXPANDED]) - before))
-        return jps_query(t.pruned, space.penalty, False, space.w2, start, goal, heuristic, True,
-                         ws["g"], ws["ints"], ws["heap_k"], ws["state"], budget, resume)
+        node = c["node"]
+        if t.opened_count or node is None:
+            return jps_query(t.pruned, space.penalty, False, space.w2, start, goal, heuristic,
+                             True, ws["g"], ws["ints"], ws["heap_k"], ws["state"], budget,
+                             resume)
+        state = ws["state"]
+        while True:
+            before = int(state[S_EXPANDED]) if resume else 0
+            status, cells = nodes_query(space.w2, c["rows"], start, goal, heuristic, node,
+                                        c["bits"], c["closed"], ws["g"], ws["ints"][0],
+                                        c["heap"], state, budget, resume)
+            if status != FULL:
+                return status, cells
+            heap = c["heap"]
+            c["heap"] = np.empty((2 * heap.shape[0], 3), np.int64)
+            c["heap"][:heap.shape[0]] = heap
+            resume = True
+            budget = max(1, budget - (int(state[S_EXPANDED]) - before))
 
     def finish(self, space: SearchSpace) -> None:
         self._tables.finish(space)

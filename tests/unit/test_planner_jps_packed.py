@@ -70,10 +70,11 @@ def test_open_list_grows_and_the_search_resumes(seed):
             assert records["heap"].shape[0] >= margin
             grown += 1
     assert grown >= 10
-    status = jps_packed.nodes_query(space.w2, space.n_cells // space.w2, s, g, H_DIAGONAL,
-                                    records["node"], space.workspace["g"],
-                                    space.workspace["ints"][0], np.empty((1, 3), np.int64),
-                                    space.workspace["state"], 10 ** 6, 1, False)[0]
+    status = jps_packed.nodes_query(space.w2, records["rows"], s, g, H_DIAGONAL,
+                                    records["node"], records["bits"], records["closed"],
+                                    space.workspace["g"], space.workspace["ints"][0],
+                                    np.empty((1, 3), np.int64), space.workspace["state"],
+                                    10 ** 6, False)[0]
     assert status == jps_packed.FULL
 
 
