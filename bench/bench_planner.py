@@ -233,7 +233,7 @@ def main() -> int:
     print(head)
     print("-" * len(head))
     if DATA.exists():
-        for name in args.maps.split(","):
+        for name in [m for m in args.maps.split(",") if m]:  # --maps "": the warehouse only
             blocked, queries = movingai_queries(name, args.queries)
             planner = Planner(movingai.as_grid(blocked),
                               PlannerConfig(inflation_radius_m=0.0, shortcut=False))
