@@ -273,7 +273,7 @@ def _hpush(size, key, gword, pay, heap):
     """Insert (key, g, payload) into the binary min-heap on key held in heap[:size]."""
     i = size
     while i > 0:
-        p = (i - 1) >> 1
+        p = (i - 1) >> 2
         kp = heap[p, 0]
         if kp <= key:
             break
@@ -298,13 +298,16 @@ def _hpop(size, heap):
     pay = heap[size, 2]
     i = 0
     while True:
-        c = 2 * i + 1
+        c = 4 * i + 1
         if c >= size:
             break
         kc = heap[c, 0]
-        if c + 1 < size and heap[c + 1, 0] < kc:
-            c += 1
-            kc = heap[c, 0]
+        last = min(c + 4, size)
+        for j in range(c + 1, last):
+            kj = heap[j, 0]
+            if kj < kc:
+                kc = kj
+                c = j
         if kc >= key:
             break
         heap[i, 0] = kc
