@@ -339,20 +339,6 @@ def _offer(node, bits, x, j, jr, jc, nw, code, goal_r, goal_c, kind, heap, size)
                   heap)
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _prefetch_walks(node, y, w2, word, code, dirs):
-    """Start loading the first diagonal jump point of each diagonal the expansion of y (the
-    next entry of the open list) walks: the lines its expansion waits for first."""
-    m = _successors(word, code, dirs)
-    for i in range(m):
-        dr = dirs[i, 0]
-        dc = dirs[i, 1]
-        if dr != 0 and dc != 0:
-            k = _byte(word, (dr + 1) * 3 + (dc + 1) - (1 if dr > 0 else 0))
-            if k > 0:
-                prefetch(node, y + k * (dr * w2 + dc))
-
-
 @njit(cache=True, nogil=True)
 def nodes_run(w2, n_rows, node, bits, closed_list, g, heap, state, budget):
     """Expand up to `budget` jump points of the query begun by `nodes_query`; RUNNING, FOUND
@@ -369,7 +355,6 @@ def nodes_run(w2, n_rows, node, bits, closed_list, g, heap, state, budget):
     margin = 8 * min(w2, n_rows) + 8
     status = RUNNING
     dirs = np.empty((8, 2), np.int64)
-    dirs2 = np.empty((8, 2), np.int64)
     while True:
         if size == 0:
             status = EXHAUSTED
@@ -398,12 +383,6 @@ def nodes_run(w2, n_rows, node, bits, closed_list, g, heap, state, budget):
             break
         word = node[x, 0]
         m = _successors(word, 4 if pfield == NONE else pfield >> NODE_BITS, dirs)
-        if size > 0:  # the next expansion's first misses, while this one runs
-            y = heap[0, 2] & LOW32
-            if not _is_closed(bits, y):
-                py = heap[0, 2] >> 32
-                _prefetch_walks(node, y, w2, node[y, 0], 4 if py == NONE else py >> NODE_BITS,
-                                dirs2)
         xr = x // w2
         xc = x - xr * w2
         for i in range(m):
