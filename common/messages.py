@@ -95,6 +95,18 @@ class PlanFailureState(StrEnum):
     NO_PATH = "no_path"
 
 
+class PlanFailureCause(StrEnum):
+    """Why a plan failed, for the navigator to choose between waiting and ending the goal."""
+
+    UNKNOWN = ""
+    STATIC = "static"
+    """The request itself or the static map refuses it: waiting cannot help."""
+    OBSTACLES = "obstacles"
+    """The obstacle layer alone: on the static map the start and goal are free and connected."""
+    NOT_READY = "not_ready"
+    """The planner has no map, or no pose, yet."""
+
+
 NAV_STATES = tuple(s.value for s in NavState)
 TERMINAL_STATES = frozenset({NavState.REJECTED, NavState.NO_PATH, NavState.FAILED,
                              NavState.SUCCEEDED, NavState.CANCELED})
@@ -311,6 +323,8 @@ class PlanFailure:
     goal_id: str
     state: str = field(metadata=_choices(*PlanFailureState))
     reason: str = ""
+    cause: str = field(default="", metadata=_choices(*PlanFailureCause))
+    """navstack extension (docs/messages.md): `PlanFailureCause`."""
 
 
 @dataclass

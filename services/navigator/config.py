@@ -46,6 +46,10 @@ class NavigatorConfig:
     way (people, often): the attempt asks again every `no_path_retry_s` for this long before
     it fails and the next recovery runs."""
     no_path_retry_s: float = 1.0
+    planner_ready_wait_s: float = 30.0
+    """A goal the planner cannot take yet (no map, no pose: the stack is starting) is asked
+    again every `no_path_retry_s` for this long, then ends `rejected` with the planner's
+    reason."""
     plan_retries: int = 3
     """Plan queries lost (no answer, planner away) in a row before the leg fails."""
 

@@ -97,6 +97,8 @@ class NavigatorNode:
         self.pose: m.PoseWithCovariance | None = None
         self.alive: dict[str, bool] = {}
         self.next_status_s = 0.0
+        self._last_logged: tuple[str, str, str] | None = None
+        """(goal, state, reason) of the last status logged."""
         self.last_stamp = 0.0
         self.planner, self.heuristic = planner_defaults(cfg, getattr(svc.args, "config", None))
         self.state_path = state_file_for(cfg, svc.ns, getattr(svc.args, "connect", None))
@@ -136,7 +138,10 @@ class NavigatorNode:
                                         reason=tr.reason,
                                         distance_remaining=float(tr.distance_remaining),
                                         waypoint=tr.waypoint))
-        if tr.terminal or tr.state == NavState.ACCEPTED:
+        said = (tr.goal_id, tr.state, tr.reason)
+        if (tr.terminal or tr.state == NavState.ACCEPTED) and said != self._last_logged:
+            # once per change: the 2 Hz repeats of a waiting goal's status are not news
+            self._last_logged = said
             log = self.log.warning if tr.state == NavState.FAILED else self.log.info
             log("goal %s: %s%s", tr.goal_id, tr.state, f" ({tr.reason})" if tr.reason else "")
         self.next_status_s = self.clock.now_s + 1.0 / self.cfg.status_rate_hz

@@ -31,14 +31,14 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import py_trees
 from py_trees.common import Status
 
 from common.messages import (Behavior, BehaviorKind, FollowPhase, FollowState, NavState, Path,
-                             PlanFailure, PlanFailureState, PlanRequest)
+                             PlanFailure, PlanFailureCause, PlanFailureState, PlanRequest)
 from services.navigator.config import NavigatorConfig
 from services.navigator.ledger import Leg
 
@@ -118,12 +118,20 @@ class LegContext:
     """A Behavior is running on the controller (a stop must follow when the goal ends)."""
     pending: int | None = None
     """The seq of the query the tree waits for."""
+    earlier: set[int] = field(default_factory=set)
+    """Seqs of earlier asks of the pending question whose answers are still taken."""
     had_path: bool = False
     """A plan for this leg succeeded once: the static map reaches it, so a later `no_path` is
     a live obstacle in the way (an attempt failed, a recovery runs), never the verdict."""
 
-    def ask_plan(self) -> int:
+    def ask_plan(self, again: bool = False) -> int:
+        """A PlanCall for the leg. `again`: the same question re-asked after a timeout, so a
+        late answer to the earlier ask (a slow planner, not a lost one) is still taken."""
         seq = next(self.seq)
+        if again and self.pending is not None:
+            self.earlier.add(self.pending)
+        else:
+            self.earlier.clear()
         self.pending = seq
         self.reply = None
         self.requests.append(PlanCall(seq, PlanRequest(
@@ -133,6 +141,7 @@ class LegContext:
 
     def ask_clear(self) -> int:
         seq = next(self.seq)
+        self.earlier.clear()
         self.pending = seq
         self.reply = None
         self.requests.append(ClearCall(seq))
@@ -144,12 +153,16 @@ class LegContext:
             return None
         self.reply = None
         self.pending = None
+        self.earlier.clear()
         return r
 
     def deliver(self, reply: Reply) -> None:
-        """A reply arrived (node side); one for an older query is dropped."""
+        """A reply arrived (node side); one for an older query is dropped, unless it answers
+        an earlier ask of the same question (`ask_plan(again=True)`)."""
         if reply.seq == self.pending:
             self.reply = reply
+        elif reply.seq in self.earlier and not reply.lost and self.pending is not None:
+            self.reply = replace(reply, seq=self.pending)
 
     def send_path(self, path: Path) -> None:
         self.path = path
@@ -176,17 +189,21 @@ class _Leaf(py_trees.behaviour.Behaviour):
 class ComputePath(_Leaf):
     """Ask the planner for a path to the leg; SUCCESS with ``ctx.path`` set (not yet sent).
 
-    `no_path` on the leg's first plan: clear the obstacle layer once and ask again, then the
-    verdict `no_path` (the static map does not reach the goal: no recovery can help);
-    `no_path` or `rejected` once a plan of this leg succeeded: the live world is in the way (a
-    closed way, a start or goal now inside a live mark); the obstacle layer is cleared once
+    A failure whose cause (PlanFailure.cause) is `not_ready` (no map or no pose yet, the
+    planner stopping) is asked again every `no_path_retry_s` for `planner_ready_wait_s`, then
+    the verdict `rejected`. A `no_path`, or a start or goal inside a live mark, is the live
+    world in the way when the planner says the static map alone serves the request (cause
+    `obstacles`) or a plan of this leg succeeded before: the obstacle layer is cleared once
     (stale marks; the scans mark again what is there), and the leg asked again every
-    `no_path_retry_s`
-    (people walk on) for `no_path_wait_s`, then the attempt fails (the recoveries run, and the
-    goal ends `failed` naming them, as in Nav2);
-    `rejected` on the leg's first plan: the verdict `rejected` (the planner's reason). No answer (lost, or none within
+    `no_path_retry_s` (people walk on) for `no_path_wait_s`, then the attempt fails (the
+    recoveries run, and the goal ends `failed` naming them, as in Nav2). Otherwise a
+    `no_path` clears the obstacle layer once and asks again, then is the verdict `no_path`
+    (the static map does not reach the goal: no recovery can help), and a `rejected` is the
+    verdict `rejected` (the planner's reason). No answer (lost, or none within
     `plan_timeout_s` of sim time) while the planner is alive is asked again, `plan_retries`
-    times, then the verdict `failed`; while the planner is away the leaf waits for it.
+    times, then the verdict `failed`; a late answer to an earlier ask is still taken (a slow
+    planner on a loaded machine answers, only later); while the planner is away the leaf
+    waits for it.
     """
 
     def initialise(self) -> None:
@@ -194,13 +211,14 @@ class ComputePath(_Leaf):
         self.lost = 0
         self.path: Path | None = None
         self.no_path_since: float | None = None
+        self.not_ready_since: float | None = None
         self.retry_s: float | None = None
         self._ask()
 
-    def _ask(self) -> None:
+    def _ask(self, again: bool = False) -> None:
         c = self.ctx
         self.asked_s = c.now_s
-        self.seq = c.ask_plan() if c.planner_alive else None
+        self.seq = c.ask_plan(again) if c.planner_alive else None
         self.clearing = False
 
     def update(self) -> Status:
@@ -233,9 +251,24 @@ class ComputePath(_Leaf):
             c.distance_remaining = float(r.path.length)
             return Status.SUCCESS
         if r.failure is not None:
-            if c.had_path:
-                # The static map reached this leg before: a no_path, or a start or goal now
-                # inside a live mark (someone standing on it, a walker against the robot), is
+            cause = r.failure.cause
+            if cause == PlanFailureCause.NOT_READY:
+                # no map or no pose yet (a goal sent as the stack starts): wait for them
+                if self.not_ready_since is None:
+                    self.not_ready_since = c.now_s
+                if c.now_s - self.not_ready_since >= c.cfg.planner_ready_wait_s:
+                    c.verdict = (NavState.REJECTED, r.failure.reason)
+                    return Status.FAILURE
+                if c.state != NavState.ACCEPTED:
+                    c.state = NavState.RECOVERING
+                c.reason = f"waiting for the planner: {r.failure.reason}"
+                self.retry_s = c.now_s + c.cfg.no_path_retry_s
+                self.seq = None
+                return Status.RUNNING
+            if c.had_path or cause == PlanFailureCause.OBSTACLES:
+                # The static map reaches this leg (a plan of it succeeded once, or the planner
+                # says so): a no_path, or a start or goal now inside a live mark (someone
+                # standing on it, walkers closing a corridor, a walker against the robot), is
                 # the live world in the way, not a verdict.
                 if self.no_path_since is None:
                     self.no_path_since = c.now_s
@@ -277,7 +310,7 @@ class ComputePath(_Leaf):
             c.verdict = (NavState.FAILED, f"the planner did not answer {self.lost} plan "
                                           f"requests ({r.lost})")
             return Status.FAILURE
-        self._ask()
+        self._ask(again=True)
         return Status.RUNNING
 
 

@@ -46,7 +46,7 @@ import numpy as np
 
 from common import grid as gridlib
 from common import gridops
-from common.messages import HEURISTICS, OccupancyGrid
+from common.messages import HEURISTICS, OccupancyGrid, PlanFailureCause
 from services.planner import registry
 from services.planner import search
 from services.planner.config import PlannerConfig
@@ -76,6 +76,9 @@ class PlanningError(Exception):
 
     state = "rejected"
     """The NavStatus state this failure ends a goal with."""
+    cause = PlanFailureCause.STATIC
+    """`PlanFailureCause`: `Planner.plan` sets OBSTACLES when the static map alone would have
+    served the request (the obstacle layer closes the way, or covers the start or goal)."""
 
 
 class GoalOutsideMap(PlanningError):
@@ -112,6 +115,7 @@ class NoPath(PlanningError):
 
 class PlanTimeout(PlanningError):
     state = "no_path"
+    cause = PlanFailureCause.UNKNOWN
 
 
 class PlanCanceled(PlanningError):
@@ -229,6 +233,10 @@ class Planner:
         self.penalty = penalty[1:-1, 1:-1]
         self._penalty_flat = penalty.ravel()
         self._labels = cs.labels
+        self.static_labels: np.ndarray | None = cs.labels if not self.live.any() else None
+        """The components of the static map's C-space (padded, flat; 0 blocked), taken at
+        intake before any live mark: whether the static map alone joins two cells. None when
+        the Planner was built with marks (a rebuild carries its predecessor's)."""
         self._labels_stale = False
         """`apply_window` changed the grid since the labels were computed (relabel lazily)."""
         self.tables_stale = False
@@ -480,6 +488,16 @@ class Planner:
                 else "choose a goal in free space")
         raise inside(f"{what} ({x:.2f}, {y:.2f}) is {why}; {nearest}: {hint}")
 
+    def _static_joins(self, a_rc: tuple[int, int], b_rc: tuple[int, int]) -> bool:
+        """Whether the static map alone (its C-space at intake) has both cells free and in one
+        component: a failure between them is the obstacle layer's doing."""
+        if self.static_labels is None:
+            return False
+        if not all(gridlib.in_bounds(self.grid, r, c) for r, c in (a_rc, b_rc)):
+            return False
+        first = int(self.static_labels[self._node(*a_rc)])
+        return first > 0 and first == int(self.static_labels[self._node(*b_rc)])
+
     def plan(self, start_xy: tuple[float, float], goal_xy: tuple[float, float],
              planner: str | None = None, heuristic: str | None = None, *,
              elapsed_s: Callable[[], float] | None = None,
@@ -506,10 +524,20 @@ class Planner:
                 raise BadCoordinates(f"the {what} ({x:.3g}, {y:.3g}) is more than "
                                      f"{MAX_COORDINATE_M:.0e} m from the origin: not a place "
                                      f"on any map ({self._bounds_text()})")
-        goal_r, goal_c, goal_snap = self.snap(gx, gy, "goal")
-        start_r, start_c, start_snap = self.snap(sx, sy, "start")
-        found = self.search_cells((start_r, start_c), (goal_r, goal_c), planner, heuristic,
-                                  elapsed_s=elapsed_s, cancelled=cancelled)
+        # the cells a failure is judged by on the static map: the points', then the snapped
+        ends = {"start": gridlib.world_to_cell(self.grid, sx, sy),
+                "goal": gridlib.world_to_cell(self.grid, gx, gy)}
+        try:
+            goal_r, goal_c, goal_snap = self.snap(gx, gy, "goal")
+            ends["goal"] = (goal_r, goal_c)
+            start_r, start_c, start_snap = self.snap(sx, sy, "start")
+            ends["start"] = (start_r, start_c)
+            found = self.search_cells((start_r, start_c), (goal_r, goal_c), planner,
+                                      heuristic, elapsed_s=elapsed_s, cancelled=cancelled)
+        except (GoalInObstacle, StartInObstacle, NoPath) as exc:
+            if self._static_joins(ends["start"], ends["goal"]):
+                exc.cause = PlanFailureCause.OBSTACLES
+            raise
         res = self.grid.resolution
         # Points in padded cell units (cell (r, c) spans [c+1, c+2) x [r+1, r+2)).
         px = found.cells[:, 1].astype(np.float64) + 1.5

@@ -301,9 +301,10 @@ class PlannerNode:
     def _payload(query: zenoh.Query) -> bytes:
         return query.payload.to_bytes() if query.payload is not None else b""
 
-    def _fail(self, query: zenoh.Query, goal_id: str, state: str, reason: str) -> None:
+    def _fail(self, query: zenoh.Query, goal_id: str, state: str, reason: str,
+              cause: str = m.PlanFailureCause.STATIC) -> None:
         query.reply_err(m.encode(m.PlanFailure(goal_id=goal_id, state=str(state),
-                                               reason=reason)))
+                                               reason=reason, cause=str(cause))))
 
     def _stamp(self) -> float:
         stamps = [s for s in (self.svc.sim_time, self.pose.stamp if self.pose else None)
@@ -328,7 +329,8 @@ class PlannerNode:
                 planner, pose = self.planner, self.pose
             if planner is None:
                 self._reject(query, goal_id, f"no map yet: nothing answered on {svc.keys.map}; "
-                                             "start the sim (or mapping), then ask again")
+                                             "start the sim (or mapping), then ask again",
+                             m.PlanFailureCause.NOT_READY)
                 return
             if req.start is not None:
                 start = (req.start[0], req.start[1])
@@ -336,24 +338,29 @@ class PlannerNode:
                 start = (pose.x, pose.y)
             else:
                 self._reject(query, goal_id, f"no pose yet on {svc.keys.pose}: start "
-                                             "localization, or send the start in the request")
+                                             "localization, or send the start in the request",
+                             m.PlanFailureCause.NOT_READY)
                 return
             began = time.perf_counter()
             result = planner.plan(start, (req.goal[0], req.goal[1]), req.planner, req.heuristic,
                                   elapsed_s=lambda: time.perf_counter() - began,
                                   cancelled=svc.stopping.is_set)
         except PlanCanceled:
-            self._fail(query, goal_id, m.PlanFailureState.NO_PATH, "the planner is stopping")
+            self._fail(query, goal_id, m.PlanFailureState.NO_PATH, "the planner is stopping",
+                       m.PlanFailureCause.NOT_READY)
             return
         except PlanningError as exc:
-            svc.log.info("goal %s %s: %s", goal_id, exc.state, exc)
-            self._fail(query, goal_id, exc.state, str(exc))
+            svc.log.info("goal %s %s: %s%s", goal_id, exc.state, exc,
+                         " (the obstacle layer's doing)"
+                         if exc.cause == m.PlanFailureCause.OBSTACLES else "")
+            self._fail(query, goal_id, exc.state, str(exc), exc.cause)
             return
         except Exception as exc:
             svc.log.exception("goal %s: planning failed", goal_id or "?")
             self._fail(query, goal_id, m.PlanFailureState.NO_PATH,
                        f"the planner failed on this request ({type(exc).__name__}: {exc}); "
-                       "it is logged, and the planner goes on serving")
+                       "it is logged, and the planner goes on serving",
+                       m.PlanFailureCause.UNKNOWN)
             return
         query.reply(svc.keys.plan, m.encode(self._path(goal_id, req.goal[2], result)))
         notes = []
@@ -373,9 +380,10 @@ class PlannerNode:
                       plan_ms=result.plan_ms, length=result.length_m, cost=result.cost_m,
                       goal_theta=goal_theta)
 
-    def _reject(self, query: zenoh.Query, goal_id: str, reason: str) -> None:
+    def _reject(self, query: zenoh.Query, goal_id: str, reason: str,
+                cause: str = m.PlanFailureCause.STATIC) -> None:
         self.svc.log.info("goal %s rejected: %s", goal_id, reason)
-        self._fail(query, goal_id, m.PlanFailureState.REJECTED, reason)
+        self._fail(query, goal_id, m.PlanFailureState.REJECTED, reason, cause)
 
     def _refresh_obstacles(self) -> None:
         """Before a plan (worker thread): take the layer's cells changed since the last plan
@@ -398,6 +406,7 @@ class PlannerNode:
                                      layer._clearance[r0:r1, c0:c1] * layer.resolution)
         if rebuild is not None:
             new = Planner(planner.grid, self.cfg, rebuild)
+            new.static_labels = planner.static_labels
             with svc.lock:
                 if self.planner is planner:
                     self.planner = new

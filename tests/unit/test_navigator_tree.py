@@ -489,3 +489,88 @@ def test_driving_up_to_what_stops_the_robot_is_not_progress_for_a_new_round():
     h.tick()
     _fail_attempt(h, 2.0)
     assert h.tree.status == Status.FAILURE and h.tree.rounds == 1
+
+
+def test_a_first_no_path_the_obstacle_layer_alone_causes_is_waited_out():
+    # walkers' marks close the corridor at the first plan: the planner says the static map
+    # joins start and goal (cause "obstacles"), so the tree waits for the way, not a verdict
+    h = Harness(no_path_wait_s=3.0, no_path_retry_s=0.5)
+    h.tick()
+    walkers = PlanFailure(goal_id="g", state="no_path", reason="not connected",
+                          cause="obstacles")
+    h.answer_plan(failure=walkers)
+    h.tick()
+    assert h.ctx.verdict is None and h.count(ClearCall) == 1
+    assert h.ctx.state == NavState.RECOVERING and "way to clear" in h.ctx.reason
+    for _ in range(int(0.6 / 0.05)):
+        h.tick()
+    assert h.count(PlanCall) == 2  # asked again after no_path_retry_s
+    h.answer_plan(path=path())
+    h.tick()
+    assert h.count(SendPath) == 1 and h.ctx.verdict is None
+
+
+def test_a_first_no_path_of_the_static_map_is_still_a_verdict():
+    h = Harness()
+    h.tick()
+    h.answer_plan(failure=PlanFailure(goal_id="g", state="no_path", reason="walls",
+                                      cause="static"))
+    h.tick()
+    h.answer_clear()
+    h.tick()
+    h.answer_plan(failure=PlanFailure(goal_id="g", state="no_path", reason="walls",
+                                      cause="static"))
+    assert h.tick() == Status.FAILURE and h.ctx.verdict[0] == NavState.NO_PATH
+
+
+def test_a_planner_not_ready_is_waited_for_then_the_goal_goes_on():
+    h = Harness(no_path_retry_s=0.5, planner_ready_wait_s=5.0)
+    h.tick()
+    h.answer_plan(failure=PlanFailure(goal_id="g", state="rejected", reason="no map yet",
+                                      cause="not_ready"))
+    h.tick()
+    assert h.ctx.verdict is None and h.ctx.state == NavState.ACCEPTED
+    assert "no map yet" in h.ctx.reason and h.count(ClearCall) == 0
+    for _ in range(int(0.6 / 0.05)):
+        h.tick()
+    assert h.count(PlanCall) == 2
+    h.answer_plan(path=path())
+    h.tick()
+    assert h.count(SendPath) == 1 and h.ctx.verdict is None
+
+
+def test_a_planner_not_ready_for_too_long_rejects_with_its_reason():
+    h = Harness(no_path_retry_s=0.5, planner_ready_wait_s=2.0)
+    h.tick()
+    for _ in range(int(3.0 / 0.05)):
+        call = h.last(PlanCall)
+        if call.seq == h.ctx.pending:
+            h.answer_plan(failure=PlanFailure(goal_id="g", state="rejected",
+                                              reason="no map yet", cause="not_ready"))
+        if h.tick() == Status.FAILURE:
+            break
+    assert h.ctx.verdict == (NavState.REJECTED, "no map yet")
+    assert 2.0 <= h.now <= 3.0
+
+
+def test_a_late_answer_to_an_earlier_ask_is_taken():
+    # a slow planner (a loaded machine) answers the first ask after the sim-time timeout
+    # re-asked: that answer is as good as the second's
+    h = Harness(plan_timeout_s=1.0, plan_retries=3)
+    h.tick()
+    first = h.last(PlanCall)
+    h.tick(1.01)
+    assert h.count(PlanCall) == 2
+    h.ctx.deliver(Reply(first.seq, path=path()))
+    h.tick()
+    assert h.count(SendPath) == 1 and h.ctx.verdict is None
+
+
+def test_a_late_loss_of_an_earlier_ask_is_not_the_current_asks():
+    h = Harness(plan_timeout_s=1.0, plan_retries=3)
+    h.tick()
+    first = h.last(PlanCall)
+    h.tick(1.01)
+    h.ctx.deliver(Reply(first.seq, lost="nobody answered"))
+    h.tick()
+    assert h.count(PlanCall) == 2 and h.ctx.reply is None
