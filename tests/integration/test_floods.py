@@ -36,8 +36,12 @@ pytestmark = pytest.mark.integration
 RTF = float(os.environ.get("NAVSTACK_TEST_RTF", "4"))
 FLOOD_RATE_HZ = 1000.0
 FLOOD_S = float(os.environ.get("NAVSTACK_FLOOD_S", "10"))
-WARM_BURST_S = 3.0
-"""A first burst at the same rate before the measured flood (the warm-up of "memory flat")."""
+WARM_BURST_S = FLOOD_S
+"""A first burst like the measured flood, before it (the warm-up of "memory flat"): the
+buffers a flood fills (Zenoh's queues on the way, the allocator's arenas) grow with the backlog
+the navigator has not taken yet, which on a loaded machine grows with the flood's length; a
+burst as long sets that high-water mark, and a leak (something kept per goal) still shows as
+growth in the second flood of 10 000 goals."""
 RSS_BOUND_MB = 25.0
 """Growth of VmRSS allowed over the flood (10 000 goals): flat is a few MB of allocator slack."""
 SERVICES = ["sim", "localization", "planner", "controller", "navigator"]
@@ -104,7 +108,7 @@ def test_a_goal_flood_newest_wins_each_goal_ends_once_memory_flat(stack):
     pub = stack.session.declare_publisher(stack.keys.goal,
                                           congestion_control=zenoh.CongestionControl.BLOCK)
     try:
-        # Memory flat means after warm-up (as bench/soak.py judges it): a first, short burst
+        # Memory flat means after warm-up (as bench/soak.py judges it): a first burst as long
         # sets the allocator's and Zenoh's buffers' high-water mark, then the flood is measured.
         burst, _ = flood(pub, WARM_BURST_S, "burst")
         back = m.Goal(x=A[0], y=A[1], id="burst-end")
