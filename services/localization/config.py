@@ -60,9 +60,13 @@ class LocalizationConfig:
     # row spanning at least lost_after_s of sim time mean the estimate is lost (the robot moved
     # without its odometry seeing it). Then the pose is solved from each batch by least
     # squares and the filter re-initialised there, once the fix is consistent (chi-square at
-    # gate_probability). relocalize = false keeps the estimate whatever happens.
+    # gate_probability). A fix from two landmarks has one redundant measurement, which random
+    # observations pass too often: it is used only once relocalize_confirm_fixes fixes in a
+    # row agree (relocalize.AGREE_M, AGREE_RAD). relocalize = false keeps the estimate
+    # whatever happens.
     relocalize: bool = True
-    relocalize_min_landmarks: int = 3
+    relocalize_min_landmarks: int = 2
+    relocalize_confirm_fixes: int = 3
     lost_rejected_share: float = 0.5
     lost_after_scans: int = 10
     lost_after_s: float = 1.0
@@ -94,6 +98,10 @@ class LocalizationConfig:
                 and self.relocalize_min_landmarks >= 2, f"{_W}.relocalize_min_landmarks",
                 f"must be an integer >= 2 (two range-bearing observations fix x, y, theta), "
                 f"got {self.relocalize_min_landmarks!r}")
+        require(isinstance(self.relocalize_confirm_fixes, int)
+                and not isinstance(self.relocalize_confirm_fixes, bool)
+                and self.relocalize_confirm_fixes >= 1, f"{_W}.relocalize_confirm_fixes",
+                f"must be an integer >= 1, got {self.relocalize_confirm_fixes!r}")
         require(isinstance(self.lost_after_scans, int)
                 and not isinstance(self.lost_after_scans, bool) and self.lost_after_scans >= 1,
                 f"{_W}.lost_after_scans",

@@ -39,7 +39,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 from common.geometry import wrap_angle
 from services.localization import models
 from services.localization.config import LocalizationConfig
-from services.localization.relocalize import LostDetector, PoseFix, fit_pose
+from services.localization.relocalize import AGREE_M, AGREE_RAD, LostDetector, PoseFix, fit_pose
 
 MIN_RANGE_M = 1e-3
 """A landmark predicted closer than this gives no usable bearing (H is singular): skip it."""
@@ -290,6 +290,9 @@ class Localizer:
         self.events: list[LostEvent] = []
         """Lost / relocalized / regained events not yet taken by the caller (`take_events`)."""
         self.relocalizations = 0
+        self._agreeing: list[tuple[float, float, float]] = []
+        """Two-landmark fixes in a row that agree (carried to the filter's time), until
+        `relocalize_confirm_fixes` of them make one usable."""
 
     def set_landmark_map(self, landmarks: Mapping[int, tuple[float, float]]) -> None:
         self.landmarks = {int(i): (float(x), float(y)) for i, (x, y) in landmarks.items()}
@@ -304,6 +307,7 @@ class Localizer:
         self._history.clear()
         self.detector.clear()
         self.lost = False
+        self._agreeing.clear()
         if self.stamp is not None:
             self._history.append(self._snapshot(_Step(self.stamp, 0.0, 0.0, 0.0)))
 
@@ -510,6 +514,7 @@ class Localizer:
             self.events.append(LostEvent(LostKind.LOST, stamp, self.detector.streak, pose, pose))
         elif self.lost and not lost and self.detector.streak == 0:
             self.lost = False
+            self._agreeing.clear()
             self.events.append(LostEvent(LostKind.REGAINED, stamp, 0, pose, pose))
         if self.lost:
             self._relocalize(stamp, batch)
@@ -530,6 +535,7 @@ class Localizer:
             return
         fix = fit_pose(obs, cfg.range_sigma_m, cfg.bearing_sigma_rad, cfg.gate_probability)
         if fix is None or not fix.consistent:
+            self._agreeing.clear()
             return
         then = next((st for st in self._history if st.stamp >= stamp and st.x is not None),
                     None)
@@ -543,6 +549,16 @@ class Localizer:
         c, s = math.cos(fix.theta_rad), math.sin(fix.theta_rad)
         new = (fix.x_m + c * dx - s * dy, fix.y_m + s * dx + c * dy,
                wrap_angle(fix.theta_rad + dth))
+        if len(obs) < 3:  # one redundant measurement: wait for fixes in a row to agree
+            last = self._agreeing[-1] if self._agreeing else None
+            if last is not None and not (
+                    math.hypot(new[0] - last[0], new[1] - last[1]) <= AGREE_M
+                    and abs(wrap_angle(new[2] - last[2])) <= AGREE_RAD):
+                self._agreeing.clear()
+            self._agreeing.append(new)
+            if len(self._agreeing) < cfg.relocalize_confirm_fixes:
+                return
+        self._agreeing.clear()
         before = self.filter.pose
         self.filter.reset(*new, cov=fix.cov)
         self._history = [self._snapshot(_Step(self.stamp, 0.0, 0.0, 0.0))]

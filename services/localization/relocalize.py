@@ -34,7 +34,9 @@ The fit's covariance is ``I^-1`` and its consistency ``chi2 = sum e_i^T R^-1 e_i
 ``2 n - 3`` degrees of freedom. The fix is used only when ``chi2`` is inside the chi-square
 quantile at ``gate_probability`` for those dof: observations that do not agree on any pose
 (garbage, a ghost, a wrong association) are not a fix, and the estimate is kept. With ``n = 2``
-there is only one redundant measurement, so the default asks for three landmarks.
+there is only one redundant measurement, which random observations pass too often, so a fix
+from two landmarks is used only once ``relocalize_confirm_fixes`` of them in a row agree
+(`AGREE_M`, `AGREE_RAD`); a fix from three or more is used at once.
 
 Reference: Umeyama, *Least-squares estimation of transformation parameters between two point
 patterns*, IEEE PAMI 13(4), 1991; Thrun, Burgard, Fox, *Probabilistic Robotics* (2005),
@@ -53,6 +55,11 @@ import numpy as np
 from common.geometry import wrap_angle
 from services.localization import models
 
+AGREE_M = 0.10
+AGREE_RAD = 0.10
+"""Two fixes (each carried to the filter's time by the odometry since its batch) agree when
+they are this close: a few centimetres of the fixes' own noise plus the robot's motion that
+odometry got wrong between two batches; garbage fixes land anywhere."""
 MAX_ITERATIONS = 20
 """Gauss-Newton iterations of `fit_pose` (it converges in 3-5 from the closed-form start)."""
 

@@ -89,18 +89,38 @@ def test_without_relocalisation_the_shove_leaves_the_estimate_off_for_good() -> 
 
 
 def test_a_fix_needs_the_configured_number_of_landmarks() -> None:
-    # Only two landmarks in view: with the default (3) the estimate stays lost; allowing two
-    # (one redundant measurement) relocalises.
+    # Only two landmarks in view (issue 13's corridor has two in view at a time): asking for
+    # three, the estimate stays lost; the default (two, once three fixes in a row agree)
+    # relocalises.
     two = {0: (-0.8, -0.8), 4: (0.5, 0.5)}
     sc = S.simulate(seed=5, duration_s=16.0, landmarks=two, shove=SHOVE)
-    loc = _localizer(sc)
+    loc = _localizer(sc, dataclasses.replace(CFG, relocalize_min_landmarks=3))
     S.run(loc, sc)
     assert loc.relocalizations == 0
-    loc2 = _localizer(sc, dataclasses.replace(CFG, relocalize_min_landmarks=2))
+    loc2 = _localizer(sc)
     est, _ = S.run(loc2, sc)
     pos, head = S.errors(est, sc.truth)
     assert loc2.relocalizations == 1
     assert pos[-50:].max() < 0.05 and np.abs(head[-50:]).max() < 0.05
+
+
+def test_two_landmark_fixes_are_used_only_once_several_agree() -> None:
+    # with relocalize_confirm_fixes = 1 the first consistent two-landmark fix is taken; with
+    # the default (3), the reset comes batches later, on the robot as well
+    two = {0: (-0.8, -0.8), 4: (0.5, 0.5)}
+    sc = S.simulate(seed=5, duration_s=16.0, landmarks=two, shove=SHOVE)
+    first = _localizer(sc, dataclasses.replace(CFG, relocalize_confirm_fixes=1))
+    S.run(first, sc)
+    confirmed = _localizer(sc)
+    S.run(confirmed, sc)
+    (a,) = [e for e in first.take_events() if e.kind == LostKind.RELOCALIZED]
+    (b,) = [e for e in confirmed.take_events() if e.kind == LostKind.RELOCALIZED]
+    assert b.stamp > a.stamp
+    for event in (a, b):  # each reset lands on the robot (truth at the filter's time)
+        k = int(np.searchsorted(sc.stamps_s, event.stamp))
+        near = [math.hypot(event.pose_after[0] - sc.truth[i][0],
+                           event.pose_after[1] - sc.truth[i][1]) for i in range(k, k + 10)]
+        assert min(near) < 0.05, near
 
 
 # -- (b) outliers in normal running are still gated, and are no reason to relocalise ----------
@@ -148,11 +168,14 @@ def test_single_outliers_in_normal_running_are_gated_and_trigger_nothing() -> No
     assert np.abs(est[:, :2] - clean[:, :2]).max() < 0.03
 
 
-def test_a_burst_of_garbage_is_no_fix_and_the_estimate_is_kept() -> None:
+@pytest.mark.parametrize("landmarks", [None, {0: (-0.8, -0.8), 4: (0.5, 0.5)}],
+                         ids=["all", "two"])
+def test_a_burst_of_garbage_is_no_fix_and_the_estimate_is_kept(landmarks) -> None:
     # 3 s of random ranges and bearings (all observations): the detector calls the estimate
     # lost, but garbage agrees on no pose, so nothing is re-initialised; the clean scans after
-    # the burst are accepted again (regained).
-    sc = S.simulate(seed=21, duration_s=30.0)
+    # the burst are accepted again (regained). With two landmarks in view a garbage pair
+    # passes the one-dof check now and then, but such fixes do not agree in a row.
+    sc = S.simulate(seed=21, duration_s=30.0, **({"landmarks": landmarks} if landmarks else {}))
     rng = np.random.default_rng(99)
     for k in [k for k in sc.scans if 20.0 <= sc.stamps_s[k] < 23.0]:
         sc.scans[k] = [Observation(ob.id, float(rng.uniform(0.2, 3.5)),
