@@ -14,10 +14,12 @@ real time headless with 10 actors.
 goals), `--runs` seeded runs through the whole stack (the launcher's headless profile; run i
 uses sim seed i and the goals rotated by i), each run's goals sent one after the other over
 ``<ns>/goal`` and followed to their end on ``<ns>/nav/status``. An arena-rosnav style table per
-scenario: success rate, collisions (and at fault: the robot was moving, > 0.02 m/s, toward the
-contact: the robot's own velocity, from truth over +-0.1 s, has a positive component toward
-the actor's centre; a walker bumping a standing or retreating robot, or shoving it faster than its top speed into
-a wall, is not at fault), time and
+scenario: success rate, collisions (and at fault: the robot drove itself toward the contact:
+the controller's last cmd_vel before it, within 0.25 s of sim time, drives the robot, |v| >
+0.02 m/s, and for an actor along a heading (truth) with a positive component toward the
+actor's centre; a walker bumping a standing, turning or retreating robot, or pushing a robot
+the collision monitor has stopped into a pillar, is not at fault, whatever speed the push
+gives it; an unstopped robot driving into a pillar or a box is), time and
 driven path length per goal (medians over succeeded goals), the minimum clearance to any actor
 (disc to disc, from ``<ns>/sim/truth`` and ``<ns>/sim/actors``), and the RMS jerk of the
 robot's speed (m/s^3, from truth at 50 Hz smoothed over 0.1 s). Next to it, the same runs with
@@ -63,6 +65,10 @@ ROBOT_RADIUS_M = 0.105
 PUSHED_MPS = 0.22 * 1.1
 """A contact at more than the robot's top speed (+10 %) is the robot being shoved (into a wall
 by a walker that does not yield), not the robot driving into something."""
+COMMAND_RECENT_S = 0.25
+"""A cmd_vel this recent (sim time; the controller sends 20 Hz) is what the robot was doing."""
+DRIVING_MPS = 0.02
+"""A commanded |v| above this is the robot driving itself."""
 PROFILES_DIR = Path(__file__).resolve().parents[1] / "launch" / "profiles"
 LAYER_OFF = {"planner": "obstacle_layer = false", "controller": "collision_monitor = false"}
 """Profile lines that turn the live-obstacle handling off (the nodes' keys, once wired)."""
@@ -156,26 +162,46 @@ class Trace:
     truth: list[tuple[float, float, float]] = field(default_factory=list)
     actors: list[m.Actors] = field(default_factory=list)
     collisions: list[m.Collision] = field(default_factory=list)
+    drive: list[tuple[float, float, float]] = field(default_factory=list)
+    """(stamp, v, w) the controller commanded on cmd_vel."""
+    headings: list[tuple[float, float]] = field(default_factory=list)
+    """(stamp, theta) from truth."""
     lock: threading.Lock = field(default_factory=threading.Lock)
 
 
 def at_fault(c: m.Collision, trace: Trace) -> bool:
-    """The robot was moving toward the contact (module docstring)."""
-    if c.robot_speed <= 0.02:
-        return False
-    if c.robot_speed > PUSHED_MPS:  # faster than it can drive: a walker shoved it
-        return False
-    if c.with_ == "map":
-        return True
+    """The robot drove itself toward the contact (module docstring): the controller's last
+    command before it (within `COMMAND_RECENT_S`) moved the robot (|v| > `DRIVING_MPS`), and,
+    for an actor, along a heading with a positive component toward the actor's centre. A robot
+    the monitor had stopped, or one turning in place, that a walker pushes into a pillar or
+    runs into is not at fault, whatever speed the push gives it. Without a recent command
+    (none recorded) the robot's velocity from truth decides, as before commands were kept."""
     with trace.lock:
+        cmds = [d for d in trace.drive if c.stamp - COMMAND_RECENT_S <= d[0] <= c.stamp]
+        headings = [h for h in trace.headings if abs(h[0] - c.stamp) < 0.1]
         truth = [t for t in trace.truth if abs(t[0] - c.stamp) < 0.1]
         actors = min(trace.actors, key=lambda a: abs(a.stamp - c.stamp), default=None)
-    if len(truth) < 2 or actors is None:
+    if cmds and headings:
+        v = max(cmds, key=lambda d: d[0])[1]
+        if abs(v) <= DRIVING_MPS:
+            return False
+        if c.with_ == "map":
+            return True
+        theta = min(headings, key=lambda h: abs(h[0] - c.stamp))[1]
+        vx, vy = math.copysign(math.cos(theta), v), math.copysign(math.sin(theta), v)
+    else:
+        if c.robot_speed <= DRIVING_MPS or c.robot_speed > PUSHED_MPS:
+            return False
+        if c.with_ == "map":
+            return True
+        if len(truth) < 2:
+            return True
+        (t0, x0, y0), (t1, x1, y1) = truth[0], truth[-1]
+        if t1 <= t0:
+            return True
+        vx, vy = (x1 - x0) / (t1 - t0), (y1 - y0) / (t1 - t0)
+    if actors is None:
         return True
-    (t0, x0, y0), (t1, x1, y1) = truth[0], truth[-1]
-    if t1 <= t0:
-        return True
-    vx, vy = (x1 - x0) / (t1 - t0), (y1 - y0) / (t1 - t0)
     for a in actors.actors:
         if a.id == c.with_:
             return vx * (a.x - c.x) + vy * (a.y - c.y) > 0.0
@@ -190,7 +216,10 @@ def near_actor(c: m.Collision, trace: Trace) -> str:
         return ""
     a = min(actors.actors, key=lambda a: math.hypot(a.x - c.x, a.y - c.y))
     gap = math.hypot(a.x - c.x, a.y - c.y) - a.radius - ROBOT_RADIUS_M
-    return f"; nearest actor {a.id} gap {gap:.2f} m, v ({a.vx:.2f}, {a.vy:.2f})"
+    with trace.lock:
+        cmds = [d for d in trace.drive if c.stamp - 0.5 <= d[0] <= c.stamp]
+    cmd = ", commanded " + " ".join(f"{v:.2f}" for _, v, _ in cmds[-6:]) if cmds else ""
+    return f"; nearest actor {a.id} gap {gap:.2f} m, v ({a.vx:.2f}, {a.vy:.2f}){cmd}"
 
 
 def min_clearance(trace: Trace) -> float:
@@ -362,14 +391,21 @@ def run_once(sc: Scenario, i: int, rtf: float, layer_on: bool, tally: Tally,
         p = m.decode(m.Pose2D, bytes(s.payload))
         with trace.lock:
             trace.truth.append((p.stamp, p.x, p.y))
+            trace.headings.append((p.stamp, p.theta))
 
     def on_actors(s):
         a = m.decode(m.Actors, bytes(s.payload))
         with trace.lock:
             trace.actors.append(a)
 
+    def on_cmd(s):
+        t = m.decode(m.Twist, bytes(s.payload))
+        with trace.lock:
+            trace.drive.append((t.stamp, t.v, t.w))
+
     subs = [stack.session.declare_subscriber(k.truth, on_truth),
-            stack.session.declare_subscriber(k.actors, on_actors)]
+            stack.session.declare_subscriber(k.actors, on_actors),
+            stack.session.declare_subscriber(k.cmd_vel, on_cmd)]
     rows = []
     try:
         goals = sc.goals[i % len(sc.goals):] + sc.goals[:i % len(sc.goals)]
