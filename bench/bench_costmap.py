@@ -149,7 +149,7 @@ def replan(size_m: float, n: int, algorithm: str) -> tuple[dict[str, float], str
             r0, c0, r1, c1 = window
             incremental.apply_window(window, cm_new.passable()[r0:r1, c0:c1],
                                      cm_new.obstacle[r0:r1, c0:c1] != 0,
-                                     cm_new._clearance[r0:r1, c0:c1] * cm_new.resolution)
+                                     cm_new.clearance_m_in(window))
         t2 = time.perf_counter()
         result = incremental.plan(pose[:2], goal)  # relabels when it outlasts one slice
         t3 = time.perf_counter()

@@ -305,6 +305,12 @@ class Costmap:
         """[h, w] m to the nearest lethal cell centre, clipped just above inflation_radius_m."""
         return self._clearance * self.resolution
 
+    def clearance_m_in(self, window: Window) -> np.ndarray:
+        """`clearance_m` over `window` (row0, col0, row1, col1) only: what a changed window
+        costs, not the whole map's product."""
+        r0, c0, r1, c1 = window
+        return self._clearance[r0:r1, c0:c1] * self.resolution
+
     def lethal(self) -> np.ndarray:
         """[h, w] bool: static or obstacle lethal."""
         return (self.static_lethal | self.obstacle).astype(bool)

@@ -400,10 +400,9 @@ class PlannerNode:
                 rebuild = layer.obstacle_mask()
             else:
                 r0, c0, r1, c1 = window
-                # (the costmap's clearance in cells: its clearance_m scales the whole map)
                 planner.apply_window(window, layer.passable()[r0:r1, c0:c1],
                                      layer.obstacle[r0:r1, c0:c1] != 0,
-                                     layer._clearance[r0:r1, c0:c1] * layer.resolution)
+                                     layer.clearance_m_in(window))
         if rebuild is not None:
             new = Planner(planner.grid, self.cfg, rebuild)
             new.static_labels = planner.static_labels
