@@ -25,7 +25,10 @@ from tests.support import Recorder, Stack
 pytest.importorskip("services.navigator", reason="the navigator (services/navigator) is not "
                     "on this branch yet: the end-to-end live-obstacle tests need it")
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
-RTF = 8.0
+RTF = 4.0
+"""Not faster: at rtf 8 a controller starved for 50-100 ms of wall time on a loaded machine
+(load 6 on 2 cores) is 0.4-0.8 s of sim time behind, the sim drives on its last command
+(cmd_timeout_s 0.35 s), and the robot touched the crate at 0.22 m/s in two of these tests."""
 ROBOT_RADIUS_M = 0.105
 
 ROOM = """
