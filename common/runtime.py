@@ -32,6 +32,8 @@ the sim's stepping loop) and ``close()`` (called once on stop). `run_service` do
 from __future__ import annotations
 
 import argparse
+import ctypes
+import ctypes.util
 import logging
 import os
 import queue
@@ -499,6 +501,28 @@ def build_parser(spec: ServiceSpec[Any]) -> argparse.ArgumentParser:
     return parser
 
 
+MEMORY_TRIM_PERIOD_S = float(os.environ.get("NAVSTACK_MALLOC_TRIM_S", "10"))
+"""Wall seconds between two `malloc_trim(0)` calls of a service's main loop (0: never)."""
+
+
+def malloc_trim() -> Callable[[], int] | None:
+    """glibc's ``malloc_trim(0)``, or None where the C library has none (musl, macOS).
+
+    Why: a burst (a goal flood, a scan flood) makes the many threads of a service (Zenoh's
+    runtime, the executor, workers) allocate and free in glibc's per-thread arenas; freed, the
+    pages stay in the process, so its resident memory rises with every burst though nothing is
+    kept. ``malloc_trim`` hands the free pages of every arena back to the kernel; what is live
+    stays, so a real leak still shows."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        trim = libc.malloc_trim
+    except (OSError, AttributeError):
+        return None
+    trim.argtypes = [ctypes.c_size_t]
+    trim.restype = ctypes.c_int
+    return lambda: int(trim(0))
+
+
 def run_service(spec: ServiceSpec[Any], argv: list[str] | None = None) -> int:
     """Parse arguments, start the service, block until SIGINT/SIGTERM, stop it; the exit code."""
     args = build_parser(spec).parse_args(join_pose_values(sys.argv[1:] if argv is None else argv))
@@ -542,7 +566,12 @@ def run_service(spec: ServiceSpec[Any], argv: list[str] | None = None) -> int:
     run = getattr(node, "run", None)
     if run is not None:
         runner = svc.spawn(run, name=f"{spec.name}-run")
+    trim = malloc_trim() if MEMORY_TRIM_PERIOD_S > 0 else None
+    next_trim = time.monotonic() + MEMORY_TRIM_PERIOD_S
     while not stop.wait(0.2):
+        if trim is not None and time.monotonic() >= next_trim:
+            trim()
+            next_trim = time.monotonic() + MEMORY_TRIM_PERIOD_S
         if run is not None and not runner.is_alive():
             log.error("main loop ended unexpectedly; stopping")
             stop.set()
