@@ -27,6 +27,20 @@ lidar return at arc length s along that band is reached after s of travel, in
   arrives at the stop zone's edge slowly instead of braking hard there;
 * else scale 1.
 
+Approaching returns (`moving_returns`, `time_to_contact`). The zones see where returns are,
+not where they go: a walker crossing at 0.7 m/s steps into the stop zone of a robot at 0.22 m/s
+between two scans. Each return near the robot is matched to the nearest return of the previous
+scan (both in the map frame); its displacement, less the scans' common shift (the median
+displacement of all matched returns: a pose correction moves every return alike), over the
+scans' interval is its velocity, and one faster than ``approach_min_speed_mps`` is moving (the
+leading surface of a walker moves by its speed along its normal; a wall's returns match
+returns on the same wall). With the robot at the origin driving at v along its heading, a
+moving return at p with velocity u is in contact with the footprint (plus
+``approach_margin_m``) when ``|p + (u - (v, 0)) t| <= r`` for some t in [0, horizon]; the
+controller stops (``blocked``) when ``min_points`` returns would be within
+``approach_horizon_s``. Stopped, the robot cannot be at fault; a walker that does not yield and
+walks on into it is the walker's doing.
+
 ``min_points`` (2) ignores a single stray return (the LDS-01's range noise). The band follows
 the path to its end and no farther (the robot stops there: a goal 2 cm from a wall is not
 "blocked"; at the end sample the half-width is the footprint's alone); without a path (a
@@ -74,11 +88,20 @@ class CollisionMonitorConfig:
     min_scale: float = 0.25
     """Speed scale at the stop zone's edge (the slow-down zone ramps from it to 1)."""
     min_points: int = 2
+    approach_horizon_s: float = 1.0
+    """Stop when moving returns would reach the footprint within this (0: no such check)."""
+    approach_min_speed_mps: float = 0.2
+    """A return faster than this (after the scans' common shift) is moving."""
+    approach_radius_m: float = 1.5
+    """Only returns this near the robot are matched (walkers 1.2 m/s, closing 1.4 m/s)."""
+    approach_margin_m: float = 0.05
 
     def __post_init__(self) -> None:
         p = "controller.collision_monitor"
         for name in ("footprint_radius_m", "lateral_margin_m", "slow_lateral_margin_m",
-                     "stop_margin_m", "stop_time_s", "slow_margin_m", "slow_time_s"):
+                     "stop_margin_m", "stop_time_s", "slow_margin_m", "slow_time_s",
+                     "approach_horizon_s", "approach_min_speed_mps", "approach_radius_m",
+                     "approach_margin_m"):
             v = getattr(self, name)
             require(math.isfinite(v) and v >= 0.0, f"{p}.{name}", f"must be >= 0, got {v}")
         require(self.footprint_radius_m > 0.0, f"{p}.footprint_radius_m",
@@ -107,6 +130,55 @@ class MonitorResult:
     """Travel along the path to the nearest return in the band (inf: none within L_slow)."""
     stop_length_m: float
     slow_length_m: float
+
+
+def moving_returns(now_xy: np.ndarray, before_xy: np.ndarray | None, dt_s: float,
+                   centre_xy: tuple[float, float], cfg: CollisionMonitorConfig) -> np.ndarray:
+    """[k, 4] (x, y, vx, vy), map frame: the returns of the scan `now_xy` within
+    ``approach_radius_m`` of `centre_xy` that moved since the scan `before_xy`, `dt_s` earlier
+    (module docstring). Empty when there is nothing to compare."""
+    none = np.zeros((0, 4))
+    if before_xy is None or len(before_xy) == 0 or len(now_xy) == 0 or not dt_s > 0.0:
+        return none
+    now = np.asarray(now_xy, dtype=float).reshape(-1, 2)
+    before = np.asarray(before_xy, dtype=float).reshape(-1, 2)
+    cx, cy = centre_xy
+    reach = cfg.approach_radius_m
+    now = now[np.hypot(now[:, 0] - cx, now[:, 1] - cy) <= reach]
+    before = before[np.hypot(before[:, 0] - cx, before[:, 1] - cy) <= reach + 0.5]
+    if len(now) < 3 or len(before) == 0:
+        return none
+    d2 = (now[:, None, 0] - before[None, :, 0]) ** 2 + (now[:, None, 1] - before[None, :, 1]) ** 2
+    disp = now - before[np.argmin(d2, axis=1)]
+    disp -= np.median(disp, axis=0)
+    vel = disp / dt_s
+    moving = np.hypot(vel[:, 0], vel[:, 1]) >= cfg.approach_min_speed_mps
+    return np.column_stack((now[moving], vel[moving]))
+
+
+def time_to_contact(movers_robot: np.ndarray | None, v_mps: float,
+                    cfg: CollisionMonitorConfig) -> float:
+    """The time (s, >= 0) at which the `min_points`-th of the moving returns (robot frame:
+    x, y, vx, vy) comes within the footprint plus ``approach_margin_m`` of the robot driving
+    at `v_mps` along its heading; inf when fewer do within ``approach_horizon_s``."""
+    if movers_robot is None or len(movers_robot) == 0 or cfg.approach_horizon_s <= 0.0:
+        return math.inf
+    m = np.asarray(movers_robot, dtype=float).reshape(-1, 4)
+    px, py = m[:, 0], m[:, 1]
+    rx, ry = m[:, 2] - v_mps, m[:, 3]
+    radius = cfg.footprint_radius_m + cfg.approach_margin_m
+    # |p + r t|^2 = radius^2: a t^2 + 2 b t + c = 0, the first root in [0, horizon]
+    a = rx * rx + ry * ry
+    b = px * rx + py * ry
+    c = px * px + py * py - radius * radius
+    disc = b * b - a * c
+    with np.errstate(invalid="ignore", divide="ignore"):
+        # within the radius already: contact now if still closing in, none if receding
+        first = np.where(c <= 0.0, np.where(b < 0.0, 0.0, math.inf),
+                         np.where((a > 1e-12) & (disc >= 0.0) & (b < 0.0),
+                                  (-b - np.sqrt(np.maximum(disc, 0.0))) / a, math.inf))
+    first = np.sort(first[first <= cfg.approach_horizon_s])
+    return float(first[cfg.min_points - 1]) if len(first) >= cfg.min_points else math.inf
 
 
 def zone_lengths(v_mps: float, cfg: CollisionMonitorConfig) -> tuple[float, float]:

@@ -70,6 +70,11 @@ class ControllerConfig:
     this long (sim time): a pedestrian walking through it is not chased at its heels. 0 (the
     default): resume on the first clear tick (a hold of 0.5 s stalled the follower at corners
     its path grazes, where the return flickers in and out of the zone: not tuned yet)."""
+    monitor_approach_horizon_s: float = 1.0
+    """Stop when returns moving toward the robot (walkers, from two scans) would reach the
+    footprint within this, sim time (collision_monitor.py; 0: no such check)."""
+    monitor_approach_min_speed_mps: float = 0.2
+    """A return faster than this between two scans is moving."""
     monitor_min_scale: float = 0.25
     """Speed cap at the stop zone's edge, as a fraction of robot.max_linear_mps (the slow-down
     zone ramps it to 1)."""
@@ -142,7 +147,8 @@ class ControllerConfig:
                              "behavior_time_margin_s", "spin_clearance_m",
                              "monitor_stop_time_s", "monitor_slow_margin_m",
                              "monitor_slow_lateral_margin_m",
-                             "monitor_slow_time_s", "monitor_resume_s")
+                             "monitor_slow_time_s", "monitor_resume_s",
+                             "monitor_approach_horizon_s", "monitor_approach_min_speed_mps")
         require(0.0 < self.monitor_min_scale <= 1.0, "controller.monitor_min_scale",
                 f"must be in (0, 1], got {self.monitor_min_scale}")
         require(self.backup_speed_mps <= self.robot.max_linear_mps, "controller.backup_speed_mps",
@@ -177,7 +183,9 @@ class ControllerConfig:
             stop_time_s=self.monitor_stop_time_s,
             slow_margin_m=max(self.monitor_slow_margin_m, self.stop_margin_m),
             slow_time_s=max(self.monitor_slow_time_s, self.monitor_stop_time_s),
-            min_scale=self.monitor_min_scale, min_points=self.obstacle_min_returns)
+            min_scale=self.monitor_min_scale, min_points=self.obstacle_min_returns,
+            approach_horizon_s=self.monitor_approach_horizon_s,
+            approach_min_speed_mps=self.monitor_approach_min_speed_mps)
 
     @property
     def period_s(self) -> float:

@@ -37,6 +37,7 @@ from common.geometry import wrap_angle
 from common.messages import FollowPhase
 from services.controller import registry
 from services.controller.collision_monitor import (CollisionMonitor, MonitorResult,
+                                                   time_to_contact,
                                                    path_ahead_in_robot_frame)
 from services.controller.config import ControllerConfig
 from services.controller.obstacles import (collision_imminent, forward_clearance,
@@ -282,7 +283,8 @@ class PathFollower:
 
     def compute(self, pose_xytheta: tuple[float, float, float] | None, stamp: float,
                 scan_points_robot_frame: np.ndarray | None = None,
-                pose_stamp: float | None = None, scan_lost: bool = False) -> Command:
+                pose_stamp: float | None = None, scan_lost: bool = False,
+                movers_robot_frame: np.ndarray | None = None) -> Command:
         """The command at sim time `stamp` for the robot at `pose_xytheta` (map frame).
 
         `scan_lost`: the lidar was seen but its last scan is older than `scan_timeout_s`; with
@@ -292,7 +294,9 @@ class PathFollower:
         `pose_stamp` is when the pose was estimated (None: at `stamp`); a missing pose or one
         older than `pose_timeout_s` gives a zero command, and `failed` after
         `pose_outage_timeout_s`. `scan_points_robot_frame` ([k, 2], or None when no recent scan)
-        drives the proximity slow-down and the collision stop.
+        drives the proximity slow-down and the collision stop; `movers_robot_frame` ([k, 4]:
+        x, y, vx, vy of the returns that moved between the last two scans) the stop for what
+        is about to walk into the footprint (`time_to_contact`).
         """
         cfg = self.cfg
         if self.path is None:
@@ -384,6 +388,12 @@ class PathFollower:
                 self._progress_ref = None  # waiting for an obstacle is not a stall
                 self._stop_zone_s = stamp
                 return self._stop(f"blocked: {verdict.reason}", BLOCKED, BLOCKED_STATE)
+            contact_s = time_to_contact(movers_robot_frame, proposal.v, self.monitor.config)
+            if contact_s <= self.monitor.config.approach_horizon_s:
+                self._progress_ref = None
+                self._stop_zone_s = stamp
+                return self._stop(f"blocked: something moving toward the robot, contact in "
+                                  f"{contact_s:.2f} s", BLOCKED, BLOCKED_STATE)
             if self._stop_zone_s is not None:
                 if 0.0 <= stamp - self._stop_zone_s < cfg.monitor_resume_s:
                     self._progress_ref = None

@@ -37,6 +37,7 @@ from common import messages as m
 from common.messages import BehaviorKind, FollowPhase
 from common.runtime import Service, ServiceSpec
 from services.controller.behaviors import BehaviorRunner
+from services.controller.collision_monitor import moving_returns
 from services.controller.config import ControllerConfig
 from services.controller.core import (BLOCKED, NO_POSE, POSE_AHEAD_LIMIT_S, Command,
                                       PathFollower, scan_to_points)
@@ -65,6 +66,8 @@ class ControllerNode:
         self.scan_world: np.ndarray | None = None  # returns in the map frame
         self.scan_robot: np.ndarray | None = None  # ... or in the robot frame when no pose yet
         self.scan_stamp = -math.inf
+        self.movers_world = np.zeros((0, 4))
+        """Returns that moved between the last two scans: x, y, vx, vy in the map frame."""
         self.reported: tuple[str, str] | None = None
         """(goal_id, state) of the last FollowState sent."""
         self.next_state_s = -math.inf
@@ -139,6 +142,19 @@ class ControllerNode:
         d = self.scan_world - (pose.x, pose.y)
         return np.column_stack((c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]))
 
+    def movers(self, stamp: float, pose: m.PoseWithCovariance | None) -> np.ndarray | None:
+        """The moving returns carried on to `stamp` at their velocity, in the robot frame."""
+        if pose is None or len(self.movers_world) == 0 or \
+                stamp - self.scan_stamp > self.cfg.scan_timeout_s:
+            return None
+        mv = self.movers_world
+        ahead = max(0.0, stamp - self.scan_stamp)
+        c, s = math.cos(pose.theta), math.sin(pose.theta)
+        dx = mv[:, 0] + mv[:, 2] * ahead - pose.x
+        dy = mv[:, 1] + mv[:, 3] * ahead - pose.y
+        return np.column_stack((c * dx + s * dy, -s * dx + c * dy,
+                                c * mv[:, 2] + s * mv[:, 3], -s * mv[:, 2] + c * mv[:, 3]))
+
     # -- inputs ----------------------------------------------------------------------------------
 
     def on_pose(self, msg: m.PoseWithCovariance) -> None:
@@ -147,14 +163,19 @@ class ControllerNode:
     def on_scan(self, msg: m.LaserScan) -> None:
         pts = scan_to_points(msg.angle_min, msg.angle_increment, msg.range_min, msg.range_max,
                              msg.ranges, self.cfg.scan_median_window)
+        before, before_s = self.scan_world, self.scan_stamp
         self.scan_stamp = msg.stamp
         if self.pose is None:
             self.scan_world, self.scan_robot = None, pts
+            self.movers_world = np.zeros((0, 4))
             return
         c, s = math.cos(self.pose.theta), math.sin(self.pose.theta)
         self.scan_robot = None
         self.scan_world = np.column_stack((self.pose.x + c * pts[:, 0] - s * pts[:, 1],
                                            self.pose.y + s * pts[:, 0] + c * pts[:, 1]))
+        self.movers_world = moving_returns(self.scan_world, before, msg.stamp - before_s,
+                                           (self.pose.x, self.pose.y),
+                                           self.follower.monitor.config)
 
     def on_path(self, msg: m.Path) -> None:
         if len(msg.poses) == 0:
@@ -226,7 +247,8 @@ class ControllerNode:
                     self.scan_points(stamp, pose), None if pose is None else pose.stamp)
             lost = math.isfinite(self.scan_stamp) and stamp - self.scan_stamp > \
                 self.cfg.scan_timeout_s
-            cmd: Command = (self.follower.compute(*args, scan_lost=lost)
+            cmd: Command = (self.follower.compute(*args, scan_lost=lost,
+                                                  movers_robot_frame=self.movers(stamp, pose))
                             if runner is self.follower else runner.compute(*args))
         except Exception as exc:  # never drive on with the last command after a bug
             key = self.svc.keys.path if runner is self.follower else self.svc.keys.behavior

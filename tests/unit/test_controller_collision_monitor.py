@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from services.controller.collision_monitor import (CollisionMonitor, CollisionMonitorConfig,
-                                                   band_centreline, path_ahead_in_robot_frame,
+                                                   band_centreline, moving_returns,
+                                                   path_ahead_in_robot_frame, time_to_contact,
                                                    zone_lengths)
 
 CFG = CollisionMonitorConfig()
@@ -131,3 +132,56 @@ def test_a_return_the_path_leads_away_from_does_not_stop():
     # sliding along it (the blocked corridor's crate face, 1 cm from the footprint): stop
     face = np.column_stack([np.arange(-0.1, 0.4, 0.005), np.full(100, -0.115)])
     assert mon.check(face, 0.1, straight).zone == "stop"
+
+
+# -- returns moving toward the robot (two scans) ---------------------------------------------
+
+def disc_returns(cx: float, cy: float, radius: float = 0.22, seen_from=(0.0, 0.0),
+                 n: int = 24) -> np.ndarray:
+    """The half of a walker's disc facing `seen_from`, as lidar returns (map frame)."""
+    face = math.atan2(seen_from[1] - cy, seen_from[0] - cx)
+    a = face + np.linspace(-math.pi / 2, math.pi / 2, n)
+    return np.column_stack((cx + radius * np.cos(a), cy + radius * np.sin(a)))
+
+
+def wall(y: float, x0: float = -1.5, x1: float = 1.5, step: float = 0.02) -> np.ndarray:
+    xs = np.arange(x0, x1, step)
+    return np.column_stack((xs, np.full(len(xs), y)))
+
+
+def test_a_walker_crossing_is_moving_and_a_wall_is_not():
+    # a walker 0.7 m/s across the robot's way, 0.6 m ahead; walls on both sides
+    dt = 0.2
+    before = np.vstack((wall(0.7), wall(-0.7), disc_returns(0.6, -0.45)))
+    now = np.vstack((wall(0.7), wall(-0.7), disc_returns(0.6, -0.45 + 0.7 * dt)))
+    mv = moving_returns(now, before, dt, (0.0, 0.0), CFG)
+    assert len(mv) >= 5
+    assert np.all(np.abs(mv[:, 0] - 0.6) < 0.25)                  # only the walker's returns
+    assert np.median(mv[:, 3]) == pytest.approx(0.7, abs=0.25)    # moving +y
+    # the walls alone, seen after a 4 cm pose correction of the robot: nothing moves
+    shifted = np.vstack((wall(0.7), wall(-0.7))) + (0.04, 0.01)
+    assert len(moving_returns(shifted, np.vstack((wall(0.7), wall(-0.7))), dt, (0.0, 0.0),
+                              CFG)) == 0
+
+
+def test_time_to_contact_of_a_crossing_walker_and_of_one_walking_away():
+    # robot frame, robot at the origin driving +x at 0.22 m/s; a walker's near side 0.2 m
+    # ahead, 0.3 m to the right, crossing at 0.7 m/s: it reaches the footprint in about 0.3 s
+    crossing = np.array([[0.2, -0.3, 0.0, 0.7], [0.25, -0.28, 0.0, 0.7], [0.18, -0.32, 0.0, 0.7]])
+    t = time_to_contact(crossing, 0.22, CFG)
+    assert 0.1 < t < 0.6
+    # the same walker 0.5 m ahead passes in front (0.39 m from the robot's centre at most)
+    ahead = crossing + (0.3, 0.0, 0.0, 0.0)
+    assert time_to_contact(ahead, 0.22, CFG) == math.inf
+    away = crossing.copy()
+    away[:, 3] = -0.7
+    assert time_to_contact(away, 0.22, CFG) == math.inf
+    # one stray moving return is not enough (min_points)
+    assert time_to_contact(crossing[:1], 0.22, CFG) == math.inf
+    # within the radius and still closing in: contact now; receding: none
+    touching = np.array([[0.12, 0.0, -0.5, 0.0], [0.13, 0.01, -0.5, 0.0]])
+    assert time_to_contact(touching, 0.0, CFG) == 0.0
+    touching[:, 2] = 0.5
+    assert time_to_contact(touching, 0.0, CFG) == math.inf
+    off = CollisionMonitorConfig(approach_horizon_s=0.0)
+    assert time_to_contact(crossing, 0.22, off) == math.inf
