@@ -63,6 +63,7 @@ from __future__ import annotations
 
 import numpy as np
 from llvmlite import ir
+from numba import config as numba_config
 from numba import njit, types
 from numba.core import cgutils
 from numba.extending import intrinsic
@@ -118,27 +119,31 @@ def _pop(size, heap_k, heap_n):
     return size
 
 
-@intrinsic
-def prefetch(typingctx, arr, idx):
-    """Hint the CPU to load the cache line of ``arr[idx, 0]`` (no effect on results)."""
-    sig = types.void(arr, idx)
+if getattr(numba_config, "DISABLE_JIT", False):  # plain Python: a hint is no work
+    def prefetch(arr, idx):
+        """Hint the CPU to load the cache line of ``arr[idx, 0]`` (no effect on results)."""
+else:
+    @intrinsic
+    def prefetch(typingctx, arr, idx):
+        """Hint the CPU to load the cache line of ``arr[idx, 0]`` (no effect on results)."""
+        sig = types.void(arr, idx)
 
-    def codegen(context, builder, signature, args):
-        aryty = signature.args[0]
-        ary = context.make_array(aryty)(context, builder, args[0])
-        zero = context.get_constant(types.intp, 0)
-        ptr = cgutils.get_item_pointer(context, builder, aryty, ary, [args[1], zero],
-                                       wraparound=False)
-        i8p = ir.IntType(8).as_pointer()
-        i32 = ir.IntType(32)
-        fn = cgutils.get_or_insert_function(
-            builder.module, ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]),
-            "llvm.prefetch.p0")
-        builder.call(fn, [builder.bitcast(ptr, i8p), ir.Constant(i32, 0), ir.Constant(i32, 3),
-                          ir.Constant(i32, 1)])
-        return context.get_dummy_value()
+        def codegen(context, builder, signature, args):
+            aryty = signature.args[0]
+            ary = context.make_array(aryty)(context, builder, args[0])
+            zero = context.get_constant(types.intp, 0)
+            ptr = cgutils.get_item_pointer(context, builder, aryty, ary, [args[1], zero],
+                                           wraparound=False)
+            i8p = ir.IntType(8).as_pointer()
+            i32 = ir.IntType(32)
+            fn = cgutils.get_or_insert_function(
+                builder.module, ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]),
+                "llvm.prefetch.p0")
+            builder.call(fn, [builder.bitcast(ptr, i8p), ir.Constant(i32, 0), ir.Constant(i32, 3),
+                              ir.Constant(i32, 1)])
+            return context.get_dummy_value()
 
-    return sig, codegen
+        return sig, codegen
 
 
 NONE = (1 << 31) - 1
@@ -431,8 +436,8 @@ def nodes_run(w2, n_rows, node, bits, closed_list, g, heap, state, budget):
                     break
                 k = _straight(node, y, yr, yc, 0, dc, w2, goal_r, goal_c)
                 if k > 0:
-                    size = _offer(node, bits, x, y + k * dc, yr, yc + k * dc, gy + k, 4 + dc, goal_r,
-                                  goal_c, kind, heap, size)
+                    size = _offer(node, bits, x, y + k * dc, yr, yc + k * dc, gy + k, 4 + dc,
+                                  goal_r, goal_c, kind, heap, size)
                     touched += 1
                 k = _straight(node, y, yr, yc, dr, 0, w2, goal_r, goal_c)
                 if k > 0:
