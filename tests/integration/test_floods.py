@@ -51,12 +51,12 @@ ROGUE_POSE_ERROR_M = 0.25
 """Largest |estimate - truth| allowed under the rogue: the EKF's own error is centimetres; a
 fused rogue odometry message moves it by up to a metre."""
 ARRIVED_M = 0.2
+"""A goal that succeeded must have the robot this near it by ground truth (the goal tolerance
+plus the estimate's error)."""
 ARRIVED_UNDER_ROGUE_M = 0.10 + ROGUE_POSE_ERROR_M
 """The goal driven under the rogue ends where the estimate is within the goal tolerance
 (0.10 m), and the estimate may be off by up to ROGUE_POSE_ERROR_M then (it succeeded 0.20 m
 from the goal by truth at load 5-12, the estimate within its bound)."""
-"""A goal that succeeded must have the robot this near it by ground truth (the goal tolerance
-plus the estimate's error)."""
 A, B = (-1.1, -0.5), (0.55, -1.6)
 
 
