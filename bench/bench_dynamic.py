@@ -16,8 +16,9 @@ uses sim seed i and the goals rotated by i), each run's goals sent one after the
 ``<ns>/goal`` and followed to their end on ``<ns>/nav/status``. An arena-rosnav style table per
 scenario: success rate, collisions (and at fault: the robot drove itself toward the contact:
 the controller's last cmd_vel before it, within 0.25 s of sim time, drives the robot, |v| >
-0.02 m/s, and for an actor along a heading (truth) with a positive component toward the
-actor's centre; a walker bumping a standing, turning or retreating robot, or pushing a robot
+0.02 m/s, along a heading (truth) with a positive component toward the actor's centre, or for
+the map (walls, pillars, unmapped boxes) toward the mean of their cells within the footprint +
+0.1 m; a walker bumping a standing, turning or retreating robot, or pushing a robot
 the collision monitor has stopped into a pillar, is not at fault, whatever speed the push
 gives it; an unstopped robot driving into a pillar or a box is), time and
 driven path length per goal (medians over succeeded goals), the minimum clearance to any actor
@@ -166,6 +167,16 @@ class Trace:
     """(stamp, v, w) the controller commanded on cmd_vel."""
     headings: list[tuple[float, float]] = field(default_factory=list)
     """(stamp, theta) from truth."""
+    occupied: np.ndarray | None = None
+    """[k, 2] centres of the world's occupied cells: its map and its unmapped shapes."""
+
+    def occupied_near(self, x: float, y: float, reach_m: float) -> tuple[float, float] | None:
+        """The mean of the occupied cell centres within `reach_m` of (x, y), or None."""
+        if self.occupied is None:
+            return None
+        d = np.hypot(self.occupied[:, 0] - x, self.occupied[:, 1] - y)
+        near = self.occupied[d <= reach_m]
+        return None if len(near) == 0 else (float(near[:, 0].mean()), float(near[:, 1].mean()))
     lock: threading.Lock = field(default_factory=threading.Lock)
 
 
@@ -185,10 +196,15 @@ def at_fault(c: m.Collision, trace: Trace) -> bool:
         v = max(cmds, key=lambda d: d[0])[1]
         if abs(v) <= DRIVING_MPS:
             return False
-        if c.with_ == "map":
-            return True
         theta = min(headings, key=lambda h: abs(h[0] - c.stamp))[1]
-        vx, vy = math.copysign(math.cos(theta), v), math.copysign(math.sin(theta), v)
+        forward = 1.0 if v > 0.0 else -1.0
+        vx, vy = forward * math.cos(theta), forward * math.sin(theta)
+        if c.with_ == "map":
+            # toward the map's occupied cells within reach of the footprint (their mean)
+            near = trace.occupied_near(c.x, c.y, ROBOT_RADIUS_M + 0.1)
+            if near is None:
+                return True
+            return vx * (near[0] - c.x) + vy * (near[1] - c.y) > 0.0
     else:
         if c.robot_speed <= DRIVING_MPS or c.robot_speed > PUSHED_MPS:
             return False
@@ -383,7 +399,12 @@ def run_once(sc: Scenario, i: int, rtf: float, layer_on: bool, tally: Tally,
         print(f"  {sc.name} layer {'on ' if layer_on else 'off'} run {i + 1}: not started "
               f"({str(exc).splitlines()[0]})", flush=True)
         return
-    trace = Trace()
+    world = load_world(sc.world)  # what the robot can touch: the map and the unmapped shapes
+    grid = replace(world, polygons=world.polygons + world.unmapped_polygons,
+                   circles=world.circles + world.unmapped_circles).occupancy_grid()
+    rows_, cols_ = np.nonzero(np.asarray(grid.data) >= 65)
+    trace = Trace(occupied=np.column_stack((grid.origin_x + (cols_ + 0.5) * grid.resolution,
+                                            grid.origin_y + (rows_ + 0.5) * grid.resolution)))
     assert stack.session is not None
     k = stack.keys
 
