@@ -10,7 +10,7 @@ import numpy as np
 from bench.bench_dynamic import Trace, at_fault
 from common import messages as m
 
-PILLAR = np.array([[0.25 + 0.02 * i, 0.0] for i in range(5)])   # cells east of the robot
+PILLAR = np.array([[0.12 + 0.02 * i, 0.0] for i in range(5)])   # cells east of the robot
 
 
 def trace(v: float, theta: float, actor: m.Actor | None = None) -> Trace:
