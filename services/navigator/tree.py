@@ -318,8 +318,9 @@ class FollowPath(_Leaf):
     """Send the planned path and watch the controller until it reports the end of the path.
 
     SUCCESS on `succeeded`. FAILURE (so a recovery runs) on `failed`, on `blocked` for longer
-    than `blocked_timeout_s` after an immediate replan, or when the controller does not take the
-    path after `follow_resends` re-sends. While following it replans every `replan_period_s`,
+    than `blocked_timeout_s` after an immediate replan, on `stall_s` of following, turning and
+    stopping without the leg's remaining distance falling `progress_m` below its best, or
+    when the controller does not take the path after `follow_resends` re-sends. While following it replans every `replan_period_s`,
     at once when the costmap blocks the rest of the path or the planner came back, and sends
     each new path (same goal id: the controller switches without a stop); a failed replan keeps
     the current path. A controller that came back gets the path again.
@@ -336,6 +337,10 @@ class FollowPath(_Leaf):
         self.sent_s = c.now_s
         self.resends = 0
         self.blocked_since: float | None = None
+        self.best_m = math.inf
+        """The leg's least remaining distance in this attempt (the controller's)."""
+        self.best_s = c.now_s
+        """When `best_m` last fell by `progress_m`."""
         self.replan_seq: int | None = None
         self.replan_s = c.now_s + c.cfg.replan_period_s if c.cfg.replan_period_s > 0 else None
         c.path_blocked = ""
@@ -377,10 +382,20 @@ class FollowPath(_Leaf):
 
         f = c.follow
         phase = f.state if f is not None else None
+        if phase in (FollowPhase.FOLLOWING, FollowPhase.ROTATING, FollowPhase.BLOCKED) \
+                and c.now_s - self.best_s >= c.cfg.stall_s:
+            # driving, stopping and turning for stall_s and never progress_m nearer: a way
+            # that keeps seeming to open (a crate's ends whose marks, seen only in passing,
+            # were forgotten) is no way; the recoveries run
+            c.failure = (f"no progress for {c.now_s - self.best_s:.0f} s: never "
+                         f"{c.cfg.progress_m:g} m nearer than {self.best_m:.2f} m")
+            return Status.FAILURE
         if phase in (FollowPhase.FOLLOWING, FollowPhase.ROTATING):
             assert f is not None
             self.resends = 0
             self.blocked_since = None
+            if not f.distance_remaining > self.best_m - c.cfg.progress_m:
+                self.best_m, self.best_s = f.distance_remaining, c.now_s
             c.state, c.reason = NavState.FOLLOWING, ""
             c.distance_remaining = f.distance_remaining
             return Status.RUNNING

@@ -146,7 +146,7 @@ start_within_m = 2.0
 
 FAST_RECOVERIES = {"goal_timeout_s": 600.0, "blocked_timeout_s": 2.0, "spin_rad": 0.5,
                    "plan_timeout_s": 20.0, "no_path_wait_s": 2.0, "no_path_retry_s": 0.5,
-                   "backup_m": 0.1, "wait_s": 1.0, "behavior_timeout_s": 10.0}
+                   "backup_m": 0.1, "wait_s": 1.0, "behavior_timeout_s": 10.0, "stall_s": 10.0}
 """The blocked corridor's navigator: the same recoveries (clear, spin, back up, wait), short."""
 
 

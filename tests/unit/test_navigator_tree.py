@@ -574,3 +574,30 @@ def test_a_late_loss_of_an_earlier_ask_is_not_the_current_asks():
     h.ctx.deliver(Reply(first.seq, lost="nobody answered"))
     h.tick()
     assert h.count(PlanCall) == 2 and h.ctx.reply is None
+
+
+def test_to_and_fro_without_getting_nearer_fails_the_attempt_after_stall_s():
+    # a way that keeps seeming to open: following, blocked, a new path, following... and never
+    # progress_m nearer; after stall_s the attempt fails and the first recovery runs
+    h = Harness(stall_s=10.0, progress_m=0.5, blocked_timeout_s=100.0)
+    h.tick()
+    h.answer_plan(path=path())
+    h.tick()
+    for k in range(int(9.5 / 0.5)):
+        h.follow("following" if k % 2 else "blocked", reason="", d=3.0 + 0.3 * (k % 3))
+        h.tick(0.5)
+        assert h.tree.running() == "follow 1", k
+    h.tick(2.0)  # 10 s after the first report of 3.3 m (the best: 3.0 is not 0.5 m nearer)
+    assert "no progress for 10 s: never 0.5 m nearer than 3.30 m" in h.ctx.failure
+    assert h.tree.running() != "follow 1"
+
+
+def test_a_long_way_that_gets_nearer_never_stalls():
+    h = Harness(stall_s=10.0, progress_m=0.5, blocked_timeout_s=100.0)
+    h.tick()
+    h.answer_plan(path=path())
+    h.tick()
+    for k in range(200):  # 0.11 m/s along a 30 m path, with stops for walkers now and then
+        h.follow("blocked" if k % 7 == 0 else "following", d=30.0 - 0.11 * 0.5 * k)
+        h.tick(0.5)
+    assert h.tree.running() == "follow 1" and h.ctx.failure == ""
