@@ -62,13 +62,15 @@ class NavigatorConfig:
     blocked_timeout_s: float = 3.0
     """The controller reporting `blocked` this long (after an immediate replan) fails the
     attempt, so the recoveries run."""
-    stall_s: float = 30.0
+    stall_s: float = 60.0
     progress_m: float = 0.5
     """An attempt fails after `stall_s` of sim time in which the leg's remaining distance (the
     controller's, along its path) never fell `progress_m` below its best: driving to and fro
     along a crate whose ends keep seeming open (marks seen only in passing are forgotten) is
     no way, and the recoveries run. A detour is progress once its remaining length passes the
-    best; at 0.22 m/s 30 s allows 6 m more than the best before it."""
+    best; at 0.22 m/s 60 s allows 13 m more than the best before it. (At 30 s one pillars goal
+    of 15 in bench_dynamic failed on it four times, walkers circling the robot 1.6 m from its
+    goal.)"""
     lethal_cost: int = 99
     """A remaining path crossing a costmap cell of at least this cost (99 inscribed, 100 lethal)
     is blocked: replan at once."""
