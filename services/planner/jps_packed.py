@@ -76,49 +76,6 @@ from services.planner.search import (EXHAUSTED, FOUND, RUNNING, S_EXPANDED, S_GO
                                      S_HEURISTIC, S_SIZE, S_TOUCHED, SQRT2, _heuristic, _key)
 
 
-
-@njit(cache=True, nogil=True, inline="always")
-def _push(size, key, n, heap_k, heap_n):
-    i = size
-    while i > 0:
-        p = (i - 1) >> 1
-        kp = heap_k[p]
-        if kp <= key:
-            break
-        heap_k[i] = kp
-        heap_n[i] = heap_n[p]
-        i = p
-    heap_k[i] = key
-    heap_n[i] = n
-    return size + 1
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _pop(size, heap_k, heap_n):
-    size -= 1
-    if size == 0:
-        return 0
-    key = heap_k[size]
-    n = heap_n[size]
-    i = 0
-    while True:
-        c = 2 * i + 1
-        if c >= size:
-            break
-        kc = heap_k[c]
-        if c + 1 < size and heap_k[c + 1] < kc:
-            c += 1
-            kc = heap_k[c]
-        if kc >= key:
-            break
-        heap_k[i] = kc
-        heap_n[i] = heap_n[c]
-        i = c
-    heap_k[i] = key
-    heap_n[i] = n
-    return size
-
-
 if getattr(numba_config, "DISABLE_JIT", False):  # plain Python: a hint is no work
     def prefetch(arr, idx):
         """Hint the CPU to load the cache line of ``arr[idx, 0]`` (no effect on results)."""
