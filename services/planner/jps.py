@@ -57,7 +57,8 @@ from numba import njit
 from services.planner.registry import register
 from services.planner.search import (EXHAUSTED, FOUND, H_DIAGONAL, H_MANHATTAN, H_ZERO,
                                      RUNNING, S_CONN8, S_EXPANDED, S_GEN, S_GOAL, S_HEURISTIC,
-                                     S_SIZE, S_TOUCHED, SQRT2, _heuristic, _key, _pop, _sift_up)
+                                     S_SIZE, S_TOUCHED, SQRT2, _heuristic, _key, _next_generation,
+                                     _pop, _sift_up)
 
 
 NODE_BITS = 27
@@ -194,11 +195,7 @@ def relax(x, xr, xc, k, dr, dc, gx, goal_r, goal_c, w2, kind, g, parent, seen, h
 @njit(cache=True, nogil=True)
 def jps_start(start, goal, heuristic, conn8, w2, g, parent, seen, hpos, heap_k, heap_n, state):
     """Begin a query: open = {start}; the same state layout as `search.astar_start`."""
-    gen = state[S_GEN] + 1
-    if gen >= 2147483647:
-        seen[:] = 0
-        gen = 1
-    state[S_GEN] = gen
+    gen = _next_generation(state, seen)
     state[S_GOAL] = goal
     state[S_HEURISTIC] = heuristic
     state[S_CONN8] = conn8

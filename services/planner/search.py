@@ -191,14 +191,22 @@ def _pop(size, heap_k, heap_n, hpos):
     return size
 
 
-@njit(cache=True, nogil=True)
-def astar_start(start, goal, heuristic, conn8, w2, g, parent, seen, hpos, heap_k, heap_n, state):
-    """Begin a query from node `start` to node `goal` (padded indices): open = {start}."""
+@njit(cache=True, nogil=True, inline="always")
+def _next_generation(state, seen):
+    """The next query's stamp, stored in state; once the int32 stamps wrap, every old stamp
+    is forgotten (seen cleared) and counting starts again at 1."""
     gen = state[S_GEN] + 1
-    if gen >= 2147483647:  # int32 stamps wrapped: forget every old stamp once
+    if gen >= 2147483647:
         seen[:] = 0
         gen = 1
     state[S_GEN] = gen
+    return gen
+
+
+@njit(cache=True, nogil=True)
+def astar_start(start, goal, heuristic, conn8, w2, g, parent, seen, hpos, heap_k, heap_n, state):
+    """Begin a query from node `start` to node `goal` (padded indices): open = {start}."""
+    gen = _next_generation(state, seen)
     state[S_GOAL] = goal
     state[S_HEURISTIC] = heuristic
     state[S_CONN8] = conn8
@@ -524,11 +532,7 @@ def dijkstra_query(blocked, w2, start, goal, g, ints, heap_k, state, budget, res
     heap_n = ints[3]
     gw = g.view(np.int64)
     if not resume:
-        gen = state[S_GEN] + 1
-        if gen >= 2147483647:
-            seen[:] = 0
-            gen = 1
-        state[S_GEN] = gen
+        gen = _next_generation(state, seen)
         state[S_GOAL] = goal
         state[S_HEURISTIC] = H_ZERO
         state[S_CONN8] = 1
