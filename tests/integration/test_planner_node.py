@@ -274,7 +274,7 @@ def test_no_map_no_pose_no_path_and_time_limit(router, zsession, start_service, 
                                                tmp_path):
     profile = tmp_path / "profile.toml"
     profile.write_text("[planner]\nmap_wait_log_s = 0.5\ninflation_radius_m = 0.0\n"
-                       "time_limit_s = 0.05\n")
+                       "time_limit_s = 0.005\n")
     w = world(None, pose=None)
     costmaps = Recorder(zsession, KEYS.costmap, m.OccupancyGrid)
     proc = start_planner(start_service, zsession, profile)
@@ -299,7 +299,9 @@ def test_no_map_no_pose_no_path_and_time_limit(router, zsession, start_service, 
     ok = ask(zsession, request("after-boxed", 1.5, 0.5))
     assert isinstance(ok, m.Path) and ok.goal_id == "after-boxed"
 
-    # A search that cannot finish within 50 ms on a big serpentine: no_path, time limit.
+    # A search that cannot finish within 5 ms on a big serpentine: no_path, time limit. (The
+    # uniform-cost Dijkstra settles its 1.08 M cells in 27-36 ms; the shortcut of the
+    # 18 km path after it takes the rest of a 280 ms plan, and the limit is the search's.)
     n = 1201
     big = gridlib.make_grid(serpentine(n), 0.05, 0.0, 0.0)
     w.put_map(big)
@@ -307,7 +309,7 @@ def test_no_map_no_pose_no_path_and_time_limit(router, zsession, start_service, 
     time.sleep(0.5)
     far = gridlib.cell_center(big, n - 3, n // 2)
     answer = ask(zsession, request("slow", *far, planner="dijkstra"), timeout_s=20)
-    failure(answer, "slow", "no_path", "time limit of 0.05 s")
+    failure(answer, "slow", "no_path", "time limit of 0.005 s")
     near = gridlib.cell_center(big, 2, 40)
     ok = ask(zsession, request("after-slow", *near))
     assert isinstance(ok, m.Path) and ok.goal_id == "after-slow"
