@@ -40,7 +40,7 @@ from services.controller.behaviors import BehaviorRunner
 from services.controller.collision_monitor import moving_returns
 from services.controller.config import ControllerConfig
 from services.controller.core import (BLOCKED, NO_POSE, POSE_AHEAD_LIMIT_S, Command,
-                                      PathFollower, scan_to_points)
+                                      PathFollower, rotate_points, scan_to_points)
 from services.controller.zones import ZoneReporter, outlines
 
 IDLE = FollowPhase.IDLE.value
@@ -138,22 +138,19 @@ class ControllerNode:
             return None
         if self.scan_world is None or pose is None:
             return self.scan_robot
-        c, s = math.cos(pose.theta), math.sin(pose.theta)
-        d = self.scan_world - (pose.x, pose.y)
-        return np.column_stack((c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]))
+        return rotate_points(self.scan_world - (pose.x, pose.y), pose.theta)
 
     def movers(self, stamp: float, pose: m.PoseWithCovariance | None) -> np.ndarray | None:
         """The moving returns carried on to `stamp` at their velocity, in the robot frame."""
         if pose is None or len(self.movers_world) == 0 or \
                 stamp - self.scan_stamp > self.cfg.scan_timeout_s:
             return None
-        mv = self.movers_world
+        at, vel = self.movers_world[:, :2], self.movers_world[:, 2:]
         ahead = max(0.0, stamp - self.scan_stamp)
-        c, s = math.cos(pose.theta), math.sin(pose.theta)
-        dx = mv[:, 0] + mv[:, 2] * ahead - pose.x
-        dy = mv[:, 1] + mv[:, 3] * ahead - pose.y
-        return np.column_stack((c * dx + s * dy, -s * dx + c * dy,
-                                c * mv[:, 2] + s * mv[:, 3], -s * mv[:, 2] + c * mv[:, 3]))
+        where = rotate_points(at + vel * ahead - (pose.x, pose.y), pose.theta)
+        moving = rotate_points(vel, pose.theta)
+        assert where is not None and moving is not None  # (None only for None in)
+        return np.hstack((where, moving))
 
     # -- inputs ----------------------------------------------------------------------------------
 
