@@ -64,6 +64,7 @@ class DiffDrive:
         self.target_v_mps = 0.0
         self.target_w_radps = 0.0
         self.last_cmd_s: float | None = None
+        self._stop_cmd = False
 
     def command(self, v_mps: float, w_radps: float, now_s: float) -> None:
         """A new Twist at sim time `now_s`: clamp it to the robot's limits."""
@@ -71,12 +72,19 @@ class DiffDrive:
         self.target_w_radps = clamp(float(w_radps), self.robot.max_angular_radps)
         self.last_cmd_s = now_s
         self._timed_out = False
+        self._stop_cmd = self.target_v_mps == 0.0 and self.target_w_radps == 0.0
 
     def step(self, now_s: float, dt_s: float) -> DriveState:
         """Advance the twist by one step of `dt_s` under the acceleration limits; without a
-        Twist for `cmd_timeout_s` the target is a stop, reached at the stop decelerations."""
+        Twist for `cmd_timeout_s` the target is a stop, reached at the stop decelerations. A
+        zero Twist is a stop too, braked as hard: it is what a collision monitor or a stale-pose
+        watchdog sends, and a base stops as fast as it can on it (Nav2's acceleration limits
+        shape motion, not an emergency stop)."""
         r = self.robot
         accel_v, accel_w = r.max_linear_accel_mps2, r.max_angular_accel_radps2
+        if self._stop_cmd:
+            accel_v = max(accel_v, self.base.stop_linear_decel_mps2)
+            accel_w = max(accel_w, self.base.stop_angular_decel_radps2)
         if self.last_cmd_s is None or now_s - self.last_cmd_s > self.cmd_timeout_s:
             if not self._timed_out and (self.target_v_mps or self.target_w_radps):
                 self.watchdog_stops += 1

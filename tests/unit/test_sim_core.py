@@ -55,7 +55,7 @@ def drive(core: SimCore, v: float, w: float, seconds: float, cmd_rate_hz: float 
 def test_straight_line_0_2_mps_for_5_s_moves_1_m() -> None:
     core = SimCore(room((-1.5, 0.3, 0.0)), KINEMATIC)
     drive(core, 0.2, 0.0, 5.0)
-    drive(core, 0.0, 0.0, 0.5)  # the braking ramp gives back what the start ramp cost
+    drive(core, 0.0, 0.0, 0.5)  # the stop gives back part of what the start ramp cost (8 mm)
     x, y, theta = core.truth()
     assert x - (-1.5) == pytest.approx(1.0, rel=0.02)
     assert abs(y - 0.3) < 1e-9 and abs(theta) < 1e-9
@@ -66,7 +66,9 @@ def test_turn_1_radps_for_pi_s_turns_pi() -> None:
     start = core.body.angle
     drive(core, 0.0, 1.0, math.pi)
     drive(core, 0.0, 0.0, 1.0)
-    assert core.body.angle - start == pytest.approx(math.pi, rel=0.02)
+    # the start ramp (3.2 rad/s^2) costs 1 / 6.4 rad; the stop (a zero Twist, braked at
+    # 80 rad/s^2) gives back 1 / 160 rad of it
+    assert core.body.angle - start == pytest.approx(math.pi - 1 / 6.4 + 1 / 160, rel=0.02)
     x, y, _ = core.truth()
     assert math.hypot(x, y) < 1e-9
 
@@ -108,12 +110,20 @@ def test_acceleration_limits_and_braking() -> None:
         d.step(t, dt)
         t += dt
     assert (d.state.v_mps, d.state.w_radps) == (pytest.approx(0.22), pytest.approx(2.84))
+    # a slower command ramps down at the comfort limits of [robot]
+    d.command(0.1, 0.0, t)
+    d.step(t, dt)
+    assert d.state.v_mps == pytest.approx(0.22 - 2.5 * dt)
+    assert d.state.w_radps == pytest.approx(2.84 - 3.2 * dt)
+    # a zero Twist is a stop, braked at the base controller's stop decelerations (6 m/s^2,
+    # 80 rad/s^2): 0.22 m/s in 0.037 s, not 0.088 s at 2.5 m/s^2
+    t += dt
     d.command(0.0, 0.0, t)
     braked = 0.0
-    while d.state.v_mps >= 0.01:
+    while d.state.v_mps > 0.0 or d.state.w_radps > 0.0:
         d.step(t + braked, dt)
         braked += dt
-    assert braked < 0.1  # 0.22 m/s at 2.5 m/s^2: 0.084 s, well under the 0.5 s watchdog
+    assert braked == pytest.approx(0.22 / 6.0, abs=dt)
 
 
 def test_wheel_speeds() -> None:
