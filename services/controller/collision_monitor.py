@@ -38,8 +38,10 @@ returns on the same wall). With the robot at the origin driving at v along its h
 moving return at p with velocity u is in contact with the footprint (plus
 ``approach_margin_m``) when ``|p + (u - (v, 0)) t| <= r`` for some t in [0, horizon]; the
 controller stops (``blocked``) when ``min_points`` returns would be within
-``approach_horizon_s``. Stopped, the robot cannot be at fault; a walker that does not yield and
-walks on into it is the walker's doing.
+``approach_horizon_s``; and when ``min_points`` moving returns are within ``approach_hold_m``
+of the footprint on the side it drives toward, whichever way they move (a walker passing
+across its front, or touching it). Stopped, the robot cannot be at fault; a walker that does
+not yield and walks on into it is the walker's doing.
 
 ``min_points`` (2) ignores a single stray return (the LDS-01's range noise). The band follows
 the path to its end and no farther (the robot stops there: a goal 2 cm from a wall is not
@@ -95,13 +97,16 @@ class CollisionMonitorConfig:
     approach_radius_m: float = 1.5
     """Only returns this near the robot are matched (walkers 1.2 m/s, closing 1.4 m/s)."""
     approach_margin_m: float = 0.05
+    approach_hold_m: float = 0.15
+    """A moving return this near the footprint, on the side the robot drives toward, holds
+    the robot whatever way it moves (a walker passing beside it or just touching it)."""
 
     def __post_init__(self) -> None:
         p = "controller.collision_monitor"
         for name in ("footprint_radius_m", "lateral_margin_m", "slow_lateral_margin_m",
                      "stop_margin_m", "stop_time_s", "slow_margin_m", "slow_time_s",
                      "approach_horizon_s", "approach_min_speed_mps", "approach_radius_m",
-                     "approach_margin_m"):
+                     "approach_margin_m", "approach_hold_m"):
             v = getattr(self, name)
             require(math.isfinite(v) and v >= 0.0, f"{p}.{name}", f"must be >= 0, got {v}")
         require(self.footprint_radius_m > 0.0, f"{p}.footprint_radius_m",
@@ -160,11 +165,20 @@ def time_to_contact(movers_robot: np.ndarray | None, v_mps: float,
                     cfg: CollisionMonitorConfig) -> float:
     """The time (s, >= 0) at which the `min_points`-th of the moving returns (robot frame:
     x, y, vx, vy) comes within the footprint plus ``approach_margin_m`` of the robot driving
-    at `v_mps` along its heading; inf when fewer do within ``approach_horizon_s``."""
+    at `v_mps` along its heading; inf when fewer do within ``approach_horizon_s``. A moving
+    return within ``approach_hold_m`` of the footprint and ahead of the robot's centre in the
+    direction of travel is a contact now, whichever way it moves: a walker passing across
+    the robot's front, or one already touching it, closes in on no straight line, and a
+    robot creeping or starting off into it is the one at fault."""
     if movers_robot is None or len(movers_robot) == 0 or cfg.approach_horizon_s <= 0.0:
         return math.inf
     m = np.asarray(movers_robot, dtype=float).reshape(-1, 4)
     px, py = m[:, 0], m[:, 1]
+    hold = cfg.footprint_radius_m + cfg.approach_hold_m
+    if v_mps != 0.0 and np.count_nonzero((px * math.copysign(1.0, v_mps) > 0.0)
+                                         & (px * px + py * py <= hold * hold)) \
+            >= cfg.min_points:
+        return 0.0
     rx, ry = m[:, 2] - v_mps, m[:, 3]
     radius = cfg.footprint_radius_m + cfg.approach_margin_m
     # |p + r t|^2 = radius^2: a t^2 + 2 b t + c = 0, the first root in [0, horizon]

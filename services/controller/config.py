@@ -75,6 +75,9 @@ class ControllerConfig:
     footprint within this, sim time (collision_monitor.py; 0: no such check)."""
     monitor_approach_min_speed_mps: float = 0.2
     """A return faster than this between two scans is moving."""
+    monitor_approach_hold_m: float = 0.15
+    """Moving returns this near the footprint, on the side the robot drives toward, stop it
+    whichever way they move (a walker passing across its front or touching it)."""
     monitor_min_scale: float = 0.25
     """Speed cap at the stop zone's edge, as a fraction of robot.max_linear_mps (the slow-down
     zone ramps it to 1)."""
@@ -148,7 +151,8 @@ class ControllerConfig:
                              "monitor_stop_time_s", "monitor_slow_margin_m",
                              "monitor_slow_lateral_margin_m",
                              "monitor_slow_time_s", "monitor_resume_s",
-                             "monitor_approach_horizon_s", "monitor_approach_min_speed_mps")
+                             "monitor_approach_horizon_s", "monitor_approach_min_speed_mps",
+                             "monitor_approach_hold_m")
         require(0.0 < self.monitor_min_scale <= 1.0, "controller.monitor_min_scale",
                 f"must be in (0, 1], got {self.monitor_min_scale}")
         require(self.backup_speed_mps <= self.robot.max_linear_mps, "controller.backup_speed_mps",
@@ -185,7 +189,8 @@ class ControllerConfig:
             slow_time_s=max(self.monitor_slow_time_s, self.monitor_stop_time_s),
             min_scale=self.monitor_min_scale, min_points=self.obstacle_min_returns,
             approach_horizon_s=self.monitor_approach_horizon_s,
-            approach_min_speed_mps=self.monitor_approach_min_speed_mps)
+            approach_min_speed_mps=self.monitor_approach_min_speed_mps,
+            approach_hold_m=self.monitor_approach_hold_m)
 
     @property
     def period_s(self) -> float:

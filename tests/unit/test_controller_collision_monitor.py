@@ -185,3 +185,22 @@ def test_time_to_contact_of_a_crossing_walker_and_of_one_walking_away():
     assert time_to_contact(touching, 0.0, CFG) == math.inf
     off = CollisionMonitorConfig(approach_horizon_s=0.0)
     assert time_to_contact(crossing, 0.22, off) == math.inf
+
+
+def test_a_walker_moving_across_the_front_within_the_hold_holds_a_creeping_robot():
+    # robot creeping +x at 0.06 m/s; a walker's near side 0.1 m ahead of the footprint's front,
+    # 0.1 m to the side, walking away sideways (+y) at 0.5 m/s: no straight line brings it
+    # nearer, but starting off into it would touch it
+    beside = np.array([[0.18, 0.10, 0.0, 0.5], [0.20, 0.08, 0.0, 0.5], [0.16, 0.12, 0.0, 0.5]])
+    far = CollisionMonitorConfig(approach_hold_m=0.0)
+    assert time_to_contact(beside, 0.06, far) == math.inf          # the approach alone misses it
+    assert time_to_contact(beside, 0.06, CFG) == 0.0
+    assert time_to_contact(beside, 0.22, CFG) == 0.0
+    # backing away from it, or standing: not held (the robot does not drive toward it)
+    assert time_to_contact(beside, -0.1, CFG) == math.inf
+    assert time_to_contact(beside, 0.0, CFG) == math.inf
+    # the same walker behind the robot's centre does not hold it going forward
+    behind = beside * (-1.0, 1.0, 1.0, 1.0)
+    assert time_to_contact(behind, 0.1, CFG) == math.inf
+    # one stray moving return is not enough (min_points)
+    assert time_to_contact(beside[:1], 0.1, CFG) == math.inf
