@@ -39,7 +39,7 @@ def band_outline(centre: np.ndarray, half_width_m: float) -> np.ndarray:
     if len(c) == 1 or not np.any(np.hypot(*np.diff(c, axis=0).T) > 1e-12):
         a = np.linspace(0.0, 2.0 * math.pi, 4 * (CAP_POINTS - 1) + 1)
         return c[0] + h * np.column_stack((np.cos(a), np.sin(a)))
-    t = np.gradient(c, axis=0)
+    t = np.asarray(np.gradient(c, axis=0))  # one axis: one array (the stubs say a tuple)
     norm = np.hypot(t[:, 0], t[:, 1])
     t = t / np.where(norm > 1e-12, norm, 1.0)[:, None]
     n = np.column_stack((-t[:, 1], t[:, 0]))

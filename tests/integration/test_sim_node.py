@@ -39,6 +39,19 @@ def _get(zsession, key: str, msg_type: type):
     return Client(zsession, "tb3").get(key, msg_type, timeout_s=5.0)
 
 
+def achieved_rtf(arrivals: list[tuple[float, float]], rtf: float) -> float:
+    """Sim seconds per wall second between the clock messages that arrived with the least
+    delay in the first and in the last third of `arrivals` ((wall arrival, stamp) pairs).
+    A message arrives some delay after the sim sent it, never before; with the sim at `rtf`
+    the least-delayed message has the smallest ``arrival - stamp / rtf``. The first and the
+    last messages alone measure this process's own lag under load too: on a loaded 2-core
+    machine (load 14) a late last arrival read 3.42x of a sim that logged no shortfall."""
+    third = max(1, len(arrivals) // 3)
+    a = min(arrivals[:third], key=lambda p: p[0] - p[1] / rtf)
+    b = min(arrivals[-third:], key=lambda p: p[0] - p[1] / rtf)
+    return (b[1] - a[1]) / (b[0] - a[0])
+
+
 def test_every_key_at_its_rate_in_sim_time_and_rtf_4(zsession, start_service) -> None:
     recs = {key: Recorder(zsession, key, t) for key, t in TYPES.items()}
     proc = _start(start_service, zsession, "--world", "house", "--rtf", "4")
@@ -62,8 +75,7 @@ def test_every_key_at_its_rate_in_sim_time_and_rtf_4(zsession, start_service) ->
     # sim time advances 4x wall time (clock stamps against their arrival times), never faster;
     # slower only on a machine that cannot keep up, and then the sim says so (a loaded 2-core
     # machine at load 40 gave 2.9x, with or without the bounded catch-up)
-    (w0, c0), (w1, c1) = (items[5][0], items[5][1].stamp), (items[-1][0], items[-1][1].stamp)
-    achieved = (c1 - c0) / (w1 - w0)
+    achieved = achieved_rtf([(w, msg.stamp) for w, msg in items[5:]], 4.0)
     assert achieved <= 4.0 * 1.10, achieved
     assert achieved >= 4.0 * 0.90 or "falling behind" in proc.text(), (achieved, proc.text())
 
