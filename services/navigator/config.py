@@ -33,7 +33,12 @@ class NavigatorConfig:
 
     # -- planning --------------------------------------------------------------------------
     plan_timeout_s: float = 5.0
-    """A plan query not answered within this (sim time) counts as lost and is sent again."""
+    """A plan query not answered within this (sim time) counts as lost and is sent again,
+    once `plan_timeout_wall_s` of wall time has passed too."""
+    plan_timeout_wall_s: float = 2.0
+    """The wall-time floor of `plan_timeout_s`: a planner slowed by a loaded machine is slow
+    in wall time, which a high rtf shrinks in sim time (5 s of sim is 0.8 s of wall at rtf 6).
+    On a robot (rtf 1) `plan_timeout_s` is the larger and decides alone."""
     plan_query_timeout_s: float = 10.0
     """Wall-clock bound of one Zenoh `get` (a resource bound only, never goal logic)."""
     replan_period_s: float = 2.0

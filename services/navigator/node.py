@@ -27,6 +27,7 @@ import itertools
 import json
 import os
 import threading
+import time
 from pathlib import Path as FilePath
 from typing import Any
 
@@ -249,7 +250,7 @@ class NavigatorNode:
             tree = self.tree
             if tree is None:
                 return
-            status = tree.tick(self.clock.now_s)
+            status = tree.tick(self.clock.now_s, time.monotonic())
             self._act(tree)
             if tree.ctx.state != NavState.ACCEPTED:
                 tr = self.ledger.move(tree.ctx.state, tree.ctx.reason,
@@ -395,7 +396,7 @@ class NavigatorNode:
         # before `accepted` is out, as it is handled on this same thread.
         tree = self.tree
         assert tree is not None
-        tree.tick(self.clock.now_s)
+        tree.tick(self.clock.now_s, time.monotonic())
         self._act(tree)
         for tr in accepted:
             self.publish(tr)

@@ -91,6 +91,9 @@ class LegContext:
     heuristic: str
     seq: Iterator[int] = field(default_factory=lambda: itertools.count(1))
     now_s: float = 0.0
+    wall_s: float | None = None
+    """Monotonic wall time at the tick (None: not kept, as in the pure tests), for the
+    wall-time floor of `overdue`."""
     # -- inputs, written by the node -----------------------------------------------------
     follow: FollowState | None = None
     """The controller's latest FollowState for this goal since the last path or behavior."""
@@ -146,6 +149,22 @@ class LegContext:
         self.reply = None
         self.requests.append(ClearCall(seq))
         return seq
+
+    def asked(self) -> tuple[float, float | None]:
+        """The (sim, wall) times of a question asked now, for `overdue`."""
+        return self.now_s, self.wall_s
+
+    def overdue(self, asked: tuple[float, float | None]) -> bool:
+        """No answer to a question asked at `asked` is to be waited for any longer: it is
+        `plan_timeout_s` of sim time old and, when wall time is kept, `plan_timeout_wall_s`
+        of wall time too. A slow answer is slow in wall time: at rtf 6 on a loaded machine,
+        5 s of sim time was 0.8 s of wall, and three plan requests of a goal given as the
+        stack started counted as lost in 2.8 s of wall while every process was busy."""
+        sim_s, wall_s = asked
+        if self.now_s - sim_s < self.cfg.plan_timeout_s:
+            return False
+        return wall_s is None or self.wall_s is None or \
+            self.wall_s - wall_s >= self.cfg.plan_timeout_wall_s
 
     def take_reply(self, seq: int | None) -> Reply | None:
         r = self.reply
@@ -217,7 +236,7 @@ class ComputePath(_Leaf):
 
     def _ask(self, again: bool = False) -> None:
         c = self.ctx
-        self.asked_s = c.now_s
+        self.asked_s = c.asked()
         self.seq = c.ask_plan(again) if c.planner_alive else None
         self.clearing = False
 
@@ -238,7 +257,7 @@ class ComputePath(_Leaf):
             return Status.RUNNING
         r = c.take_reply(self.seq)
         if r is None:
-            if c.now_s - self.asked_s < c.cfg.plan_timeout_s:
+            if not c.overdue(self.asked_s):
                 return Status.RUNNING
             r = Reply(self.seq, lost=f"no answer within {c.cfg.plan_timeout_s:g} s")
         if self.clearing:  # the obstacle layer is clear (or the clear got lost): plan again
@@ -356,7 +375,7 @@ class FollowPath(_Leaf):
         if self.replan_seq is None and c.planner_alive:
             self.replan_why = why
             self.replan_seq = c.ask_plan()
-            self.replan_asked_s = c.now_s
+            self.replan_asked_s = c.asked()
 
     def update(self) -> Status:
         c = self.ctx
@@ -437,7 +456,7 @@ class FollowPath(_Leaf):
             return
         r = c.take_reply(self.replan_seq)
         if r is None:
-            if c.now_s - self.replan_asked_s >= c.cfg.plan_timeout_s:
+            if c.overdue(self.replan_asked_s):
                 self.replan_seq = None  # lost; the next trigger asks again
                 c.pending = None
             return
@@ -463,7 +482,7 @@ class Clear(_Leaf):
             c.state, c.reason = NavState.RECOVERING, "clearing the obstacle layer"
             c.tried.append("clear")
             self.seq = c.ask_clear()
-            self.asked_s = c.now_s
+            self.asked_s = c.asked()
 
     def update(self) -> Status:
         c = self.ctx
@@ -475,7 +494,7 @@ class Clear(_Leaf):
                 c.tried[-1] = f"clear (failed: {r.lost})"
                 return Status.FAILURE
             return Status.SUCCESS
-        if c.now_s - self.asked_s >= c.cfg.plan_timeout_s:
+        if c.overdue(self.asked_s):
             c.tried[-1] = "clear (no answer)"
             return Status.FAILURE
         return Status.RUNNING
@@ -577,9 +596,9 @@ class LegTree:
         self._round_best_m = math.inf
         """The leg's nearest approach to its end so far (distance_remaining while following)."""
 
-    def tick(self, now_s: float) -> Status:
+    def tick(self, now_s: float, wall_s: float | None = None) -> Status:
         c = self.ctx
-        c.now_s = now_s
+        c.now_s, c.wall_s = now_s, wall_s
         if self.status in (Status.SUCCESS, Status.FAILURE):
             return self.status
         self.root.tick_once()

@@ -189,6 +189,24 @@ def test_a_lost_plan_is_asked_again_then_fails_after_the_retries():
     assert h.ctx.verdict[0] == NavState.FAILED and "did not answer 3" in h.ctx.verdict[1]
 
 
+def test_an_unanswered_plan_is_lost_only_after_the_wall_time_floor_too():
+    # at a high rtf on a loaded machine, plan_timeout_s of sim time is little wall time: the
+    # ask is lost once both have passed
+    h = Harness(plan_retries=1, plan_timeout_s=1.0, plan_timeout_wall_s=2.0)
+    h.tree.tick(0.0, 100.0)
+    h.sent += h.ctx.drain()
+    assert h.count(PlanCall) == 1
+    for now, wall_s in ((1.5, 100.3), (6.0, 101.0), (12.0, 101.99)):  # rtf 6 and more
+        assert h.tree.tick(now, wall_s) == Status.RUNNING, (now, wall_s)
+    assert h.tree.tick(12.1, 102.0) == Status.FAILURE
+    assert "did not answer 1" in h.ctx.verdict[1]
+    # on a robot (rtf 1) the sim-time bound is the larger and decides
+    h = Harness(plan_retries=1, plan_timeout_s=5.0, plan_timeout_wall_s=2.0)
+    h.tree.tick(0.0, 0.0)
+    assert h.tree.tick(4.9, 4.9) == Status.RUNNING
+    assert h.tree.tick(5.0, 5.0) == Status.FAILURE
+
+
 def test_while_the_planner_is_away_the_tree_waits_then_asks_when_it_is_back():
     h = Harness(plan_timeout_s=1.0)
     h.ctx.planner_alive = False
