@@ -253,6 +253,12 @@ class PathFollower:
         return Command(0.0, 0.0, state, reason, remaining if math.isfinite(remaining) else 0.0,
                        "stopped", failure)
 
+    def pose_at(self, pose_xytheta: tuple[float, float, float], pose_stamp: float,
+                stamp: float) -> tuple[float, float, float]:
+        """`pose_xytheta` (estimated at `pose_stamp`) carried on to `stamp` with the commands
+        sent since (`extrapolate_pose`): where `compute` steers from."""
+        return extrapolate_pose(pose_xytheta, pose_stamp, stamp, list(self._sent))
+
     def _remember(self, stamp: float, v: float, w: float) -> None:
         """Keep the commands of the last pose_timeout_s, for `extrapolate_pose`."""
         sent = self._sent
@@ -392,8 +398,9 @@ class PathFollower:
             if contact_s <= self.monitor.config.approach_horizon_s:
                 self._progress_ref = None
                 self._stop_zone_s = stamp
-                return self._stop(f"blocked: something moving toward the robot, contact in "
-                                  f"{contact_s:.2f} s", BLOCKED, BLOCKED_STATE)
+                return self._stop("blocked: something moving " + (
+                    f"toward the robot, contact in {contact_s:.2f} s" if contact_s > 0.0 else
+                    "at the robot's front"), BLOCKED, BLOCKED_STATE)
             if self._stop_zone_s is not None:
                 if 0.0 <= stamp - self._stop_zone_s < cfg.monitor_resume_s:
                     self._progress_ref = None

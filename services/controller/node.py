@@ -132,23 +132,40 @@ class ControllerNode:
         log("%s for goal %s: %s after %.1f s%s", what, self.goal_id, state,
             self.now() - self.started_s, f" ({reason})" if reason else "")
 
-    def scan_points(self, stamp: float, pose: m.PoseWithCovariance | None) -> np.ndarray | None:
-        """The latest scan's returns in the current robot frame, or None if too old."""
+    def pose_at(self, stamp: float) -> tuple[float, float, float] | None:
+        """The robot's pose at sim time `stamp`: the latest estimate, carried on to `stamp`
+        with the path follower's commands since its stamp (`core.extrapolate_pose`, as the
+        follower steers). A scan placed in the map at an estimate that lags it (a loaded
+        machine at a high rtf: 0.26 s of sim time, seen in issue 13's benchmark) is turned by
+        the robot's own turn since, and its near returns seem to move: false movers that held
+        the robot. A behavior's commands are not the follower's: then the estimate as it is."""
+        pose = self.pose
+        if pose is None:
+            return None
+        xyt = _pose_tuple(pose)
+        if self.activity != "path" or not 0.0 < stamp - pose.stamp <= self.cfg.pose_timeout_s:
+            return xyt
+        return self.follower.pose_at(xyt, pose.stamp, stamp)
+
+    def scan_points(self, stamp: float, at: tuple[float, float, float] | None
+                    ) -> np.ndarray | None:
+        """The latest scan's returns in the robot frame at pose `at`, or None if too old."""
         if stamp - self.scan_stamp > self.cfg.scan_timeout_s:
             return None
-        if self.scan_world is None or pose is None:
+        if self.scan_world is None or at is None:
             return self.scan_robot
-        return rotate_points(self.scan_world - (pose.x, pose.y), pose.theta)
+        return rotate_points(self.scan_world - at[:2], at[2])
 
-    def movers(self, stamp: float, pose: m.PoseWithCovariance | None) -> np.ndarray | None:
-        """The moving returns carried on to `stamp` at their velocity, in the robot frame."""
-        if pose is None or len(self.movers_world) == 0 or \
+    def movers(self, stamp: float, at: tuple[float, float, float] | None) -> np.ndarray | None:
+        """The moving returns carried on to `stamp` at their velocity, in the robot frame at
+        pose `at`."""
+        if at is None or len(self.movers_world) == 0 or \
                 stamp - self.scan_stamp > self.cfg.scan_timeout_s:
             return None
-        at, vel = self.movers_world[:, :2], self.movers_world[:, 2:]
+        pos, vel = self.movers_world[:, :2], self.movers_world[:, 2:]
         ahead = max(0.0, stamp - self.scan_stamp)
-        where = rotate_points(at + vel * ahead - (pose.x, pose.y), pose.theta)
-        moving = rotate_points(vel, pose.theta)
+        where = rotate_points(pos + vel * ahead - at[:2], at[2])
+        moving = rotate_points(vel, at[2])
         assert where is not None and moving is not None  # (None only for None in)
         return np.hstack((where, moving))
 
@@ -162,17 +179,18 @@ class ControllerNode:
                              msg.ranges, self.cfg.scan_median_window)
         before, before_s = self.scan_world, self.scan_stamp
         self.scan_stamp = msg.stamp
-        if self.pose is None:
+        at = self.pose_at(msg.stamp)
+        if at is None:
             self.scan_world, self.scan_robot = None, pts
             self.movers_world = np.zeros((0, 4))
             return
-        c, s = math.cos(self.pose.theta), math.sin(self.pose.theta)
+        x, y, th = at
+        c, s = math.cos(th), math.sin(th)
         self.scan_robot = None
-        self.scan_world = np.column_stack((self.pose.x + c * pts[:, 0] - s * pts[:, 1],
-                                           self.pose.y + s * pts[:, 0] + c * pts[:, 1]))
+        self.scan_world = np.column_stack((x + c * pts[:, 0] - s * pts[:, 1],
+                                           y + s * pts[:, 0] + c * pts[:, 1]))
         self.movers_world = moving_returns(self.scan_world, before, msg.stamp - before_s,
-                                           (self.pose.x, self.pose.y),
-                                           self.follower.monitor.config)
+                                           (x, y), self.follower.monitor.config)
 
     def on_path(self, msg: m.Path) -> None:
         if len(msg.poses) == 0:
@@ -240,12 +258,13 @@ class ControllerNode:
         pose = self.pose
         runner = self.follower if self.activity == "path" else self.behaviors
         try:
+            at = self.pose_at(stamp)
             args = (None if pose is None else _pose_tuple(pose), stamp,
-                    self.scan_points(stamp, pose), None if pose is None else pose.stamp)
+                    self.scan_points(stamp, at), None if pose is None else pose.stamp)
             lost = math.isfinite(self.scan_stamp) and stamp - self.scan_stamp > \
                 self.cfg.scan_timeout_s
             cmd: Command = (self.follower.compute(*args, scan_lost=lost,
-                                                  movers_robot_frame=self.movers(stamp, pose))
+                                                  movers_robot_frame=self.movers(stamp, at))
                             if runner is self.follower else runner.compute(*args))
         except Exception as exc:  # never drive on with the last command after a bug
             key = self.svc.keys.path if runner is self.follower else self.svc.keys.behavior

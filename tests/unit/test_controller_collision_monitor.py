@@ -204,3 +204,32 @@ def test_a_walker_moving_across_the_front_within_the_hold_holds_a_creeping_robot
     assert time_to_contact(behind, 0.1, CFG) == math.inf
     # one stray moving return is not enough (min_points)
     assert time_to_contact(beside[:1], 0.1, CFG) == math.inf
+
+
+def test_a_scan_placed_at_a_lagging_estimate_while_turning_makes_false_movers():
+    # the robot turns in place at 1.5 rad/s facing a wall 0.25 m ahead (a pillar, a corner),
+    # walls 0.6 m to either side; the second scan, 0.2 s later, is placed in the map at an
+    # estimate 0.2 s old (a loaded machine at a high rtf): the walls' returns seem to move,
+    # and those ahead stop the robot; placed at the estimate carried on with the commands
+    # sent since (extrapolate_pose, as the controller node does), none move
+    from services.controller.core import extrapolate_pose
+    front = wall(0.25, -0.6, 0.6)[:, ::-1]                       # x = 0.25, y in -0.6..0.6
+    walls = np.vstack((front, wall(0.6, -1.5, 0.25), wall(-0.6, -1.5, 0.25)))
+
+    def seen_from(theta: float) -> np.ndarray:        # the returns in the robot frame
+        c, s = math.cos(theta), math.sin(theta)
+        return np.column_stack((c * walls[:, 0] + s * walls[:, 1],
+                                -s * walls[:, 0] + c * walls[:, 1]))
+
+    def placed(points: np.ndarray, theta: float) -> np.ndarray:  # back in the map frame
+        c, s = math.cos(theta), math.sin(theta)
+        return np.column_stack((c * points[:, 0] - s * points[:, 1],
+                                s * points[:, 0] + c * points[:, 1]))
+
+    dt, w = 0.2, 1.5
+    second = seen_from(w * dt)
+    stale = moving_returns(placed(second, 0.0), walls, dt, (0.0, 0.0), CFG)
+    assert time_to_contact(stale, 0.05, CFG) == 0.0   # map frame = robot frame at theta 0
+    _, _, theta = extrapolate_pose((0.0, 0.0, 0.0), 0.0, dt, [(0.0, 0.0, w)])
+    assert theta == pytest.approx(w * dt)
+    assert len(moving_returns(placed(second, theta), walls, dt, (0.0, 0.0), CFG)) == 0
