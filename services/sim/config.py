@@ -97,9 +97,9 @@ class BaseControllerConfig:
     0.077 rad/s a tick, instead of 0.31 rad/s over one step."""
     stop_linear_decel_mps2: float = 6.0
     stop_angular_decel_radps2: float = 80.0
-    """When the command watchdog fires, or a zero Twist arrives, the set-points ramp to zero
-    this hard (the firmware's emergency stop, within the tyres' grip), not at the comfort
-    limits of [robot]."""
+    """When the command watchdog fires the set-points ramp to zero this hard (the firmware's
+    emergency stop, within the tyres' grip), not at the comfort limits of [robot]; on a zero
+    Twist the linear speed does (services/sim/drive.py)."""
     state_rate_hz: float = 50.0
     """<ns>/wheels (WheelState) rate."""
 

@@ -77,14 +77,16 @@ class DiffDrive:
     def step(self, now_s: float, dt_s: float) -> DriveState:
         """Advance the twist by one step of `dt_s` under the acceleration limits; without a
         Twist for `cmd_timeout_s` the target is a stop, reached at the stop decelerations. A
-        zero Twist is a stop too, braked as hard: it is what a collision monitor or a stale-pose
-        watchdog sends, and a base stops as fast as it can on it (Nav2's acceleration limits
-        shape motion, not an emergency stop)."""
+        zero Twist is a stop too, its linear speed braked at the stop deceleration: it is what
+        a collision monitor or a stale-pose watchdog sends, and a base stops as fast as it can
+        on it (Nav2's acceleration limits shape motion, not an emergency stop). Its turn
+        ramps down at the comfort limit: braked at the stop's 80 rad/s^2, the wheels slipped
+        against each other and turned the odometry's heading, and the EKF's NEES band share
+        on the real sim fell to 76-94 % from 95-99 % (test_localization_real_sim.py)."""
         r = self.robot
         accel_v, accel_w = r.max_linear_accel_mps2, r.max_angular_accel_radps2
         if self._stop_cmd:
             accel_v = max(accel_v, self.base.stop_linear_decel_mps2)
-            accel_w = max(accel_w, self.base.stop_angular_decel_radps2)
         if self.last_cmd_s is None or now_s - self.last_cmd_s > self.cmd_timeout_s:
             if not self._timed_out and (self.target_v_mps or self.target_w_radps):
                 self.watchdog_stops += 1

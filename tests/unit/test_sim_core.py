@@ -66,9 +66,8 @@ def test_turn_1_radps_for_pi_s_turns_pi() -> None:
     start = core.body.angle
     drive(core, 0.0, 1.0, math.pi)
     drive(core, 0.0, 0.0, 1.0)
-    # the start ramp (3.2 rad/s^2) costs 1 / 6.4 rad; the stop (a zero Twist, braked at
-    # 80 rad/s^2) gives back 1 / 160 rad of it
-    assert core.body.angle - start == pytest.approx(math.pi - 1 / 6.4 + 1 / 160, rel=0.02)
+    assert core.body.angle - start == pytest.approx(math.pi, rel=0.02)  # the stop's ramp gives
+    # back what the start's cost (both at 3.2 rad/s^2)
     x, y, _ = core.truth()
     assert math.hypot(x, y) < 1e-9
 
@@ -115,15 +114,18 @@ def test_acceleration_limits_and_braking() -> None:
     d.step(t, dt)
     assert d.state.v_mps == pytest.approx(0.22 - 2.5 * dt)
     assert d.state.w_radps == pytest.approx(2.84 - 3.2 * dt)
-    # a zero Twist is a stop, braked at the base controller's stop decelerations (6 m/s^2,
-    # 80 rad/s^2): 0.22 m/s in 0.037 s, not 0.088 s at 2.5 m/s^2
+    # a zero Twist is a stop, its linear speed braked at the base controller's stop
+    # deceleration (6 m/s^2): 0.22 m/s in 0.037 s, not 0.088 s at 2.5 m/s^2; its turn at the
+    # comfort limit (3.2 rad/s^2: braked harder, the wheels slip and turn the odometry)
     t += dt
     d.command(0.0, 0.0, t)
+    w0 = d.state.w_radps
     braked = 0.0
-    while d.state.v_mps > 0.0 or d.state.w_radps > 0.0:
+    while d.state.v_mps > 0.0:
         d.step(t + braked, dt)
         braked += dt
     assert braked == pytest.approx(0.22 / 6.0, abs=dt)
+    assert d.state.w_radps == pytest.approx(w0 - 3.2 * braked)
 
 
 def test_wheel_speeds() -> None:
