@@ -5,6 +5,7 @@ preempted mid-drive, and kill -9 of each service mid-goal."""
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import signal
@@ -54,7 +55,10 @@ def test_a_three_waypoint_goal_visits_each_within_tolerance(stack):
     end = stack.wait_end(goal.id, 150)
     assert end is not None and end.state == m.NavState.SUCCEEDED, (end, stack.launcher.text()[-3000:])
     statuses = stack.run.status_of(goal.id)
-    assert [s.waypoint for s in statuses if s.state == m.NavState.PLANNED] == [0, 1, 2]
+    # each waypoint planned, in order; a leg planned again after a recovery repeats its
+    # `planned` (on a loaded machine: [0, 1, 1, 2])
+    planned = [s.waypoint for s in statuses if s.state == m.NavState.PLANNED]
+    assert [w for w, _ in itertools.groupby(planned)] == [0, 1, 2], planned
     # each waypoint reached: the robot stopped within tolerance of it, in order
     for x, y in via:
         assert closest_approach_m(stack, x, y, start) <= WAYPOINT_TOLERANCE_M, (x, y)
