@@ -77,7 +77,10 @@ def test_every_key_at_its_rate_in_sim_time_and_rtf_4(zsession, start_service) ->
     # machine at load 40 gave 2.9x, with or without the bounded catch-up)
     achieved = achieved_rtf([(w, msg.stamp) for w, msg in items[5:]], 4.0)
     assert achieved <= 4.0 * 1.10, achieved
-    assert achieved >= 4.0 * 0.90 or "falling behind" in proc.text(), (achieved, proc.text())
+    # the sim logs its shortfall once per lag_log_period_s (5 s of wall time), and the window
+    # above is about 4 s: give it a period to say so (3.58x at load 12, the line not yet out)
+    assert achieved >= 4.0 * 0.90 or proc.wait_for_output("falling behind", 6.0), (
+        achieved, proc.text())
 
     scan = recs[KEYS.scan].latest()
     assert (scan.angle_min, scan.range_min, scan.range_max) == (0.0, 0.12, 3.5)
