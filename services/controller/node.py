@@ -184,13 +184,11 @@ class ControllerNode:
             self.scan_world, self.scan_robot = None, pts
             self.movers_world = np.zeros((0, 4))
             return
-        x, y, th = at
-        c, s = math.cos(th), math.sin(th)
-        self.scan_robot = None
-        self.scan_world = np.column_stack((x + c * pts[:, 0] - s * pts[:, 1],
-                                           y + s * pts[:, 0] + c * pts[:, 1]))
+        world = rotate_points(pts, -at[2])  # the robot frame at `at`, turned to the map's
+        assert world is not None  # (None only for None in)
+        self.scan_robot, self.scan_world = None, world + at[:2]
         self.movers_world = moving_returns(self.scan_world, before, msg.stamp - before_s,
-                                           (x, y), self.follower.monitor.config)
+                                           at[:2], self.follower.monitor.config)
 
     def on_path(self, msg: m.Path) -> None:
         if len(msg.poses) == 0:

@@ -64,7 +64,6 @@ class DiffDrive:
         self.target_v_mps = 0.0
         self.target_w_radps = 0.0
         self.last_cmd_s: float | None = None
-        self._stop_cmd = False
 
     def command(self, v_mps: float, w_radps: float, now_s: float) -> None:
         """A new Twist at sim time `now_s`: clamp it to the robot's limits."""
@@ -72,7 +71,6 @@ class DiffDrive:
         self.target_w_radps = clamp(float(w_radps), self.robot.max_angular_radps)
         self.last_cmd_s = now_s
         self._timed_out = False
-        self._stop_cmd = self.target_v_mps == 0.0 and self.target_w_radps == 0.0
 
     def step(self, now_s: float, dt_s: float) -> DriveState:
         """Advance the twist by one step of `dt_s` under the acceleration limits; without a
@@ -85,7 +83,7 @@ class DiffDrive:
         on the real sim fell to 76-94 % from 95-99 % (test_localization_real_sim.py)."""
         r = self.robot
         accel_v, accel_w = r.max_linear_accel_mps2, r.max_angular_accel_radps2
-        if self._stop_cmd:
+        if self.target_v_mps == 0.0 and self.target_w_radps == 0.0:  # a zero Twist
             accel_v = max(accel_v, self.base.stop_linear_decel_mps2)
         if self.last_cmd_s is None or now_s - self.last_cmd_s > self.cmd_timeout_s:
             if not self._timed_out and (self.target_v_mps or self.target_w_radps):
