@@ -223,6 +223,20 @@ def band_centreline(path_ahead: np.ndarray | None, length_m: float, direction: f
     return np.column_stack((np.interp(s, cum, pts[:, 0]), np.interp(s, cum, pts[:, 1])))
 
 
+def arc_centreline(v_mps: float, w_radps: float, length_m: float) -> np.ndarray:
+    """[k, 2] samples about SAMPLE_STEP_M apart (evenly) along the arc the robot drives at the
+    twist (v, w) for `length_m` of travel, from its centre (robot frame; behind it for v < 0):
+    curvature w / v, x = sin(kappa u) / kappa, y = (1 - cos(kappa u)) / kappa at signed travel
+    u."""
+    n = max(2, int(math.ceil(length_m / SAMPLE_STEP_M)) + 1)
+    u = math.copysign(1.0, v_mps) * np.linspace(0.0, length_m, n)
+    kappa = w_radps / v_mps if v_mps != 0.0 else 0.0
+    a = kappa * u
+    if abs(kappa) * length_m < 1e-6:
+        return np.column_stack((u, 0.5 * a * u))
+    return np.column_stack((np.sin(a) / kappa, (1.0 - np.cos(a)) / kappa))
+
+
 def path_ahead_in_robot_frame(path_xy: np.ndarray, pose: tuple[float, float, float]
                               ) -> np.ndarray:
     """The part of a map-frame path from the point nearest the robot on, in the robot frame."""
@@ -250,9 +264,11 @@ class CollisionMonitor:
         self.config = config or CollisionMonitorConfig()
 
     def check(self, points: np.ndarray | None, v_mps: float,
-              path_ahead: np.ndarray | None = None) -> MonitorResult:
+              path_ahead: np.ndarray | None = None,
+              w_radps: float | None = None) -> MonitorResult:
         """Scale for linear speed `v_mps` (signed; its sign is the direction of travel) given
-        lidar returns `points` ([k, 2], robot frame) and the path ahead (robot frame)."""
+        lidar returns `points` ([k, 2], robot frame) and the path ahead (robot frame); with
+        `w_radps`, the stop zone also lies along the arc of the commanded (v, w)."""
         cfg = self.config
         stop_len, slow_len = zone_lengths(v_mps, cfg)
         clear = MonitorResult(1.0, "clear", "", math.inf, stop_len, slow_len)
@@ -260,8 +276,13 @@ class CollisionMonitor:
             return clear
         pts = np.asarray(points, dtype=float).reshape(-1, 2)
         direction = -1.0 if v_mps < 0 else 1.0
-        path = path_ahead if direction > 0 else None  # backing up: straight behind
-        centre = band_centreline(path, slow_len, direction)
+        path = path_ahead if direction > 0 else None  # backing up: behind, not the path
+        # without a path (backing up, a recovery) the band is the commanded arc when known,
+        # else the straight line in the direction of travel
+        centre = (band_centreline(path, slow_len, direction) if w_radps is None or path is not None
+                  else arc_centreline(v_mps, w_radps, slow_len))
+        arc_text = "" if w_radps is None else \
+            f"on the commanded arc ({v_mps:.2f} m/s, {w_radps:.2f} rad/s)"
         step = slow_len / max(1, int(math.ceil(slow_len / SAMPLE_STEP_M)))
         at_end = path is not None and (len(centre) - 1) * step < slow_len - 1e-9
         half_stop = np.full(len(centre), cfg.footprint_radius_m + cfg.lateral_margin_m)
@@ -273,20 +294,24 @@ class CollisionMonitor:
         if len(pts) == 0:
             return clear
         d = np.hypot(centre[:, None, 0] - pts[None, :, 0], centre[:, None, 1] - pts[None, :, 1])
-        # a return already within the band at the robot (a wall it was pushed against, a
-        # walker at its side) holds it only if the path does not lead away from it: over the
-        # stop zone the band must not come nearer, and must end up farther by RECEDE_M; one
-        # the robot would slide along (the distance unchanged) or drive into still stops it
-        inside = d <= half_stop[:, None]
-        k = min(len(centre) - 1, max(1, int(math.ceil(stop_len / step))))
-        receding = inside[0] & (d[1:k + 1] >= d[0][None, :] - APPROACH_EPS_M).all(axis=0) & \
-            (d[k] >= d[0] + RECEDE_M) & ((direction * pts[:, 0] <= ABEAM_M)
-                                         | (np.abs(pts[:, 1]) > cfg.footprint_radius_m + ABEAM_M))
-        # ... and it is not in the footprint's way along the robot's heading: the robot first
-        # moves that way, on its arc towards the path, whatever the path says
-        stop_d = self._nearest(inside & ~receding[None, :], step)
+        stop_d = self._stop_travel(d, half_stop, pts, stop_len, step, direction)
+        where = "on the path" if path is not None or w_radps is None else arc_text
+        arc_len = min(stop_len, (len(centre) - 1) * step)
+        if w_radps is not None and path is not None and arc_len > 0.0:
+            # the footprint swept along the commanded arc: where the robot goes first, off
+            # the path (pure pursuit cutting a bend, a correction, lag) or on it; no farther
+            # than the path's band, which ends where the robot stops
+            arc = arc_centreline(v_mps, w_radps, arc_len)
+            arc_step = arc_len / max(1, len(arc) - 1)
+            half_arc = np.full(len(arc), cfg.footprint_radius_m + cfg.lateral_margin_m)
+            if at_end and arc_len < stop_len:
+                half_arc[-1] = cfg.footprint_radius_m
+            d_arc = np.hypot(arc[:, None, 0] - pts[None, :, 0], arc[:, None, 1] - pts[None, :, 1])
+            arc_d = self._stop_travel(d_arc, half_arc, pts, arc_len, arc_step, direction)
+            if arc_d < stop_d:
+                stop_d, where = arc_d, arc_text
         if stop_d <= stop_len:
-            return MonitorResult(0.0, "stop", f"obstacle {stop_d:.2f} m ahead on the path "
+            return MonitorResult(0.0, "stop", f"obstacle {stop_d:.2f} m ahead {where} "
                                  f"(stop zone {stop_len:.2f} m at {abs(v_mps):.2f} m/s)",
                                  stop_d, stop_len, slow_len)
         # the wide band: returns abreast of the path ahead (their nearest centre-line sample
@@ -304,6 +329,25 @@ class CollisionMonitor:
         scale = cfg.min_scale + (1.0 - cfg.min_scale) * min(1.0, ramp)
         return MonitorResult(scale, "slow", f"obstacle {slow_d:.2f} m ahead near the path: "
                              f"slowing to {scale:.0%}", slow_d, stop_len, slow_len)
+
+    def _stop_travel(self, d: np.ndarray, half: np.ndarray, pts: np.ndarray, stop_len: float,
+                     step: float, direction: float) -> float:
+        """Travel along a band (distances `d` [samples, points] from its centre-line samples
+        `step` apart, half-widths `half`) to the `min_points`-th return it touches, less those
+        it leads away from."""
+        # a return already within the band at the robot (a wall it was pushed against, a
+        # walker at its side) holds it only if the band does not lead away from it: over the
+        # stop zone the band must not come nearer, and must end up farther by RECEDE_M; one
+        # the robot would slide along (the distance unchanged) or drive into still stops it
+        inside = d <= half[:, None]
+        k = min(len(d) - 1, max(1, int(math.ceil(stop_len / step))))
+        receding = inside[0] & (d[1:k + 1] >= d[0][None, :] - APPROACH_EPS_M).all(axis=0) & \
+            (d[k] >= d[0] + RECEDE_M) & ((direction * pts[:, 0] <= ABEAM_M)
+                                         | (np.abs(pts[:, 1]) > self.config.footprint_radius_m
+                                            + ABEAM_M))
+        # ... and it is not in the footprint's way along the robot's heading: the robot first
+        # moves that way, on its arc towards the path, whatever the path says
+        return self._nearest(inside & ~receding[None, :], step)
 
     def _nearest(self, inside: np.ndarray, step: float) -> float:
         """Travel to the `min_points`-th nearest return touched ([samples, points] mask)."""

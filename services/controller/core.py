@@ -388,7 +388,7 @@ class PathFollower:
                               "collision monitor cannot see)", BLOCKED, BLOCKED_STATE)
         if proposal.v != 0.0 and cfg.collision_monitor:
             verdict = self.monitor.check(scan_points_robot_frame, proposal.v,
-                                         self._path_ahead(path, (x, y, th)))
+                                         self._path_ahead(path, (x, y, th)), proposal.w)
             self.last_monitor = verdict
             if verdict.scale == 0.0:
                 self._progress_ref = None  # waiting for an obstacle is not a stall

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from services.controller.collision_monitor import (CollisionMonitor, CollisionMonitorConfig,
-                                                   band_centreline, moving_returns,
+                                                   arc_centreline, band_centreline, moving_returns,
                                                    path_ahead_in_robot_frame, time_to_contact,
                                                    zone_lengths)
 
@@ -132,6 +132,38 @@ def test_a_return_the_path_leads_away_from_does_not_stop():
     # sliding along it (the blocked corridor's crate face, 1 cm from the footprint): stop
     face = np.column_stack([np.arange(-0.1, 0.4, 0.005), np.full(100, -0.115)])
     assert mon.check(face, 0.1, straight).zone == "stop"
+
+
+def test_the_stop_zone_also_lies_along_the_commanded_arc():
+    """3 cm off its path towards a door frame's corner (pure pursuit cutting a bend, or lag),
+    the robot's centre passes 0.115 m from the corner: the band along the path, 0.145 m from
+    it, only slows; the arc of the commanded twist stops the robot unless it steers away."""
+    edge = np.column_stack((np.linspace(0.14, 0.3, 33), np.full(33, 0.115)))
+    side = np.column_stack((np.full(33, 0.14), np.linspace(0.115, 0.275, 33)))
+    corner = np.vstack((edge, side))
+    path = np.column_stack((np.linspace(0.0, 0.8, 41), np.full(41, -0.03)))
+    assert MON.check(corner, 0.2, path).zone != "stop"                   # the path's band
+    straight = MON.check(corner, 0.2, path, 0.0)
+    assert straight.zone == "stop" and "commanded arc" in straight.reason
+    assert MON.check(corner, 0.2, path, 0.4).zone == "stop"             # cutting left
+    assert MON.check(corner, 0.2, path, -0.4).zone != "stop"            # back to the path
+    # backing up along an arc looks behind, along that arc
+    assert MON.check(-corner, -0.2, None, 0.0).zone == "stop"
+    assert MON.check(-corner, -0.2, None, -0.4).zone != "stop"
+    assert MON.check(-corner, -0.2, None).zone == "stop"                 # straight behind
+
+
+def test_arc_centreline_is_the_unicycle_arc():
+    for v, w in ((0.2, 0.0), (0.2, 1.0), (-0.1, 0.5), (0.05, -2.0)):
+        arc = arc_centreline(v, w, 0.3)
+        steps = np.hypot(*np.diff(arc, axis=0).T)
+        assert steps.max() <= 0.0201 and np.ptp(steps) < 1e-9     # even chords
+        # integrate the unicycle for the same travel
+        t = 0.3 / abs(v)
+        n = 20000
+        th = np.cumsum(np.full(n, w * t / n)) - w * t / n
+        end = np.array([np.sum(v * np.cos(th)) * t / n, np.sum(v * np.sin(th)) * t / n])
+        assert np.hypot(*(arc[-1] - end)) < 1e-4
 
 
 # -- returns moving toward the robot (two scans) ---------------------------------------------
