@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import signal
 import sys
 import time
 from collections import Counter
@@ -70,6 +71,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="wall seconds a goal may take before the soak counts it as lost")
     args = ap.parse_args(argv)
 
+    # a SIGTERM (a CI timeout, `kill`) unwinds like an exception: the stack is stopped below
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))
     t_wall0 = time.monotonic()
     stack = Stack(world="turtlebot3_world", rtf=args.rtf, profile="default",
                   extra=["--no-ros2", "--record", "/tmp/navstack-soak.rrd"])
