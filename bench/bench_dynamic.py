@@ -169,6 +169,8 @@ class Trace:
     """(stamp, theta) from truth."""
     occupied: np.ndarray | None = None
     """[k, 2] centres of the world's occupied cells: its map and its unmapped shapes."""
+    paths: list[tuple[float, np.ndarray]] = field(default_factory=list)
+    """(stamp, [n, 2] poses) of each path the navigator gave the controller."""
 
     def occupied_near(self, x: float, y: float, reach_m: float) -> tuple[float, float] | None:
         """The mean of the occupied cell centres within `reach_m` of (x, y), or None."""
@@ -222,6 +224,41 @@ def at_fault(c: m.Collision, trace: Trace) -> bool:
         if a.id == c.with_:
             return vx * (a.x - c.x) + vy * (a.y - c.y) > 0.0
     return True
+
+
+def contact_context(c: m.Collision, trace: Trace) -> str:
+    """For `--contacts`: how the robot came to touch (truth and commands around the contact,
+    and its distance from the path it followed), to tell tracking from lag from a bad plan."""
+    with trace.lock:
+        truth = [t for t in trace.truth if c.stamp - 1.0 <= t[0] <= c.stamp]
+        heading = min(trace.headings, key=lambda h: abs(h[0] - c.stamp), default=None)
+        cmds = [d for d in trace.drive if c.stamp - 1.0 <= d[0] <= c.stamp]
+        paths = [p for p in trace.paths if p[0] <= c.stamp]
+    parts = []
+    if heading is not None:
+        parts.append(f"heading {math.degrees(heading[1]):.0f} deg")
+    if cmds:
+        t, v, w = cmds[-1]
+        parts.append(f"last command ({v:.2f} m/s, {w:.2f} rad/s) stamped {c.stamp - t:.2f} s "
+                     "before")
+    if paths and truth:
+        poses = paths[-1][1]
+
+        def off(x: float, y: float) -> float:
+            if len(poses) < 2:
+                return math.hypot(x - poses[0][0], y - poses[0][1])
+            a, b = poses[:-1], poses[1:]
+            ab = b - a
+            den = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12)
+            u = np.clip(np.einsum("ij,ij->i", np.array([x, y]) - a, ab) / den, 0.0, 1.0)
+            near = a + u[:, None] * ab
+            return float(np.min(np.hypot(near[:, 0] - x, near[:, 1] - y)))
+
+        samples = [min(truth, key=lambda q: abs(q[0] - (c.stamp - dt))) for dt in (1.0, 0.5, 0.2)]
+        parts.append("off its path by " + ", ".join(
+            f"{off(q[1], q[2]):.3f}" for q in samples) + f", {off(c.x, c.y):.3f} m "
+            "(1, 0.5, 0.2 s before; at contact)")
+    return "; ".join(parts)
 
 
 def near_actor(c: m.Collision, trace: Trace) -> str:
@@ -424,9 +461,15 @@ def run_once(sc: Scenario, i: int, rtf: float, layer_on: bool, tally: Tally,
         with trace.lock:
             trace.drive.append((t.stamp, t.v, t.w))
 
+    def on_path(s):
+        p = m.decode(m.Path, bytes(s.payload))
+        with trace.lock:
+            trace.paths.append((p.stamp, np.asarray(p.poses, dtype=float).reshape(-1, 2)))
+
     subs = [stack.session.declare_subscriber(k.truth, on_truth),
             stack.session.declare_subscriber(k.actors, on_actors),
-            stack.session.declare_subscriber(k.cmd_vel, on_cmd)]
+            stack.session.declare_subscriber(k.cmd_vel, on_cmd),
+            stack.session.declare_subscriber(k.path, on_path)]
     rows = []
     try:
         goals = sc.goals[i % len(sc.goals):] + sc.goals[:i % len(sc.goals)]
@@ -447,6 +490,8 @@ def run_once(sc: Scenario, i: int, rtf: float, layer_on: bool, tally: Tally,
         for s in subs:
             s.undeclare()
         trace.collisions = list(stack.run.collisions)
+        sim_contacts = [line for line in stack.launcher.text().splitlines()
+                        if "contact with" in line] if verbose else []
         stack.close()
     tally.runs += 1
     tally.rows += rows
@@ -455,6 +500,11 @@ def run_once(sc: Scenario, i: int, rtf: float, layer_on: bool, tally: Tally,
         print("    contacts: " + "; ".join(
             f"t {c.stamp:.1f} {c.with_} {c.robot_speed:.2f} m/s at ({c.x:.2f}, {c.y:.2f})"
             for c in trace.collisions), flush=True)
+        for c in trace.collisions:
+            if c.with_ == "map":
+                print(f"      t {c.stamp:.1f}: {contact_context(c, trace)}", flush=True)
+        for line in sim_contacts:
+            print(f"      sim: {line.strip()[-160:]}", flush=True)
     faults = [c for c in trace.collisions if at_fault(c, trace)]
     tally.fault += len(faults)
     for c in faults:

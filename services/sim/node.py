@@ -105,6 +105,8 @@ class SimNode:
                          len(world.unmapped_polygons) + len(world.unmapped_circles),
                          len(world.actors), ", ".join(a.id for a in world.actors) or "-")
         self._pending_cmd: tuple[float, float] | None = None
+        self._cmd_stamp: float | None = None
+        """The stamp of the last cmd_vel received (the controller's sim time when it sent it)."""
         svc.subscribe(k.cmd_vel, m.Twist, self._on_cmd)
         x, y, th = self.core.spawn
         svc.log.info("world %s (%s): %d shapes, %d landmarks, map %dx%d at %.3f m; spawn "
@@ -118,6 +120,7 @@ class SimNode:
     def _on_cmd(self, msg: m.Twist) -> None:
         # decode() already rejected NaN/inf and wrong types; the limits are the drive's job
         self._pending_cmd = (msg.v, msg.w)
+        self._cmd_stamp = msg.stamp
 
     # -- one physics step and its outputs ------------------------------------------------------
 
@@ -131,6 +134,12 @@ class SimNode:
                                  "so far)", self.svc.keys.cmd_vel, cfg.body.cmd_timeout_s,
                                  core.drive.watchdog_stops)
         if collision is not None:
+            # the command's age says whether the driver was late (a loaded machine at high rtf)
+            cmd_age = "none received" if self._cmd_stamp is None else \
+                f"stamped {t - self._cmd_stamp:.2f} s of sim time before"
+            self.svc.log.warning("contact with %s at (%.2f, %.2f), the robot at %.2f m/s; last "
+                                 "%s %s", collision.with_, collision.x, collision.y,
+                                 collision.robot_speed_mps, self.svc.keys.cmd_vel, cmd_age)
             self.pub_collision.put(m.Collision(stamp=collision.stamp, x=collision.x,
                                                y=collision.y, with_=collision.with_,
                                                robot_speed=collision.robot_speed_mps))
