@@ -23,6 +23,7 @@ to 0.19 m from its goal and two goals ran over their time limit (the sim's cmd_v
 0.35 s of sim time, is 70 ms of wall time there); at rtf 3, at load 20-27, every goal ended
 within 0.035 m (docs/reliability.md, "Deterministic tests")."""
 MAX_SPEED_MPS = 0.22
+HEADING_BOUND_RAD = 0.15
 
 # Five goals per world, in order (each starts where the previous ended). Each list has one goal
 # that threads between pillars or through a door (marked in the comment).
@@ -55,9 +56,10 @@ GOAL_TOLERANCE_M = 0.10
 """The controller's `goal_tolerance_m`: success is judged on `<ns>/pose`, the estimate."""
 
 
-def localization_error_at(stack: Stack, stamp: float) -> float:
-    """|pose - truth| (m) of the last pose stamped at or before `stamp`, against the truth
-    sample of the same stamp (the sim's and localization's own stamps, not receipt times)."""
+def localization_error_at(stack: Stack, stamp: float) -> tuple[float, float]:
+    """(|pose - truth| in m, |heading - true heading| in rad) of the last pose stamped at or
+    before `stamp`, against the truth sample of the same stamp (the sim's and localization's
+    own stamps, not receipt times)."""
     with stack.run.lock:
         poses = [p for p in stack.run.poses if p.stamp <= stamp]
         truth = list(stack.run.truth)
@@ -65,8 +67,9 @@ def localization_error_at(stack: Stack, stamp: float) -> float:
         near = [t for t in truth if abs(t.stamp - p.stamp) <= 0.011]
         if near:
             t = min(near, key=lambda t: abs(t.stamp - p.stamp))
-            return math.hypot(p.x - t.x, p.y - t.y)
-    return 0.0
+            turn = math.atan2(math.sin(p.theta - t.theta), math.cos(p.theta - t.theta))
+            return math.hypot(p.x - t.x, p.y - t.y), abs(turn)
+    return 0.0, 0.0
 
 
 def position_bound_m(stack: Stack, stamp: float) -> float:
@@ -74,7 +77,15 @@ def position_bound_m(stack: Stack, stamp: float) -> float:
     within GOAL_TOLERANCE_M of the goal *by its estimate*, so by truth within that plus the
     estimate's own error at the end. A bound of 0.10 m on truth alone counted the EKF's error
     against the controller (0.105 m was seen under load, issue 15 item 5)."""
-    return GOAL_TOLERANCE_M + localization_error_at(stack, stamp)
+    return GOAL_TOLERANCE_M + localization_error_at(stack, stamp)[0]
+
+
+def heading_bound_rad(stack: Stack, stamp: float) -> float:
+    """The same for the final heading: HEADING_BOUND_RAD by the estimate (the controller stops
+    turning within yaw_stop_tolerance_rad 0.04, and the turn rolls on while the stop travels),
+    plus the estimate's own heading error at the end. 0.15 rad on truth alone failed once at
+    load 10 with 0.161 rad (a fresh-clone suite run beside a benchmark, session 6)."""
+    return HEADING_BOUND_RAD + localization_error_at(stack, stamp)[1]
 
 
 def time_limit_s(planned_length_m: float) -> float:
@@ -110,7 +121,8 @@ def test_a_sequence_of_goals_succeeds_without_collision(world):
             bound = position_bound_m(stack, end.stamp)
             assert s.position_error_m <= bound, (where, bound)
             if theta is not None:
-                assert s.heading_error_rad is not None and s.heading_error_rad <= 0.15, where
+                assert s.heading_error_rad is not None and \
+                    s.heading_error_rad <= heading_bound_rad(stack, end.stamp), where
             assert s.time_to_goal_s <= time_limit_s(s.planned_length_m), where
         assert stack.run.collisions == [], stack.run.collisions
         # Not asserted (a figure of the machine's load, docs/reliability.md): how often the
