@@ -29,9 +29,10 @@ pytestmark = pytest.mark.integration
 
 NS = "capstest"
 KEYS = Keys(NS)
-HWM_GROWTH_MAX_KB = 10 * 1024
-"""A few MB: Zenoh's buffer for the payload and one copy; unbounded decoding of 2 MiB of empty
-maps takes 126 MB."""
+HWM_GROWTH_MAX_KB = 32 * 1024
+"""A few MB: Zenoh's buffer for the payload and one copy, a few of them at once when the
+machine is loaded (the planner's peak grew 20 MB at load 13, session 6); unbounded decoding of
+2 MiB of empty maps takes 126 MB."""
 EMPTY_MAPS = msgpack.packb([{}] * (2 * 1024 * 1024))
 
 

@@ -386,11 +386,14 @@ def test_a_costmap_blocking_the_path_ahead_replans_at_once(zsession, world, navi
 def test_a_goal_times_out_on_sim_time(zsession, world, navigator, statuses, config):
     config.write_text(config.read_text() + "goal_timeout_s = 3.0\n")
     navigator()
-    t0 = world.t
     put_goal(zsession, x=2.0, y=0.0, id="slow")
     end = terminal(statuses, "slow", 20)
     assert end is not None and end.state == m.NavState.FAILED and "timed out after 3 s" in end.reason
-    assert end.stamp - t0 >= 3.0
+    # 3 s of the navigator's sim time from its acceptance: its own stamps, not the test's clock
+    # (under load 13 the navigator's clock trailed the one the test publishes by 0.2 s)
+    accepted = next(s for s in statuses.messages if s.goal_id == "slow")
+    assert accepted.state == m.NavState.ACCEPTED, accepted
+    assert end.stamp - accepted.stamp >= 3.0 - 1e-6, (accepted, end)
     assert wait_until(lambda: world.paths_for("slow", nonempty=False), 5)
 
 
