@@ -59,6 +59,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from common import messages as m  # noqa: E402
+from services.planner.core import distance_to_polyline  # noqa: E402
 from services.sim.actors import ActorSpec  # noqa: E402
 from services.sim.worlds import WORLDS_DIR, load_world  # noqa: E402
 
@@ -245,14 +246,7 @@ def contact_context(c: m.Collision, trace: Trace) -> str:
         poses = paths[-1][1]
 
         def off(x: float, y: float) -> float:
-            if len(poses) < 2:
-                return math.hypot(x - poses[0][0], y - poses[0][1])
-            a, b = poses[:-1], poses[1:]
-            ab = b - a
-            den = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12)
-            u = np.clip(np.einsum("ij,ij->i", np.array([x, y]) - a, ab) / den, 0.0, 1.0)
-            near = a + u[:, None] * ab
-            return float(np.min(np.hypot(near[:, 0] - x, near[:, 1] - y)))
+            return distance_to_polyline(poses, x, y)
 
         samples = [min(truth, key=lambda q: abs(q[0] - (c.stamp - dt))) for dt in (1.0, 0.5, 0.2)]
         parts.append("off its path by " + ", ".join(

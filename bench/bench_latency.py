@@ -37,7 +37,7 @@ from common.robot import RobotModel  # noqa: E402
 from services.controller import collision_monitor  # noqa: E402
 from services.controller.config import ControllerConfig  # noqa: E402
 from services.controller.core import PathFollower  # noqa: E402
-from services.controller.obstacles import scan_to_points  # noqa: E402
+from services.controller.obstacles import rotate_points, scan_to_points  # noqa: E402
 from services.planner.config import PlannerConfig  # noqa: E402
 from services.planner.core import Planner, PlanningError  # noqa: E402
 from services.sim.config import SimConfig  # noqa: E402
@@ -111,13 +111,9 @@ def run(world_name: str, pose_lag: float, cmd_lag: float, goals: int, seed: int,
                 continue
             next_tick += 1.0 / cfg.rate_hz
             pose_t, seen = min(history, key=lambda h: abs(h[0] - (t - pose_lag)))
-            sx, sy, sth = scan_pose
-            mx = sx + raw[:, 0] * math.cos(sth) - raw[:, 1] * math.sin(sth)
-            my = sy + raw[:, 0] * math.sin(sth) + raw[:, 1] * math.cos(sth)
-            px, py, pth = follower.pose_at(seen, pose_t, t)
-            dx, dy = mx - px, my - py
-            points = np.column_stack((dx * math.cos(pth) + dy * math.sin(pth),
-                                      -dx * math.sin(pth) + dy * math.cos(pth)))
+            world = rotate_points(raw, -scan_pose[2]) + np.asarray(scan_pose[:2])
+            at = follower.pose_at(seen, pose_t, t)
+            points = rotate_points(world - np.asarray(at[:2]), at[2])
             cmd = follower.compute(seen, t, points, pose_stamp=pose_t)
             pending.append((t + cmd_lag, cmd.v, cmd.w))
             if cmd.state in ("succeeded", "failed"):

@@ -237,6 +237,11 @@ def arc_centreline(v_mps: float, w_radps: float, length_m: float) -> np.ndarray:
     return np.column_stack((np.sin(a) / kappa, (1.0 - np.cos(a)) / kappa))
 
 
+def _distances(samples: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """[k, m] distances from a band's k centre-line samples to m returns."""
+    return np.hypot(samples[:, None, 0] - pts[None, :, 0], samples[:, None, 1] - pts[None, :, 1])
+
+
 def path_ahead_in_robot_frame(path_xy: np.ndarray, pose: tuple[float, float, float]
                               ) -> np.ndarray:
     """The part of a map-frame path from the point nearest the robot on, in the robot frame."""
@@ -293,7 +298,7 @@ class CollisionMonitor:
         pts = pts[np.hypot(pts[:, 0], pts[:, 1]) <= slow_len + float(half_slow.max())]
         if len(pts) == 0:
             return clear
-        d = np.hypot(centre[:, None, 0] - pts[None, :, 0], centre[:, None, 1] - pts[None, :, 1])
+        d = _distances(centre, pts)
         stop_d = self._stop_travel(d, half_stop, pts, stop_len, step, direction)
         where = "on the path" if path is not None or w_radps is None else arc_text
         arc_len = min(stop_len, (len(centre) - 1) * step)
@@ -306,8 +311,7 @@ class CollisionMonitor:
             half_arc = np.full(len(arc), cfg.footprint_radius_m + cfg.lateral_margin_m)
             if at_end and arc_len < stop_len:
                 half_arc[-1] = cfg.footprint_radius_m
-            d_arc = np.hypot(arc[:, None, 0] - pts[None, :, 0], arc[:, None, 1] - pts[None, :, 1])
-            arc_d = self._stop_travel(d_arc, half_arc, pts, arc_len, arc_step, direction)
+            arc_d = self._stop_travel(_distances(arc, pts), half_arc, pts, arc_len, arc_step, direction)
             if arc_d < stop_d:
                 stop_d, where = arc_d, arc_text
         if stop_d <= stop_len:

@@ -13,6 +13,7 @@ import time
 import pytest
 
 from common import messages as m
+from common.geometry import wrap_angle
 from tests.support import Stack, pids_with, wait_until
 
 pytestmark = pytest.mark.integration
@@ -70,8 +71,7 @@ def localization_error_at(stack: Stack, stamp: float) -> tuple[float, float]:
         near = [t for t in truth if abs(t.stamp - p.stamp) <= 0.011]
         if near:
             t = min(near, key=lambda t: abs(t.stamp - p.stamp))
-            turn = math.atan2(math.sin(p.theta - t.theta), math.cos(p.theta - t.theta))
-            return math.hypot(p.x - t.x, p.y - t.y), abs(turn)
+            return math.hypot(p.x - t.x, p.y - t.y), abs(wrap_angle(p.theta - t.theta))
     return 0.0, 0.0
 
 
