@@ -24,6 +24,9 @@ the sim's stepping loop) and ``close()`` (called once on stop). `run_service` do
   a short callback that never waits may ask for ``now_if_idle`` (`Service.post`): run at once on
   the calling Zenoh thread, under ``svc.lock``, when nothing is queued or running and the lock
   is free this instant, else queued as usual;
+* ``svc.newest(key, type)``: the newest message on a key for a loop that polls it at its own
+  pace (the sim's stepping loop reads ``cmd_vel`` on every step), held by Zenoh with no callback,
+  executor or lock between;
 * work driven by the sim clock: ``svc.every(period_s, fn)`` calls ``fn(stamp)`` on sim time;
 * one log line at start (what it listens to and publishes) and one at stop; SIGINT/SIGTERM stop it
   cleanly with exit code 0 within 2 s.
@@ -63,6 +66,7 @@ BAD_INPUT_LOG_PER_S = 20
 """At most this many 'dropped' lines per key and wall second; the rest are counted."""
 
 C = TypeVar("C")
+M = TypeVar("M")
 
 
 def setup_logging(level: str) -> None:
@@ -124,6 +128,19 @@ def _handler(fn: Callable[[Any], None], on_zenoh_thread: bool) -> Any:
     the GIL.
     """
     return zenoh.handlers.Callback(fn, indirect=False) if on_zenoh_thread else fn
+
+
+class Newest(Generic[M]):
+    """What `Service.newest` returns: `take()` is the newest message since the last take, or
+    None (none came, or the newest was dropped)."""
+
+    def __init__(self, sub: Any, decode: Callable[[zenoh.Sample], M | None]) -> None:
+        self._sub = sub
+        self._decode = decode
+
+    def take(self) -> M | None:
+        sample = self._sub.try_recv()
+        return None if sample is None else self._decode(sample)
 
 
 @dataclass
@@ -258,19 +275,36 @@ class Service(Generic[C]):
         """
 
         def on_sample(sample: zenoh.Sample) -> None:
-            if sample.kind != zenoh.SampleKind.PUT or self.stopping.is_set():
-                return
-            k = str(sample.key_expr)
-            try:  # the key's byte cap first, then the capped decoders (common/limits.py)
-                limit = limits.check_size(k, len(sample.payload))
-                msg: Any = m.decode(msg_type, sample.payload.to_bytes(), limit)
-            except Exception as exc:  # any failure to decode, of any kind, is a drop
-                self._drops.dropped(k, limits.describe(exc))
-                return
-            self._enqueue(k, lambda: callback(msg))
+            msg = self._decoded(sample, msg_type)
+            if msg is not None:
+                self._enqueue(str(sample.key_expr), lambda: callback(msg))
 
         self._declared.append(self.session.declare_subscriber(key, on_sample))
         self.listens.append(key)
+
+    def newest(self, key: str, msg_type: type[M]) -> Newest[M]:
+        """The newest valid `msg_type` message on `key`, for a loop that polls at its own pace
+        (the sim's stepping loop and ``cmd_vel``): Zenoh keeps the last sample in a ring of one,
+        in Rust, with no Python thread, no executor and no lock on the way, so a loop that holds
+        the GIL flat out still reads the newest command, never a backlog of old ones. Decoded
+        and dropped as `subscribe` does, on the polling thread."""
+        sub = self.session.declare_subscriber(key, zenoh.handlers.RingChannel(1))
+        self._declared.append(sub)
+        self.listens.append(key)
+        return Newest(sub, lambda sample: self._decoded(sample, msg_type))
+
+    def _decoded(self, sample: zenoh.Sample, msg_type: type) -> Any:
+        """A put's valid `msg_type` message; None for a delete, while stopping, or for a payload
+        that fails its key's caps or decoding, of any kind (dropped and logged)."""
+        if sample.kind != zenoh.SampleKind.PUT or self.stopping.is_set():
+            return None
+        k = str(sample.key_expr)
+        try:  # the key's byte cap first, then the capped decoders (common/limits.py)
+            limit = limits.check_size(k, len(sample.payload))
+            return m.decode(msg_type, sample.payload.to_bytes(), limit)
+        except Exception as exc:  # any failure to decode, of any kind, is a drop
+            self._drops.dropped(k, limits.describe(exc))
+            return None
 
     def subscribe_raw(self, key: str, callback: Callable[[str, bytes], None],
                       now_if_idle: bool = False) -> None:

@@ -104,23 +104,17 @@ class SimNode:
             svc.log.info("not on the map: %d unmapped obstacles, %d actors (%s)",
                          len(world.unmapped_polygons) + len(world.unmapped_circles),
                          len(world.actors), ", ".join(a.id for a in world.actors) or "-")
-        self._pending_cmd: tuple[float, float] | None = None
+        # polled on every step, not a callback: a stepping loop flat out on a loaded machine
+        # starved the executor, and the robot drove a backlog of commands seconds late
+        self._cmd = svc.newest(k.cmd_vel, m.Twist)
         self._cmd_stamp: float | None = None
-        """The stamp of the last cmd_vel received (the controller's sim time when it sent it)."""
-        svc.subscribe(k.cmd_vel, m.Twist, self._on_cmd)
+        """The stamp of the last cmd_vel applied (the controller's sim time when it sent it)."""
         x, y, th = self.core.spawn
         svc.log.info("world %s (%s): %d shapes, %d landmarks, map %dx%d at %.3f m; spawn "
                      "(%.2f, %.2f, %.2f); rtf %.2f, seed %d; %s drive", world.name,
                      world.source or "-",
                      len(world.polygons) + len(world.circles), len(world.landmarks), grid.width,
                      grid.height, grid.resolution, x, y, th, cfg.rtf, cfg.seed, cfg.drive)
-
-    # -- input ---------------------------------------------------------------------------------
-
-    def _on_cmd(self, msg: m.Twist) -> None:
-        # decode() already rejected NaN/inf and wrong types; the limits are the drive's job
-        self._pending_cmd = (msg.v, msg.w)
-        self._cmd_stamp = msg.stamp
 
     # -- one physics step and its outputs ------------------------------------------------------
 
@@ -171,10 +165,11 @@ class SimNode:
             self.pub_landmarks.put(m.LandmarkObservations(stamp=t, observations=obs))
 
     def _apply_command(self) -> None:
-        with self.svc.lock:
-            cmd, self._pending_cmd = self._pending_cmd, None
+        # decode() already rejected NaN/inf and wrong types; the limits are the drive's job
+        cmd = self._cmd.take()
         if cmd is not None:
-            self.core.command(*cmd)
+            self.core.command(cmd.v, cmd.w)
+            self._cmd_stamp = cmd.stamp
 
     # -- the loop ------------------------------------------------------------------------------
 

@@ -173,3 +173,53 @@ def test_a_bad_message_is_dropped_and_the_next_one_is_handled(svc):
     svc.session.put(key, b"\xc1 not msgpack")
     svc.session.put(key, m.encode(m.Goal(x=1.0, y=2.0, id="ok")))
     assert wait_for(lambda: got == ["ok"])
+
+
+def test_newest_reads_the_last_of_a_burst_without_the_executor(svc, caplog):
+    """`Service.newest` (the sim's cmd_vel): the newest message of a burst, then None, with
+    svc.lock held by another thread the whole time (a stepping loop or a stuck callback), while
+    a subscription's callbacks wait in the executor's queue; a bad payload is a logged drop
+    naming the key, and the next good one is read."""
+    key = "exe/cmd_vel"
+    newest = svc.newest(key, m.Twist)
+    queued: list[float] = []
+    svc.subscribe(key, m.Twist, lambda t: queued.append(t.stamp))
+    assert key in svc.listens
+    time.sleep(0.3)
+    held, release = threading.Event(), threading.Event()
+
+    def hold() -> None:
+        with svc.lock:
+            held.set()
+            release.wait(WAIT_S)
+
+    holder = threading.Thread(target=hold)
+    holder.start()
+    try:
+        assert held.wait(WAIT_S)
+        assert newest.take() is None
+        for i in range(50):
+            svc.session.put(key, m.encode(m.Twist(stamp=float(i), v=0.01 * i, w=0.0)))
+        taken: list[float] = []
+
+        def newest_is_last() -> bool:
+            t = newest.take()
+            if t is not None:
+                taken.append(t.stamp)
+            return bool(taken) and taken[-1] == 49.0
+
+        assert wait_for(newest_is_last), taken
+        assert len(taken) <= 2 and newest.take() is None  # the last (one in flight at most)
+        assert queued == []  # the callbacks wait for svc.lock
+    finally:
+        release.set()
+        holder.join()
+    assert wait_for(lambda: len(queued) == 50) and queued == [float(i) for i in range(50)]
+
+    svc.session.put(key, b"\xc1 not msgpack")
+    assert wait_for(lambda: newest.take() is None and any(
+        "exe/cmd_vel: dropped message" in r.getMessage() for r in caplog.records))
+    svc.session.put(key, m.encode(m.Twist(stamp=60.0, v=0.1, w=0.0)))
+    got: list[m.Twist] = []
+    assert wait_for(lambda: (t := newest.take()) is not None and not got.append(t))
+    assert got[0].stamp == 60.0
