@@ -135,6 +135,9 @@ class MonitorResult:
     """Travel along the path to the nearest return in the band (inf: none within L_slow)."""
     stop_length_m: float
     slow_length_m: float
+    v_cap_mps: float = math.inf
+    """A cap on |v| in m/s besides `scale` (an obstacle on the commanded arc: the speed whose
+    stop zone ends short of it)."""
 
 
 def moving_returns(now_xy: np.ndarray, before_xy: np.ndarray | None, dt_s: float,
@@ -302,6 +305,7 @@ class CollisionMonitor:
         stop_d = self._stop_travel(d, half_stop, pts, stop_len, step, direction)
         where = "on the path" if path is not None or w_radps is None else arc_text
         arc_len = min(stop_len, (len(centre) - 1) * step)
+        arc_d, arc_cap = math.inf, math.inf
         if w_radps is not None and path is not None and arc_len > 0.0:
             # the footprint swept along the commanded arc: where the robot goes first, off
             # the path (pure pursuit cutting a bend, a correction, lag) or on it; no farther
@@ -312,8 +316,15 @@ class CollisionMonitor:
             if at_end and arc_len < stop_len:
                 half_arc[-1] = cfg.footprint_radius_m
             arc_d = self._stop_travel(_distances(arc, pts), half_arc, pts, arc_len, arc_step, direction)
-            if arc_d < stop_d:
-                stop_d, where = arc_d, arc_text
+            if arc_d < stop_d and arc_d <= stop_len:
+                # slow to the speed whose stop zone ends short of it, keeping the curvature (the
+                # core scales w with v); stop only within the stop zone at min_scale of v, so
+                # a robot cutting a corner or correcting towards its path slows and steers on
+                # instead of freezing beside every walker
+                arc_cap = (arc_d - cfg.stop_margin_m) / cfg.stop_time_s if cfg.stop_time_s > 0 \
+                    else 0.0
+                if arc_cap < cfg.min_scale * abs(v_mps):
+                    stop_d, where, arc_cap = arc_d, arc_text, math.inf
         if stop_d <= stop_len:
             return MonitorResult(0.0, "stop", f"obstacle {stop_d:.2f} m ahead {where} "
                                  f"(stop zone {stop_len:.2f} m at {abs(v_mps):.2f} m/s)",
@@ -327,12 +338,22 @@ class CollisionMonitor:
         s_wide = np.sort(np.maximum(idx[abreast] * step - cfg.footprint_radius_m, 0.0))
         wide_d = float(s_wide[cfg.min_points - 1]) if len(s_wide) >= cfg.min_points else math.inf
         slow_d = min(stop_d, wide_d)
+        if math.isfinite(arc_cap):
+            return MonitorResult(1.0 if not math.isfinite(slow_d) else self._ramp(slow_d, stop_len,
+                                                                                slow_len),
+                                 "slow", f"obstacle {arc_d:.2f} m ahead {arc_text}: slowing to "
+                                 f"{arc_cap:.2f} m/s", min(slow_d, arc_d), stop_len, slow_len,
+                                 arc_cap)
         if not math.isfinite(slow_d):
             return clear
-        ramp = max(0.0, slow_d - stop_len) / max(slow_len - stop_len, 1e-9)
-        scale = cfg.min_scale + (1.0 - cfg.min_scale) * min(1.0, ramp)
+        scale = self._ramp(slow_d, stop_len, slow_len)
         return MonitorResult(scale, "slow", f"obstacle {slow_d:.2f} m ahead near the path: "
                              f"slowing to {scale:.0%}", slow_d, stop_len, slow_len)
+
+    def _ramp(self, slow_d: float, stop_len: float, slow_len: float) -> float:
+        """The slow-down zone's scale for a return `slow_d` ahead (module docstring)."""
+        ramp = max(0.0, slow_d - stop_len) / max(slow_len - stop_len, 1e-9)
+        return self.config.min_scale + (1.0 - self.config.min_scale) * min(1.0, ramp)
 
     def _stop_travel(self, d: np.ndarray, half: np.ndarray, pts: np.ndarray, stop_len: float,
                      step: float, direction: float) -> float:

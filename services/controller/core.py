@@ -408,9 +408,12 @@ class PathFollower:
                                       f"{stamp - self._stop_zone_s:.2f} s ago (resuming after "
                                       f"{cfg.monitor_resume_s:g} s)", BLOCKED, BLOCKED_STATE)
                 self._stop_zone_s = None
-            cap = verdict.scale * cfg.robot.max_linear_mps
+            cap = min(verdict.scale * cfg.robot.max_linear_mps, verdict.v_cap_mps)
             if abs(proposal.v) > cap:
-                proposal = replace(proposal, v=math.copysign(cap, proposal.v))
+                # the same curvature, slower (as Nav2's collision monitor scales the twist): w
+                # kept with v capped would turn tighter than the arc the monitor checked
+                proposal = replace(proposal, v=math.copysign(cap, proposal.v),
+                                   w=proposal.w * cap / abs(proposal.v))
         elif proposal.v != 0.0:
             blocked, clearance = collision_imminent(scan_points_robot_frame,
                                                     math.copysign(1.0, proposal.v), cfg)

@@ -137,16 +137,27 @@ def test_a_return_the_path_leads_away_from_does_not_stop():
 def test_the_stop_zone_also_lies_along_the_commanded_arc():
     """3 cm off its path towards a door frame's corner (pure pursuit cutting a bend, or lag),
     the robot's centre passes 0.115 m from the corner: the band along the path, 0.145 m from
-    it, only slows; the arc of the commanded twist stops the robot unless it steers away."""
+    it, only slows; on the arc of the commanded twist the corner caps the speed at the one
+    whose stop zone ends short of it, and stops the robot within the stop zone of min_scale
+    of its speed, unless it steers away."""
     edge = np.column_stack((np.linspace(0.14, 0.3, 33), np.full(33, 0.115)))
     side = np.column_stack((np.full(33, 0.14), np.linspace(0.115, 0.275, 33)))
     corner = np.vstack((edge, side))
     path = np.column_stack((np.linspace(0.0, 0.8, 41), np.full(41, -0.03)))
-    assert MON.check(corner, 0.2, path).zone != "stop"                   # the path's band
-    straight = MON.check(corner, 0.2, path, 0.0)
-    assert straight.zone == "stop" and "commanded arc" in straight.reason
-    assert MON.check(corner, 0.2, path, 0.4).zone == "stop"             # cutting left
-    assert MON.check(corner, 0.2, path, -0.4).zone != "stop"            # back to the path
+    band = MON.check(corner, 0.2, path)                                  # the path's band
+    assert band.zone == "slow" and band.v_cap_mps == math.inf
+    cfg = MON.config
+    for w in (0.0, 0.4):                                                 # straight, cutting left
+        arc = MON.check(corner, 0.2, path, w)
+        assert arc.zone == "slow" and "commanded arc" in arc.reason
+        # touched after about 0.09 m of travel: 0.10-0.11 m/s stops 0.09 m ahead
+        assert arc.v_cap_mps == pytest.approx(0.107, abs=0.01)
+        assert cfg.stop_margin_m + arc.v_cap_mps * cfg.stop_time_s <= 0.095
+    near = MON.check(corner - [0.04, 0.0], 0.2, path, 0.0)               # 0.05 m of travel
+    assert near.zone == "stop" and "commanded arc" in near.reason
+    # steering back to the path: clear of the arc, or slowed on it, never stopped
+    assert MON.check(corner, 0.2, path, -0.4).v_cap_mps == math.inf
+    assert MON.check(corner - [0.04, 0.0], 0.2, path, -0.4).zone == "slow"
     # backing up along an arc looks behind, along that arc
     assert MON.check(-corner, -0.2, None, 0.0).zone == "stop"
     assert MON.check(-corner, -0.2, None, -0.4).zone != "stop"

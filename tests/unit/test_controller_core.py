@@ -783,3 +783,26 @@ def test_after_a_stop_zone_return_it_waits_for_the_zone_to_stay_clear():
     assert (held.v, held.state) == (0.0, core.BLOCKED_STATE) and "cleared" in held.reason
     go = f.compute((0.0, 0.0, 0.0), cfg.monitor_resume_s + 0.05, np.zeros((0, 2)))
     assert go.v > 0.0 and go.state != core.BLOCKED_STATE
+
+
+class ArcAhead(StraightAhead):
+    """Full speed on a left arc of curvature 2 per m, whatever the path."""
+
+    def compute(self, tick):
+        from services.controller.registry import Proposal
+        return Proposal(0.2, 0.4)
+
+
+def test_a_speed_cap_keeps_the_curvature_of_the_proposal():
+    """The collision monitor's cap slows the twist, not only v: with w kept the robot would
+    drive a tighter arc than the one the monitor checked (as Nav2's collision monitor scales
+    the whole twist)."""
+    f = PathFollower(CFG, ArcAhead(CFG))
+    f.set_path(np.array(STRAIGHT))
+    ahead = np.column_stack((np.linspace(0.4, 0.6, 21), np.full(21, -0.1)))  # slow zone
+    cmd = None
+    for i in range(60):
+        cmd = f.compute((0.0, 0.0, 0.0), i * CFG.period_s, ahead)
+    assert cmd is not None and f.last_monitor is not None and f.last_monitor.zone == "slow"
+    assert 0.0 < cmd.v < 0.2 * 0.9
+    assert cmd.w / cmd.v == pytest.approx(0.4 / 0.2, rel=1e-6)
