@@ -168,6 +168,13 @@ class SimConfig:
     """"motor": the twist goes through the base controller's wheel PIDs into motor torques and
     tyre forces, and pymunk integrates the body; "kinematic": the twist (rate-limited) is
     written into the body as its velocity (the fastest; no wheel dynamics, no slip)."""
+    max_command_lag_s: float = 0.25
+    """Lockstep with a late driver: while the robot is commanded to move, the sim does not step
+    more than this much sim time past the stamp of the newest cmd_vel (a controller stamps each
+    command with the clock it computed it at). A loaded machine at a high rtf then slows the
+    sim instead of letting the robot drive on commands seconds old; rtf is a ceiling. It
+    waits at most `LAG_WAIT_MAX_S` of wall time for one command (a hung driver is the
+    cmd_vel watchdog's business). 0: off, the sim keeps wall time x rtf whatever its driver does."""
     lag_log_period_s: float = 5.0
     """When the sim cannot keep up with `rtf`, log the achieved factor at most this often
     (wall seconds)."""
@@ -192,7 +199,7 @@ class SimConfig:
                     f"must be finite, got {self.spawn}")
         if self.map_resolution_m is not None:
             require_positive(self, "sim", "map_resolution_m")
-        require_non_negative(self, "sim", "collision_rearm_s")
+        require_non_negative(self, "sim", "collision_rearm_s", "max_command_lag_s")
         require_positive(self, "sim", "clock_rate_hz", "truth_rate_hz")
         # Every output runs on a whole number of physics steps, so its rate is exact in sim time.
         for key, rate in (("sim.clock_rate_hz", self.clock_rate_hz),

@@ -13,6 +13,12 @@ When it cannot keep up it runs flat out, logs the factor it achieves (at most ev
 that fell behind (a loaded machine) slows down instead of racing ahead of the processes that
 drive it, so the robot is never driven blind for longer than its own cmd_vel watchdog.
 
+Lockstep with a late driver (``max_command_lag_s``, 0.25 s): while the newest cmd_vel moves
+the robot, the sim does not step past that command's stamp plus the bound; it waits (at most
+`LAG_WAIT_MAX_S` of wall time per command) for a newer one. As PX4's lockstep SITL waits for
+the autopilot: at a high rtf on a loaded machine the controller's clock falls behind the sim's
+and, without it, the robot drove commands computed from a world a second old.
+
 What the map does not show: a world's ``[[unmapped]]`` obstacles and ``[[actors]]`` are in the
 physics and the lidar, not in ``<ns>/map``; a Collision says what was hit (``with`` = "map" or
 the actor's id) and the robot's speed; a world with actors publishes their true state on
@@ -35,6 +41,9 @@ from services.sim.core import SimCore, SpawnBlocked
 from services.sim.worlds import WorldError, select_world
 
 MIN_SLEEP_S = 0.001
+LAG_WAIT_MAX_S = 0.25
+"""Wall time the sim waits for a newer cmd_vel before it steps on without one (then the
+watchdog stops a robot whose driver hung or went away)."""
 MAX_BATCH_STEPS = 50
 """Steps taken between two looks at the wall clock (and at new commands)."""
 MAX_DEBT_SIM_S = 0.1
@@ -109,6 +118,10 @@ class SimNode:
         self._cmd = svc.newest(k.cmd_vel, m.Twist)
         self._cmd_stamp: float | None = None
         """The stamp of the last cmd_vel applied (the controller's sim time when it sent it)."""
+        self._cmd_moving = False
+        self._wait_since: float | None = None
+        self._waived_stamp: float | None = None
+        self._waits, self._waited_s = 0, 0.0  # in this log window
         x, y, th = self.core.spawn
         svc.log.info("world %s (%s): %d shapes, %d landmarks, map %dx%d at %.3f m; spawn "
                      "(%.2f, %.2f, %.2f); rtf %.2f, seed %d; %s drive", world.name,
@@ -170,6 +183,24 @@ class SimNode:
         if cmd is not None:
             self.core.command(cmd.v, cmd.w)
             self._cmd_stamp = cmd.stamp
+            self._cmd_moving = cmd.v != 0.0 or cmd.w != 0.0
+
+    def _driver_late(self, now: float) -> bool:
+        """True while the sim should wait for a newer cmd_vel before its next step: the newest
+        moves the robot, is stamped (> 0), and is more than max_command_lag_s of sim time old,
+        for less than LAG_WAIT_MAX_S of wall time so far."""
+        bound, stamp = self.svc.config.max_command_lag_s, self._cmd_stamp
+        if bound <= 0.0 or stamp is None or stamp <= 0.0 or not self._cmd_moving \
+                or self.core.time_s - stamp <= bound or stamp == self._waived_stamp:
+            self._wait_since = None
+            return False
+        if self._wait_since is None:
+            self._wait_since = now
+            self._waits += 1
+        if now - self._wait_since >= LAG_WAIT_MAX_S:
+            self._waived_stamp, self._wait_since = stamp, None  # hung or gone: the watchdog's
+            return False
+        return True
 
     # -- the loop ------------------------------------------------------------------------------
 
@@ -191,16 +222,28 @@ class SimNode:
                 # runs flat out in short batches, with no burst and no pause after it
                 sim0, wall0 = core.time_s + max_debt * dt, now
                 owed = max_debt
+            late = False
             for _ in range(min(owed, MAX_BATCH_STEPS)):
                 self._apply_command()
+                late = self._driver_late(time.monotonic())
+                if late:
+                    break
                 self._step()
             if now - win_wall >= cfg.lag_log_period_s:
                 achieved = (core.time_s - win_sim) / (now - win_wall)
-                if behind and achieved < 0.95 * rtf:
+                waited = (f"; waited {self._waited_s:.2f} s for a late {svc.keys.cmd_vel} "
+                          f"({self._waits} times: newest stamp over {cfg.max_command_lag_s:g} s "
+                          "of sim time old)") if self._waits else ""
+                if (behind or self._waits) and achieved < 0.95 * rtf:
                     svc.log.warning("falling behind: achieved real-time factor %.2f of the "
-                                    "requested %.2f", achieved, rtf)
+                                    "requested %.2f%s", achieved, rtf, waited)
                 win_wall, win_sim, behind = now, core.time_s, False
-            if owed <= MAX_BATCH_STEPS:
+                self._waits, self._waited_s = 0, 0.0
+            if late:
+                t = time.monotonic()
+                svc.stopping.wait(MIN_SLEEP_S)
+                self._waited_s += time.monotonic() - t
+            elif owed <= MAX_BATCH_STEPS:
                 wait_s = wall0 + (core.time_s + dt - sim0) / rtf - time.monotonic()
                 if wait_s > 0:
                     svc.stopping.wait(max(wait_s, MIN_SLEEP_S))

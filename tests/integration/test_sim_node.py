@@ -214,3 +214,48 @@ def test_it_logs_the_achieved_factor_when_it_falls_behind(zsession, start_servic
     line = next(x for x in proc.output if "falling behind" in x)
     achieved = float(line.split("real-time factor ")[1].split()[0])
     assert 1.0 < achieved < 1000.0
+
+
+def _late_driver_lags(zsession, start_service, tmp_path: Path, lockstep_s: float
+                      ) -> tuple[list[float], str]:
+    """The sim at rtf 20 driven by a late driver: 10 commands a wall second, each stamped with
+    the newest clock seen (a controller whose clock lags by up to 0.1 s of wall time, 2 s of
+    sim time). Returns, for each clock message, how much sim time it had run past the newest
+    command sent before it arrived (at most the sim's own view of the lag: a command in flight
+    is not there yet), and the sim's log."""
+    cfg = tmp_path / f"lockstep_{lockstep_s}.toml"
+    cfg.write_text(f"[sim]\nmax_command_lag_s = {lockstep_s}\n")
+    clock = Recorder(zsession, KEYS.clock, m.Clock)
+    proc = _start(start_service, zsession, "--world", "house", "--rtf", "20",
+                  "--drive", "kinematic", "--config", str(cfg))
+    assert clock.wait_for(timeout_s=15) is not None, proc.text()
+    pub = zsession.declare_publisher(KEYS.cmd_vel)
+    sent: list[tuple[float, float]] = []   # (wall time sent, stamp)
+    deadline = time.monotonic() + 7.0
+    while time.monotonic() < deadline:
+        stamp = clock.latest().stamp
+        pub.put(m.encode(m.Twist(stamp=stamp, v=0.0, w=0.5)))
+        sent.append((time.monotonic(), stamp))
+        time.sleep(0.1)
+    pub.put(m.encode(m.Twist(stamp=clock.latest().stamp, v=0.0, w=0.0)))
+    lags = []
+    for wall, msg in clock.items:
+        before = [s for w, s in sent if w < wall]
+        if before and wall > sent[5][0]:
+            lags.append(msg.stamp - before[-1])
+    return lags, proc.text()
+
+
+def test_the_sim_waits_for_a_late_driver_lockstep(zsession, start_service, tmp_path) -> None:
+    """max_command_lag_s (0.25 s): a robot commanded to move is not stepped more than that
+    past the newest command's stamp (waiting up to 0.25 s of wall time for the next one);
+    with 0, the sim keeps its rtf (20) and runs up to 2 s of sim time past its driver (median
+    0.9 s when it reaches rtf 20; 0.35 s needs rtf 7)."""
+    lags, text = _late_driver_lags(zsession, start_service, tmp_path, 0.25)
+    p90 = float(np.percentile(lags, 90))
+    assert p90 <= 0.25 + 0.1, (p90, text)
+    assert "for a late tb3/cmd_vel" in text, text
+    free, _ = _late_driver_lags(zsession, start_service, tmp_path, 0.0)
+    assert float(np.median(free)) >= 0.35, np.median(free)
+    print(f"lockstep 0.25 s: sim time past the driver's newest stamp, median "
+          f"{np.median(lags):.3f} s, p90 {p90:.3f} s; without: median {np.median(free):.3f} s")
