@@ -206,9 +206,9 @@ class SimCore:
         """Sim time: whole steps times dt (no accumulated rounding)."""
         return self.steps * self.dt_s
 
-    def command(self, v_mps: float, w_radps: float) -> None:
-        """A Twist arrived now (sim time)."""
-        self.drive.command(v_mps, w_radps, self.time_s)
+    def command(self, v_mps: float, w_radps: float, stamp_s: float | None = None) -> None:
+        """A Twist arrived now (sim time), stamped `stamp_s` by its sender (DiffDrive.command)."""
+        self.drive.command(v_mps, w_radps, self.time_s, stamp_s)
 
     def step(self) -> CollisionEvent | None:
         """Advance by one physics step (the actors first); the collision that began in it, if

@@ -65,11 +65,15 @@ class DiffDrive:
         self.target_w_radps = 0.0
         self.last_cmd_s: float | None = None
 
-    def command(self, v_mps: float, w_radps: float, now_s: float) -> None:
-        """A new Twist at sim time `now_s`: clamp it to the robot's limits."""
+    def command(self, v_mps: float, w_radps: float, now_s: float,
+                stamp_s: float | None = None) -> None:
+        """A new Twist at sim time `now_s`: clamp it to the robot's limits. The watchdog ages it
+        from `stamp_s` when that is a sim time not after `now_s` (stamped by its sender, as
+        ros2_control's diff_drive_controller ages a TwistStamped by its header), else from
+        `now_s` (unstamped: 0)."""
         self.target_v_mps = clamp(float(v_mps), self.robot.max_linear_mps)
         self.target_w_radps = clamp(float(w_radps), self.robot.max_angular_radps)
-        self.last_cmd_s = now_s
+        self.last_cmd_s = stamp_s if stamp_s is not None and 0.0 < stamp_s <= now_s else now_s
         self._timed_out = False
 
     def step(self, now_s: float, dt_s: float) -> DriveState:

@@ -181,7 +181,7 @@ class SimNode:
         # decode() already rejected NaN/inf and wrong types; the limits are the drive's job
         cmd = self._cmd.take()
         if cmd is not None:
-            self.core.command(cmd.v, cmd.w)
+            self.core.command(cmd.v, cmd.w, cmd.stamp)
             self._cmd_stamp = cmd.stamp
             self._cmd_moving = cmd.v != 0.0 or cmd.w != 0.0
 

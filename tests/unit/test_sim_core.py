@@ -332,3 +332,32 @@ def test_a_spawn_inside_an_obstacle_is_refused() -> None:
     with pytest.raises(SpawnBlocked, match="inside an obstacle"):
         SimCore(room((1.9, 0.0, 0.0)), SimConfig())  # the centre 5 cm from the wall's face
     SimCore(room((INNER_M - RADIUS_M - 0.001, 0.0, 0.0)), SimConfig())  # touching-close is fine
+
+
+@DRIVES
+def test_the_watchdog_ages_a_stamped_command_from_its_stamp(mode: str) -> None:
+    """A Twist stamped by its sender ages from that stamp (ros2_control's diff_drive_controller
+    ages a TwistStamped by its header): one that arrives 0.2 s late stops the robot 0.35 s
+    after its stamp, not after its arrival; one already older than cmd_timeout_s never moves
+    it. Unstamped (0) or stamped ahead of the sim's clock, it ages from its arrival."""
+    timeout = SimConfig().body.cmd_timeout_s
+    for stamp_lag, moves_until in ((0.2, timeout), (timeout + 0.05, None), (None, timeout)):
+        core = SimCore(room((0.0, 0.0, 0.0)), SimConfig(drive=mode))
+        for _ in range(100):
+            core.step()
+        sent = core.time_s
+        stamp = 0.0 if stamp_lag is None else sent - stamp_lag
+        core.command(0.2, 0.0, stamp)
+        moving_at = []
+        while core.time_s < sent + 0.6:
+            core.step()
+            if core.drive.target_v_mps != 0.0:
+                moving_at.append(core.time_s)
+        origin = sent if stamp_lag is None else stamp
+        if moves_until is None:
+            assert moving_at == []
+        else:
+            assert moving_at and moving_at[-1] == pytest.approx(origin + moves_until, abs=0.006)
+    core = SimCore(room((0.0, 0.0, 0.0)), SimConfig(drive=mode))
+    core.command(0.2, 0.0, 5.0)                             # ahead of the sim's clock (0)
+    assert core.drive.last_cmd_s == core.time_s
