@@ -47,7 +47,7 @@ import numpy as np
 from common import grid as gridlib
 from common import gridops
 from common.messages import HEURISTICS, OccupancyGrid, PlanFailureCause
-from services.planner import registry
+from services.planner import costmap, registry
 from services.planner import search
 from services.planner.config import PlannerConfig
 
@@ -566,7 +566,10 @@ class Planner:
 
 
 def warm_up() -> float:
-    """Compile (or load from numba's cache) every kernel on a tiny grid; returns the cost."""
+    """Compile (or load from numba's cache) every kernel on a tiny grid, the search's and the
+    obstacle layer's (a first scan loading them took the planner's executor for 10 s at load
+    18, and three plan requests of a goal timed out); returns the cost."""
+    costmap.warm_up()
     data = np.zeros((12, 12), np.int8)
     data[5, 2:9] = 100
     data[0, :] = -1

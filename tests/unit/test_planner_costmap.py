@@ -297,3 +297,17 @@ def test_footprint_clearing_empties_the_inscribed_disc_round_the_robot():
     assert cm2.clear_footprint(0.05, 2.0) is None and cm2.lethal()[40, 0]
     off = Costmap(grid_of(room()))
     assert off.config.footprint_clearing_m == 0.0 and off.clear_footprint(2.0, 2.0) is None
+
+
+def test_the_planners_warm_up_compiles_the_obstacle_layers_kernels_too():
+    """`core.warm_up` (the planner's start, and the test session's) leaves no kernel of the
+    obstacle layer for a first scan to compile or load while goals wait for plans."""
+    import numba
+
+    from services.planner import costmap as cm
+    from services.planner.core import warm_up
+
+    if numba.config.DISABLE_JIT:
+        pytest.skip("no JIT: nothing to compile")
+    warm_up()
+    assert cm.trace_scan.signatures  # the one the layer calls (its helpers compile into it)
