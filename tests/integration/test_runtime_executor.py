@@ -6,6 +6,7 @@ only when that changes nothing a node can see)."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import threading
 import time
 from collections.abc import Iterator
@@ -30,6 +31,26 @@ def svc(zsession) -> Iterator[Service[None]]:
         s._work.put(None)
         s._executor_thread.join(timeout=2.0)
         s._undeclare_all()
+
+
+@contextlib.contextmanager
+def lock_held_by_another_thread(svc: Service[None]) -> Iterator[None]:
+    """svc.lock held by a thread of its own for the body of the `with`."""
+    held, release = threading.Event(), threading.Event()
+
+    def hold() -> None:
+        with svc.lock:
+            held.set()
+            release.wait(WAIT_S)
+
+    holder = threading.Thread(target=hold)
+    holder.start()
+    try:
+        assert held.wait(WAIT_S)
+        yield
+    finally:
+        release.set()
+        holder.join()
 
 
 def wait_for(cond, timeout_s: float = WAIT_S) -> bool:
@@ -125,25 +146,12 @@ def test_now_if_idle_runs_at_once_when_idle_and_queues_otherwise(svc):
     svc.post("probe", lambda: where.append(threading.current_thread().name), now_if_idle=True)
     assert where == [threading.current_thread().name]
 
-    held, release = threading.Event(), threading.Event()
-
-    def holder() -> None:
-        with svc.lock:
-            held.set()
-            release.wait(WAIT_S)
-
-    h = threading.Thread(target=holder)
-    h.start()
-    try:
-        assert held.wait(WAIT_S)
+    with lock_held_by_another_thread(svc):
         t0 = time.monotonic()
         svc.post("probe", lambda: where.append(threading.current_thread().name),
                  now_if_idle=True)
         assert time.monotonic() - t0 < 1.0  # returned while the lock is still held
         assert len(where) == 1
-    finally:
-        release.set()
-        h.join()
     assert wait_for(lambda: len(where) == 2)
     assert where[1] == "probe-executor"
 
@@ -186,17 +194,7 @@ def test_newest_reads_the_last_of_a_burst_without_the_executor(svc, caplog):
     svc.subscribe(key, m.Twist, lambda t: queued.append(t.stamp))
     assert key in svc.listens
     time.sleep(0.3)
-    held, release = threading.Event(), threading.Event()
-
-    def hold() -> None:
-        with svc.lock:
-            held.set()
-            release.wait(WAIT_S)
-
-    holder = threading.Thread(target=hold)
-    holder.start()
-    try:
-        assert held.wait(WAIT_S)
+    with lock_held_by_another_thread(svc):
         assert newest.take() is None
         for i in range(50):
             svc.session.put(key, m.encode(m.Twist(stamp=float(i), v=0.01 * i, w=0.0)))
@@ -211,9 +209,6 @@ def test_newest_reads_the_last_of_a_burst_without_the_executor(svc, caplog):
         assert wait_for(newest_is_last), taken
         assert len(taken) <= 2 and newest.take() is None  # the last (one in flight at most)
         assert queued == []  # the callbacks wait for svc.lock
-    finally:
-        release.set()
-        holder.join()
     assert wait_for(lambda: len(queued) == 50) and queued == [float(i) for i in range(50)]
 
     svc.session.put(key, b"\xc1 not msgpack")
