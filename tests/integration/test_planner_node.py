@@ -115,9 +115,16 @@ def sample(poses: np.ndarray, step_m: float = 0.01) -> np.ndarray:
     return np.vstack(out)
 
 
-def clearance_m(points: np.ndarray, obstacles: np.ndarray) -> np.ndarray:
-    near = obstacles[(np.abs(obstacles[:, 0] - points[:, 0].mean()) < 6.0)]
+def clearance_m(points: np.ndarray, obstacles: np.ndarray, reach_m: float = 1.0) -> np.ndarray:
+    """Each point's distance to the nearest obstacle centre: exact below `reach_m`, at least
+    `reach_m` (or inf) beyond. Only obstacles within `reach_m` of the points' bounding box
+    count (every one within `reach_m` of a point is): the whole map's 84,000 cells against a
+    path's 400 samples took over 90 s at load 10."""
+    lo, hi = points.min(axis=0) - reach_m, points.max(axis=0) + reach_m
+    near = obstacles[np.all((obstacles >= lo) & (obstacles <= hi), axis=1)]
     d = np.full(len(points), np.inf)
+    if len(near) == 0:
+        return d
     for chunk in np.array_split(np.arange(len(points)), max(1, len(points) // 256)):
         diff = points[chunk, None, :] - near[None, :, :]
         d[chunk] = np.sqrt((diff ** 2).sum(axis=-1)).min(axis=1)
