@@ -339,9 +339,9 @@ class CollisionMonitor:
         wide_d = float(s_wide[cfg.min_points - 1]) if len(s_wide) >= cfg.min_points else math.inf
         slow_d = min(stop_d, wide_d)
         if math.isfinite(arc_cap):
-            return MonitorResult(1.0 if not math.isfinite(slow_d) else self._ramp(slow_d, stop_len,
-                                                                                slow_len),
-                                 "slow", f"obstacle {arc_d:.2f} m ahead {arc_text}: slowing to "
+            # _ramp of no return at all (inf) is 1: the arc's cap alone
+            return MonitorResult(self._ramp(slow_d, stop_len, slow_len), "slow",
+                                 f"obstacle {arc_d:.2f} m ahead {arc_text}: slowing to "
                                  f"{arc_cap:.2f} m/s", min(slow_d, arc_d), stop_len, slow_len,
                                  arc_cap)
         if not math.isfinite(slow_d):
