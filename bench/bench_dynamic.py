@@ -15,7 +15,8 @@ goals), `--runs` seeded runs through the whole stack (the launcher's headless pr
 uses sim seed i and the goals rotated by i), each run's goals sent one after the other over
 ``<ns>/goal`` and followed to their end on ``<ns>/nav/status``. An arena-rosnav style table per
 scenario: success rate, collisions (and at fault: the robot drove itself toward the contact:
-the controller's last cmd_vel before it, within 0.25 s of sim time, drives the robot, |v| >
+it was moving, its speed at the contact (the sim's Collision) above 0.02 m/s, and the
+controller's last cmd_vel before it, within 0.25 s of sim time, drives the robot, |v| >
 0.02 m/s, along a heading (truth) with a positive component toward the actor's centre, or for
 the map (walls, pillars, unmapped boxes) toward the mean of their cells within the footprint +
 0.1 m; a walker bumping a standing, turning or retreating robot, or pushing a robot
@@ -184,11 +185,14 @@ class Trace:
 
 
 def at_fault(c: m.Collision, trace: Trace) -> bool:
-    """The robot drove itself toward the contact (module docstring): the controller's last
-    command before it (within `COMMAND_RECENT_S`) moved the robot (|v| > `DRIVING_MPS`), and,
-    for an actor, along a heading with a positive component toward the actor's centre. A robot
-    the monitor had stopped, or one turning in place, that a walker pushes into a pillar or
-    runs into is not at fault, whatever speed the push gives it. Without a recent command
+    """The robot drove itself toward the contact (module docstring): it was moving (the
+    Collision's robot speed above `DRIVING_MPS`), the controller's last command before it
+    (within `COMMAND_RECENT_S`) moved the robot (|v| > `DRIVING_MPS`), and, for an actor,
+    along a heading with a positive component toward the actor's centre. A robot the monitor
+    had stopped, or one turning in place, that a walker pushes into a pillar or runs into is
+    not at fault, whatever speed the push gives it; nor is a standing robot whose newest
+    command by stamp, stamped before the contact, reached the sim after it (lockstep lets the
+    sim run up to `[sim] max_command_lag_s` past a command's stamp). Without a recent command
     (none recorded) the robot's velocity from truth decides, as before commands were kept."""
     with trace.lock:
         cmds = [d for d in trace.drive if c.stamp - COMMAND_RECENT_S <= d[0] <= c.stamp]
@@ -197,7 +201,7 @@ def at_fault(c: m.Collision, trace: Trace) -> bool:
         actors = min(trace.actors, key=lambda a: abs(a.stamp - c.stamp), default=None)
     if cmds and headings:
         v = max(cmds, key=lambda d: d[0])[1]
-        if abs(v) <= DRIVING_MPS:
+        if abs(v) <= DRIVING_MPS or c.robot_speed <= DRIVING_MPS:
             return False
         theta = min(headings, key=lambda h: abs(h[0] - c.stamp))[1]
         forward = 1.0 if v > 0.0 else -1.0

@@ -44,3 +44,12 @@ def test_an_actor_walking_into_a_robot_driving_away_is_not_its_fault():
     assert at_fault(contact("w"), trace(0.2, 0.0, walker))       # driving toward it
     assert not at_fault(contact("w"), trace(0.2, math.pi, walker))
     assert not at_fault(contact("w"), trace(0.0, 0.0, walker))   # stopped
+
+
+def test_a_standing_robot_is_not_at_fault_whatever_its_newest_command_says():
+    # lockstep: a command stamped before the contact can reach the sim after it, so the
+    # robot stood (0.00 m/s) when the walker touched it, though that command drives it
+    walker = m.Actor(id="w", x=0.3, y=0.0, theta=0.0, radius=0.2, vx=-0.7, vy=0.0)
+    assert not at_fault(contact("w", 0.0), trace(0.06, 0.0, walker))
+    assert not at_fault(contact("map", 0.01), trace(0.06, 0.0))
+    assert at_fault(contact("w", 0.04), trace(0.06, 0.0, walker))  # starting off into it
