@@ -12,7 +12,11 @@ pose (map frame) and the scan, as Nav2's behavior server runs Spin, BackUp and W
 * **backup** `amount` m: drive straight backwards at ``backup_speed_mps``, slowing over the last
   few centimetres (v = min(speed, 2 /s * remaining), floored), until the distance from where it
   started reaches the amount. Returns behind the footprint within ``stop_margin_m`` end it
-  ``failed`` (it never drives into something it can see).
+  ``failed`` (it never drives into something it can see). With the collision monitor on, a
+  moving return that would reach the footprint within ``monitor_approach_horizon_s`` of the
+  robot backing at its speed (`time_to_contact`, as the path follower's check) holds it
+  still until it has passed; the hold counts toward the time limit (a walker behind it is
+  waited for, not backed into).
 * **wait** `amount` s of sim time: zero Twist, then done.
 
 A spin or a backup that has not finished within factor * (amount / speed) + margin seconds ends
@@ -28,9 +32,10 @@ import numpy as np
 
 from common.geometry import wrap_angle
 from common.messages import BehaviorKind, FollowPhase
+from services.controller.collision_monitor import time_to_contact
 from services.controller.config import ControllerConfig
-from services.controller.core import (NO_POSE, POSE_AHEAD_LIMIT_S, Command, limit_acceleration,
-                                      rotate_to_heading)
+from services.controller.core import (BLOCKED, NO_POSE, POSE_AHEAD_LIMIT_S, Command,
+                                      limit_acceleration, rotate_to_heading)
 from services.controller.obstacles import collision_imminent
 
 RECOVERING = FollowPhase.RECOVERING.value
@@ -47,6 +52,7 @@ class BehaviorRunner:
 
     def __init__(self, config: ControllerConfig) -> None:
         self.cfg = config
+        self.monitor = config.monitor_config()
         self.kind: str | None = None
         self.amount = 0.0
         self._clear_progress()
@@ -111,8 +117,11 @@ class BehaviorRunner:
 
     def compute(self, pose_xytheta: tuple[float, float, float] | None, stamp: float,
                 scan_points_robot_frame: np.ndarray | None = None,
-                pose_stamp: float | None = None) -> Command:
-        """The command at sim time `stamp`; `recovering` until `succeeded` or `failed`."""
+                pose_stamp: float | None = None,
+                movers_robot_frame: np.ndarray | None = None) -> Command:
+        """The command at sim time `stamp`; `recovering` until `succeeded` or `failed`.
+        `movers_robot_frame` ([k, 4]: x, y, vx, vy) are the moving returns the backup waits
+        for (module docstring)."""
         cfg = self.cfg
         if self.kind is None:
             return Command(0.0, 0.0, IDLE)
@@ -178,12 +187,20 @@ class BehaviorRunner:
         remaining = amount - self._moved
         if remaining <= BACKUP_TOLERANCE_M:
             return self._end(SUCCEEDED, f"backed up {self._moved:.2f} m")
+        speed = min(cfg.backup_speed_mps, max(BACKUP_GAIN_PER_S * remaining,
+                                              MIN_BACKUP_SPEED_MPS))
+        if cfg.collision_monitor:
+            # before the static check: a walker passing within its margin is waited for, not a
+            # reason to fail
+            contact_s = time_to_contact(movers_robot_frame, -speed, self.monitor)
+            if contact_s <= self.monitor.approach_horizon_s:
+                return self._hold("backing up: waiting, something moving " + (
+                    f"toward the robot, contact in {contact_s:.2f} s" if contact_s > 0.0
+                    else "behind the robot"), BLOCKED)
         blocked, clearance = collision_imminent(scan_points_robot_frame, -1.0, cfg)
         if blocked:
             return self._end(FAILED, f"cannot back up: an obstacle {max(clearance, 0.0):.2f} m "
                                      f"behind the footprint (after {self._moved:.2f} m)")
-        speed = min(cfg.backup_speed_mps, max(BACKUP_GAIN_PER_S * remaining,
-                                              MIN_BACKUP_SPEED_MPS))
         v, w = limit_acceleration(-speed, 0.0, self._v_prev, self._w_prev, dt, cfg)
         self._v_prev, self._w_prev = v, w
         return Command(v, w, RECOVERING, f"backing up: {remaining:.2f} m to go", remaining,

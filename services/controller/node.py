@@ -261,9 +261,10 @@ class ControllerNode:
                     self.scan_points(stamp, at), None if pose is None else pose.stamp)
             lost = math.isfinite(self.scan_stamp) and stamp - self.scan_stamp > \
                 self.cfg.scan_timeout_s
-            cmd: Command = (self.follower.compute(*args, scan_lost=lost,
-                                                  movers_robot_frame=self.movers(stamp, at))
-                            if runner is self.follower else runner.compute(*args))
+            movers = self.movers(stamp, at)
+            cmd: Command = (self.follower.compute(*args, scan_lost=lost, movers_robot_frame=movers)
+                            if runner is self.follower
+                            else runner.compute(*args, movers_robot_frame=movers))
         except Exception as exc:  # never drive on with the last command after a bug
             key = self.svc.keys.path if runner is self.follower else self.svc.keys.behavior
             self.log.exception("%s: goal %s: the %s failed", key, self.goal_id,

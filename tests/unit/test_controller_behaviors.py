@@ -128,3 +128,38 @@ def test_a_turn_made_across_a_stale_pose_gap_is_counted_once():
         t = round(t + dt, 9)
     assert cmd.state == "succeeded", cmd.reason
     assert th_true == pytest.approx(amount, abs=CFG.spin_tolerance_rad + 0.01)
+
+
+def test_backup_waits_for_a_walker_crossing_behind_it():
+    """A walker (r 0.25 m, 0.8 m/s) crosses 0.45 m behind a robot backing up 0.3 m: the backup
+    holds until it has passed (no overlap on any tick), then finishes the amount."""
+    radius, speed = 0.25, 0.8
+    angles = np.linspace(0.0, 2 * math.pi, 24, endpoint=False)
+    ring = np.column_stack((np.cos(angles), np.sin(angles))) * radius
+
+    def backup(cfg: ControllerConfig):
+        b = BehaviorRunner(cfg)
+        assert b.start("backup", 0.3) is None
+        x, t, dt, least, held = 0.0, 0.0, CFG.period_s, math.inf, False
+        while t <= 20.0:
+            centre = np.array([-0.45, -1.6 + speed * t])
+            pts = ring + centre - (x, 0.0)  # the robot faces +x: robot frame = map frame - x
+            near = np.hypot(pts[:, 0], pts[:, 1]) <= 1.5
+            movers = np.column_stack((pts[near], np.tile((0.0, speed), (int(near.sum()), 1))))
+            cmd = b.compute((x, 0.0, 0.0), t, pts, movers_robot_frame=movers)
+            held |= "something moving" in cmd.reason
+            least = min(least, math.hypot(centre[0] - x, centre[1]) - radius
+                        - cfg.robot.footprint_radius_m)
+            if cmd.state != "recovering":
+                return cmd, x, least, held
+            x += cmd.v * dt
+            t = round(t + dt, 9)
+        raise AssertionError("the backup never ended")
+
+    last, x, least, held = backup(CFG)
+    assert last.state == "succeeded" and x == pytest.approx(-0.3, abs=0.01)
+    assert held and least > 0.0, f"touched the walker (gap {least:.3f} m)"
+    # the same crossing with the collision monitor off (the static stop margin alone) touches:
+    # the check is what kept it clear
+    _, _, least_off, _ = backup(ControllerConfig(collision_monitor=False))
+    assert least_off <= 0.0
