@@ -64,9 +64,12 @@ class NavigatorConfig:
     is sent again (a lost sample, a controller that restarted)."""
     follow_resends: int = 5
     """Re-sends without an answer before the leg fails ("the controller does not follow")."""
-    blocked_timeout_s: float = 3.0
+    blocked_timeout_s: float = 10.0
     """The controller reporting `blocked` this long (after an immediate replan) fails the
-    attempt, so the recoveries run."""
+    attempt, so the recoveries run. 10 s is Nav2's progress checker
+    (`movement_time_allowance`), which a collision monitor's stop runs into there: a walker
+    that does not yield passes within it. (At 3 s, session 7's corridor lost 2 goals of 40
+    to walkers passing a robot held at the wall, each window of 3 s spending one recovery.)"""
     stall_s: float = 60.0
     progress_m: float = 0.5
     """An attempt fails after `stall_s` of sim time in which the leg's remaining distance (the
