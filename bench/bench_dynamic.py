@@ -184,7 +184,7 @@ class Trace:
     lock: threading.Lock = field(default_factory=threading.Lock)
 
 
-def at_fault(c: m.Collision, trace: Trace) -> bool:
+def at_fault(c: m.Collision, trace: Trace, own_speed: bool = True) -> bool:
     """The robot drove itself toward the contact (module docstring): it was moving (the
     Collision's robot speed above `DRIVING_MPS`), the controller's last command before it
     (within `COMMAND_RECENT_S`) moved the robot (|v| > `DRIVING_MPS`), and, for an actor,
@@ -193,7 +193,9 @@ def at_fault(c: m.Collision, trace: Trace) -> bool:
     not at fault, whatever speed the push gives it; nor is a standing robot whose newest
     command by stamp, stamped before the contact, reached the sim after it (lockstep lets the
     sim run up to `[sim] max_command_lag_s` past a command's stamp). Without a recent command
-    (none recorded) the robot's velocity from truth decides, as before commands were kept."""
+    (none recorded) the robot's velocity from truth decides, as before commands were kept.
+    `own_speed` False drops the robot-speed condition (the rule before session 8, for the
+    count the run line prints beside the at-fault one)."""
     with trace.lock:
         cmds = [d for d in trace.drive if c.stamp - COMMAND_RECENT_S <= d[0] <= c.stamp]
         headings = [h for h in trace.headings if abs(h[0] - c.stamp) < 0.1]
@@ -201,7 +203,7 @@ def at_fault(c: m.Collision, trace: Trace) -> bool:
         actors = min(trace.actors, key=lambda a: abs(a.stamp - c.stamp), default=None)
     if cmds and headings:
         v = max(cmds, key=lambda d: d[0])[1]
-        if abs(v) <= DRIVING_MPS or c.robot_speed <= DRIVING_MPS:
+        if abs(v) <= DRIVING_MPS or (own_speed and c.robot_speed <= DRIVING_MPS):
             return False
         theta = min(headings, key=lambda h: abs(h[0] - c.stamp))[1]
         forward = 1.0 if v > 0.0 else -1.0
@@ -405,6 +407,8 @@ class Tally:
     rows: list = field(default_factory=list)
     collisions: int = 0
     fault: int = 0
+    standing: int = 0
+    """Contacts at fault by the newest command alone, the robot standing (not counted)."""
     lost: int = 0
     clearances: list[float] = field(default_factory=list)
     jerks: list[float] = field(default_factory=list)
@@ -413,7 +417,8 @@ class Tally:
         ok = [r for r in self.rows if r.state == "succeeded"]
         med = lambda v: statistics.median(v) if v else math.nan  # noqa: E731
         return {"runs": self.runs, "goals": len(self.rows), "ok": len(ok),
-                "collisions": self.collisions, "fault": self.fault, "lost": self.lost,
+                "collisions": self.collisions, "fault": self.fault,
+                "standing": self.standing, "lost": self.lost,
                 "time": med([r.time_to_goal_s for r in ok]),
                 "length": med([r.driven_length_m for r in ok]),
                 "clearance": min(self.clearances, default=math.nan),
@@ -504,15 +509,23 @@ def run_once(sc: Scenario, i: int, rtf: float, layer_on: bool, tally: Tally,
         for line in sim_contacts:
             print(f"      sim: {line.strip()[-160:]}", flush=True)
     faults = [c for c in trace.collisions if at_fault(c, trace)]
+    standing = [c for c in trace.collisions
+                if at_fault(c, trace, own_speed=False) and c not in faults]
     tally.fault += len(faults)
+    tally.standing += len(standing)
     for c in faults:
         print(f"    at fault: t {c.stamp:.1f} s with {c.with_} at {c.robot_speed:.2f} m/s, "
               f"robot at ({c.x:.2f}, {c.y:.2f}){near_actor(c, trace)}", flush=True)
+    for c in standing:
+        print(f"    standing (at fault by the newest command alone): t {c.stamp:.1f} s with "
+              f"{c.with_} at {c.robot_speed:.2f} m/s, robot at ({c.x:.2f}, {c.y:.2f})"
+              f"{near_actor(c, trace)}", flush=True)
     tally.clearances.append(min_clearance(trace))
     tally.jerks.append(rms_jerk(np.array(trace.truth).reshape(-1, 3)))
     print(f"  {sc.name} layer {'on ' if layer_on else 'off'} run {i + 1}: "
           f"{sum(r.state == 'succeeded' for r in tally.rows)}/{len(tally.rows)} goals so far, "
-          f"{tally.collisions} collisions, {tally.fault} at fault", flush=True)
+          f"{tally.collisions} collisions, {tally.fault} at fault ({tally.standing} more, the "
+          "robot standing, by the newest command alone)", flush=True)
 
 
 def run_scenario(sc: Scenario, runs: int, rtf: float, layer_on: bool,
@@ -555,8 +568,10 @@ def cmd_nav(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         interrupted = True
         print("\ninterrupted: the table holds the runs completed", flush=True)
-    results = [(SCENARIOS[name], *(t.result() if t is not None and t.runs else None
-                                   for t in (tallies[name]["on"], tallies[name]["off"])))
+    def result(t: Tally | None) -> dict | None:
+        return t.result() if t is not None and t.runs else None
+
+    results = [(SCENARIOS[name], result(tallies[name]["on"]), result(tallies[name]["off"]))
                for name in args.scenarios]
     print(f"\n{'scenario':<13}{'layer':>6}{'runs':>5}{'success':>9}{'coll.':>7}{'at fault':>9}"
           f"{'time s':>8}{'path m':>8}{'min clr m':>10}{'jerk':>7}  target")
@@ -577,6 +592,10 @@ def cmd_nav(args: argparse.Namespace) -> int:
                       "not come up within its ready timeout)")
     for sc, on, off in results:
         for label, r in (("on", on), ("off", off)):
+            if r is not None and r["standing"]:
+                print(f"{sc.name} layer {label}: at fault leaves out {r['standing']} contacts "
+                      f"with the robot standing (<= {DRIVING_MPS} m/s) whose newest command by "
+                      "stamp drove it toward the contact (lockstep: it can reach the sim after)")
             if r is not None and r["goals"] > r["ok"]:
                 print(f"{sc.name} layer {label}: {r['lost']} of {r['goals'] - r['ok']} failed "
                       f"goals ended with the pose estimate off by more than {LOST_M} m or "
