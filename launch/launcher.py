@@ -13,8 +13,8 @@ What it does, in order:
 4. supervises: a service that exits is restarted after a backoff (0.5 s, doubling to 8 s), at most
    ``--max-restarts`` times per service (each restart logged); a service marked ``resume_pose``
    (localization) restarts from the last ``<ns>/pose`` the launcher saw;
-5. on SIGINT/SIGTERM stops every child (SIGTERM, then SIGKILL after 5 s) and the router, and
-   exits 0. Children also get SIGTERM if the launcher itself dies (PR_SET_PDEATHSIG), so no
+5. on SIGINT/SIGTERM says "stopping the stack" and stops every child (SIGTERM, then SIGKILL
+   after 5 s) and the router, and exits 0. Children also get SIGTERM if the launcher itself dies (PR_SET_PDEATHSIG), so no
    process of the stack is left behind.
 
 With ``service_configs`` (``navstack up --secure DIR``, launch/secure.py) each service gets the
@@ -242,6 +242,7 @@ class Launcher:
 
     def stop(self) -> None:
         self.stopping.set()
+        self.say("launch", "stopping the stack")
         for c in self.children:
             self._signal(c, signal.SIGTERM)
         deadline = time.monotonic() + STOP_GRACE_S

@@ -121,6 +121,8 @@ class ServiceProcess:
         cmd += list(args)
         self.cmd = cmd
         self.output: list[str] = []
+        self.killed = False
+        """`stop()` had to SIGKILL it (it did not exit within its grace after SIGTERM)."""
         self._echo = echo
         full_env = dict(os.environ, PYTHONUNBUFFERED="1")
         full_env.update(env or {})
@@ -168,6 +170,7 @@ class ServiceProcess:
             try:
                 self.proc.wait(timeout=grace_s)
             except subprocess.TimeoutExpired:
+                self.killed = True
                 try:
                     os.killpg(self.proc.pid, signal.SIGKILL)
                 except ProcessLookupError:

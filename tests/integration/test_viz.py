@@ -468,7 +468,9 @@ def test_real_stack_navigation_recorded(tmp_path):
     # How the goal ended is the other services' business (tests/integration/test_navigation*);
     # here it only has to have been planned and driven, and recorded.
     assert summary.planned_length_m and summary.driven_length_m > 0.1, (summary, text[-3000:])
-    assert "recording closed" in text, text[-3000:]
+    assert "recording closed" in text, (
+        ("the launcher did not exit within 15 s of SIGTERM and was killed\n"
+         if launcher_out.killed else "") + text[-3000:])
     verify = subprocess.run([*VERIFY, str(rrd)], capture_output=True, text=True,
                             env=RERUN_ENV, timeout=60)
     assert verify.returncode == 0, verify.stdout + verify.stderr
