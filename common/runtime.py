@@ -557,6 +557,36 @@ def malloc_trim() -> Callable[[], int] | None:
     return lambda: int(trim(0))
 
 
+class StopSignals:
+    """SIGINT and SIGTERM noted by a handler that takes no lock, for a main thread that polls.
+
+    Python's signal docs: no synchronization primitive in a handler. The handler runs in the
+    main thread between bytecodes, so an `Event.set()` there deadlocks when the signal lands
+    while that thread holds the same Event's lock inside `Event.wait()`: the process never
+    stops and is killed after its grace (a launcher did so under load in session 8). Here the
+    handler only stores the signal number; `wait` sleeps (a signal cuts the sleep short only
+    to run the handler; the sleep then goes on) and sets the Event outside the handler."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+
+    def install(self) -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._on_signal)
+
+    def _on_signal(self, signum: int, _frame: Any) -> None:
+        self.signum = signum  # an attribute store: no lock, nothing that can block
+
+    def wait(self, event: threading.Event, timeout_s: float) -> bool:
+        """Sleep up to `timeout_s` unless already stopping; then set `event` if a signal came,
+        and return whether `event` is set (as `event.wait(timeout_s)` would)."""
+        if self.signum is None and not event.is_set():
+            time.sleep(timeout_s)
+        if self.signum is not None and not event.is_set():
+            event.set()
+        return event.is_set()
+
+
 def run_service(spec: ServiceSpec[Any], argv: list[str] | None = None) -> int:
     """Parse arguments, start the service, block until SIGINT/SIGTERM, stop it; the exit code."""
     args = build_parser(spec).parse_args(join_pose_values(sys.argv[1:] if argv is None else argv))
@@ -571,12 +601,8 @@ def run_service(spec: ServiceSpec[Any], argv: list[str] | None = None) -> int:
         return 2
 
     stop = threading.Event()
-
-    def on_signal(signum: int, _frame: Any) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    signals = StopSignals()
+    signals.install()
 
     try:
         session = open_session(args.mode, args.connect, None, args.zenoh_config)
@@ -602,7 +628,7 @@ def run_service(spec: ServiceSpec[Any], argv: list[str] | None = None) -> int:
         runner = svc.spawn(run, name=f"{spec.name}-run")
     trim = malloc_trim() if MEMORY_TRIM_PERIOD_S > 0 else None
     next_trim = time.monotonic() + MEMORY_TRIM_PERIOD_S
-    while not stop.wait(0.2):
+    while not signals.wait(stop, 0.2):
         if trim is not None and time.monotonic() >= next_trim:
             trim()
             next_trim = time.monotonic() + MEMORY_TRIM_PERIOD_S

@@ -40,6 +40,7 @@ import zenoh
 from common import messages as m
 from common.keys import Keys
 from common.client import alive_services
+from common.runtime import StopSignals
 from common.session import open_router, open_session
 from launch.profile import Profile, ServiceEntry
 
@@ -99,6 +100,7 @@ class Launcher:
         self.children = [Child(e) for e in entries]
         self.width = max([len(c.entry.name) for c in self.children] + [6])
         self.stopping = threading.Event()
+        self.signals = StopSignals()
         self.session: zenoh.Session | None = None
         self._last_pose: m.PoseWithCovariance | None = None
         self._pose_sub: Any = None
@@ -173,8 +175,7 @@ class Launcher:
 
     def run(self) -> int:
         """Bring the stack up, supervise it until stopped; the process exit code."""
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda *_: self.stopping.set())
+        self.signals.install()  # no Event.set() in a handler (common/runtime.py StopSignals)
         try:
             if self.opts.start_router:
                 self.session = open_router([self.opts.endpoint], self.opts.zenoh_config)
@@ -200,7 +201,7 @@ class Launcher:
     def _wait_ready(self) -> int:
         names = [c.entry.name for c in self.children]
         deadline = time.monotonic() + self.opts.ready_timeout_s
-        while not self.stopping.is_set():
+        while not self.signals.wait(self.stopping, 0.0):
             missing = [n for n in names if n not in self.alive()]
             if not missing:
                 self.say("launch", f"ready: {', '.join(names)} (ns {self.keys.ns})")
@@ -219,7 +220,7 @@ class Launcher:
         return 0
 
     def _supervise(self) -> int:
-        while not self.stopping.wait(0.1):
+        while not self.signals.wait(self.stopping, 0.1):
             now = time.monotonic()
             for c in self.children:
                 if c.proc is None or c.proc.poll() is None:
