@@ -14,8 +14,8 @@ What it does, in order:
    ``--max-restarts`` times per service (each restart logged); a service marked ``resume_pose``
    (localization) restarts from the last ``<ns>/pose`` the launcher saw;
 5. on SIGINT/SIGTERM says "stopping the stack" and stops every child (SIGTERM, then SIGKILL
-   after 5 s) and the router, and exits 0. Children also get SIGTERM if the launcher itself dies (PR_SET_PDEATHSIG), so no
-   process of the stack is left behind.
+   after 5 s) and the router, and exits 0. Children also get SIGTERM if the launcher itself
+   dies (PR_SET_PDEATHSIG), so no process of the stack is left behind.
 
 With ``service_configs`` (``navstack up --secure DIR``, launch/secure.py) each service gets the
 Zenoh config of its own role instead of the one ``zenoh_config``.
