@@ -28,6 +28,7 @@ import zenoh
 from common import messages as m
 from common.grid import make_grid
 from common.keys import Keys
+from services.viz.serve import rerun_binary
 from tests.support import REPO, free_port, wait_alive, wait_until
 
 # viz writes its .rrd without a footer (services/viz/scene.py): rerun warns when reading one
@@ -378,15 +379,44 @@ def test_default_sink_is_navstack_rrd_in_the_working_directory(router, zsession,
     assert (tmp_path / "navstack.rrd").stat().st_size > 0
 
 
+def _stop_group(proc: subprocess.Popen, first: signal.Signals, grace_s: float) -> None:
+    """Send `first` to the process group `proc` leads, wait, then SIGKILL what is left of it."""
+    try:
+        os.killpg(proc.pid, first)
+        proc.wait(timeout=grace_s)
+    except (ProcessLookupError, subprocess.TimeoutExpired):
+        pass
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)  # any child the leader left behind, too
+    except ProcessLookupError:
+        pass
+    proc.wait(timeout=5)
+
+
+def _group_alive(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
 @pytest.mark.timeout(60)
 @pytest.mark.filterwarnings("ignore:RRD file has no footer")  # the CLI's --save, on Ctrl-C
 def test_streams_to_a_running_viewer(start_service, zsession, tmp_path):
-    """--viewer URL: a rerun gRPC server (the rerun CLI, headless, saving what it receives)."""
+    """--viewer URL: a rerun gRPC server (the rerun CLI, headless, saving what it receives).
+
+    The server runs as the leader of its own process group and is stopped as a terminal's Ctrl-C
+    would stop it (SIGINT to the group), then the group is SIGKILLed: nothing of it outlives the
+    test, pass or fail (the `rerun` entry point is a Python wrapper around the binary; a signal to
+    the wrapper alone once left the binary running after the suite).
+    """
     port = free_port()
     received = tmp_path / "received.rrd"
-    server = subprocess.Popen([RERUN, "--port", str(port), "--save", str(received)],
-                              env=RERUN_ENV, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                              text=True)
+    with open(tmp_path / "rerun.log", "w") as log:
+        server = subprocess.Popen([str(rerun_binary()), "--port", str(port), "--save",
+                                   str(received)], env=RERUN_ENV, stdin=subprocess.DEVNULL,
+                                  stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     try:
         assert wait_until(lambda: _listening(port), 20), "the rerun server did not start"
         viz = start_service("services.viz", ["--viewer", f"rerun+http://127.0.0.1:{port}/proxy"],
@@ -401,12 +431,9 @@ def test_streams_to_a_running_viewer(start_service, zsession, tmp_path):
         time.sleep(SETTLE_S)
         stop_viz(viz)
     finally:
-        server.send_signal(signal.SIGINT)  # the CLI finishes the file on Ctrl-C
-        try:
-            server.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            server.kill()
-            server.wait()
+        _stop_group(server, signal.SIGINT, grace_s=10)  # the CLI finishes the file on Ctrl-C
+    assert wait_until(lambda: not _group_alive(server.pid), 5), \
+        "a process of the rerun server outlived it"
     ent = read_entities(received)
     assert {"/world/map", "/world/scan", "/world/truth", "/world/path"} <= set(ent)
 
