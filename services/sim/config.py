@@ -131,17 +131,27 @@ class LidarConfig:
 
 @dataclass(frozen=True)
 class LandmarkSensorConfig:
-    """Range-bearing to each landmark within max_range_m and in line of sight."""
+    """Range-bearing to each landmark within max_range_m and in line of sight.
+
+    A measured range below min_range_m is not reported, as the LDS-01 reports no return nearer
+    than its range_min: a landmark the robot stands over has no usable range, and clamping a
+    noisy one at 0 made localization drop it with a warning.
+    """
 
     enabled: bool = True
     rate_hz: float = 10.0
+    min_range_m: float = 0.12
     max_range_m: float = 3.5
     range_sigma_m: float = 0.05
     bearing_sigma_rad: float = 0.02
 
     def __post_init__(self) -> None:
         require_positive(self, "sim.landmarks", "rate_hz", "max_range_m")
-        require_non_negative(self, "sim.landmarks", "range_sigma_m", "bearing_sigma_rad")
+        require_non_negative(self, "sim.landmarks", "min_range_m", "range_sigma_m",
+                             "bearing_sigma_rad")
+        if self.min_range_m >= self.max_range_m:
+            raise ValueError(f"sim.landmarks.min_range_m ({self.min_range_m}) must be below "
+                             f"max_range_m ({self.max_range_m})")
 
 
 @dataclass(frozen=True)

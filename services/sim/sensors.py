@@ -166,13 +166,16 @@ class LandmarkSensor:
                 if not self.caster.blocked(x, y, *self._xy[i])]
 
     def observe(self, x: float, y: float, theta: float) -> list[tuple[int, float, float]]:
-        """(id, range m, bearing rad) for each visible landmark, with noise."""
+        """(id, range m, bearing rad) for each visible landmark, with noise; none whose measured
+        range is below min_range_m."""
         out = []
         for i in self.visible(x, y):
             lx, ly = self._xy[i]
             true_r = math.hypot(lx - x, ly - y)
             n_r, n_b = self.rng.standard_normal(2)
-            rng_m = max(0.0, true_r + n_r * self.cfg.range_sigma_m)
+            rng_m = true_r + n_r * self.cfg.range_sigma_m
+            if rng_m < self.cfg.min_range_m:
+                continue
             bearing = wrap_angle(math.atan2(ly - y, lx - x) - theta + n_b * self.cfg.bearing_sigma_rad)
             out.append((self.landmarks[i].id, rng_m, bearing))
         return out

@@ -148,3 +148,24 @@ def test_landmark_noise_and_range_limit() -> None:
     assert np.std(ranges) == pytest.approx(0.05, rel=0.15)
     assert np.mean(bearings) == pytest.approx(0.0, abs=0.005)
     assert np.std(bearings) == pytest.approx(0.02, rel=0.15)
+
+
+def test_a_landmark_nearer_than_the_minimum_range_is_not_reported() -> None:
+    """Standing over a landmark: no observation with a range below min_range_m (a noisy range
+    clamped at 0 was one that localization dropped), and the far one still reported."""
+    world = room((0.0, 0.0, 0.0), landmarks=[{"at": [0.05, 0.0], "id": 1},
+                                             {"at": [1.0, 0.0], "id": 2}])
+    core = SimCore(world, SimConfig(seed=9))
+    near = 0
+    for _ in range(200):
+        obs = core.observe_landmarks()
+        assert all(r >= core.landmark_sensor.cfg.min_range_m for _i, r, _b in obs), obs
+        assert 2 in {i for i, _r, _b in obs}
+        near += any(i == 1 for i, _r, _b in obs)
+    # 0.05 m by truth, 0.05 m of noise: P(measured >= 0.12) = 1 - Phi(1.4), about 8 %
+    assert 0 < near < 40
+
+
+def test_the_landmark_minimum_range_must_be_below_the_maximum() -> None:
+    with pytest.raises(ValueError, match="min_range_m"):
+        LandmarkSensorConfig(min_range_m=4.0, max_range_m=3.5)
