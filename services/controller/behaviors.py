@@ -32,7 +32,7 @@ import numpy as np
 
 from common.geometry import wrap_angle
 from common.messages import BehaviorKind, FollowPhase
-from services.controller.collision_monitor import time_to_contact
+from services.controller.collision_monitor import mover_reason, time_to_contact
 from services.controller.config import ControllerConfig
 from services.controller.core import (BLOCKED, NO_POSE, POSE_AHEAD_LIMIT_S, Command,
                                       limit_acceleration, rotate_to_heading)
@@ -194,9 +194,8 @@ class BehaviorRunner:
             # reason to fail
             contact_s = time_to_contact(movers_robot_frame, -speed, self.monitor)
             if contact_s <= self.monitor.approach_horizon_s:
-                return self._hold("backing up: waiting, something moving " + (
-                    f"toward the robot, contact in {contact_s:.2f} s" if contact_s > 0.0
-                    else "behind the robot"), BLOCKED)
+                return self._hold(f"backing up: waiting, {mover_reason(contact_s, -speed)}",
+                                  BLOCKED)
         blocked, clearance = collision_imminent(scan_points_robot_frame, -1.0, cfg)
         if blocked:
             return self._end(FAILED, f"cannot back up: an obstacle {max(clearance, 0.0):.2f} m "

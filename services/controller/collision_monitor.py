@@ -164,6 +164,14 @@ def moving_returns(now_xy: np.ndarray, before_xy: np.ndarray | None, dt_s: float
     return np.column_stack((now[moving], vel[moving]))
 
 
+def mover_reason(contact_s: float, v_mps: float) -> str:
+    """Why the robot holds for a mover that `time_to_contact` found, driving at `v_mps`: the
+    contact ahead in time, or a walker at its front (behind it, reversing) now."""
+    if contact_s > 0.0:
+        return f"something moving toward the robot, contact in {contact_s:.2f} s"
+    return "something moving " + ("behind the robot" if v_mps < 0.0 else "at the robot's front")
+
+
 def time_to_contact(movers_robot: np.ndarray | None, v_mps: float,
                     cfg: CollisionMonitorConfig) -> float:
     """The time (s, >= 0) at which the `min_points`-th of the moving returns (robot frame:

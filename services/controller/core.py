@@ -37,7 +37,7 @@ from common.geometry import wrap_angle
 from common.messages import FollowPhase
 from services.controller import registry
 from services.controller.collision_monitor import (CollisionMonitor, MonitorResult,
-                                                   time_to_contact,
+                                                   mover_reason, time_to_contact,
                                                    path_ahead_in_robot_frame)
 from services.controller.config import ControllerConfig
 from services.controller.obstacles import (collision_imminent, forward_clearance,
@@ -398,9 +398,8 @@ class PathFollower:
             if contact_s <= self.monitor.config.approach_horizon_s:
                 self._progress_ref = None
                 self._stop_zone_s = stamp
-                return self._stop("blocked: something moving " + (
-                    f"toward the robot, contact in {contact_s:.2f} s" if contact_s > 0.0 else
-                    "at the robot's front"), BLOCKED, BLOCKED_STATE)
+                return self._stop(f"blocked: {mover_reason(contact_s, proposal.v)}", BLOCKED,
+                                  BLOCKED_STATE)
             if self._stop_zone_s is not None:
                 if 0.0 <= stamp - self._stop_zone_s < cfg.monitor_resume_s:
                     self._progress_ref = None
