@@ -428,13 +428,15 @@ class FollowPath(_Leaf):
             return Status.FAILURE
         if phase == FollowPhase.BLOCKED:
             assert f is not None
-            c.state, c.reason = NavState.FOLLOWING, f"blocked: {f.reason}" if f.reason else "blocked"
+            # the controller's reason says "blocked: ..." itself (docs/controller.md); said once
+            why = f.reason.removeprefix("blocked: ")
+            c.state, c.reason = NavState.FOLLOWING, f"blocked: {why}" if why else "blocked"
             if self.blocked_since is None:
                 self.blocked_since = c.now_s
                 self._replan("the controller is blocked")
             elif c.now_s - self.blocked_since >= c.cfg.blocked_timeout_s:
                 c.failure = (f"blocked for {c.cfg.blocked_timeout_s:g} s"
-                             + (f" ({f.reason})" if f.reason else ""))
+                             + (f" ({why})" if why else ""))
                 return Status.FAILURE
             return Status.RUNNING
         # No word yet (or a stale idle/recovering): the path may be lost, or the controller away.

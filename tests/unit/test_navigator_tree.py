@@ -292,9 +292,10 @@ def test_blocked_replans_then_runs_every_recovery_in_order_then_fails_naming_the
     h.tick()
     kinds = []
     for attempt in range(5):
-        h.follow("blocked", "obstacle 0.2 m ahead")
+        h.follow("blocked", "blocked: obstacle 0.2 m ahead")  # the controller's own wording
         h.tick()
         assert h.ctx.state == NavState.FOLLOWING
+        assert h.ctx.reason == "blocked: obstacle 0.2 m ahead"  # not "blocked: blocked: ..."
         h.answer_plan(path=path())  # the immediate replan when blocked
         for _ in range(25):
             h.tick()
