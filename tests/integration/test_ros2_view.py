@@ -150,13 +150,25 @@ def test_the_stack_shows_up_as_ros_nodes_and_topics(view):
 def test_scan_decodes_as_laserscan_stamped_in_sim_time(view):
     raw = Recorder(view.stack.session, view.stack.keys.scan, m.LaserScan)
     try:
-        wait_until(lambda: len(view.received("scan")) >= 3 and len(raw.messages) >= 3, 15)
-        ros = view.received("scan")[-1]
+        # The newest /scan the ROS client holds that the raw recorder holds too: the recorder
+        # starts after the view, and the ROS side lags it by the view's hop (under load the
+        # client's newest scan was older than the recorder's first, a failed run of session 9).
+        def pair() -> tuple[Any, m.LaserScan] | None:
+            raw_by_stamp = {round(s.stamp, 6): s for s in raw.messages}
+            for ros in reversed(view.received("scan")):
+                ns = raw_by_stamp.get(round(c.seconds(ros.header.stamp), 6))
+                if ns is not None:
+                    return ros, ns
+            return None
+
+        assert wait_until(lambda: pair() is not None, 15), (
+            f"no /scan stamped as a {view.stack.keys.scan} the test received: ROS stamps "
+            f"{[c.seconds(r.header.stamp) for r in view.received('scan')][-5:]}, raw stamps "
+            f"{[s.stamp for s in raw.messages][:5]}")
+        found = pair()
+        assert found is not None
+        ros, ns = found
         assert ros.header.frame_id == "base_scan"
-        stamp = c.seconds(ros.header.stamp)
-        match = [s for s in raw.messages if abs(s.stamp - stamp) < 1e-6]
-        assert match, f"no {view.stack.keys.scan} stamped {stamp}"
-        ns = match[0]
         assert len(ros.ranges) == len(ns.ranges)
         assert ros.angle_min == pytest.approx(ns.angle_min, abs=1e-6)
         assert ros.angle_max == pytest.approx(ns.angle_min + ns.angle_increment *
