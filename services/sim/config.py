@@ -149,9 +149,8 @@ class LandmarkSensorConfig:
         require_positive(self, "sim.landmarks", "rate_hz", "max_range_m")
         require_non_negative(self, "sim.landmarks", "min_range_m", "range_sigma_m",
                              "bearing_sigma_rad")
-        if self.min_range_m >= self.max_range_m:
-            raise ValueError(f"sim.landmarks.min_range_m ({self.min_range_m}) must be below "
-                             f"max_range_m ({self.max_range_m})")
+        require(self.min_range_m < self.max_range_m, "sim.landmarks.min_range_m",
+                f"must be below max_range_m ({self.max_range_m}), got {self.min_range_m}")
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from common.config import ConfigError
 from common.geometry import wrap_angle
 from services.sim.config import LandmarkSensorConfig, LidarConfig, SimConfig
 from services.sim.core import SimCore
@@ -167,5 +168,5 @@ def test_a_landmark_nearer_than_the_minimum_range_is_not_reported() -> None:
 
 
 def test_the_landmark_minimum_range_must_be_below_the_maximum() -> None:
-    with pytest.raises(ValueError, match="min_range_m"):
+    with pytest.raises(ConfigError, match="sim.landmarks.min_range_m: must be below"):
         LandmarkSensorConfig(min_range_m=4.0, max_range_m=3.5)
