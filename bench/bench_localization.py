@@ -28,6 +28,16 @@ the EKF judged on the real sim.
    5 s, ``k_eff = E[(error over the window)^2] / E[|travel over the window|]`` (m^2 per m, the
    model's random walk). With the kinematic drive it recovers the encoder noise set in the sim
    (2e-5): the check of the method. With the motor drive slip adds to it.
+5. ``--nees-band [--runs 100] [--laps 2]``: where the bound of the real-sim NEES test
+   (tests/integration/test_localization_real_sim.py) comes from. The sim core (no Zenoh)
+   drives the test's open-loop 1 m square in turtlebot3_world with the motor drive, `--laps`
+   laps (default: the test's) per run and one run per sim seed (so every run is a new draw of
+   the encoder, slip and landmark noise), and the recorded odometry and landmarks are replayed
+   through the `Localizer` three times: with the default noise model, and with the odometry
+   trusted 3 and 10 times too much. Per run: the mean NEES and the band share. The table gives
+   their spread over the runs and how many runs each check fails: a bound that fails a
+   consistent filter in a few runs per hundred makes a flaky test, one that passes the 10x
+   overconfident filter a blind one.
 """
 
 from __future__ import annotations
@@ -277,6 +287,103 @@ def odometry_noise(seeds: int) -> None:
     print(f"filter: wheel_noise_m2_per_m = {LocalizationConfig().wheel_noise_m2_per_m:g}")
 
 
+def square_lap(seed: int, laps: int) -> tuple[list, list, list]:
+    """`laps` laps of the real-sim NEES test's square in the sim core, sim seed `seed`: (odometry
+    (stamp, v, w), landmark batches (stamp, [(id, range, bearing)]), truth (stamp, x, y, theta)),
+    at the rates the sim node publishes them."""
+    from services.sim.config import SimConfig
+    from services.sim.core import SimCore
+    from services.sim.worlds import load_world
+    from tests.integration.test_localization_node import SQUARE_START, _square_command
+    from tests.integration.test_localization_real_sim import LAP_S
+
+    core = SimCore(load_world("turtlebot3_world"), SimConfig(drive="motor", seed=seed),
+                   SQUARE_START)
+    cfg = core.cfg
+    odom, scans, truth = [], [], []
+    while core.time_s < laps * LAP_S + 1.5:
+        t = core.time_s
+        if core.steps % cfg.steps_per(cfg.clock_rate_hz) == 0:  # the test's script, per tick
+            s = t - 0.5
+            core.command(*(_square_command(s % LAP_S) if s < laps * LAP_S else (0.0, 0.0)),
+                         stamp_s=t)
+        core.step()
+        t = core.time_s
+        if core.is_due(cfg.landmarks.rate_hz):
+            scans.append((t, core.observe_landmarks()))
+        if core.is_due(cfg.odom.rate_hz):
+            o = core.odometry()
+            odom.append((t, o.v_mps, o.w_radps))
+            truth.append((t, *core.truth()))
+    return odom, scans, truth
+
+
+def lap_nees(lap: tuple[list, list, list], trust: float, after_s: float = 0.5
+             ) -> tuple[float, float]:
+    """(mean NEES, band share) of the `Localizer` replaying `lap` with its odometry noise
+    divided by `trust` (1: the default model), judged on the poses after `after_s`."""
+    from dataclasses import replace
+
+    from services.localization.core import Observation
+    from services.sim.worlds import load_world
+    from tests.integration.test_localization_node import SQUARE_START
+
+    odom, scans, truth = lap
+    cfg = LocalizationConfig()
+    x0, y0, th0 = SQUARE_START
+    loc = Localizer(replace(cfg, initial_x_m=x0, initial_y_m=y0, initial_theta_rad=th0,
+                            wheel_noise_m2_per_m=cfg.wheel_noise_m2_per_m / trust,
+                            wheel_noise_floor_m2_per_s=cfg.wheel_noise_floor_m2_per_s / trust))
+    loc.set_landmark_map({lm.id: (lm.x, lm.y) for lm in load_world("turtlebot3_world").landmarks})
+    batches = {round(t, 4): obs for t, obs in scans}
+    values = []
+    for (t, v, w), (_, x, y, th) in zip(odom, truth):
+        obs = batches.get(round(t, 4))
+        if obs is not None:  # published before the odometry of its step, as the sim node does
+            loc.on_landmarks(t, [Observation(i, r, b) for i, r, b in obs])
+        loc.on_odom(t, v, w)
+        if t >= after_s:
+            e = np.array(loc.pose) - (x, y, th)
+            e[2] = wrap_angle(float(e[2]))
+            values.append(float(e @ np.linalg.solve(loc.covariance, e)))
+    a = np.array(values)
+    return float(a.mean()), float(np.mean((a >= NEES_BAND[0]) & (a <= NEES_BAND[1])))
+
+
+def nees_band(runs: int, laps: int) -> None:
+    from tests.integration import test_localization_real_sim as T
+
+    trusts = (1.0, 3.0, 10.0)
+    figures: dict[float, list[tuple[float, float]]] = {k: [] for k in trusts}
+    t0 = time.monotonic()
+    for seed in range(runs):
+        lap = square_lap(seed, laps)
+        for k in trusts:
+            figures[k].append(lap_nees(lap, k))
+        if (seed + 1) % 10 == 0:
+            print(f"  {seed + 1}/{runs} runs, {time.monotonic() - t0:.0f} s", flush=True)
+    pct = (0, 1, 5, 50, 95, 99, 100)
+    print(f"\nNEES of a run of {laps} lap(s) of the real-sim test's square (sim core, motor "
+          f"drive, seeds 0-{runs - 1}; the Localizer replaying each run)")
+    print(f"{'odometry trusted':<18}{'statistic':<11}" + "".join(f"{f'p{p}':>7}" for p in pct)
+          + f"{'runs failing the check':>26}")
+    low, high = T.NEES_MEAN_LOW, T.NEES_MEAN_HIGH
+    for k in trusts:
+        a = np.array(figures[k])
+        name = "as modelled" if k == 1 else f"{k:g}x too much"
+        bad_mean = int(np.sum((a[:, 0] < low) | (a[:, 0] > high)))
+        print(f"{name:<18}{'mean NEES':<11}" + "".join(f"{x:>7.2f}" for x in
+                                                     np.percentile(a[:, 0], pct))
+              + f"{f'{bad_mean}/{runs} outside [{low:g}, {high:g}]':>26}")
+        bad_share = int(np.sum(a[:, 1] < 0.85))
+        print(f"{'':<18}{'share':<11}" + "".join(f"{x:>7.3f}" for x in
+                                                 np.percentile(a[:, 1], pct))
+              + f"{f'{bad_share}/{runs} below 0.85':>26}")
+    print("A consistent filter's mean NEES is 3 and its share 0.95 on average; a lap is 35 s "
+          f"of strongly correlated samples, so both spread. The test drives {T.LAPS} laps and "
+          f"asserts the mean NEES in [{low:g}, {high:g}] only.")
+
+
 def real_sim(worlds: list[str], goals: int, rtf: float, seed: int, drives: list[str]) -> None:
     from bench.bench_navigation import run_world
 
@@ -303,7 +410,16 @@ def main() -> None:
     ap.add_argument("--drives", nargs="+", default=["motor", "kinematic"])
     ap.add_argument("--odometry-noise", action="store_true",
                     help="only section 4: the sim odometry's effective wheel noise")
+    ap.add_argument("--nees-band", action="store_true",
+                    help="only section 5: the real-sim NEES test's bound, over --runs runs")
+    ap.add_argument("--runs", type=int, default=100, help="sim seeds (--nees-band)")
+    ap.add_argument("--laps", type=int, default=None,
+                    help="laps per run (--nees-band; default: the test's)")
     args = ap.parse_args()
+    if args.nees_band:
+        from tests.integration.test_localization_real_sim import LAPS
+        nees_band(args.runs, args.laps or LAPS)
+        return
     if args.odometry_noise:
         odometry_noise(min(args.seeds, 3))
         return

@@ -1,13 +1,13 @@
 """The EKF judged on the real sim, not on its own scenario generator: the sim process (motor
 drive: PID, motors, tyres with slip, quantised encoders) and the localization process over a
-real router, the robot driven by a scripted cmd_vel (a 1 m square, open loop, so neither the
-planner nor the controller is needed), and the published pose with its covariance compared
-with `<ns>/sim/truth`.
+real router, the robot driven by a scripted cmd_vel (a 1 m square, LAPS laps, open loop, so
+neither the planner nor the controller is needed), and the published pose with its covariance
+compared with `<ns>/sim/truth`.
 
-The band: over the run, the mean NEES (x, y, theta) lies in [NEES_MEAN_LOW, NEES_MEAN_HIGH]
-(3 for a consistent filter) and at least BAND_SHARE of the poses have a NEES inside the 95 %
-interval of chi-square(3). The same check, on the same recorded odometry and landmarks, fails
-a filter that trusts its odometry 100 times too much (so the test can fail).
+The check: over the run, the mean NEES (x, y, theta) lies in [NEES_MEAN_LOW, NEES_MEAN_HIGH]
+(3 for a consistent filter). The same check, on the same recorded odometry and landmarks, fails
+a filter that trusts its odometry 100 times too much (so the test can fail). Where the bound
+comes from: `python bench/bench_localization.py --nees-band` (section 5 of its docstring).
 """
 
 from __future__ import annotations
@@ -32,13 +32,16 @@ from tests.support import Recorder, wait_alive
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(150)]
 
-NEES_MEAN_LOW, NEES_MEAN_HIGH = 1.0, 6.0
-"""One lap is 35 s of strongly correlated samples: the mean of a run moves (2.0-4.1 over
-reruns of the same seed, as Zenoh delivers commands a step earlier or later); the share in
-band is steadier (95-98 %)."""
-BAND_SHARE = 0.85
+NEES_MEAN_LOW, NEES_MEAN_HIGH = 1.0, 6.5
+"""A lap is 35 s of strongly correlated samples, so one run's mean NEES spreads even when the
+filter is right. Over 100 seeded two-lap runs in the sim core (`bench_localization.py
+--nees-band`) a consistent filter's mean stayed in 1.98-5.37 and one trusting its odometry 10x
+too much in 6.90-21.36; one lap overlapped (up to 6.82 against down to 5.14), and the share of
+poses in the 95 % band, asserted at >= 85 % until session 10, failed about one live run in six.
+docs/localization.md, "The real-sim NEES test's bound"."""
 CHI2_3_95 = (0.2158, 9.3484)
 LAP_S = 4 * (SIDE_S + TURN_S + 2 * PAUSE_S)
+LAPS = 2
 
 
 def nees_check(pairs: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> tuple[float, float]:
@@ -61,9 +64,9 @@ def test_real_sim_nees_stays_in_its_band(zsession, start_service) -> None:
     odoms = Recorder(zsession, keys.odom, m.Odometry)
     scans = Recorder(zsession, keys.landmarks, m.LandmarkObservations)
     collisions = Recorder(zsession, keys.collision, m.Collision)
-    # rtf 2: one lap in about 18 s of wall time, with room for a loaded machine's delays
+    # rtf 4: LAPS laps in about 18 s of wall time
     sim = start_service("services.sim", ["--world", "turtlebot3_world", f"--spawn={start}",
-                                         "--rtf", "2", "--seed", "7", "--drive", "motor"],
+                                         "--rtf", "4", "--seed", "7", "--drive", "motor"],
                         ns=keys.ns)
     loc = start_service("services.localization", ["--initial-pose", start], ns=keys.ns)
     assert wait_alive(zsession, keys.ns, ["sim", "localization"]), (
@@ -81,10 +84,10 @@ def test_real_sim_nees_stays_in_its_band(zsession, start_service) -> None:
         if not t_begin:
             t_begin.append(stamp + 0.5)
         t = stamp - t_begin[0]
-        if t > LAP_S + 1.0:
+        if t > LAPS * LAP_S + 1.0:
             done.set()
         if not done.is_set():
-            v, w = _square_command(t)
+            v, w = _square_command(t % LAP_S) if t < LAPS * LAP_S else (0.0, 0.0)
             zsession.put(keys.cmd_vel, m.encode(m.Twist(stamp=stamp, v=v, w=w)))
 
     clock = zsession.declare_subscriber(keys.clock, on_clock)
@@ -100,7 +103,7 @@ def test_real_sim_nees_stays_in_its_band(zsession, start_service) -> None:
     pairs = [(np.array([p.x, p.y, p.theta]), np.asarray(p.cov, float).reshape(3, 3),
               truth_at[round(p.stamp, 4)]) for p in poses.messages
              if t_begin[0] <= p.stamp < first_contact and round(p.stamp, 4) in truth_at]
-    assert len(pairs) > 0.6 * 50 * LAP_S, (len(pairs), first_contact)
+    assert len(pairs) > 0.6 * 50 * LAPS * LAP_S, (len(pairs), first_contact)
     moved = np.array([t for _, _, t in pairs])
     assert np.ptp(moved[:, 0]) > 0.8 and np.ptp(moved[:, 1]) > 0.8  # it drove the square
     mean, share = nees_check(pairs)
@@ -109,7 +112,6 @@ def test_real_sim_nees_stays_in_its_band(zsession, start_service) -> None:
                + " | ".join(line for line in sim.text().splitlines() if "WARNING" in line)
                + " | localization: " + " | ".join(loc.text().splitlines()[-4:]))
     assert NEES_MEAN_LOW <= mean <= NEES_MEAN_HIGH, context
-    assert share >= BAND_SHARE, context
 
     # The same check fails an overconfident filter fed the same odometry and landmarks.
     cfg = LocalizationConfig()
@@ -130,9 +132,9 @@ def test_real_sim_nees_stays_in_its_band(zsession, start_service) -> None:
         if o.stamp >= t_begin[0] and truth is not None:
             replayed.append((np.array(tight.pose), tight.covariance.copy(), truth))
     tight_mean, tight_share = nees_check(replayed)
-    assert not (NEES_MEAN_LOW <= tight_mean <= NEES_MEAN_HIGH and tight_share >= BAND_SHARE), (
-        tight_mean, tight_share)
+    assert not NEES_MEAN_LOW <= tight_mean <= NEES_MEAN_HIGH, (tight_mean, tight_share)
     print(f"real-sim NEES mean {mean:.2f}, {share:.1%} in band over {len(pairs)} poses; "
-          f"overconfident filter {tight_mean:.2f}, {tight_share:.1%}")
+          f"overconfident filter {tight_mean:.2f}, {tight_share:.1%}; "
+          f"{sim.text().count('stopping the robot')} command-watchdog stops")
     assert "callback failed" not in loc.text()
     assert not math.isnan(mean)
