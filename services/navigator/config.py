@@ -46,6 +46,11 @@ class NavigatorConfig:
     replan_min_distance_m: float = 0.5
     """No periodic replan closer than this to the leg's end, nor while the controller turns in
     place (a new path there only disturbs the final approach and alignment)."""
+    replan_min_interval_s: float = 1.0
+    """Event replans (blocked, the costmap blocks the path) at most this often (sim time); one
+    wanted sooner waits for it. Nav2 replans at 1 Hz. Without it a controller flapping between
+    `blocked` and `following` at a door frame's edge got 232 replans in one goal, and the
+    controller fell seconds behind on the paths (session 9's benchmarks)."""
     no_path_wait_s: float = 10.0
     """Once a leg had a path (the static map reaches it), a `no_path` is live obstacles in the
     way (people, often): the attempt asks again every `no_path_retry_s` for this long before

@@ -34,6 +34,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+import numpy as np
 import py_trees
 from py_trees.common import Status
 
@@ -362,6 +363,9 @@ class FollowPath(_Leaf):
         """When `best_m` last fell by `progress_m`."""
         self.replan_seq: int | None = None
         self.replan_s = c.now_s + c.cfg.replan_period_s if c.cfg.replan_period_s > 0 else None
+        self.replan_wanted = ""
+        """An event replan waiting for `replan_min_interval_s` since the last ask (its why)."""
+        self.replan_last_s = -math.inf
         c.path_blocked = ""
 
     def _resend(self) -> None:
@@ -370,10 +374,17 @@ class FollowPath(_Leaf):
         c.send_path(c.path)
         self.sent_s = c.now_s
 
-    def _replan(self, why: str) -> None:
+    def _replan(self, why: str, now: bool = False) -> None:
+        """Ask for a new path, at most once per `replan_min_interval_s` unless `now`: a replan
+        wanted sooner waits (`replan_wanted`) and is asked once the interval has passed."""
         c = self.ctx
+        if not now and c.now_s - self.replan_last_s < c.cfg.replan_min_interval_s:
+            self.replan_wanted = self.replan_wanted or why
+            return
         if self.replan_seq is None and c.planner_alive:
             self.replan_why = why
+            self.replan_wanted = ""
+            self.replan_last_s = c.now_s
             self.replan_seq = c.ask_plan()
             self.replan_asked_s = c.asked()
 
@@ -387,15 +398,17 @@ class FollowPath(_Leaf):
         if c.planner_back:
             c.planner_back = False
             self.replan_seq = None
-            self._replan("the planner came back")
+            self._replan("the planner came back", now=True)
         if c.path_blocked:
             self._replan(f"the costmap blocks the path at {c.path_blocked}")
             c.path_blocked = ""
+        if self.replan_wanted:
+            self._replan(self.replan_wanted)
         if self.replan_s is not None and c.now_s >= self.replan_s:
             f = c.follow
             if (f is not None and f.state == FollowPhase.FOLLOWING
                     and f.distance_remaining > c.cfg.replan_min_distance_m):
-                self._replan("periodic")
+                self._replan("periodic", now=True)
             self.replan_s = c.now_s + c.cfg.replan_period_s
         self._take_replan()
 
@@ -464,6 +477,9 @@ class FollowPath(_Leaf):
             return
         self.replan_seq = None
         if r.path is not None and len(r.path.poses) > 0:
+            if c.path is not None and np.array_equal(np.asarray(r.path.poses),
+                                                     np.asarray(c.path.poses)):
+                return  # the same way again: nothing for the controller to switch to
             c.path = r.path
             c.requests.append(SendPath(r.path))  # the same goal: no stop, no state reset
         # A failed replan keeps the current path: the controller reports what it meets.

@@ -261,6 +261,55 @@ def test_a_costmap_block_replans_at_once():
     assert h.count(PlanCall) == 2
 
 
+def test_event_replans_come_at_most_once_per_interval_and_a_wanted_one_waits():
+    # session 9: a controller flapping between blocked and following at a door frame's edge
+    # got a replan at every entry to blocked, 232 in one goal
+    h = Harness(replan_period_s=0.0, replan_min_interval_s=1.0)
+    h.tick()
+    h.answer_plan(path=path())
+    h.tick()
+    for i in range(40):  # 2 s of sim time, blocked on every other tick
+        h.follow("blocked" if i % 2 == 0 else "following", "blocked: obstacle 0.2 m ahead")
+        h.tick()
+        call = h.last(PlanCall)
+        if call is not None and h.ctx.pending == call.seq:
+            h.answer_plan(path=path())
+    asks = h.count(PlanCall) - 1  # the first is the leg's plan
+    assert asks == 2, asks  # at 0.15 s and at 1.15 s, not one per entry (20)
+    h.follow("following")
+    h.ctx.path_blocked = "(0.50, 0.00)"
+    h.tick()  # 2.15 s: 1.0 s after the last ask
+    assert h.count(PlanCall) == 4  # the costmap's block is asked at once: the interval is up
+    h.answer_plan(path=path(n=4))
+    h.ctx.path_blocked = "(0.50, 0.00)"
+    h.tick()
+    assert h.count(PlanCall) == 4  # wanted within the interval: it waits...
+    for _ in range(17):
+        h.tick()
+    assert h.count(PlanCall) == 4
+    for _ in range(3):  # past 1.0 s since the ask (the sum of 0.05 s ticks is not exact)
+        h.tick()
+    assert h.count(PlanCall) == 5  # ...and is asked once the interval has passed
+    assert "costmap blocks the path" in h.tree.root.tip().replan_why
+
+
+def test_a_replan_that_finds_the_same_path_sends_nothing():
+    h = Harness(replan_period_s=0.5)
+    h.tick()
+    h.answer_plan(path=path())
+    h.tick()
+    h.follow("following", d=2.0)
+    h.tick(0.5)
+    assert h.count(PlanCall) == 2
+    h.answer_plan(path=path())  # the same poses
+    h.tick()
+    assert h.count(SendPath) == 1
+    h.tick(0.5)
+    h.answer_plan(path=path(n=4))  # another way
+    h.tick()
+    assert h.count(SendPath) == 2 and len(h.last(SendPath).path.poses) == 4
+
+
 def test_no_answer_from_the_controller_resends_then_fails():
     h = Harness(follow_start_timeout_s=1.0, follow_resends=2, recoveries=())
     h.tick()
