@@ -374,6 +374,14 @@ class Behavior:
     amount: float = 0.0
     """rad (spin), m (backup) or s (wait); ignored by stop"""
 
+    @property
+    def started(self) -> str:
+        """The reason of the controller's first `recovering` FollowState for this behavior
+        (e.g. "spin 1.5708"), which it reports before anything else about it, a refusal too: a
+        navigator that sent it takes the `succeeded` or `failed` after that report as this
+        behavior's end, not a late one of the behavior before."""
+        return f"{self.kind} {self.amount:g}"
+
 
 @dataclass
 class NavStatus:

@@ -222,11 +222,12 @@ class ControllerNode:
         self.started_s = self.now()
         refused = self.behaviors.start(msg.kind, msg.amount)
         self.activity = "behavior"
+        # first, a refusal too: the navigator matches the end that follows to this behavior
+        self.report(FollowPhase.RECOVERING, msg.started, force=True)
         if refused is not None:
             self.end(FollowPhase.FAILED, refused)
             return
         self.log.info("goal %s: behavior %s %g", msg.goal_id, msg.kind, msg.amount)
-        self.report(FollowPhase.RECOVERING, f"{msg.kind} {msg.amount:g}", force=True)
 
     def stop(self, goal_id: str, why: str) -> None:
         """Stop the robot at once and drop the path and any behavior: idle."""

@@ -529,6 +529,11 @@ class RunBehavior(_Leaf):
     def initialise(self) -> None:
         c = self.ctx
         self.started = c.verdict is None
+        self.acknowledged = False
+        """The controller reported this behavior `recovering` (Behavior.started): the end it
+        reports after that is this behavior's. One it reports before is the behavior before's,
+        late (session 9: a controller seconds behind on a loaded machine ended a spin the
+        navigator had given up on, and the back-up sent next took its "failed" as its own)."""
         if self.started:
             c.state, c.reason = NavState.RECOVERING, self.label
             c.tried.append(self.label)
@@ -545,6 +550,11 @@ class RunBehavior(_Leaf):
             c.tried[-1] = f"{self.label} (the controller restarted)"
             return Status.FAILURE
         f = c.follow
+        if f is not None and f.state == FollowPhase.RECOVERING and f.reason == Behavior(
+                c.goal_id, self.kind, self.amount).started:
+            self.acknowledged = True
+        if not self.acknowledged:
+            f = None  # a late word about something else: wait (behavior_timeout_s bounds it)
         if f is not None and f.state == FollowPhase.SUCCEEDED:
             c.behaving = False
             return Status.SUCCESS

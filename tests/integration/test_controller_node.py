@@ -308,7 +308,8 @@ def test_spin_and_backup_behaviors_preempt_the_path_and_check_the_scan(controlle
     # Spin a quarter turn counter-clockwise (preempting the path), then three quarters back.
     _, _, th0 = robot.pose()
     put(zsession, KEYS.behavior, m.Behavior(goal_id="p", kind="spin", amount=math.pi / 2))
-    assert rec.wait_for(lambda s: s.goal_id == "p" and s.state == "recovering", 5) is not None
+    first = rec.wait_for(lambda s: s.goal_id == "p" and s.state == "recovering", 5)
+    assert first is not None and first.reason == "spin 1.5708", first  # Behavior.started
     end = rec.wait_for(ended("p"), timeout_s=20)
     assert end is not None and end.state == "succeeded", (end, proc.text())
     assert wait_until(lambda: robot.speed() == (0.0, 0.0), 5)
@@ -351,6 +352,9 @@ def test_spin_and_backup_behaviors_preempt_the_path_and_check_the_scan(controlle
     put(zsession, KEYS.behavior, m.Behavior(goal_id="bad", kind="backup", amount=-1.0))
     end = rec.wait_for(ended("bad"), timeout_s=5)
     assert end is not None and end.state == "failed" and ">= 0" in end.reason
+    # a refusal too comes after the recovering that names the behavior (the navigator's match)
+    said = [(s.state, s.reason) for s in rec.messages if s.goal_id == "bad"]
+    assert said[:2] == [("recovering", "backup -1"), ("failed", end.reason)], said
 
     # Stop drops everything: a path being followed stops at once, idle.
     put(zsession, KEYS.path, make_path([robot.pose()[:2], (2.0, 0.0)], "q"))

@@ -56,6 +56,13 @@ class Harness:
         self.ctx.follow = FollowState(stamp=self.now, goal_id="g", state=state, reason=reason,
                                       distance_remaining=d)
 
+    def behaved(self, state: str, reason: str = "") -> None:
+        """The controller's answer to the last Behavior: `recovering` with its start reason (a
+        tick), then `state`."""
+        self.follow("recovering", self.last(SendBehavior).behavior.started)
+        self.tick()
+        self.follow(state, reason)
+
     def count(self, kind) -> int:
         return sum(isinstance(r, kind) for r in self.sent)
 
@@ -140,7 +147,7 @@ def test_a_way_closed_after_a_first_path_runs_every_recovery_then_fails_naming_t
         # no path: asked again every 0.5 s for 1 s, then the next recovery
         assert h.tree.running() == recovery, h.tree.running()
         assert 1.0 <= h.now - started < 1.5 and h.count(PlanCall) - asked in (2, 3)
-        h.follow("succeeded")
+        h.behaved("succeeded")
         h.tick()
         h.tick()
     # the clear recovery, and one clear of stale marks as each later attempt starts waiting
@@ -356,9 +363,7 @@ def test_blocked_replans_then_runs_every_recovery_in_order_then_fails_naming_the
         else:
             b = h.last(SendBehavior).behavior
             kinds.append(b.kind)
-            h.follow("recovering")
-            h.tick()
-            h.follow("succeeded")
+            h.behaved("succeeded")
         h.tick()
         h.answer_plan(path=path())
         h.tick()
@@ -378,7 +383,7 @@ def test_a_recovery_that_fails_moves_on_to_the_next():
     h.follow("failed", "no progress")
     h.tick()
     assert h.last(SendBehavior).behavior.kind == BehaviorKind.SPIN
-    h.follow("failed", "spin impossible: obstacle")
+    h.behaved("failed", "spin impossible: obstacle")
     h.tick()
     assert h.last(SendBehavior).behavior.kind == BehaviorKind.WAIT
     for _ in range(45):  # the wait never reports: its timeout stops it and the tree fails
@@ -389,6 +394,32 @@ def test_a_recovery_that_fails_moves_on_to_the_next():
     assert "the controller failed: no progress" in reason
     assert "spin 1.57 rad (failed: spin impossible: obstacle)" in reason
     assert "wait 3 s (no end within 2 s)" in reason
+
+
+def test_a_late_end_of_the_behavior_before_is_not_taken_as_this_ones():
+    # session 9, under load: the navigator gave up on a spin the controller had not even begun;
+    # the controller's "spin did not finish" then reached it after it had sent the back-up
+    h = Harness(recoveries=("spin", "backup"), behavior_timeout_s=2.0)
+    h.tick()
+    h.answer_plan(path=path())
+    h.tick()
+    h.follow("failed", "no progress")
+    h.tick()
+    spin = h.last(SendBehavior).behavior
+    assert spin.kind == BehaviorKind.SPIN and spin.started == "spin 1.5708"
+    for _ in range(41):  # no word from the controller: the spin times out
+        h.tick()
+    backup = h.last(SendBehavior).behavior
+    assert backup.kind == BehaviorKind.BACKUP and backup.started == "backup 0.15"
+    h.follow("recovering", spin.started)  # the controller, late, starts the spin...
+    h.tick()
+    h.follow("failed", "spin did not finish within 9.7 s")  # ...and ends it
+    h.tick()
+    assert h.tree.running() == "backup" and h.tree.status == Status.RUNNING
+    h.behaved("succeeded")  # then runs the back-up
+    h.tick()
+    assert h.tree.running().startswith("plan")
+    assert "back up 0.15 m (failed" not in ", ".join(h.ctx.tried)
 
 
 def test_the_tree_describes_itself_and_names_the_running_node():
@@ -526,7 +557,7 @@ def test_the_recoveries_start_over_after_progress_and_not_without():
     h.tick()
     _fail_attempt(h, 3.0)                       # attempt 1 fails 3.0 m from the end
     assert h.tree.running() == "wait"
-    h.follow("succeeded")
+    h.behaved("succeeded")
     h.tick()
     _fail_attempt(h, 2.0)                       # attempt 2 fails 1.0 m nearer: a new round
     assert h.tree.status == Status.RUNNING and h.tree.rounds == 2
@@ -534,7 +565,7 @@ def test_the_recoveries_start_over_after_progress_and_not_without():
     assert h.tree.running() == "plan 1"
     _fail_attempt(h, 2.0)
     assert h.tree.running() == "wait"
-    h.follow("succeeded")
+    h.behaved("succeeded")
     h.tick()
     _fail_attempt(h, 1.9)                       # 0.1 m in a whole round: the leg fails
     assert h.tree.status == Status.FAILURE and h.tree.rounds == 2
@@ -553,7 +584,7 @@ def test_driving_up_to_what_stops_the_robot_is_not_progress_for_a_new_round():
     h.tick()
     _fail_attempt(h, 2.0)
     assert h.tree.running() == "wait"
-    h.follow("succeeded")
+    h.behaved("succeeded")
     h.tick()
     _fail_attempt(h, 2.0)
     assert h.tree.status == Status.FAILURE and h.tree.rounds == 1
