@@ -412,6 +412,8 @@ class Tally:
     lost: int = 0
     clearances: list[float] = field(default_factory=list)
     jerks: list[float] = field(default_factory=list)
+    paths: list[float] = field(default_factory=list)
+    """Per run: the paths the navigator sent (`<ns>/path`, not empty) per goal."""
 
     def result(self) -> dict:
         ok = [r for r in self.rows if r.state == "succeeded"]
@@ -422,7 +424,8 @@ class Tally:
                 "time": med([r.time_to_goal_s for r in ok]),
                 "length": med([r.driven_length_m for r in ok]),
                 "clearance": min(self.clearances, default=math.nan),
-                "jerk": med([j for j in self.jerks if math.isfinite(j)])}
+                "jerk": med([j for j in self.jerks if math.isfinite(j)]),
+                "paths": med(self.paths), "paths_max": max(self.paths, default=math.nan)}
 
 
 def run_once(sc: Scenario, i: int, rtf: float, layer_on: bool, tally: Tally,
@@ -520,6 +523,8 @@ def run_once(sc: Scenario, i: int, rtf: float, layer_on: bool, tally: Tally,
         print(f"    standing (at fault by the newest command alone): t {c.stamp:.1f} s with "
               f"{c.with_} at {c.robot_speed:.2f} m/s, robot at ({c.x:.2f}, {c.y:.2f})"
               f"{near_actor(c, trace)}", flush=True)
+    if rows:
+        tally.paths.append(sum(len(p) > 0 for _, p in trace.paths) / len(rows))
     tally.clearances.append(min_clearance(trace))
     tally.jerks.append(rms_jerk(np.array(trace.truth).reshape(-1, 3)))
     print(f"  {sc.name} layer {'on ' if layer_on else 'off'} run {i + 1}: "
@@ -571,10 +576,13 @@ def cmd_nav(args: argparse.Namespace) -> int:
     def result(t: Tally | None) -> dict | None:
         return t.result() if t is not None and t.runs else None
 
+    def paths_cell(r: dict) -> str:
+        return f"{r['paths']:.1f} / {r['paths_max']:.1f}"
+
     results = [(SCENARIOS[name], result(tallies[name]["on"]), result(tallies[name]["off"]))
                for name in args.scenarios]
     print(f"\n{'scenario':<13}{'layer':>6}{'runs':>5}{'success':>9}{'coll.':>7}{'at fault':>9}"
-          f"{'time s':>8}{'path m':>8}{'min clr m':>10}{'jerk':>7}  target")
+          f"{'time s':>8}{'path m':>8}{'min clr m':>10}{'jerk':>7}{'paths/goal':>12}  target")
     for sc, on, off in results:
         target = ("100 %, 0 collisions" if sc.kind == "static"
                   else ">= 95 %, 0 at fault")
@@ -584,7 +592,8 @@ def cmd_nav(args: argparse.Namespace) -> int:
             rate = r["ok"] / r["goals"] if r["goals"] else math.nan
             print(f"{sc.name:<13}{label:>6}{r['runs']:>5}{rate:>9.0%}{r['collisions']:>7}"
                   f"{r['fault']:>9}{r['time']:>8.1f}{r['length']:>8.2f}{r['clearance']:>10.2f}"
-                  f"{r['jerk']:>7.2f}  {target if label == 'on' else ''}")
+                  f"{r['jerk']:>7.2f}{paths_cell(r):>12}  "
+                  f"{target if label == 'on' else ''}")
     for name in args.scenarios:
         for label, t in tallies[name].items():
             if t is not None and t.not_started:
@@ -605,7 +614,9 @@ def cmd_nav(args: argparse.Namespace) -> int:
             f"{off_runs - 1}) with it off")
     print(f"\n{runs}{' asked (runs: those completed)' if interrupted else ''} at rtf "
           f"{args.rtf}; time and path: medians per succeeded goal; min clr: smallest "
-          "disc-to-disc gap to an actor; jerk: median over runs of the RMS jerk (m/s^3)")
+          "disc-to-disc gap to an actor; jerk: median over runs of the RMS jerk (m/s^3); "
+          "paths/goal: the paths the navigator sent per goal of a run (<ns>/path, the first "
+          "and every replan it sent on), median / max over the runs")
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     return 0
 
