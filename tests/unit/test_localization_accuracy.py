@@ -63,8 +63,9 @@ def _nees_runs(cfg: LocalizationConfig, runs: int, duration_s: float) -> np.ndar
     return np.array(out)
 
 
-@pytest.mark.timeout(60)
 def test_nees_over_50_monte_carlo_runs_is_consistent() -> None:
+    # No timeout of its own (the suite's 300 s hang guard): about 5 s of CPU, it took 53 s of
+    # its former 60 s beside two suite runs and a benchmark (session 10).
     runs = 50
     nees = _nees_runs(CFG, runs, duration_s=20.0)
     avg = nees.mean(axis=0)[::S.ODOM_HZ]          # the Monte Carlo average, sampled at 1 Hz
