@@ -375,14 +375,21 @@ def test_blocked_replans_then_runs_every_recovery_in_order_then_fails_naming_the
     assert "back up 0.15 m" in reason and "wait 3 s" in reason
 
 
-def test_a_recovery_that_fails_moves_on_to_the_next():
-    h = Harness(recoveries=("spin", "wait"), behavior_timeout_s=2.0)
+def _a_spin_after_the_first_attempt_failed(**cfg) -> Harness:
+    """A leg planned and followed until the controller failed it: the spin recovery sent."""
+    h = Harness(**cfg)
     h.tick()
     h.answer_plan(path=path())
     h.tick()
     h.follow("failed", "no progress")
     h.tick()
     assert h.last(SendBehavior).behavior.kind == BehaviorKind.SPIN
+    return h
+
+
+def test_a_recovery_that_fails_moves_on_to_the_next():
+    h = _a_spin_after_the_first_attempt_failed(recoveries=("spin", "wait"),
+                                               behavior_timeout_s=2.0)
     h.behaved("failed", "spin impossible: obstacle")
     h.tick()
     assert h.last(SendBehavior).behavior.kind == BehaviorKind.WAIT
@@ -399,14 +406,10 @@ def test_a_recovery_that_fails_moves_on_to_the_next():
 def test_a_late_end_of_the_behavior_before_is_not_taken_as_this_ones():
     # session 9, under load: the navigator gave up on a spin the controller had not even begun;
     # the controller's "spin did not finish" then reached it after it had sent the back-up
-    h = Harness(recoveries=("spin", "backup"), behavior_timeout_s=2.0)
-    h.tick()
-    h.answer_plan(path=path())
-    h.tick()
-    h.follow("failed", "no progress")
-    h.tick()
+    h = _a_spin_after_the_first_attempt_failed(recoveries=("spin", "backup"),
+                                               behavior_timeout_s=2.0)
     spin = h.last(SendBehavior).behavior
-    assert spin.kind == BehaviorKind.SPIN and spin.started == "spin 1.5708"
+    assert spin.started == "spin 1.5708"
     for _ in range(41):  # no word from the controller: the spin times out
         h.tick()
     backup = h.last(SendBehavior).behavior
