@@ -34,7 +34,6 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-import numpy as np
 import py_trees
 from py_trees.common import Status
 
@@ -477,9 +476,8 @@ class FollowPath(_Leaf):
             return
         self.replan_seq = None
         if r.path is not None and len(r.path.poses) > 0:
-            if c.path is not None and np.array_equal(np.asarray(r.path.poses),
-                                                     np.asarray(c.path.poses)):
-                return  # the same way again: nothing for the controller to switch to
+            # the same path too: `<ns>/path` is volatile, and a viewer that joined late (rviz's
+            # /plan) sees the plan only when one is sent, as Nav2's planner sends each result
             c.path = r.path
             c.requests.append(SendPath(r.path))  # the same goal: no stop, no state reset
         # A failed replan keeps the current path: the controller reports what it meets.

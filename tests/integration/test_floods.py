@@ -138,7 +138,8 @@ def test_a_goal_flood_newest_wins_each_goal_ends_once_memory_flat(stack):
         f"{len(set(ids) - set(terminal_counts(stack)))} goals without an end"
     time.sleep(1.0)
     counts = terminal_counts(stack)
-    twice = {g: c for g, c in counts.items() if g in set(ids) and c != 1}
+    sent = set(ids)  # once: built per item of 20000 counts it took minutes at load 25-30
+    twice = {g: c for g, c in counts.items() if g in sent and c != 1}
     assert not twice, dict(list(twice.items())[:10])
     with stack.run.lock:
         ends = {s.goal_id: s for s in stack.run.statuses if s.state in m.TERMINAL_STATES}

@@ -300,23 +300,6 @@ def test_event_replans_come_at_most_once_per_interval_and_a_wanted_one_waits():
     assert "costmap blocks the path" in h.tree.root.tip().replan_why
 
 
-def test_a_replan_that_finds_the_same_path_sends_nothing():
-    h = Harness(replan_period_s=0.5)
-    h.tick()
-    h.answer_plan(path=path())
-    h.tick()
-    h.follow("following", d=2.0)
-    h.tick(0.5)
-    assert h.count(PlanCall) == 2
-    h.answer_plan(path=path())  # the same poses
-    h.tick()
-    assert h.count(SendPath) == 1
-    h.tick(0.5)
-    h.answer_plan(path=path(n=4))  # another way
-    h.tick()
-    assert h.count(SendPath) == 2 and len(h.last(SendPath).path.poses) == 4
-
-
 def test_no_answer_from_the_controller_resends_then_fails():
     h = Harness(follow_start_timeout_s=1.0, follow_resends=2, recoveries=())
     h.tick()
