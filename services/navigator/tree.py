@@ -527,8 +527,9 @@ class RunBehavior(_Leaf):
     def initialise(self) -> None:
         c = self.ctx
         self.started = c.verdict is None
+        self.expected = Behavior(c.goal_id, self.kind, self.amount).started
         self.acknowledged = False
-        """The controller reported this behavior `recovering` (Behavior.started): the end it
+        """The controller reported this behavior `recovering` (`expected`): the end it
         reports after that is this behavior's. One it reports before is the behavior before's,
         late (session 9: a controller seconds behind on a loaded machine ended a spin the
         navigator had given up on, and the back-up sent next took its "failed" as its own)."""
@@ -548,8 +549,7 @@ class RunBehavior(_Leaf):
             c.tried[-1] = f"{self.label} (the controller restarted)"
             return Status.FAILURE
         f = c.follow
-        if f is not None and f.state == FollowPhase.RECOVERING and f.reason == Behavior(
-                c.goal_id, self.kind, self.amount).started:
+        if f is not None and f.state == FollowPhase.RECOVERING and f.reason == self.expected:
             self.acknowledged = True
         if not self.acknowledged:
             f = None  # a late word about something else: wait (behavior_timeout_s bounds it)
