@@ -321,12 +321,14 @@ def square_lap(seed: int, laps: int) -> tuple[list, list, list]:
 def lap_nees(lap: tuple[list, list, list], trust: float, after_s: float = 0.5
              ) -> tuple[float, float]:
     """(mean NEES, band share) of the `Localizer` replaying `lap` with its odometry noise
-    divided by `trust` (1: the default model), judged on the poses after `after_s`."""
+    divided by `trust` (1: the default model), judged on the poses after `after_s` with the
+    real-sim test's own `nees_check`."""
     from dataclasses import replace
 
     from services.localization.core import Observation
     from services.sim.worlds import load_world
     from tests.integration.test_localization_node import SQUARE_START
+    from tests.integration.test_localization_real_sim import nees_check
 
     odom, scans, truth = lap
     cfg = LocalizationConfig()
@@ -336,18 +338,15 @@ def lap_nees(lap: tuple[list, list, list], trust: float, after_s: float = 0.5
                             wheel_noise_floor_m2_per_s=cfg.wheel_noise_floor_m2_per_s / trust))
     loc.set_landmark_map({lm.id: (lm.x, lm.y) for lm in load_world("turtlebot3_world").landmarks})
     batches = {round(t, 4): obs for t, obs in scans}
-    values = []
+    pairs = []
     for (t, v, w), (_, x, y, th) in zip(odom, truth):
         obs = batches.get(round(t, 4))
         if obs is not None:  # published before the odometry of its step, as the sim node does
             loc.on_landmarks(t, [Observation(i, r, b) for i, r, b in obs])
         loc.on_odom(t, v, w)
         if t >= after_s:
-            e = np.array(loc.pose) - (x, y, th)
-            e[2] = wrap_angle(float(e[2]))
-            values.append(float(e @ np.linalg.solve(loc.covariance, e)))
-    a = np.array(values)
-    return float(a.mean()), float(np.mean((a >= NEES_BAND[0]) & (a <= NEES_BAND[1])))
+            pairs.append((np.array(loc.pose), loc.covariance.copy(), np.array([x, y, th])))
+    return nees_check(pairs)
 
 
 def nees_band(runs: int, laps: int) -> None:
