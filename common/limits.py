@@ -114,6 +114,34 @@ KEY_LIMITS: dict[str, Limit] = {
 }
 """The caps of every key of the contract, by the key without its namespace chunk."""
 
+KEY_DEPTHS: dict[str, int] = {
+    "clock": 100,       # 100 Hz
+    "odom": 100,        # 50 Hz; localization integrates each, so two seconds of it
+    "wheels": 50,       # 50 Hz
+    "pose": 50,         # 50 Hz (one per odometry step)
+    "sim/truth": 50,    # 50 Hz
+    "scan": 5,          # 5 Hz
+    "landmarks": 10,    # 10 Hz
+    "sim/actors": 10,   # 10 Hz
+    "controller/zones": 5,  # 5 Hz
+    "map": 1,           # latched: only the newest matters
+    "costmap": 1,
+    "landmark_map": 1,
+}
+"""How many messages of a stream may wait in a service's executor queue (ROS's KEEP_LAST
+history depth, by the key after `<ns>/`): about one second of sim time at the rate the stack
+publishes it, then the oldest waiting one is dropped for the newest. A key not named here keeps
+every message (ROS's KEEP_ALL): the commands and events (goal, cancel, path, behavior,
+initialpose, controller/state, nav/status, sim/collision), each of which changes what a service
+does, and every key outside the contract. docs/reliability.md, "The executor queue"."""
+
+
+def queue_depth(key: str) -> int | None:
+    """How many messages of `key` (``tb3/pose``) may wait in an executor queue; None: all."""
+    _, _, suffix = key.partition("/")
+    return KEY_DEPTHS.get(suffix)
+
+
 LARGEST = Limit("any", max(v.max_bytes for v in KEY_LIMITS.values()),
                 max(v.max_items for v in KEY_LIMITS.values()))
 """What `decode` applies when no key is known (a tool decoding a file): the loosest caps."""

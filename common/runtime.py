@@ -19,6 +19,10 @@ the sim's stepping loop) and ``close()`` (called once on stop). `run_service` do
   treatment; any other exception in a callback is logged with its traceback, never fatal;
 * callbacks and timers run one at a time on one executor thread, under ``svc.lock`` (as in a ROS
   single-threaded executor), so a node's state needs no locking of its own between callbacks;
+  a stream's callbacks wait in its queue to a depth (`limits.KEY_DEPTHS`, ROS's KEEP_LAST
+  history: about a second of it), beyond which the oldest waiting one is dropped for the
+  newest, so a service that falls behind its streams acts on fresh data and never loses a
+  command (the keys not named there keep every message, up to `EXECUTOR_QUEUE_MAX` in all);
   Zenoh's threads only decode and enqueue, so a callback may publish to a key its own service
   subscribes to; long work goes to ``svc.spawn`` (take ``svc.lock`` there to touch node state);
   a short callback that never waits may ask for ``now_if_idle`` (`Service.post`): run at once on
@@ -44,6 +48,7 @@ import signal
 import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
@@ -61,7 +66,8 @@ from common.session import open_session
 LOG_FORMAT = "%(asctime)s.%(msecs)03d %(levelname)-5s %(name)s: %(message)s"
 STOP_DEADLINE_S = 2.0
 EXECUTOR_QUEUE_MAX = 10_000
-"""Callbacks queued beyond this (a service far behind its inputs) drop the oldest, counted."""
+"""Callbacks waiting beyond this (a service far behind its inputs, with every stream at its
+depth) drop the oldest waiting one, whatever its key, counted: a bound on memory, last resort."""
 BAD_INPUT_LOG_PER_S = 20
 """At most this many 'dropped' lines per key and wall second; the rest are counted."""
 
@@ -143,6 +149,17 @@ class Newest(Generic[M]):
         return None if sample is None else self._decode(sample)
 
 
+class _Entry:
+    """One callback waiting for the executor; `fn` None once dropped (left in the FIFO, skipped)."""
+
+    __slots__ = ("key", "fn", "kept")
+
+    def __init__(self, key: str, fn: Callable[[], None], kept: deque[_Entry] | None) -> None:
+        self.key = key
+        self.fn: Callable[[], None] | None = fn
+        self.kept = kept  # the waiting entries of its key, when the key has a depth
+
+
 @dataclass
 class _Timer:
     period_s: float
@@ -176,9 +193,13 @@ class Service(Generic[C]):
         self._drops = DropLog(self.log)
         # A SimpleQueue (C): one futex wake-up per hand-off, where a Condition's notify under
         # its own lock woke the executor only to have it wait for that lock again.
-        self._work: queue.SimpleQueue[tuple[str, Callable[[], None]] | None] = queue.SimpleQueue()
+        # Entries wait in one FIFO (arrival order across keys); those of a key with a depth are
+        # also in that key's deque in `_waiting`, so that the oldest can be dropped in O(1).
+        self._work: queue.SimpleQueue[_Entry | None] = queue.SimpleQueue()
         self._work_dropped = 0
-        self._pending = 0  # queued or running on the executor (under _pending_lock)
+        self._stale_dropped = 0
+        self._waiting: dict[str, deque[_Entry]] = {}  # by key (under _pending_lock)
+        self._pending = 0  # waiting (not dropped) or running on the executor (_pending_lock)
         self._pending_lock = threading.Lock()
         self._running = False  # a callback runs now (read and written under svc.lock)
         self._started = threading.Event()
@@ -227,26 +248,73 @@ class Service(Generic[C]):
         is_owned: Callable[[], bool] = getattr(self.lock, "_is_owned")  # CPython's RLock
         return is_owned()
 
-    def _enqueue(self, key: str, fn: Callable[[], None], now_if_idle: bool = False) -> None:
+    def _enqueue(self, key: str, fn: Callable[[], None], now_if_idle: bool = False,
+                 depth: int | None = None) -> None:
         """Hand a callback to the executor thread; Zenoh's own threads never wait on svc.lock
-        (nor on anything else: the queue is unbounded but for the cap below, and its put never
-        blocks). With `now_if_idle`, `_run_now_if_idle` first."""
+        (nor on anything else: put never blocks). With `depth`, at most that many callbacks of
+        `key` wait: the oldest waiting one is dropped for this one (a stream, KEEP_LAST); with
+        None every one waits (a command), up to `EXECUTOR_QUEUE_MAX` waiting in all. With
+        `now_if_idle`, `_run_now_if_idle` first."""
         if now_if_idle and self._run_now_if_idle(key, fn):
             return
+        stale: _Entry | None = None
+        n = 0
         with self._pending_lock:
             self._pending += 1
-        if self._work.qsize() >= EXECUTOR_QUEUE_MAX:
-            try:  # drop the oldest; a race with the executor taking it is harmless
-                self._work.get_nowait()
-                with self._pending_lock:
+            if depth is None:
+                entry = _Entry(key, fn, None)
+            else:
+                kept = self._waiting.get(key)
+                if kept is None:
+                    kept = self._waiting[key] = deque()
+                entry = _Entry(key, fn, kept)
+                kept.append(entry)
+                if len(kept) > depth:
+                    stale = kept.popleft()
+                    stale.fn = None
                     self._pending -= 1
+                    self._stale_dropped += 1
+                    n = self._stale_dropped
+            over = self._pending > EXECUTOR_QUEUE_MAX
+        if stale is not None and (n in (1, 10, 100) or n % 1000 == 0):
+            self.log.warning("callbacks fall behind: %s keeps its newest %d waiting; %d older "
+                             "messages of the streams dropped so far", key, depth, n)
+        if over and not self.stopping.is_set():
+            self._drop_oldest()
+        self._work.put(entry)
+
+    def _drop_oldest(self) -> None:
+        """Drop the oldest waiting callback (past `EXECUTOR_QUEUE_MAX`); a race with the
+        executor taking it is harmless: one fewer is dropped."""
+        while True:
+            try:
+                old = self._work.get_nowait()
             except queue.Empty:
-                pass
+                return
+            if old is None:  # the stop sentinel: hand it back
+                self._work.put(None)
+                return
+            with self._pending_lock:
+                if old.fn is None:  # dropped already (a stream's stale entry): not a drop
+                    continue
+                self._forget(old)
+                self._pending -= 1
             self._work_dropped += 1
             if self._work_dropped in (1, 10, 100) or self._work_dropped % 1000 == 0:
                 self.log.warning("callbacks fall behind: dropped %d of the oldest queued "
-                                 "messages so far", self._work_dropped)
-        self._work.put((key, fn))
+                                 "messages so far (more than %d waiting)", self._work_dropped,
+                                 EXECUTOR_QUEUE_MAX)
+            return
+
+    def _forget(self, entry: _Entry) -> None:
+        """Take a live entry out of its key's waiting deque (it is that deque's oldest: a key's
+        entries leave the FIFO in the order they came). Under _pending_lock."""
+        kept = entry.kept
+        if kept is not None:
+            if kept and kept[0] is entry:
+                kept.popleft()
+            if not kept and self._waiting.get(entry.key) is kept:
+                del self._waiting[entry.key]
 
     def _executor(self) -> None:
         """The one thread that runs every subscription callback and timer, in arrival order.
@@ -264,20 +332,28 @@ class Service(Generic[C]):
                 continue
             if item is None or self.stopping.is_set():
                 return
-            self._guarded(*item)
+            with self._pending_lock:
+                fn = item.fn
+                if fn is None:  # dropped for a newer one of its stream while it waited
+                    continue
+                self._forget(item)
+            self._guarded(item.key, fn)
             with self._pending_lock:
                 self._pending -= 1
 
     def subscribe(self, key: str, msg_type: type, callback: Callable[[Any], None]) -> None:
         """Call ``callback(msg)`` for each valid `msg_type` message on `key`; drop bad ones.
 
-        Decoding and validation run on Zenoh's thread; the callback runs on the executor.
+        Decoding and validation run on Zenoh's thread; the callback runs on the executor. A
+        stream's key (`limits.KEY_DEPTHS`) has at most its depth of callbacks waiting, the
+        newest; any other key's wait, every one.
         """
 
         def on_sample(sample: zenoh.Sample) -> None:
             msg = self._decoded(sample, msg_type)
             if msg is not None:
-                self._enqueue(str(sample.key_expr), lambda: callback(msg))
+                k = str(sample.key_expr)
+                self._enqueue(k, lambda: callback(msg), depth=limits.queue_depth(k))
 
         self._declared.append(self.session.declare_subscriber(key, on_sample))
         self.listens.append(key)
@@ -390,7 +466,8 @@ class Service(Generic[C]):
         """Call ``callback(key, payload, attachment)`` for every sample on `key` (foreign
         layouts such as ROS 2's, whose metadata travels in the attachment). The callback runs
         on the executor; a `MessageError` it raises is the usual one 'dropped' line per key.
-        The key's byte cap is checked first (common/limits.py). `now_if_idle` as in `post`."""
+        The key's byte cap is checked first (common/limits.py), and a stream's depth applies
+        as in `subscribe`. `now_if_idle` as in `post`."""
 
         def on_sample(sample: zenoh.Sample) -> None:
             item = self._capped(sample)
@@ -398,7 +475,8 @@ class Service(Generic[C]):
                 return
             k, payload = item
             att = sample.attachment.to_bytes() if sample.attachment is not None else None
-            self._enqueue(k, lambda: callback(k, payload, att), now_if_idle)
+            self._enqueue(k, lambda: callback(k, payload, att), now_if_idle,
+                          limits.queue_depth(k))
 
         self._declared.append(self.session.declare_subscriber(
             key, _handler(on_sample, now_if_idle)))

@@ -1,7 +1,8 @@
 """The runtime's executor guarantees, with a `Service` in this process on a real router:
 callbacks one at a time under svc.lock in arrival order, a callback publishing to a key its own
-service subscribes to, and `now_if_idle` (a short callback run at once on the calling thread
-only when that changes nothing a node can see)."""
+service subscribes to, `now_if_idle` (a short callback run at once on the calling thread
+only when that changes nothing a node can see), and the queue's bounds (a stream's depth, the
+cap on the rest)."""
 
 from __future__ import annotations
 
@@ -13,7 +14,9 @@ from collections.abc import Iterator
 
 import pytest
 
+from common import limits
 from common import messages as m
+from common import runtime
 from common.keys import Keys
 from common.runtime import Service
 
@@ -218,3 +221,62 @@ def test_newest_reads_the_last_of_a_burst_without_the_executor(svc, caplog):
     got: list[m.Twist] = []
     assert wait_for(lambda: (t := newest.take()) is not None and not got.append(t))
     assert got[0].stamp == 60.0
+
+
+def test_a_stream_keeps_its_newest_at_its_depth_and_no_command_is_dropped(svc, caplog):
+    """The executor held up (svc.lock held by another thread) while 300 clocks, 120 poses and
+    20 behaviors arrive interleaved on one subscription: then every behavior runs, the clock's
+    newest 100 and the pose's newest 50 (their depths, `limits.KEY_DEPTHS`), each in the order
+    of arrival across the keys, and the key's waiting list is left empty. A stream that falls
+    behind cannot push a command out of the queue (session 10's lost recoveries)."""
+    assert limits.queue_depth("exe/clock") == 100 and limits.queue_depth("exe/pose") == 50
+    assert limits.queue_depth("exe/controller/behavior") is None
+    seen: list[tuple[str, int]] = []
+    svc.subscribe_raw("exe/**", lambda k, payload: seen.append((k.split("/", 1)[1],
+                                                                 int(payload))))
+    time.sleep(0.3)
+    arrivals: list[tuple[str, int]] = []
+    for i in range(300):
+        arrivals.append(("clock", i))
+        if i % 5 == 2 and i < 240:
+            arrivals.append(("pose", i))
+            arrivals.append(("pose", i + 1000))
+        if i % 15 == 7:
+            arrivals.append(("controller/behavior", i))
+    assert sum(k == "pose" for k, _ in arrivals) == 96
+    arrivals += [("pose", 2000 + i) for i in range(24)]
+    assert sum(k == "controller/behavior" for k, _ in arrivals) == 20
+    with lock_held_by_another_thread(svc):
+        svc.session.put("exe/controller/behavior", b"-1")  # taken first: waits for the lock
+        assert wait_for(lambda: svc._work.qsize() == 0)
+        for k, n in arrivals:
+            svc.session.put(f"exe/{k}", str(n).encode())
+        assert wait_for(lambda: svc._pending == 1 + 20 + 100 + 50), svc._pending
+    assert wait_for(lambda: len(seen) == 1 + 20 + 100 + 50)
+    time.sleep(0.2)
+    clocks = [a for a in arrivals if a[0] == "clock"][-100:]
+    poses = [a for a in arrivals if a[0] == "pose"][-50:]
+    kept = set(clocks) | set(poses)
+    expected = [("controller/behavior", -1)] + [
+        a for a in arrivals if a[0] == "controller/behavior" or a in kept]
+    assert seen == expected
+    assert svc._waiting == {} and svc._pending == 0
+    assert "callbacks fall behind: exe/" in caplog.text
+
+
+def test_past_the_queue_cap_the_oldest_waiting_command_is_dropped_and_counted(svc, caplog,
+                                                                            monkeypatch):
+    """The last resort for keys that keep every message: past `EXECUTOR_QUEUE_MAX` waiting,
+    the oldest waiting one goes (counted, logged); the one running and the newest stay."""
+    monkeypatch.setattr(runtime, "EXECUTOR_QUEUE_MAX", 50)
+    ran: list[int] = []
+    with lock_held_by_another_thread(svc):
+        svc.post("exe/x", lambda: ran.append(0))
+        assert wait_for(lambda: svc._work.qsize() == 0)  # the executor holds it, waiting
+        for i in range(1, 120):
+            svc.post("exe/x", lambda i=i: ran.append(i))
+    assert wait_for(lambda: len(ran) == 50)
+    time.sleep(0.2)
+    assert ran == [0] + list(range(71, 120))
+    assert svc._work_dropped == 70 and svc._pending == 0
+    assert "callbacks fall behind: dropped 1 of the oldest" in caplog.text
