@@ -273,8 +273,13 @@ class ControllerNode:
             self.end(FollowPhase.FAILED, f"controller error: {type(exc).__name__}: {exc}",
                      stamp=stamp)
             return
-        self.cmd_pub.put(m.Twist(stamp=stamp, v=cmd.v, w=cmd.w))
         self.moving = cmd.v != 0.0 or cmd.w != 0.0
+        # A command that moves the robot is as old as the pose it steers by, as PX4's lockstep
+        # pairs an actuator output with the sensor data it answers: the sim's lockstep and its
+        # cmd_vel watchdog age it from there, so a dead localization stops the robot in sim
+        # time whatever this process's lag (docs/controller.md). A stop is stamped when decided.
+        self.cmd_pub.put(m.Twist(stamp=min(stamp, pose.stamp) if self.moving and pose is not None
+                                 else stamp, v=cmd.v, w=cmd.w))
         if cmd.state in ENDED:
             self.end(cmd.state, cmd.reason, cmd.distance_remaining, stamp)
             return

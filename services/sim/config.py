@@ -177,10 +177,13 @@ class SimConfig:
     """"motor": the twist goes through the base controller's wheel PIDs into motor torques and
     tyre forces, and pymunk integrates the body; "kinematic": the twist (rate-limited) is
     written into the body as its velocity (the fastest; no wheel dynamics, no slip)."""
-    max_command_lag_s: float = 0.25
+    max_command_lag_s: float = 0.3
     """Lockstep with a late driver: while the robot is commanded to move, the sim does not step
-    more than this much sim time past the stamp of the newest cmd_vel (a controller stamps each
-    command with the clock it computed it at). A loaded machine at a high rtf then slows the
+    more than this much sim time past the stamp of the newest cmd_vel (the controller stamps a
+    moving command with the stamp of the pose it steered by, so this bounds the whole loop:
+    odometry, localization, controller). Above the controller's pose_timeout_s (0.25) by more
+    than a clock period (0.01), so that when the pose stops coming the sim publishes the clock
+    at which the controller sees it stale before it waits for the controller's stop. A loaded machine at a high rtf then slows the
     sim instead of letting the robot drive on commands seconds old; rtf is a ceiling. It
     waits at most `LAG_WAIT_MAX_S` of wall time for one command (a hung driver is the
     cmd_vel watchdog's business). 0: off, the sim keeps wall time x rtf whatever its driver does."""

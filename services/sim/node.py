@@ -13,7 +13,7 @@ When it cannot keep up it runs flat out, logs the factor it achieves (at most ev
 that fell behind (a loaded machine) slows down instead of racing ahead of the processes that
 drive it, so the robot is never driven blind for longer than its own cmd_vel watchdog.
 
-Lockstep with a late driver (``max_command_lag_s``, 0.25 s): while the newest cmd_vel moves
+Lockstep with a late driver (``max_command_lag_s``, 0.3 s): while the newest cmd_vel moves
 the robot, the sim does not step past that command's stamp plus the bound; it waits (at most
 `LAG_WAIT_MAX_S` of wall time per command) for a newer one. As PX4's lockstep SITL waits for
 the autopilot: at a high rtf on a loaded machine the controller's clock falls behind the sim's

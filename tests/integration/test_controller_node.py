@@ -231,7 +231,10 @@ def test_follows_a_path_to_succeeded_then_idle(controller, robot_factory, zsessi
     stamps = [tw.stamp for tw in twists]
     gaps = np.diff(stamps)
     assert gaps.max() <= 0.10 + 1e-6 and gaps.min() >= 0.0
-    assert np.count_nonzero(np.isclose(gaps, 0.05)) >= 0.9 * len(gaps)
+    # 20 Hz of sim time; a moving command carries the stamp of its pose (50 Hz here), so a gap
+    # is 0.05 s give or take one pose period, and they average 0.05 s.
+    assert np.count_nonzero(np.abs(gaps - 0.05) <= 0.02 + 1e-6) >= 0.9 * len(gaps)
+    assert abs((stamps[-1] - stamps[0]) / len(gaps) - 0.05) < 0.005
     assert proc.alive()
 
 
