@@ -42,6 +42,7 @@ import argparse
 import ctypes
 import ctypes.util
 import logging
+import math
 import os
 import queue
 import signal
@@ -68,6 +69,9 @@ STOP_DEADLINE_S = 2.0
 EXECUTOR_QUEUE_MAX = 10_000
 """Callbacks waiting beyond this (a service far behind its inputs, with every stream at its
 depth) drop the oldest waiting one, whatever its key, counted: a bound on memory, last resort."""
+FALL_BEHIND_LOG_PERIOD_S = 5.0
+"""At most one 'callbacks fall behind' line of each kind per this many wall seconds (the first
+drop at once), with the counts so far."""
 BAD_INPUT_LOG_PER_S = 20
 """At most this many 'dropped' lines per key and wall second; the rest are counted."""
 
@@ -198,6 +202,7 @@ class Service(Generic[C]):
         self._work: queue.SimpleQueue[_Entry | None] = queue.SimpleQueue()
         self._work_dropped = 0
         self._stale_dropped = 0
+        self._drop_logged = {"stale": -math.inf, "cap": -math.inf}  # wall time of each kind
         self._waiting: dict[str, deque[_Entry]] = {}  # by key (under _pending_lock)
         self._pending = 0  # waiting (not dropped) or running on the executor (_pending_lock)
         self._pending_lock = threading.Lock()
@@ -258,7 +263,6 @@ class Service(Generic[C]):
         if now_if_idle and self._run_now_if_idle(key, fn):
             return
         stale: _Entry | None = None
-        n = 0
         with self._pending_lock:
             self._pending += 1
             if depth is None:
@@ -274,11 +278,11 @@ class Service(Generic[C]):
                     stale.fn = None
                     self._pending -= 1
                     self._stale_dropped += 1
-                    n = self._stale_dropped
             over = self._pending > EXECUTOR_QUEUE_MAX
-        if stale is not None and (n in (1, 10, 100) or n % 1000 == 0):
+        if stale is not None and self._drop_log_due("stale"):
             self.log.warning("callbacks fall behind: %s keeps its newest %d waiting; %d older "
-                             "messages of the streams dropped so far", key, depth, n)
+                             "messages of the streams dropped so far", key, depth,
+                             self._stale_dropped)
         if over and not self.stopping.is_set():
             self._drop_oldest()
         self._work.put(entry)
@@ -300,11 +304,20 @@ class Service(Generic[C]):
                 self._forget(old)
                 self._pending -= 1
             self._work_dropped += 1
-            if self._work_dropped in (1, 10, 100) or self._work_dropped % 1000 == 0:
+            if self._drop_log_due("cap"):
                 self.log.warning("callbacks fall behind: dropped %d of the oldest queued "
                                  "messages so far (more than %d waiting)", self._work_dropped,
                                  EXECUTOR_QUEUE_MAX)
             return
+
+    def _drop_log_due(self, kind: str) -> bool:
+        """Whether a 'callbacks fall behind' line of `kind` may be logged now (a benign race
+        between two Zenoh threads logs one line more)."""
+        now = time.monotonic()
+        if now - self._drop_logged[kind] < FALL_BEHIND_LOG_PERIOD_S:
+            return False
+        self._drop_logged[kind] = now
+        return True
 
     def _forget(self, entry: _Entry) -> None:
         """Take a live entry out of its key's waiting deque (it is that deque's oldest: a key's
