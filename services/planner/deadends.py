@@ -56,7 +56,7 @@ def peel(blocked, w2):
         sf = blocked[x + w2] == 0
         ef = blocked[x + 1] == 0
         wf = blocked[x - 1] == 0
-        d = nf + sf + ef + wf
+        d = int(nf) + int(sf) + int(ef) + int(wf)  # numpy's bools add as "or" (no JIT)
         if nf and ef and blocked[x - w2 + 1] == 0:
             d += 1
         if nf and wf and blocked[x - w2 - 1] == 0:

@@ -288,10 +288,10 @@ def trace_cells(parent, goal, w2):
         while r != pr or c != pc:  # walk back from n to its parent along the leg
             ar = abs(pr - r)
             ac = abs(pc - c)
-            if ar >= ac:
-                r += (pr > r) - (pr < r)
+            if ar >= ac:  # int(): numpy's bools do not subtract (NUMBA_DISABLE_JIT=1)
+                r += int(pr > r) - int(pr < r)
             if ac >= ar:
-                c += (pc > c) - (pc < c)
+                c += int(pc > c) - int(pc < c)
             i -= 1
             cells[i, 0], cells[i, 1] = r - 1, c - 1
         n = p

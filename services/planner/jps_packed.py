@@ -122,7 +122,10 @@ def build_nodes(table, node):
             v = np.int64(table[x, i])
             if v > REACH8 or v < -REACH8:
                 v = LONG
-            word |= (v & 0xFF) << (8 * i)
+            b = v & 0xFF
+            if i == 7 and b >= 128:  # the top byte signed: the word stays in int64's range
+                b -= 256  # (numba wraps past it; numpy without the JIT raises)
+            word |= b << (8 * i)
         node[x, 0] = word
         node[x, 1] = NONE
 

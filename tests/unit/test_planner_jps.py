@@ -178,3 +178,45 @@ def test_dead_end_pruning_is_exact_on_mazes_and_pockets(seed):
         assert r.cost_cells == pytest.approx(truth, rel=1e-9), (start, goal)
     tables = registry.get("jps_plus").planner.tables(planner.space)
     assert (tables.pruned == (padded.ravel() | peeled)).all()  # finish() closed the chains
+
+
+PURE_PYTHON_CHECK = """
+import numpy as np
+from services.planner import movingai, registry
+from services.planner.core import Planner
+from tests.unit.test_planner_search import PURE, free_pairs, random_grid
+rng = np.random.default_rng(11)
+blocked = random_grid(rng, 24, 30, 0.1)
+blocked[12, 2:28] = True  # a wall with one gap: long jumps and dead ends
+blocked[12, 17] = False
+planner = Planner(movingai.as_grid(blocked), PURE)
+for start, goal in free_pairs(rng, blocked, 6):
+    for name in sorted(registry.algorithms()):
+        try:
+            print(name, start, goal, repr(planner.search_cells(start, goal, name).cost_cells))
+        except Exception as exc:
+            print(name, start, goal, type(exc).__name__)
+"""
+
+
+def test_every_planner_plans_the_same_without_the_jit():
+    """With NUMBA_DISABLE_JIT=1 (numba's debugging mode: the kernels run as plain Python on
+    numpy scalars) every planner finds the same costs as compiled: numpy's bools add as "or"
+    and do not subtract, and its int64 raises where numba wraps, which made jps, jps_plus and
+    jps_packed fail there until session 11."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    run = lambda jit_off: subprocess.run(  # noqa: E731
+        [sys.executable, "-c", PURE_PYTHON_CHECK], cwd=root, capture_output=True, text=True,
+        timeout=240, env={**os.environ, "NUMBA_DISABLE_JIT": "1" if jit_off else "0"})
+    compiled, plain = run(False), run(True)
+    assert compiled.returncode == 0 and plain.returncode == 0, (compiled.stderr, plain.stderr)
+    lines = compiled.stdout.splitlines()
+    assert len(lines) == 6 * len(registry.algorithms()), compiled.stdout
+    costs = [line for line in lines if line.rsplit(" ", 1)[1][0].isdigit()]
+    assert len(costs) >= len(lines) // 2, compiled.stdout  # most pairs connect: a real check
+    assert plain.stdout.splitlines() == lines
