@@ -12,6 +12,11 @@ from services.viz.dynamic import DynamicLayers
 from services.viz.scene import open_recording
 from tests.integration.test_viz import column, read_entities, sim_times_s
 
+# viz writes its recording without a footer (scene.py: the footer's manifest grows in memory
+# for the whole run), so rerun's reader warns that it scans the whole file: as in
+# test_viz_scene.py.
+pytestmark = pytest.mark.filterwarnings("ignore:RRD file has no footer")
+
 
 def test_actors_trails_and_costmap_are_recorded(tmp_path):
     rec, _ = open_recording(VizConfig(save_path=str(tmp_path / "d.rrd")))
