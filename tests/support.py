@@ -161,23 +161,31 @@ class ServiceProcess:
         return False
 
     def stop(self, grace_s: float = 5.0) -> int | None:
-        """SIGTERM the process group, then SIGKILL; returns the exit code."""
+        """SIGTERM the process group, then SIGKILL (`stop_group`); returns the exit code."""
         if self.proc.poll() is None:
-            try:
-                os.killpg(self.proc.pid, signal.SIGTERM)
-            except ProcessLookupError:
-                pass
-            try:
-                self.proc.wait(timeout=grace_s)
-            except subprocess.TimeoutExpired:
-                self.killed = True
-                try:
-                    os.killpg(self.proc.pid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
-                self.proc.wait(timeout=5)
+            self.killed = stop_group(self.proc, signal.SIGTERM, grace_s)
         self._reader.join(timeout=2)
         return self.proc.returncode
+
+
+def stop_group(proc: subprocess.Popen, first: signal.Signals, grace_s: float) -> bool:
+    """Send `first` to the process group `proc` leads, wait up to `grace_s` for it, then SIGKILL
+    what is left of the group (a child the leader left behind, too); True when the leader had
+    not exited within its grace."""
+    late = False
+    try:
+        os.killpg(proc.pid, first)
+        proc.wait(timeout=grace_s)
+    except ProcessLookupError:
+        pass
+    except subprocess.TimeoutExpired:
+        late = True
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    proc.wait(timeout=5)
+    return late
 
 
 class Recorder:

@@ -29,7 +29,7 @@ from common import messages as m
 from common.grid import make_grid
 from common.keys import Keys
 from services.viz.serve import rerun_binary
-from tests.support import REPO, free_port, wait_alive, wait_until
+from tests.support import REPO, free_port, stop_group, wait_alive, wait_until
 
 # viz writes its .rrd without a footer (services/viz/scene.py): rerun warns when reading one
 pytestmark = [pytest.mark.integration,
@@ -379,20 +379,6 @@ def test_default_sink_is_navstack_rrd_in_the_working_directory(router, zsession,
     assert (tmp_path / "navstack.rrd").stat().st_size > 0
 
 
-def _stop_group(proc: subprocess.Popen, first: signal.Signals, grace_s: float) -> None:
-    """Send `first` to the process group `proc` leads, wait, then SIGKILL what is left of it."""
-    try:
-        os.killpg(proc.pid, first)
-        proc.wait(timeout=grace_s)
-    except (ProcessLookupError, subprocess.TimeoutExpired):
-        pass
-    try:
-        os.killpg(proc.pid, signal.SIGKILL)  # any child the leader left behind, too
-    except ProcessLookupError:
-        pass
-    proc.wait(timeout=5)
-
-
 def _group_alive(pgid: int) -> bool:
     try:
         os.killpg(pgid, 0)
@@ -431,7 +417,7 @@ def test_streams_to_a_running_viewer(start_service, zsession, tmp_path):
         time.sleep(SETTLE_S)
         stop_viz(viz)
     finally:
-        _stop_group(server, signal.SIGINT, grace_s=10)  # the CLI finishes the file on Ctrl-C
+        stop_group(server, signal.SIGINT, grace_s=10)  # the CLI finishes the file on Ctrl-C
     assert wait_until(lambda: not _group_alive(server.pid), 5), \
         "a process of the rerun server outlived it"
     ent = read_entities(received)
