@@ -32,7 +32,10 @@ in passing after 1 s, a confirmed one 30 s after it was last seen). Every goal t
 succeed is explained: where the robot ended and how far the pose estimate was off, the two
 nearest actors, the costmap round it (ASCII), the NavStatus reasons it went through, and the
 launcher's log saved to a file; the footnote counts the failed goals that ended with
-localization lost (estimate > 0.25 m or 0.2 rad off). `--contacts` lists every contact.
+localization lost (estimate > 0.25 m or 0.2 rad off). A run in which a service's executor
+fell behind its inputs (the runtime's "callbacks fall behind" lines) prints the most each one
+dropped, of its streams (past their depth) and past the queue's cap (whatever the key), and the
+footnote counts those runs. `--contacts` lists every contact.
 Targets: unmapped static 100 % success and 0 collisions; pedestrians >= 95 % success
 and 0 at-fault collisions.
 
@@ -46,6 +49,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
 import signal
 import statistics
 import sys
@@ -346,6 +350,26 @@ def explain_failure(stack, trace: Trace, goal_id: str) -> list[str]:
     return out
 
 
+FALL_BEHIND = re.compile(r"(\w+): callbacks fall behind: (?:dropped (\d+) of the oldest|"
+                         r"\S+ keeps its newest \d+ waiting; (\d+) older)")
+
+
+def executor_drops(log_text: str) -> dict[tuple[str, str], int]:
+    """From a launcher's log: the most callbacks each service's executor dropped, by kind
+    ("streams": a stream's oldest past its depth; "commands": past the queue's cap, whatever
+    the key, as the runtime did for every key before session 11), from its 'callbacks fall
+    behind' lines (each gives the count so far)."""
+    most: dict[tuple[str, str], int] = {}
+    for line in log_text.splitlines():
+        hit = FALL_BEHIND.search(line)
+        if hit is None:
+            continue
+        svc, cap, streams = hit.groups()
+        key = (svc, "past the cap" if cap is not None else "of streams")
+        most[key] = max(most.get(key, 0), int(cap if cap is not None else streams))
+    return most
+
+
 LOST_M, LOST_RAD = 0.25, 0.2
 """A failed goal whose pose estimate ended farther than this from the truth: localization lost."""
 
@@ -414,13 +438,15 @@ class Tally:
     jerks: list[float] = field(default_factory=list)
     paths: list[float] = field(default_factory=list)
     """Per run: the paths the navigator sent (`<ns>/path`, not empty) per goal."""
+    behind_runs: int = 0
+    """Runs in which a service's executor dropped callbacks (`executor_drops`)."""
 
     def result(self) -> dict:
         ok = [r for r in self.rows if r.state == "succeeded"]
         med = lambda v: statistics.median(v) if v else math.nan  # noqa: E731
         return {"runs": self.runs, "goals": len(self.rows), "ok": len(ok),
                 "collisions": self.collisions, "fault": self.fault,
-                "standing": self.standing, "lost": self.lost,
+                "standing": self.standing, "lost": self.lost, "behind": self.behind_runs,
                 "time": med([r.time_to_goal_s for r in ok]),
                 "length": med([r.driven_length_m for r in ok]),
                 "clearance": min(self.clearances, default=math.nan),
@@ -496,9 +522,15 @@ def run_once(sc: Scenario, i: int, rtf: float, layer_on: bool, tally: Tally,
         for s in subs:
             s.undeclare()
         trace.collisions = list(stack.run.collisions)
-        sim_contacts = [line for line in stack.launcher.text().splitlines()
+        log_text = stack.launcher.text()
+        sim_contacts = [line for line in log_text.splitlines()
                         if "contact with" in line] if verbose else []
         stack.close()
+    behind = executor_drops(log_text)
+    if behind:
+        tally.behind_runs += 1
+        print("    executor fell behind: " + ", ".join(
+            f"{svc} {n} {kind}" for (svc, kind), n in sorted(behind.items())), flush=True)
     tally.runs += 1
     tally.rows += rows
     tally.collisions += len(trace.collisions)
@@ -605,6 +637,9 @@ def cmd_nav(args: argparse.Namespace) -> int:
                 print(f"{sc.name} layer {label}: at fault leaves out {r['standing']} contacts "
                       f"with the robot standing (<= {DRIVING_MPS} m/s) whose newest command by "
                       "stamp drove it toward the contact (lockstep: it can reach the sim after)")
+            if r is not None and r["behind"]:
+                print(f"{sc.name} layer {label}: in {r['behind']} of {r['runs']} runs a "
+                      "service's executor fell behind and dropped callbacks (per run above)")
             if r is not None and r["goals"] > r["ok"]:
                 print(f"{sc.name} layer {label}: {r['lost']} of {r['goals'] - r['ok']} failed "
                       f"goals ended with the pose estimate off by more than {LOST_M} m or "
