@@ -56,6 +56,13 @@ def lock_held_by_another_thread(svc: Service[None]) -> Iterator[None]:
         holder.join()
 
 
+def handed_over(svc: Service[None]) -> int:
+    """Callbacks handed to the executor so far: waiting or running, plus those dropped for a
+    newer one of their stream."""
+    with svc._pending_lock:
+        return svc._pending + svc._stale_dropped
+
+
 def wait_for(cond, timeout_s: float = WAIT_S) -> bool:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -251,7 +258,10 @@ def test_a_stream_keeps_its_newest_at_its_depth_and_no_command_is_dropped(svc, c
         assert wait_for(lambda: svc._work.qsize() == 0)
         for k, n in arrivals:
             svc.session.put(f"exe/{k}", str(n).encode())
-        assert wait_for(lambda: svc._pending == 1 + 20 + 100 + 50), svc._pending
+        # Every put handed over (zenoh-python's handler thread may lag the puts): each one is
+        # waiting, or was dropped for a newer one of its key.
+        assert wait_for(lambda: handed_over(svc) == 1 + len(arrivals)), handed_over(svc)
+        assert svc._pending == 1 + 20 + 100 + 50
     assert wait_for(lambda: len(seen) == 1 + 20 + 100 + 50)
     time.sleep(0.2)
     clocks = [a for a in arrivals if a[0] == "clock"][-100:]
