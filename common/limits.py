@@ -136,10 +136,15 @@ initialpose, controller/state, nav/status, sim/collision), each of which changes
 does, and every key outside the contract. docs/reliability.md, "The executor queue"."""
 
 
+def contract_key(key: str) -> str:
+    """A key without its namespace chunk (``tb3/cmd_vel`` -> ``cmd_vel``), as the tables of
+    this module name it."""
+    return key.partition("/")[2]
+
+
 def queue_depth(key: str) -> int | None:
     """How many messages of `key` (``tb3/pose``) may wait in an executor queue; None: all."""
-    _, _, suffix = key.partition("/")
-    return KEY_DEPTHS.get(suffix)
+    return KEY_DEPTHS.get(contract_key(key))
 
 
 LARGEST = Limit("any", max(v.max_bytes for v in KEY_LIMITS.values()),
@@ -149,8 +154,7 @@ LARGEST = Limit("any", max(v.max_bytes for v in KEY_LIMITS.values()),
 
 def for_key(key: str) -> Limit:
     """The caps of a key (``tb3/cmd_vel``): the namespace is the first chunk."""
-    _, _, suffix = key.partition("/")
-    return KEY_LIMITS.get(suffix, DEFAULT)
+    return KEY_LIMITS.get(contract_key(key), DEFAULT)
 
 
 def check_size(key: str, size: int) -> Limit:
